@@ -1,0 +1,301 @@
+//! The operator console: an eframe application with a top bar, a left workflow panel, the 3D
+//! view in the centre and a status bar.
+//!
+//! The UI thread only draws and sends commands; loading and (later) the perception pipeline run
+//! elsewhere. File dialogs go through [`files::FilePicker`] so that tests never open a native
+//! dialog.
+
+pub mod files;
+pub mod selftest_scene;
+pub mod status;
+
+use std::path::{Path, PathBuf};
+
+use crate::cloud::{PointCloud, ply};
+use crate::render3d::camera::ViewPreset;
+use crate::render3d::view::Label3d;
+use crate::render3d::{Scene, Viewport3d, primitives};
+
+use files::FilePicker;
+use status::{Severity, StatusLog};
+
+/// Options the console starts with (from the command line).
+#[derive(Clone, Debug, Default)]
+pub struct ConsoleOptions {
+    /// A PLY point cloud to show instead of the built-in scene.
+    pub cloud: Option<PathBuf>,
+}
+
+/// A point cloud shown in the view, with where it came from.
+#[derive(Clone, Debug)]
+pub struct LoadedCloud {
+    /// The file.
+    pub path: PathBuf,
+    /// Number of points shown.
+    pub points: usize,
+    /// Points dropped for NaN or infinite coordinates.
+    pub dropped: usize,
+}
+
+/// The console application.
+pub struct ConsoleApp {
+    scene: Scene,
+    viewport: Viewport3d,
+    gpu: bool,
+    picker: Box<dyn FilePicker>,
+    status: StatusLog,
+    cloud: Option<LoadedCloud>,
+    frame_times: status::FrameTimer,
+}
+
+/// Names of the layers the console manages.
+pub mod layers {
+    /// The floor grid.
+    pub const GRID: &str = "00-grid";
+    /// The room axes at the isocenter.
+    pub const AXES: &str = "01-axes";
+    /// The room point cloud.
+    pub const CLOUD: &str = "10-cloud";
+    /// Prefix of the self-test scene's layers.
+    pub const SELFTEST: &str = "20-selftest";
+}
+
+impl ConsoleApp {
+    /// Creates the console inside eframe; installs the 3D renderer when wgpu is available.
+    pub fn new(
+        cc: &eframe::CreationContext<'_>,
+        options: ConsoleOptions,
+        picker: Box<dyn FilePicker>,
+    ) -> Self {
+        let gpu = match &cc.wgpu_render_state {
+            Some(rs) => {
+                crate::render3d::gpu::Render3dResources::install(rs);
+                true
+            }
+            None => false,
+        };
+        let mut app = Self {
+            scene: Scene::new(),
+            viewport: Viewport3d::new(1),
+            gpu,
+            picker,
+            status: StatusLog::default(),
+            cloud: None,
+            frame_times: status::FrameTimer::default(),
+        };
+        app.scene
+            .set(layers::GRID, primitives::floor_grid(-1.05, 4.0, 0.25));
+        app.scene.set(layers::AXES, primitives::axes(0.5));
+        match &options.cloud {
+            Some(path) => app.open_cloud(path),
+            None => {
+                selftest_scene::add_to(&mut app.scene);
+                app.status
+                    .push(Severity::Info, "Showing the render self-test scene");
+            }
+        }
+        app
+    }
+
+    /// The scene (for tests and tools).
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The status log.
+    pub fn status(&self) -> &StatusLog {
+        &self.status
+    }
+
+    /// The cloud shown, if one was loaded.
+    pub fn loaded_cloud(&self) -> Option<&LoadedCloud> {
+        self.cloud.as_ref()
+    }
+
+    /// Loads a PLY file into the cloud layer; a bad file is reported in the status bar and leaves
+    /// the current view as it was.
+    pub fn open_cloud(&mut self, path: &Path) {
+        match ply::read_ply(path) {
+            Ok((cloud, report)) => self.show_cloud(path, &cloud, report.non_finite_dropped),
+            Err(e) => self.status.push(Severity::Error, e.to_string()),
+        }
+    }
+
+    fn show_cloud(&mut self, path: &Path, cloud: &PointCloud, dropped: usize) {
+        self.scene.remove_prefix(layers::SELFTEST);
+        self.scene
+            .set(layers::CLOUD, primitives::cloud_points(cloud));
+        if let Some(b) = cloud.bounds() {
+            self.viewport
+                .camera
+                .fit(glam::Vec3::from(b.min_m), glam::Vec3::from(b.max_m));
+        }
+        let mut msg = format!("Loaded {} points from {}", cloud.len(), path.display());
+        if dropped > 0 {
+            msg.push_str(&format!(" ({dropped} points with NaN coordinates dropped)"));
+        }
+        self.status.push(
+            if dropped > 0 {
+                Severity::Warning
+            } else {
+                Severity::Info
+            },
+            msg,
+        );
+        self.cloud = Some(LoadedCloud {
+            path: path.to_owned(),
+            points: cloud.len(),
+            dropped,
+        });
+    }
+
+    fn top_bar(&mut self, ui: &mut egui::Ui) {
+        egui::MenuBar::new().ui(ui, |ui| {
+            ui.menu_button("File", |ui| {
+                if ui
+                    .button("Open point cloud…")
+                    .on_hover_text("Ctrl+O: a PLY file in the room frame, metres")
+                    .clicked()
+                {
+                    self.pick_cloud();
+                    ui.close();
+                }
+                ui.separator();
+                if ui.button("Quit").clicked() {
+                    ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
+                }
+            });
+            ui.menu_button("View", |ui| {
+                for preset in [
+                    ViewPreset::FromFoot,
+                    ViewPreset::FromSide,
+                    ViewPreset::FromAbove,
+                    ViewPreset::Default,
+                ] {
+                    if ui.button(preset.label()).clicked() {
+                        self.viewport.apply_preset(preset);
+                        ui.close();
+                    }
+                }
+            });
+            ui.separator();
+            ui.strong("AutoCBCT");
+            ui.label(egui::RichText::new("operator console").weak());
+        });
+    }
+
+    fn pick_cloud(&mut self) {
+        if let Some(path) = self
+            .picker
+            .pick_file("Open point cloud", &[("PLY point cloud", &["ply"])])
+        {
+            self.open_cloud(&path);
+        }
+    }
+
+    fn workflow_panel(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Scene");
+        ui.add_space(4.0);
+        let names: Vec<(String, bool, usize)> = self
+            .scene
+            .layers()
+            .map(|(n, l)| (n.to_owned(), l.visible, l.geometry.element_count()))
+            .collect();
+        for (name, visible, count) in names {
+            let mut v = visible;
+            let label = layer_label(&name);
+            if ui
+                .checkbox(&mut v, label)
+                .on_hover_text(format!("{count} vertices"))
+                .changed()
+            {
+                self.scene.set_visible(&name, v);
+            }
+        }
+        ui.separator();
+        ui.heading("View");
+        ui.horizontal_wrapped(|ui| {
+            for preset in [
+                ViewPreset::FromFoot,
+                ViewPreset::FromSide,
+                ViewPreset::FromAbove,
+                ViewPreset::Default,
+            ] {
+                if ui.button(preset.label()).clicked() {
+                    self.viewport.apply_preset(preset);
+                }
+            }
+        });
+        if let Some(c) = &self.cloud {
+            ui.separator();
+            ui.heading("Point cloud");
+            ui.label(format!("{} points", c.points));
+            ui.label(
+                egui::RichText::new(
+                    c.path
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                )
+                .monospace(),
+            );
+        }
+    }
+}
+
+fn layer_label(name: &str) -> String {
+    match name {
+        layers::GRID => "Floor grid".into(),
+        layers::AXES => "Room axes".into(),
+        layers::CLOUD => "Room point cloud".into(),
+        n if n.starts_with(layers::SELFTEST) => {
+            format!(
+                "Self-test: {}",
+                n.trim_start_matches(layers::SELFTEST)
+                    .trim_start_matches('-')
+            )
+        }
+        n => n.to_owned(),
+    }
+}
+
+impl eframe::App for ConsoleApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.frame_times.tick(ui.input(|i| i.time));
+        if ui.input_mut(|i| i.consume_key(egui::Modifiers::COMMAND, egui::Key::O)) {
+            self.pick_cloud();
+        }
+        egui::Panel::top("top_bar").show(ui, |ui| self.top_bar(ui));
+        egui::Panel::bottom("status_bar").show(ui, |ui| {
+            status::status_bar(ui, &self.status, &self.frame_times);
+        });
+        egui::Panel::left("workflow")
+            .resizable(true)
+            .default_size(230.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.workflow_panel(ui));
+            });
+        egui::CentralPanel::default()
+            .frame(egui::Frame::NONE)
+            .show(ui, |ui| {
+                let labels = [
+                    Label3d {
+                        at_m: glam::Vec3::X * 0.55,
+                        text: "X".into(),
+                        color: egui::Color32::from_rgb(230, 70, 60),
+                    },
+                    Label3d {
+                        at_m: glam::Vec3::Y * 0.55,
+                        text: "Y".into(),
+                        color: egui::Color32::from_rgb(80, 200, 90),
+                    },
+                    Label3d {
+                        at_m: glam::Vec3::Z * 0.55,
+                        text: "Z".into(),
+                        color: egui::Color32::from_rgb(70, 130, 240),
+                    },
+                ];
+                self.viewport.show(ui, &self.scene, &labels, self.gpu);
+            });
+    }
+}

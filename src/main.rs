@@ -1,0 +1,24 @@
+//! The `autocbct` binary: the operator console (no subcommand) and the command-line tools.
+//!
+//! Errors meet `anyhow` here, at the edge: each one is printed with its causes and the process
+//! exits non-zero.
+
+mod cli;
+
+use clap::Parser as _;
+
+fn main() -> std::process::ExitCode {
+    let args = cli::Cli::parse();
+    env_logger::Builder::from_env(
+        env_logger::Env::default().default_filter_or("warn,autocbct=info"),
+    )
+    .format_timestamp(None)
+    .init();
+    match cli::run(args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

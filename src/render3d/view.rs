@@ -1,0 +1,150 @@
+//! The 3D view as an egui widget: input handling for the orbit camera, the paint callback, and
+//! labels drawn on top (axis names, markers' captions).
+
+use std::sync::Arc;
+
+use eframe::egui_wgpu;
+use glam::{Vec2, Vec3};
+
+use super::camera::{OrbitCamera, ViewPreset};
+use super::gpu::{CameraUniform, FrameData, ViewCallback};
+use super::scene::Scene;
+
+/// A text label anchored at a room-frame point.
+#[derive(Clone, Debug)]
+pub struct Label3d {
+    /// Where, in the room frame.
+    pub at_m: Vec3,
+    /// What it says.
+    pub text: String,
+    /// Its colour.
+    pub color: egui::Color32,
+}
+
+/// One 3D viewport: its camera and identity.
+#[derive(Clone, Debug)]
+pub struct Viewport3d {
+    /// The camera.
+    pub camera: OrbitCamera,
+    id: u64,
+}
+
+impl Default for Viewport3d {
+    fn default() -> Self {
+        Self::new(0)
+    }
+}
+
+impl Viewport3d {
+    /// A viewport with a default camera; `id` tells several views apart on the GPU.
+    pub fn new(id: u64) -> Self {
+        Self {
+            camera: OrbitCamera::default(),
+            id,
+        }
+    }
+
+    /// Moves the camera to a preset.
+    pub fn apply_preset(&mut self, preset: ViewPreset) {
+        self.camera.apply_preset(preset);
+    }
+
+    /// Draws the scene into the available space. `gpu` is false when no wgpu renderer exists; the
+    /// view then says so instead of drawing.
+    pub fn show(
+        &mut self,
+        ui: &mut egui::Ui,
+        scene: &Scene,
+        labels: &[Label3d],
+        gpu: bool,
+    ) -> egui::Response {
+        let size = ui.available_size().max(egui::vec2(64.0, 64.0));
+        let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
+        let response = response.on_hover_text(
+            "Drag to orbit, right-drag or Shift-drag to pan, scroll to zoom, double-click to reset",
+        );
+        self.handle_input(ui, &response, rect);
+
+        let painter = ui.painter_at(rect);
+        if !gpu {
+            painter.rect_filled(rect, 0.0, egui::Color32::from_gray(24));
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                "3D view unavailable: no GPU adapter (wgpu found none)",
+                egui::FontId::proportional(14.0),
+                egui::Color32::LIGHT_RED,
+            );
+            return response;
+        }
+        let ppp = ui.ctx().pixels_per_point();
+        let size_px = [
+            (rect.width() * ppp).round().max(1.0) as u32,
+            (rect.height() * ppp).round().max(1.0) as u32,
+        ];
+        let aspect = rect.width() / rect.height().max(1.0);
+        let eye = self.camera.eye();
+        let key = Vec3::new(0.4, -0.6, 1.0).normalize();
+        let frame = FrameData {
+            layers: scene
+                .layers()
+                .filter(|(_, l)| l.visible)
+                .map(|(n, l)| (n.to_owned(), l.clone()))
+                .collect(),
+            camera: CameraUniform {
+                view_proj: self.camera.view_proj(aspect).to_cols_array_2d(),
+                eye: eye.extend(1.0).into(),
+                key_light: key.extend(0.0).into(),
+            },
+            clear: [0.075, 0.082, 0.098, 1.0],
+        };
+        painter.add(egui_wgpu::Callback::new_paint_callback(
+            rect,
+            ViewCallback {
+                view_id: self.id,
+                size_px,
+                frame: Arc::new(frame),
+            },
+        ));
+        let view_size = Vec2::new(rect.width(), rect.height());
+        for label in labels {
+            if let Some(p) = self.camera.project(label.at_m, view_size) {
+                let pos = rect.min + egui::vec2(p.x, p.y);
+                if rect.contains(pos) {
+                    painter.text(
+                        pos + egui::vec2(4.0, -4.0),
+                        egui::Align2::LEFT_BOTTOM,
+                        &label.text,
+                        egui::FontId::proportional(12.0),
+                        label.color,
+                    );
+                }
+            }
+        }
+        response
+    }
+
+    fn handle_input(&mut self, ui: &egui::Ui, response: &egui::Response, rect: egui::Rect) {
+        let shift = ui.input(|i| i.modifiers.shift);
+        if response.dragged_by(egui::PointerButton::Primary) && !shift {
+            let d = response.drag_delta();
+            self.camera.orbit(Vec2::new(d.x, d.y));
+        }
+        if response.dragged_by(egui::PointerButton::Secondary)
+            || response.dragged_by(egui::PointerButton::Middle)
+            || (response.dragged_by(egui::PointerButton::Primary) && shift)
+        {
+            let d = response.drag_delta();
+            self.camera.pan(Vec2::new(d.x, d.y), rect.height());
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                self.camera.zoom(scroll / 50.0);
+            }
+        }
+        if response.double_clicked() {
+            self.camera.apply_preset(ViewPreset::Default);
+        }
+    }
+}

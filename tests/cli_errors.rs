@@ -1,0 +1,104 @@
+//! The binary's contract at its edges: `doctor` reports ONNX Runtime and runs its self-check, and
+//! bad input (a wrong library path, a broken or foreign PLY) ends in a clear error and a non-zero
+//! exit, never a panic.
+
+use std::process::Command;
+
+fn autocbct() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_autocbct"));
+    c.env("AUTOCBCT_NO_PROVISION", "1");
+    c
+}
+
+fn ort_expected() -> bool {
+    std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some() || autocbct::ml::runtime::locate().is_ok()
+}
+
+#[test]
+fn doctor_reports_onnx_runtime_and_runs_the_tiny_model() {
+    if !ort_expected() {
+        eprintln!(
+            "SKIPPED: ONNX Runtime is not installed here (set AUTOCBCT_REQUIRE_ORT to fail instead)"
+        );
+        return;
+    }
+    let out = autocbct().arg("doctor").output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "doctor failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("ONNX Runtime 1.31"), "{stdout}");
+    let expected = autocbct::ml::selftest::tiny_model_expected();
+    assert!(stdout.contains("self-check: passed"), "{stdout}");
+    assert!(stdout.contains(&format!("{expected:?}")), "{stdout}");
+}
+
+#[test]
+fn doctor_with_a_missing_library_fails_clearly() {
+    let out = autocbct()
+        .arg("doctor")
+        .env("ORT_DYLIB_PATH", "/nonexistent")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("ORT_DYLIB_PATH is set to /nonexistent"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("Fix:"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn doctor_with_a_library_that_is_not_one_fails_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let fake = dir.path().join("libonnxruntime.so.1.31.1");
+    std::fs::write(&fake, "not a library").unwrap();
+    let out = autocbct()
+        .arg("doctor")
+        .env("ORT_DYLIB_PATH", &fake)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("not a shared library"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn console_refuses_a_truncated_ply_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("truncated.ply");
+    let cloud = autocbct::cloud::PointCloud {
+        positions_m: vec![[0.0; 3]; 100],
+        colors: vec![],
+    };
+    autocbct::cloud::ply::write_ply(&path, &cloud).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let out = autocbct().arg("--cloud").arg(&path).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("truncated.ply") && stderr.contains("ends early"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn console_refuses_a_file_that_is_not_a_ply() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scan.obj");
+    std::fs::write(&path, "v 0 0 0\nv 1 0 0\n").unwrap();
+    let out = autocbct().arg("--cloud").arg(&path).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("scan.obj") && stderr.contains("not a PLY"),
+        "{stderr}"
+    );
+}
