@@ -10,6 +10,8 @@
 //! Frames and units are documented once, in [`geometry`].
 
 pub mod app;
+pub mod bench;
+pub mod body;
 pub mod cloud;
 pub mod doctor;
 pub mod geometry;

@@ -71,7 +71,10 @@ fn a_broken_ply_is_reported_and_the_view_kept() {
     std::fs::write(&path, b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nproperty float y\nproperty float z\nend_header\n\x00\x00").unwrap();
     let mut harness = common::console_harness(
         [900.0, 600.0],
-        ConsoleOptions { cloud: Some(path) },
+        ConsoleOptions {
+            cloud: Some(path),
+            ..Default::default()
+        },
         ScriptedPicker::default(),
     );
     harness.run_steps(2);

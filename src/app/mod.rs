@@ -5,6 +5,7 @@
 //! elsewhere. File dialogs go through [`files::FilePicker`] so that tests never open a native
 //! dialog.
 
+pub mod body_panel;
 pub mod files;
 pub mod selftest_scene;
 pub mod status;
@@ -24,6 +25,8 @@ use status::{Severity, StatusLog};
 pub struct ConsoleOptions {
     /// A PLY point cloud to show instead of the built-in scene.
     pub cloud: Option<PathBuf>,
+    /// An SMPL-format body model to use instead of the shipped default.
+    pub body_model: Option<PathBuf>,
 }
 
 /// A point cloud shown in the view, with where it came from.
@@ -46,6 +49,7 @@ pub struct ConsoleApp {
     status: StatusLog,
     cloud: Option<LoadedCloud>,
     frame_times: status::FrameTimer,
+    body: Option<body_panel::BodyPreview>,
 }
 
 /// Names of the layers the console manages.
@@ -82,7 +86,18 @@ impl ConsoleApp {
             status: StatusLog::default(),
             cloud: None,
             frame_times: status::FrameTimer::default(),
+            body: None,
         };
+        let body_path = options
+            .body_model
+            .clone()
+            .unwrap_or_else(crate::body::default_model_path);
+        match crate::body::Body::load(&body_path) {
+            Ok(b) => app.body = Some(body_panel::BodyPreview::new(std::sync::Arc::new(b))),
+            Err(e) => app
+                .status
+                .push(Severity::Error, format!("No patient model: {e}")),
+        }
         app.scene
             .set(layers::GRID, primitives::floor_grid(-1.05, 4.0, 0.25));
         app.scene.set(layers::AXES, primitives::axes(0.5));
@@ -105,6 +120,37 @@ impl ConsoleApp {
     /// The status log.
     pub fn status(&self) -> &StatusLog {
         &self.status
+    }
+
+    /// The body preview, when a body model is loaded.
+    pub fn body_preview(&mut self) -> Option<&mut body_panel::BodyPreview> {
+        self.body.as_mut()
+    }
+
+    /// Removes the render self-test layers.
+    pub fn hide_selftest_scene(&mut self) {
+        self.scene.remove_prefix(layers::SELFTEST);
+        self.status
+            .push(Severity::Info, "Render self-test scene hidden");
+    }
+
+    /// Moves the camera to a preset viewpoint.
+    pub fn apply_view_preset(&mut self, preset: ViewPreset) {
+        self.viewport.apply_preset(preset);
+    }
+
+    /// Points the camera at everything visible.
+    pub fn frame_scene(&mut self) {
+        if let Some((min, max)) = self.scene.bounds() {
+            self.viewport.camera.fit(min, max);
+        }
+    }
+
+    /// Points the camera at one layer.
+    pub fn frame_layer(&mut self, name: &str) {
+        if let Some((min, max)) = self.scene.bounds_where(|n| n == name) {
+            self.viewport.camera.fit(min, max);
+        }
     }
 
     /// The cloud shown, if one was loaded.
@@ -226,6 +272,14 @@ impl ConsoleApp {
                 }
             }
         });
+        ui.separator();
+        ui.heading("Patient model");
+        match &mut self.body {
+            Some(b) => b.ui(ui),
+            None => {
+                ui.colored_label(egui::Color32::from_rgb(235, 90, 80), "No body model loaded");
+            }
+        }
         if let Some(c) = &self.cloud {
             ui.separator();
             ui.heading("Point cloud");
@@ -248,6 +302,8 @@ fn layer_label(name: &str) -> String {
         layers::GRID => "Floor grid".into(),
         layers::AXES => "Room axes".into(),
         layers::CLOUD => "Room point cloud".into(),
+        body_panel::LAYER => "Patient mesh".into(),
+        body_panel::ROI_LAYER => "Targets on the patient".into(),
         n if n.starts_with(layers::SELFTEST) => {
             format!(
                 "Self-test: {}",
@@ -264,6 +320,9 @@ impl eframe::App for ConsoleApp {
         self.frame_times.tick(ui.input(|i| i.time));
         if ui.input_mut(|i| i.consume_key(egui::Modifiers::COMMAND, egui::Key::O)) {
             self.pick_cloud();
+        }
+        if let Some(b) = &mut self.body {
+            b.update_scene(&mut self.scene);
         }
         egui::Panel::top("top_bar").show(ui, |ui| self.top_bar(ui));
         egui::Panel::bottom("status_bar").show(ui, |ui| {

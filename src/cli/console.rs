@@ -24,7 +24,10 @@ pub fn run(cloud: Option<PathBuf>) -> anyhow::Result<()> {
             .with_min_inner_size([900.0, 600.0]),
         ..Default::default()
     };
-    let console_options = ConsoleOptions { cloud };
+    let console_options = ConsoleOptions {
+        cloud,
+        body_model: None,
+    };
     eframe::run_native(
         "AutoCBCT console",
         options,

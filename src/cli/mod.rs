@@ -1,5 +1,6 @@
 //! Command-line interface: the subcommands and their dispatch.
 
+mod bench;
 mod console;
 mod doctor;
 
@@ -23,6 +24,12 @@ enum Command {
     Console,
     /// Report ONNX Runtime, the GPU adapters, and the shipped models and assets.
     Doctor,
+    /// Time the hot paths (use a release build).
+    Bench {
+        /// Only benchmarks whose names contain this.
+        #[arg(default_value = "")]
+        filter: String,
+    },
 }
 
 /// Runs the parsed command line.
@@ -30,5 +37,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         None | Some(Command::Console) => console::run(cli.cloud),
         Some(Command::Doctor) => doctor::run(),
+        Some(Command::Bench { filter }) => bench::run(&filter),
     }
 }

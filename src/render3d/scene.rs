@@ -153,6 +153,11 @@ impl Scene {
 
     /// The bounding box of all visible geometry in the room frame, if any.
     pub fn bounds(&self) -> Option<(glam::Vec3, glam::Vec3)> {
+        self.bounds_where(|_| true)
+    }
+
+    /// The bounding box of the visible layers whose names pass `keep`.
+    pub fn bounds_where(&self, keep: impl Fn(&str) -> bool) -> Option<(glam::Vec3, glam::Vec3)> {
         let mut min = glam::Vec3::splat(f32::INFINITY);
         let mut max = glam::Vec3::splat(f32::NEG_INFINITY);
         let mut grow = |m: &glam::Mat4, p: [f32; 3]| {
@@ -162,7 +167,7 @@ impl Scene {
                 max = max.max(q);
             }
         };
-        for layer in self.layers.values().filter(|l| l.visible) {
+        for (_, layer) in self.layers.iter().filter(|(n, l)| l.visible && keep(n)) {
             let m = &layer.room_from_layer;
             match &layer.geometry {
                 Geometry::Points(v) | Geometry::Lines(v) => {

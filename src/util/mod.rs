@@ -3,6 +3,8 @@
 //! Every output the program writes goes through [`write_atomically`], so a crash or a full disk
 //! never leaves a half-written file where a good one is expected.
 
+pub mod rng;
+
 use std::io::Write as _;
 use std::path::Path;
 

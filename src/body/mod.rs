@@ -1,0 +1,66 @@
+//! The patient body model.
+//!
+//! - [`model`]: SMPL-format models (`.npz`), validation, and the forward pass (shape blend shapes,
+//!   pose correctives, joint regression, linear blend skinning);
+//! - [`joints`]: the joint and keypoint name lists, defined once;
+//! - [`keypoints`]: keypoint regressors over the mesh (keypoints = 𝒥 · v);
+//! - [`roi`]: anatomical targets on the mesh;
+//! - [`prior`]: a prior over lying patients.
+//!
+//! The program ships an open default model generated from Anny (see `assets/body/`); a user's
+//! official SMPL file (`.npz`) loads in its place with `--body-model`.
+
+pub mod joints;
+pub mod keypoints;
+pub mod model;
+pub mod npz;
+pub mod prior;
+pub mod roi;
+
+pub use keypoints::KeypointRegressors;
+pub use model::{BodyModel, BodyModelError, BodyParams, N_BETAS, PosedBody};
+pub use roi::{RoiId, RoiSet};
+
+use std::path::PathBuf;
+
+/// The shipped default model.
+pub fn default_model_path() -> PathBuf {
+    crate::doctor::assets_dir()
+        .join("body")
+        .join("anny_smpl.npz")
+}
+
+/// A model with everything derived from it: keypoint regressors and targets.
+#[derive(Clone, Debug)]
+pub struct Body {
+    /// The model.
+    pub model: BodyModel,
+    /// Its keypoint regressors.
+    pub keypoints: KeypointRegressors,
+    /// Its anatomical targets.
+    pub rois: RoiSet,
+}
+
+impl Body {
+    /// Loads a model file and derives its regressors and targets.
+    pub fn load(path: &std::path::Path) -> Result<Self, BodyModelError> {
+        let model = BodyModel::load(path)?;
+        Ok(Self::from_model(model))
+    }
+
+    /// Derives regressors and targets for a loaded model.
+    pub fn from_model(model: BodyModel) -> Self {
+        let keypoints = KeypointRegressors::for_model(&model);
+        let rois = RoiSet::for_model(&model);
+        Self {
+            model,
+            keypoints,
+            rois,
+        }
+    }
+
+    /// Loads the shipped default model.
+    pub fn load_default() -> Result<Self, BodyModelError> {
+        Self::load(&default_model_path())
+    }
+}

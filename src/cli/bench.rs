@@ -1,0 +1,56 @@
+//! `autocbct bench`: runs the benchmarks whose names contain the filter and prints a table.
+
+use std::time::Duration;
+
+use anyhow::Context as _;
+use autocbct::bench::{self, BenchResult};
+use autocbct::body::{Body, BodyParams, PosedBody};
+
+/// Runs the benchmarks matching `filter` (all when empty).
+pub fn run(filter: &str) -> anyhow::Result<()> {
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "warning: this is a debug build; run `cargo run --release -- bench` for real figures"
+        );
+    }
+    println!(
+        "machine: {} cores; load average {}",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        load_average()
+    );
+    println!();
+    println!("{}", bench::TABLE_HEADER);
+    let wanted = |name: &str| filter.is_empty() || name.contains(filter);
+    let mut results: Vec<BenchResult> = Vec::new();
+    if wanted("body-forward") {
+        let body = Body::load_default().context("loading the default body model")?;
+        let mut out = PosedBody::for_model(&body.model);
+        let mut rng = autocbct::util::rng::Rng::new(5);
+        let sample = autocbct::body::prior::LyingPrior::default().sample(&body.model, &mut rng);
+        let params: BodyParams = sample.params;
+        let r = bench::measure(
+            "body-forward",
+            &format!(
+                "default model forward pass ({} vertices), one core",
+                body.model.vertex_count()
+            ),
+            Some(Duration::from_millis(2)),
+            Duration::from_secs(2),
+            50,
+            || body.model.forward(&params, &mut out),
+        );
+        println!("{}", r.row());
+        results.push(r);
+    }
+    if results.is_empty() {
+        anyhow::bail!("no benchmark matches '{filter}'");
+    }
+    Ok(())
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_owned))
+        .unwrap_or_else(|| "unknown".into())
+}
