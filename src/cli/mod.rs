@@ -1,6 +1,7 @@
 //! Command-line interface: the subcommands and their dispatch.
 
 mod bench;
+mod carm_sim;
 mod console;
 mod doctor;
 
@@ -24,11 +25,26 @@ enum Command {
     Console,
     /// Report ONNX Runtime, the GPU adapters, and the shipped models and assets.
     Doctor,
+    /// Serve the C-arm controller link protocol from the simulator.
+    CarmSim(carm_sim::CarmSimArgs),
+    /// Developer tools: regenerate the shipped CAD models.
+    #[command(subcommand)]
+    Dev(DevCommand),
     /// Time the hot paths (use a release build).
     Bench {
         /// Only benchmarks whose names contain this.
         #[arg(default_value = "")]
         filter: String,
+    },
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum DevCommand {
+    /// Write the C-arm and table URDFs and OBJ meshes (the files committed in cad/).
+    GenCad {
+        /// The output folder.
+        #[arg(long, default_value = "cad")]
+        out: PathBuf,
     },
 }
 
@@ -38,5 +54,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         None | Some(Command::Console) => console::run(cli.cloud),
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
+        Some(Command::CarmSim(args)) => carm_sim::run(args),
+        Some(Command::Dev(DevCommand::GenCad { out })) => {
+            autocbct::carm::cadgen::generate_all(&out)
+                .map_err(|e| anyhow::anyhow!("writing the CAD models to {}: {e}", out.display()))?;
+            println!(
+                "wrote floor_carm/, ceiling_carm/ and table/ under {}",
+                out.display()
+            );
+            Ok(())
+        }
     }
 }

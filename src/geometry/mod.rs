@@ -37,6 +37,8 @@
 //! Depth images are `u16` millimetres with 0 meaning "no return", as ROS `16UC1` and the
 //! RealSense drivers publish them.
 
+pub mod mesh;
+
 use nalgebra::Isometry3;
 
 /// Converts a rigid transform in `f64` (the precision used by calibration and kinematics) into a

@@ -1,0 +1,72 @@
+//! The C-arm and the table in the 3D view: one layer per link visual, whose transforms follow the
+//! joint state every frame (nothing is re-uploaded when the C-arm moves).
+
+use std::sync::Arc;
+
+use crate::carm::robot::Robot;
+use crate::carm::system::{Suite, SuiteState};
+use crate::geometry::iso_to_mat4;
+use crate::render3d::scene::MeshVertex;
+use crate::render3d::{Geometry, Scene};
+
+/// Layer name prefix of the C-arm's links.
+pub const CARM_PREFIX: &str = "40-carm/";
+/// Layer name prefix of the table's links.
+pub const TABLE_PREFIX: &str = "41-table/";
+
+fn robot_layers(scene: &mut Scene, robot: &Robot, prefix: &str) -> Vec<(String, usize, nalgebra::Isometry3<f64>)> {
+    scene.remove_prefix(prefix);
+    let mut out = Vec::new();
+    for (li, link) in robot.links.iter().enumerate() {
+        for (vi, vis) in link.visuals.iter().enumerate() {
+            let c = vis.color.map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8);
+            let vertices = vis
+                .mesh
+                .positions
+                .iter()
+                .zip(&vis.mesh.normals)
+                .map(|(p, n)| MeshVertex { pos: (*p).into(), normal: (*n).into(), color: c })
+                .collect();
+            let indices = vis.mesh.triangles.iter().flatten().copied().collect();
+            let name = format!("{prefix}{}#{vi}", link.name);
+            scene.set(&name, Geometry::Mesh { vertices: Arc::new(vertices), indices: Arc::new(indices) });
+            out.push((name, li, vis.link_from_visual));
+        }
+    }
+    out
+}
+
+/// The suite's layers and how to place them.
+#[derive(Clone, Debug, Default)]
+pub struct SuiteView {
+    carm: Vec<(String, usize, nalgebra::Isometry3<f64>)>,
+    table: Vec<(String, usize, nalgebra::Isometry3<f64>)>,
+}
+
+impl SuiteView {
+    /// Adds the suite's meshes to the scene (replacing any earlier suite).
+    pub fn new(scene: &mut Scene, suite: &Suite) -> Self {
+        Self {
+            carm: robot_layers(scene, &suite.carm.robot, CARM_PREFIX),
+            table: robot_layers(scene, &suite.table.robot, TABLE_PREFIX),
+        }
+    }
+
+    /// Moves the layers to a joint state.
+    pub fn update(&self, scene: &mut Scene, suite: &Suite, state: &SuiteState) {
+        let pose = suite.pose(state);
+        for (name, link, vis) in &self.carm {
+            scene.set_transform(name, iso_to_mat4(&(pose.carm[*link] * vis)));
+        }
+        for (name, link, vis) in &self.table {
+            scene.set_transform(name, iso_to_mat4(&(pose.table[*link] * vis)));
+        }
+    }
+
+    /// Tints the C-arm (e.g. translucent while a test run is animated).
+    pub fn tint_carm(&self, scene: &mut Scene, tint: [f32; 4]) {
+        for (name, _, _) in &self.carm {
+            scene.set_tint(name, tint);
+        }
+    }
+}

@@ -1,0 +1,373 @@
+//! The client of an external C-arm controller over the link protocol ([`super::wire`]).
+//!
+//! A reader thread keeps the newest state and answers pending requests; a heartbeat thread feeds
+//! the controller's watchdog. When the connection closes, or no state arrives for
+//! [`LINK_TIMEOUT_S`], the link is reported lost in the state's `fault` and every further command
+//! is refused.
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Write as _};
+use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use super::wire::{self, HEARTBEAT_S, LINK_TIMEOUT_S, Reply, Request, VERSION};
+use super::{CArmDriver, CArmState, DriverError, JointLimit, MoveRequest, TrajectoryRequest};
+
+struct Shared {
+    state: CArmState,
+    last_heard: Instant,
+    lost: Option<String>,
+    pending: HashMap<u64, SyncSender<Reply>>,
+    subscribers: Vec<SyncSender<CArmState>>,
+}
+
+impl Shared {
+    fn publish(&mut self) {
+        let s = self.state.clone();
+        self.subscribers.retain(|tx| {
+            !matches!(
+                tx.try_send(s.clone()),
+                Err(std::sync::mpsc::TrySendError::Disconnected(_))
+            )
+        });
+    }
+
+    fn lose(&mut self, why: String) {
+        if self.lost.is_none() {
+            log::error!("{why}");
+            self.lost = Some(why.clone());
+            self.state.fault = Some(why);
+            self.state.moving = false;
+            self.pending.clear();
+            self.publish();
+        }
+    }
+}
+
+/// A connection to an external controller.
+pub struct TcpLink {
+    addr: SocketAddr,
+    limits: Vec<JointLimit>,
+    shared: Arc<Mutex<Shared>>,
+    writer: Arc<Mutex<TcpStream>>,
+    next_id: AtomicU64,
+    closing: Arc<AtomicBool>,
+}
+
+fn write_line(w: &Mutex<TcpStream>, req: &Request) -> Result<(), DriverError> {
+    let mut s = w
+        .lock()
+        .map_err(|_| DriverError::Link("writer lock poisoned".into()))?;
+    s.write_all(wire::line(req).as_bytes())
+        .map_err(|e| DriverError::Link(format!("link lost: {e}")))
+}
+
+fn read_reply(
+    reader: &mut BufReader<TcpStream>,
+    id: u64,
+    deadline: Instant,
+) -> Result<Reply, DriverError> {
+    let mut line = String::new();
+    loop {
+        if Instant::now() > deadline {
+            return Err(DriverError::Link(
+                "the controller did not answer in time".into(),
+            ));
+        }
+        line.clear();
+        match reader.read_line(&mut line) {
+            Ok(0) => {
+                return Err(DriverError::Link(
+                    "the controller closed the connection".into(),
+                ));
+            }
+            Ok(_) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue;
+            }
+            Err(e) => return Err(DriverError::Link(e.to_string())),
+        }
+        let Ok(reply) = serde_json::from_str::<Reply>(line.trim()) else {
+            continue;
+        };
+        match &reply {
+            Reply::Ack { id: i, .. } | Reply::Describe { id: i, .. } if *i == id => {
+                return Ok(reply);
+            }
+            Reply::Error { id: Some(i), .. } if *i == id => return Ok(reply),
+            _ => {}
+        }
+    }
+}
+
+impl TcpLink {
+    /// Connects, authenticates with `token`, and reads the joints.
+    pub fn connect(addr: &str, token: &str, timeout: Duration) -> Result<Self, DriverError> {
+        let sock = addr
+            .to_socket_addrs()
+            .map_err(|e| DriverError::Link(format!("{addr}: {e}")))?
+            .next()
+            .ok_or_else(|| DriverError::Link(format!("{addr}: no address")))?;
+        let stream = TcpStream::connect_timeout(&sock, timeout)
+            .map_err(|e| DriverError::Link(format!("cannot connect to {sock}: {e}")))?;
+        stream.set_nodelay(true).ok();
+        stream
+            .set_read_timeout(Some(Duration::from_millis(100)))
+            .map_err(|e| DriverError::Link(e.to_string()))?;
+        let writer = Arc::new(Mutex::new(
+            stream
+                .try_clone()
+                .map_err(|e| DriverError::Link(e.to_string()))?,
+        ));
+        let mut reader = BufReader::new(stream);
+        let deadline = Instant::now() + timeout;
+        write_line(
+            &writer,
+            &Request::Hello {
+                v: VERSION,
+                id: 1,
+                token: token.to_owned(),
+                client: format!("autocbct {}", env!("CARGO_PKG_VERSION")),
+            },
+        )?;
+        match read_reply(&mut reader, 1, deadline)? {
+            Reply::Ack { .. } => {}
+            Reply::Error { code, message, .. } => {
+                return Err(DriverError::Controller { code, message });
+            }
+            _ => return Err(DriverError::Link("unexpected answer to hello".into())),
+        }
+        write_line(&writer, &Request::Describe { v: VERSION, id: 2 })?;
+        let limits = match read_reply(&mut reader, 2, deadline)? {
+            Reply::Describe { joints, .. } => joints,
+            Reply::Error { code, message, .. } => {
+                return Err(DriverError::Controller { code, message });
+            }
+            _ => return Err(DriverError::Link("unexpected answer to describe".into())),
+        };
+        let shared = Arc::new(Mutex::new(Shared {
+            state: CArmState {
+                positions: vec![0.0; limits.len()],
+                ..Default::default()
+            },
+            last_heard: Instant::now(),
+            lost: None,
+            pending: HashMap::new(),
+            subscribers: Vec::new(),
+        }));
+        let closing = Arc::new(AtomicBool::new(false));
+        let link = Self {
+            addr: sock,
+            limits,
+            shared,
+            writer,
+            next_id: AtomicU64::new(3),
+            closing,
+        };
+        link.spawn_reader(reader)?;
+        link.spawn_heartbeat()?;
+        Ok(link)
+    }
+
+    fn spawn_reader(&self, mut reader: BufReader<TcpStream>) -> Result<(), DriverError> {
+        let (shared, closing, names) = (
+            self.shared.clone(),
+            self.closing.clone(),
+            self.limits
+                .iter()
+                .map(|l| l.name.clone())
+                .collect::<Vec<_>>(),
+        );
+        std::thread::Builder::new()
+            .name("carm-link-rx".into())
+            .spawn(move || {
+                let mut line = String::new();
+                while !closing.load(Ordering::Relaxed) {
+                    line.clear();
+                    let r = reader.read_line(&mut line);
+                    let Ok(mut s) = shared.lock() else { return };
+                    match r {
+                        Ok(0) => {
+                            s.lose("link lost: the controller closed the connection".into());
+                            return;
+                        }
+                        Ok(_) => {}
+                        Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                            if s.last_heard.elapsed().as_secs_f64() > LINK_TIMEOUT_S {
+                                s.lose(format!("link lost: no state from the controller for {LINK_TIMEOUT_S:.1} s"));
+                                return;
+                            }
+                            continue;
+                        }
+                        Err(e) => {
+                            s.lose(format!("link lost: {e}"));
+                            return;
+                        }
+                    }
+                    let Ok(reply) = serde_json::from_str::<Reply>(line.trim()) else { continue };
+                    s.last_heard = Instant::now();
+                    match reply {
+                        Reply::State { seq, t_s, joints, moving, move_id, arrived, fault, .. } => {
+                            s.state = CArmState {
+                                seq,
+                                t_s,
+                                positions: names.iter().map(|n| joints.get(n).copied().unwrap_or(f64::NAN)).collect(),
+                                moving,
+                                move_id,
+                                arrived,
+                                fault,
+                            };
+                            s.publish();
+                        }
+                        Reply::Ack { id, .. } | Reply::Describe { id, .. } | Reply::Error { id: Some(id), .. } => {
+                            if let Some(tx) = s.pending.remove(&id) {
+                                tx.try_send(reply).ok();
+                            }
+                        }
+                        Reply::Error { id: None, code, message, .. } => log::warn!("controller: {code}: {message}"),
+                    }
+                }
+            })
+            .map(|_| ())
+            .map_err(|e| DriverError::Link(e.to_string()))
+    }
+
+    fn spawn_heartbeat(&self) -> Result<(), DriverError> {
+        let (writer, closing, shared) = (
+            self.writer.clone(),
+            self.closing.clone(),
+            self.shared.clone(),
+        );
+        std::thread::Builder::new()
+            .name("carm-link-heartbeat".into())
+            .spawn(move || {
+                let mut id = u64::MAX / 2;
+                while !closing.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_secs_f64(HEARTBEAT_S));
+                    if shared.lock().map(|s| s.lost.is_some()).unwrap_or(true) {
+                        return;
+                    }
+                    id += 1;
+                    if write_line(&writer, &Request::Heartbeat { v: VERSION, id }).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map(|_| ())
+            .map_err(|e| DriverError::Link(e.to_string()))
+    }
+
+    fn request(&self, make: impl FnOnce(u64) -> Request) -> Result<Reply, DriverError> {
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let (tx, rx) = sync_channel(1);
+        {
+            let mut s = self
+                .shared
+                .lock()
+                .map_err(|_| DriverError::Link("link state poisoned".into()))?;
+            if let Some(l) = &s.lost {
+                return Err(DriverError::Link(l.clone()));
+            }
+            s.pending.insert(id, tx);
+        }
+        write_line(&self.writer, &make(id))?;
+        match rx.recv_timeout(Duration::from_secs(2)) {
+            Ok(Reply::Error { code, message, .. }) => {
+                Err(DriverError::Controller { code, message })
+            }
+            Ok(r) => Ok(r),
+            Err(_) => Err(DriverError::Link(
+                self.shared
+                    .lock()
+                    .ok()
+                    .and_then(|s| s.lost.clone())
+                    .unwrap_or_else(|| "the controller did not answer within 2 s".into()),
+            )),
+        }
+    }
+}
+
+impl Drop for TcpLink {
+    fn drop(&mut self) {
+        self.closing.store(true, Ordering::Relaxed);
+        if let Ok(s) = self.writer.lock() {
+            s.shutdown(std::net::Shutdown::Both).ok();
+        }
+    }
+}
+
+impl CArmDriver for TcpLink {
+    fn describe(&self) -> String {
+        format!("controller at {}", self.addr)
+    }
+
+    fn joints(&self) -> &[JointLimit] {
+        &self.limits
+    }
+
+    fn state(&self) -> CArmState {
+        self.shared
+            .lock()
+            .map(|s| s.state.clone())
+            .unwrap_or_default()
+    }
+
+    fn move_to(&mut self, req: &MoveRequest) -> Result<u64, DriverError> {
+        let targets = req.targets.iter().cloned().collect();
+        match self.request(|id| Request::Move {
+            v: VERSION,
+            id,
+            targets,
+        })? {
+            Reply::Ack {
+                move_id: Some(m), ..
+            } => Ok(m),
+            _ => Err(DriverError::Link(
+                "the controller acknowledged without a move id".into(),
+            )),
+        }
+    }
+
+    fn run_trajectory(&mut self, req: &TrajectoryRequest) -> Result<u64, DriverError> {
+        let waypoints = req
+            .waypoints
+            .iter()
+            .map(|w| w.iter().cloned().collect())
+            .collect();
+        let times_s = req.times_s.clone();
+        match self.request(|id| Request::Trajectory {
+            v: VERSION,
+            id,
+            times_s,
+            waypoints,
+        })? {
+            Reply::Ack {
+                move_id: Some(m), ..
+            } => Ok(m),
+            _ => Err(DriverError::Link(
+                "the controller acknowledged without a move id".into(),
+            )),
+        }
+    }
+
+    fn stop(&mut self) -> Result<(), DriverError> {
+        self.request(|id| Request::Stop { v: VERSION, id })
+            .map(|_| ())
+    }
+
+    fn subscribe(&mut self) -> Receiver<CArmState> {
+        let (tx, rx) = sync_channel(64);
+        if let Ok(mut s) = self.shared.lock() {
+            s.subscribers.push(tx);
+        }
+        rx
+    }
+}

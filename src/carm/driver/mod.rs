@@ -1,0 +1,297 @@
+//! Driving the C-arm and the table.
+//!
+//! [`CArmDriver`] is what the console talks to. Three implementations:
+//! - [`sim::SimDriver`]: an in-process simulator with per-joint velocity and acceleration limits;
+//! - [`client::TcpLink`]: a client of an external controller over the line-delimited JSON protocol
+//!   documented in `docs/carm-link-protocol.md` ([`wire`]);
+//! - the same protocol served from the simulator by `autocbct carm-sim` ([`server`]).
+//!
+//! [`Interlocked`] wraps any driver with the safety interlocks: a move outside the joint limits is
+//! refused, a move is refused while the collision hook reports a collision on its path (unless the
+//! operator overrides it explicitly, which is logged), stop is always passed on, and a lost link
+//! stops the motion.
+
+pub mod client;
+pub mod motion;
+pub mod server;
+pub mod sim;
+pub mod wire;
+
+use std::sync::Arc;
+use std::sync::mpsc::Receiver;
+
+/// A joint's limits as the driver enforces them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct JointLimit {
+    /// The joint.
+    pub name: String,
+    /// Lower limit (rad or m).
+    pub lower: f64,
+    /// Upper limit.
+    pub upper: f64,
+    /// Velocity limit (per second).
+    pub velocity: f64,
+    /// Acceleration limit (per second squared).
+    pub acceleration: f64,
+}
+
+impl JointLimit {
+    /// The limits of every movable joint of a suite, C-arm first.
+    pub fn of_suite(suite: &crate::carm::Suite) -> Vec<JointLimit> {
+        suite
+            .joint_names()
+            .into_iter()
+            .filter_map(|n| {
+                let j = suite.joint(&n)?;
+                let (lower, upper) = match j.kind {
+                    crate::carm::robot::JointKind::Continuous => (f64::MIN, f64::MAX),
+                    _ => (j.lower, j.upper),
+                };
+                Some(JointLimit {
+                    name: n,
+                    lower,
+                    upper,
+                    velocity: j.velocity,
+                    acceleration: j.acceleration.unwrap_or(2.0 * j.velocity),
+                })
+            })
+            .collect()
+    }
+}
+
+/// The state a driver reports.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CArmState {
+    /// Increases with every report.
+    pub seq: u64,
+    /// The controller's clock, seconds.
+    pub t_s: f64,
+    /// Joint values in the driver's joint order.
+    pub positions: Vec<f64>,
+    /// True while a motion runs.
+    pub moving: bool,
+    /// The motion running, if any.
+    pub move_id: Option<u64>,
+    /// The last motion that completed.
+    pub arrived: Option<u64>,
+    /// Why the last motion ended early, or why the link is down.
+    pub fault: Option<String>,
+}
+
+/// What a driver refuses or fails with.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DriverError {
+    /// A target is outside a joint's limits.
+    #[error("move refused: {joint} target {value} is outside its range {lower} to {upper}")]
+    Limit {
+        /// The joint.
+        joint: String,
+        /// The target.
+        value: f64,
+        /// Lower limit.
+        lower: f64,
+        /// Upper limit.
+        upper: f64,
+    },
+    /// The collision hook found a collision on the path.
+    #[error("move refused: {0}")]
+    Collision(String),
+    /// A joint name the driver does not know.
+    #[error("move refused: unknown joint '{0}'")]
+    UnknownJoint(String),
+    /// The request is malformed.
+    #[error("request refused: {0}")]
+    BadRequest(String),
+    /// The controller link is down or timed out.
+    #[error("controller link: {0}")]
+    Link(String),
+    /// The controller refused the command.
+    #[error("controller refused ({code}): {message}")]
+    Controller {
+        /// The protocol's error code.
+        code: String,
+        /// Its message.
+        message: String,
+    },
+}
+
+/// A move: named joint targets (SI units). Joints not named keep their values.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MoveRequest {
+    /// (joint, target) pairs.
+    pub targets: Vec<(String, f64)>,
+    /// The operator confirmed a move the collision hook refused. Logged.
+    pub override_collision: bool,
+}
+
+/// A timed trajectory (a scan protocol's run): waypoints at times, linearly interpolated.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrajectoryRequest {
+    /// Times, seconds from the start, increasing.
+    pub times_s: Vec<f64>,
+    /// One set of (joint, value) per time.
+    pub waypoints: Vec<Vec<(String, f64)>>,
+    /// The operator confirmed a run the collision hook refused. Logged.
+    pub override_collision: bool,
+}
+
+/// Something that can drive the C-arm and the table.
+pub trait CArmDriver: Send {
+    /// A description for the status bar ("simulator", "TCP 127.0.0.1:7000").
+    fn describe(&self) -> String;
+    /// The joints, in the order of [`CArmState::positions`].
+    fn joints(&self) -> &[JointLimit];
+    /// The newest state.
+    fn state(&self) -> CArmState;
+    /// Starts a move; returns its id.
+    fn move_to(&mut self, req: &MoveRequest) -> Result<u64, DriverError>;
+    /// Starts a timed trajectory; returns its id.
+    fn run_trajectory(&mut self, req: &TrajectoryRequest) -> Result<u64, DriverError>;
+    /// Stops all motion (controlled stop). Always accepted by the simulator; a link sends it and
+    /// reports whether it got through.
+    fn stop(&mut self) -> Result<(), DriverError>;
+    /// A stream of states (bounded; slow readers miss states, never block the driver).
+    fn subscribe(&mut self) -> Receiver<CArmState>;
+}
+
+/// Checks a planned motion for collisions (the virtual test run plugs in here).
+pub trait CollisionHook: Send + Sync {
+    /// `from` and `to` are full joint vectors in the driver's order; `Err` describes the
+    /// collision.
+    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String>;
+    /// Checks a trajectory's waypoints (full joint vectors).
+    fn check_trajectory(&self, waypoints: &[Vec<f64>]) -> Result<(), String> {
+        for w in waypoints.windows(2) {
+            self.check_path(&w[0], &w[1])?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks a move's targets against the limits; returns the full target vector.
+pub fn resolve_targets(
+    limits: &[JointLimit],
+    current: &[f64],
+    targets: &[(String, f64)],
+) -> Result<Vec<f64>, DriverError> {
+    let mut out = current.to_vec();
+    out.resize(limits.len(), 0.0);
+    for (name, v) in targets {
+        let i = limits
+            .iter()
+            .position(|l| &l.name == name)
+            .ok_or_else(|| DriverError::UnknownJoint(name.clone()))?;
+        let l = &limits[i];
+        if !v.is_finite() {
+            return Err(DriverError::BadRequest(format!(
+                "{name} target is not a number"
+            )));
+        }
+        if *v < l.lower - 1e-9 || *v > l.upper + 1e-9 {
+            return Err(DriverError::Limit {
+                joint: name.clone(),
+                value: *v,
+                lower: l.lower,
+                upper: l.upper,
+            });
+        }
+        out[i] = *v;
+    }
+    Ok(out)
+}
+
+/// A driver with the safety interlocks in front of it.
+pub struct Interlocked {
+    inner: Box<dyn CArmDriver>,
+    hook: Option<Arc<dyn CollisionHook>>,
+    /// Overrides the operator confirmed, for the audit log.
+    pub overrides: Vec<String>,
+}
+
+impl Interlocked {
+    /// Wraps a driver.
+    pub fn new(inner: Box<dyn CArmDriver>) -> Self {
+        Self {
+            inner,
+            hook: None,
+            overrides: Vec::new(),
+        }
+    }
+
+    /// Installs (or removes) the collision hook.
+    pub fn set_hook(&mut self, hook: Option<Arc<dyn CollisionHook>>) {
+        self.hook = hook;
+    }
+
+    fn guard(
+        &mut self,
+        what: &str,
+        result: Result<(), String>,
+        override_collision: bool,
+    ) -> Result<(), DriverError> {
+        match result {
+            Ok(()) => Ok(()),
+            Err(reason) if override_collision => {
+                let entry =
+                    format!("operator override of a collision warning for {what}: {reason}");
+                log::warn!("{entry}");
+                self.overrides.push(entry);
+                Ok(())
+            }
+            Err(reason) => Err(DriverError::Collision(reason)),
+        }
+    }
+}
+
+impl CArmDriver for Interlocked {
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+
+    fn joints(&self) -> &[JointLimit] {
+        self.inner.joints()
+    }
+
+    fn state(&self) -> CArmState {
+        self.inner.state()
+    }
+
+    fn move_to(&mut self, req: &MoveRequest) -> Result<u64, DriverError> {
+        let state = self.inner.state();
+        if let Some(f) = state.fault.as_deref().filter(|f| f.starts_with("link")) {
+            return Err(DriverError::Link(f.to_owned()));
+        }
+        let target = resolve_targets(self.inner.joints(), &state.positions, &req.targets)?;
+        if let Some(hook) = self.hook.clone() {
+            let r = hook.check_path(&state.positions, &target);
+            self.guard("a move", r, req.override_collision)?;
+        }
+        self.inner.move_to(req)
+    }
+
+    fn run_trajectory(&mut self, req: &TrajectoryRequest) -> Result<u64, DriverError> {
+        let state = self.inner.state();
+        let mut full = Vec::new();
+        let mut prev = state.positions.clone();
+        for w in &req.waypoints {
+            let t = resolve_targets(self.inner.joints(), &prev, w)?;
+            prev = t.clone();
+            full.push(t);
+        }
+        if let Some(hook) = self.hook.clone() {
+            let mut path = vec![state.positions.clone()];
+            path.extend(full);
+            let r = hook.check_trajectory(&path);
+            self.guard("a scan run", r, req.override_collision)?;
+        }
+        self.inner.run_trajectory(req)
+    }
+
+    fn stop(&mut self) -> Result<(), DriverError> {
+        self.inner.stop()
+    }
+
+    fn subscribe(&mut self) -> Receiver<CArmState> {
+        self.inner.subscribe()
+    }
+}

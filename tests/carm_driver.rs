@@ -1,0 +1,123 @@
+//! The driver's safety interlocks, on the in-process simulator.
+
+use std::sync::Arc;
+
+use autocbct::carm::driver::sim::SimDriver;
+use autocbct::carm::driver::{
+    CArmDriver, CollisionHook, DriverError, Interlocked, JointLimit, MoveRequest, TrajectoryRequest,
+};
+use autocbct::carm::{BuiltinCArm, Suite};
+
+fn driver() -> (Interlocked, SimDriver, Vec<JointLimit>) {
+    let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+    let limits = JointLimit::of_suite(&suite);
+    let start = suite.flatten(&suite.home());
+    (
+        Interlocked::new(Box::new(SimDriver::manual(limits.clone(), start.clone()))),
+        SimDriver::manual(limits.clone(), start),
+        limits,
+    )
+}
+
+struct Wall;
+impl CollisionHook for Wall {
+    fn check_path(&self, _from: &[f64], to: &[f64]) -> Result<(), String> {
+        if to[0] > 0.3 {
+            Err("the C-arm would hit the anaesthesia cart at base_yaw 17°".into())
+        } else {
+            Ok(())
+        }
+    }
+}
+
+#[test]
+fn a_move_outside_the_limits_is_refused() {
+    let (mut d, _, _) = driver();
+    let err = d
+        .move_to(&MoveRequest {
+            targets: vec![("propeller".into(), 3.0)],
+            ..Default::default()
+        })
+        .unwrap_err();
+    assert!(
+        matches!(err, DriverError::Limit { ref joint, .. } if joint == "propeller"),
+        "{err}"
+    );
+    let err = d
+        .move_to(&MoveRequest {
+            targets: vec![("hyperdrive".into(), 0.0)],
+            ..Default::default()
+        })
+        .unwrap_err();
+    assert!(matches!(err, DriverError::UnknownJoint(_)), "{err}");
+}
+
+#[test]
+fn the_collision_hook_refuses_unless_overridden_and_overrides_are_logged() {
+    let (mut d, _, _) = driver();
+    d.set_hook(Some(Arc::new(Wall)));
+    let req = MoveRequest {
+        targets: vec![("base_yaw".into(), 0.5)],
+        override_collision: false,
+    };
+    let err = d.move_to(&req).unwrap_err();
+    assert!(err.to_string().contains("anaesthesia cart"), "{err}");
+    assert!(
+        d.move_to(&MoveRequest {
+            targets: vec![("base_yaw".into(), 0.2)],
+            ..Default::default()
+        })
+        .is_ok()
+    );
+    assert!(
+        d.move_to(&MoveRequest {
+            override_collision: true,
+            ..req
+        })
+        .is_ok()
+    );
+    assert_eq!(d.overrides.len(), 1);
+    let traj = TrajectoryRequest {
+        times_s: vec![10.0],
+        waypoints: vec![vec![("base_yaw".into(), 0.6)]],
+        override_collision: false,
+    };
+    assert!(d.run_trajectory(&traj).is_err());
+}
+
+#[test]
+fn stop_is_always_accepted_and_halts_the_motion() {
+    let (_, mut sim, limits) = driver();
+    let p = limits.iter().position(|l| l.name == "propeller").unwrap();
+    sim.move_to(&MoveRequest {
+        targets: vec![("propeller".into(), 1.5)],
+        ..Default::default()
+    })
+    .unwrap();
+    sim.advance(1.0);
+    assert!(sim.state().moving);
+    sim.stop().unwrap();
+    sim.advance(2.0);
+    let s = sim.state();
+    assert!(!s.moving);
+    assert!(s.positions[p] < 1.5, "it stopped short of the target");
+    assert_eq!(s.fault.as_deref(), Some("stopped by the operator"));
+    sim.stop().expect("stop when idle is accepted too");
+}
+
+#[test]
+fn motions_take_real_time_at_the_joint_speeds() {
+    let (_, mut sim, limits) = driver();
+    // 15°/s rotations, 10 cm/s table: 30° of base yaw takes at least 2 s.
+    let yaw = limits.iter().find(|l| l.name == "base_yaw").unwrap();
+    assert!((yaw.velocity.to_degrees() - 15.0).abs() < 1e-3);
+    sim.move_to(&MoveRequest {
+        targets: vec![("base_yaw".into(), 30f64.to_radians())],
+        ..Default::default()
+    })
+    .unwrap();
+    sim.advance(1.9);
+    assert!(sim.state().moving, "30° at 15°/s cannot be done in 1.9 s");
+    sim.advance(2.0);
+    assert!(!sim.state().moving);
+}

@@ -1,0 +1,257 @@
+//! The controller link end to end: `autocbct carm-sim` in a child process on a loopback port,
+//! driven by the TCP client.
+
+use std::io::{BufRead, BufReader, Write as _};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use autocbct::carm::driver::client::TcpLink;
+use autocbct::carm::driver::wire::LINK_TIMEOUT_S;
+use autocbct::carm::driver::{CArmDriver, MoveRequest};
+
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.child.kill().ok();
+        self.child.wait().ok();
+    }
+}
+
+fn start_server(token: &str, time_scale: f64) -> Server {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_autocbct"))
+        .args([
+            "carm-sim",
+            "--listen",
+            "127.0.0.1:0",
+            "--token",
+            token,
+            "--time-scale",
+            &time_scale.to_string(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("carm-sim starts");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .split("listening on ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .expect(&line)
+        .to_owned();
+    Server { child, addr }
+}
+
+fn wait_for(
+    link: &TcpLink,
+    timeout: Duration,
+    mut cond: impl FnMut(&autocbct::carm::driver::CArmState) -> bool,
+) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if cond(&link.state()) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+#[test]
+fn a_move_streams_states_until_arrival() {
+    let server = start_server("s3cret", 10.0);
+    let mut link =
+        TcpLink::connect(&server.addr, "s3cret", Duration::from_secs(5)).expect("connects");
+    let names: Vec<String> = link.joints().iter().map(|j| j.name.clone()).collect();
+    assert!(
+        names.contains(&"propeller".to_owned()) && names.contains(&"table_height".to_owned()),
+        "{names:?}"
+    );
+    let states = link.subscribe();
+    let id = link
+        .move_to(&MoveRequest {
+            targets: vec![("propeller".into(), 0.5), ("table_height".into(), 0.9)],
+            ..Default::default()
+        })
+        .expect("move accepted");
+    let mut seen = 0;
+    let start = Instant::now();
+    let mut arrived = false;
+    while start.elapsed() < Duration::from_secs(20) {
+        if let Ok(s) = states.recv_timeout(Duration::from_millis(500)) {
+            seen += 1;
+            if s.arrived == Some(id) {
+                let p = names.iter().position(|n| n == "propeller").unwrap();
+                assert!((s.positions[p] - 0.5).abs() < 1e-6);
+                arrived = true;
+                break;
+            }
+        }
+    }
+    assert!(arrived, "no arrival after {seen} states");
+    assert!(seen > 3, "only {seen} states before arrival");
+}
+
+#[test]
+fn killing_the_server_mid_move_is_reported_within_the_timeout() {
+    let mut server = start_server("tok", 1.0);
+    let mut link = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).unwrap();
+    link.move_to(&MoveRequest {
+        targets: vec![("propeller".into(), 1.5)],
+        ..Default::default()
+    })
+    .unwrap();
+    assert!(wait_for(&link, Duration::from_secs(2), |s| s.moving));
+    server.child.kill().unwrap();
+    let killed = Instant::now();
+    let lost = wait_for(&link, Duration::from_secs_f64(LINK_TIMEOUT_S + 1.0), |s| {
+        s.fault
+            .as_deref()
+            .is_some_and(|f| f.starts_with("link lost"))
+    });
+    let took = killed.elapsed().as_secs_f64();
+    assert!(
+        lost && took <= LINK_TIMEOUT_S,
+        "link loss reported after {took:.2} s (lost = {lost})"
+    );
+    let err = link
+        .move_to(&MoveRequest {
+            targets: vec![("propeller".into(), 0.0)],
+            ..Default::default()
+        })
+        .unwrap_err();
+    assert!(err.to_string().contains("link lost"), "{err}");
+}
+
+#[test]
+fn malformed_lines_each_get_an_error_and_the_server_keeps_serving() {
+    let server = start_server("tok", 10.0);
+    let mut s = TcpStream::connect(&server.addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut reader = BufReader::new(s.try_clone().unwrap());
+    writeln!(
+        s,
+        r#"{{"type":"hello","v":1,"id":1,"token":"tok","client":"fuzz"}}"#
+    )
+    .unwrap();
+    let mut rng = autocbct::util::rng::Rng::new(99);
+    let junk_kinds = [
+        "{",
+        "null",
+        "[]",
+        "42",
+        "\"text\"",
+        r#"{"type":"move"}"#,
+        r#"{"type":"fly","v":1,"id":3}"#,
+        r#"{"type":"move","v":1,"id":4,"targets":{"warp_drive":1.0}}"#,
+        r#"{"type":"move","v":1,"id":5,"targets":{"propeller":99}}"#,
+        r#"{"type":"move","v":2,"id":6,"targets":{}}"#,
+        r#"{"type":"stop","v":1}"#,
+    ];
+    let mut sent = 0;
+    for i in 0..1000 {
+        let line = if i % 3 == 0 {
+            // Random bytes (no newline inside).
+            (0..rng.below(60) + 1)
+                .map(|_| (rng.below(94) as u8 + 33) as char)
+                .collect::<String>()
+        } else {
+            junk_kinds[rng.below(junk_kinds.len())].to_owned()
+        };
+        writeln!(s, "{line}").unwrap();
+        sent += 1;
+    }
+    // Count replies that are errors; skip state reports and the hello ack.
+    let mut errors = 0;
+    let mut line = String::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while errors < sent && Instant::now() < deadline {
+        line.clear();
+        if reader.read_line(&mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        let v: serde_json::Value =
+            serde_json::from_str(line.trim()).expect("the server writes JSON");
+        if v["type"] == "error" {
+            errors += 1;
+        }
+    }
+    assert_eq!(errors, sent, "every malformed line gets one error reply");
+    // Still serving: a new client can connect and move.
+    let mut link =
+        TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("still serving");
+    link.move_to(&MoveRequest {
+        targets: vec![("roll".into(), 0.1)],
+        ..Default::default()
+    })
+    .expect("still obeys");
+}
+
+#[test]
+fn a_wrong_token_is_refused() {
+    let server = start_server("right", 1.0);
+    let err = TcpLink::connect(&server.addr, "wrong", Duration::from_secs(5))
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("unauthorized"), "{err}");
+}
+
+#[test]
+fn carm_sim_refuses_to_start_without_a_token_or_on_a_public_address() {
+    let out = Command::new(env!("CARGO_BIN_EXE_autocbct"))
+        .args(["carm-sim", "--listen", "127.0.0.1:0"])
+        .env_remove("AUTOCBCT_CARM_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("token is required"));
+    let out = Command::new(env!("CARGO_BIN_EXE_autocbct"))
+        .args(["carm-sim", "--listen", "0.0.0.0:0", "--token", "x"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not loopback"));
+}
+
+#[test]
+fn a_silent_client_trips_the_watchdog_and_the_motion_stops() {
+    let server = start_server("tok", 1.0);
+    let mut s = TcpStream::connect(&server.addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut reader = BufReader::new(s.try_clone().unwrap());
+    writeln!(
+        s,
+        r#"{{"type":"hello","v":1,"id":1,"token":"tok","client":"silent"}}"#
+    )
+    .unwrap();
+    writeln!(
+        s,
+        r#"{{"type":"move","v":1,"id":2,"targets":{{"propeller":2.0}}}}"#
+    )
+    .unwrap();
+    // No heartbeats from here on: read states until the watchdog's fault appears.
+    let start = Instant::now();
+    let mut line = String::new();
+    let mut stopped_after = None;
+    while start.elapsed() < Duration::from_secs(5) {
+        line.clear();
+        if reader.read_line(&mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+        if v["type"] == "state" && v["fault"].as_str().is_some_and(|f| f.contains("watchdog")) {
+            stopped_after = Some(start.elapsed().as_secs_f64());
+            break;
+        }
+    }
+    let t = stopped_after.expect("the watchdog stopped the motion");
+    assert!(t > 0.9 && t < 2.0, "watchdog after {t:.2} s");
+}
