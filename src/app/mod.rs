@@ -6,9 +6,11 @@
 //! dialog.
 
 pub mod body_panel;
+pub mod carm_panel;
 pub mod files;
 pub mod selftest_scene;
 pub mod status;
+pub mod suite_view;
 
 use std::path::{Path, PathBuf};
 
@@ -27,6 +29,8 @@ pub struct ConsoleOptions {
     pub cloud: Option<PathBuf>,
     /// An SMPL-format body model to use instead of the shipped default.
     pub body_model: Option<PathBuf>,
+    /// The C-arm system (`system.toml`) to use instead of the built-in floor C-arm.
+    pub carm_system: Option<PathBuf>,
 }
 
 /// A point cloud shown in the view, with where it came from.
@@ -50,6 +54,7 @@ pub struct ConsoleApp {
     cloud: Option<LoadedCloud>,
     frame_times: status::FrameTimer,
     body: Option<body_panel::BodyPreview>,
+    carm: Option<carm_panel::CArmPanel>,
 }
 
 /// Names of the layers the console manages.
@@ -87,7 +92,21 @@ impl ConsoleApp {
             cloud: None,
             frame_times: status::FrameTimer::default(),
             body: None,
+            carm: None,
         };
+        let carm_system = options
+            .carm_system
+            .clone()
+            .unwrap_or_else(|| crate::carm::BuiltinCArm::Floor.path());
+        match crate::carm::system::Suite::load(
+            &carm_system,
+            &crate::carm::system::builtin_table_path(),
+        ) {
+            Ok(s) => app.carm = Some(carm_panel::CArmPanel::new(s)),
+            Err(e) => app
+                .status
+                .push(Severity::Error, format!("No C-arm model: {e}")),
+        }
         let body_path = options
             .body_model
             .clone()
@@ -127,6 +146,18 @@ impl ConsoleApp {
         self.body.as_mut()
     }
 
+    /// The C-arm panel, when a C-arm model is loaded.
+    pub fn carm_panel(&mut self) -> Option<&mut carm_panel::CArmPanel> {
+        self.carm.as_mut()
+    }
+
+    /// Replaces the C-arm system.
+    pub fn set_carm(&mut self, panel: carm_panel::CArmPanel) {
+        self.scene.remove_prefix(suite_view::CARM_PREFIX);
+        self.scene.remove_prefix(suite_view::TABLE_PREFIX);
+        self.carm = Some(panel);
+    }
+
     /// Removes the render self-test layers.
     pub fn hide_selftest_scene(&mut self) {
         self.scene.remove_prefix(layers::SELFTEST);
@@ -142,6 +173,15 @@ impl ConsoleApp {
     /// Points the camera at everything visible.
     pub fn frame_scene(&mut self) {
         if let Some((min, max)) = self.scene.bounds() {
+            self.viewport.camera.fit(min, max);
+        }
+    }
+
+    /// Points the camera at the C-arm and the table.
+    pub fn frame_equipment(&mut self) {
+        if let Some((min, max)) = self.scene.bounds_where(|n| {
+            n.starts_with(suite_view::CARM_PREFIX) || n.starts_with(suite_view::TABLE_PREFIX)
+        }) {
             self.viewport.camera.fit(min, max);
         }
     }
@@ -240,24 +280,31 @@ impl ConsoleApp {
     }
 
     fn workflow_panel(&mut self, ui: &mut egui::Ui) {
-        ui.heading("Scene");
-        ui.add_space(4.0);
-        let names: Vec<(String, bool, usize)> = self
-            .scene
-            .layers()
-            .map(|(n, l)| (n.to_owned(), l.visible, l.geometry.element_count()))
-            .collect();
-        for (name, visible, count) in names {
-            let mut v = visible;
-            let label = layer_label(&name);
-            if ui
-                .checkbox(&mut v, label)
-                .on_hover_text(format!("{count} vertices"))
-                .changed()
-            {
-                self.scene.set_visible(&name, v);
-            }
-        }
+        egui::CollapsingHeader::new(egui::RichText::new("Layers").heading())
+            .default_open(true)
+            .show(ui, |ui| {
+                for (label, prefix) in LAYER_GROUPS {
+                    let members: Vec<(String, bool)> = self
+                        .scene
+                        .layers()
+                        .filter(|(n, _)| n.starts_with(prefix))
+                        .map(|(n, l)| (n.to_owned(), l.visible))
+                        .collect();
+                    if members.is_empty() {
+                        continue;
+                    }
+                    let mut visible = members.iter().any(|(_, v)| *v);
+                    if ui
+                        .checkbox(&mut visible, *label)
+                        .on_hover_text(format!("{} layer(s)", members.len()))
+                        .changed()
+                    {
+                        for (n, _) in &members {
+                            self.scene.set_visible(n, visible);
+                        }
+                    }
+                }
+            });
         ui.separator();
         ui.heading("View");
         ui.horizontal_wrapped(|ui| {
@@ -272,6 +319,17 @@ impl ConsoleApp {
                 }
             }
         });
+        ui.separator();
+        ui.heading("C-arm");
+        match &mut self.carm {
+            Some(c) => c.ui(ui),
+            None => {
+                ui.colored_label(
+                    egui::Color32::from_rgb(235, 90, 80),
+                    "No C-arm model loaded",
+                );
+            }
+        }
         ui.separator();
         ui.heading("Patient model");
         match &mut self.body {
@@ -297,23 +355,17 @@ impl ConsoleApp {
     }
 }
 
-fn layer_label(name: &str) -> String {
-    match name {
-        layers::GRID => "Floor grid".into(),
-        layers::AXES => "Room axes".into(),
-        layers::CLOUD => "Room point cloud".into(),
-        body_panel::LAYER => "Patient mesh".into(),
-        body_panel::ROI_LAYER => "Targets on the patient".into(),
-        n if n.starts_with(layers::SELFTEST) => {
-            format!(
-                "Self-test: {}",
-                n.trim_start_matches(layers::SELFTEST)
-                    .trim_start_matches('-')
-            )
-        }
-        n => n.to_owned(),
-    }
-}
+/// The layer groups the operator can toggle, by name prefix.
+pub const LAYER_GROUPS: &[(&str, &str)] = &[
+    ("Floor grid", layers::GRID),
+    ("Room axes", layers::AXES),
+    ("Room point cloud", layers::CLOUD),
+    ("Patient mesh", body_panel::LAYER),
+    ("Targets on the patient", body_panel::ROI_LAYER),
+    ("C-arm", suite_view::CARM_PREFIX),
+    ("Table", suite_view::TABLE_PREFIX),
+    ("Render self-test", layers::SELFTEST),
+];
 
 impl eframe::App for ConsoleApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
@@ -323,6 +375,18 @@ impl eframe::App for ConsoleApp {
         }
         if let Some(b) = &mut self.body {
             b.update_scene(&mut self.scene);
+        }
+        let dt = f64::from(ui.input(|i| i.stable_dt).min(0.25));
+        if ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::Escape))
+            && let Some(c) = &mut self.carm
+        {
+            c.stop();
+        }
+        if let Some(c) = &mut self.carm {
+            c.tick(dt, &mut self.scene);
+            if c.is_moving() {
+                ui.ctx().request_repaint();
+            }
         }
         egui::Panel::top("top_bar").show(ui, |ui| self.top_bar(ui));
         egui::Panel::bottom("status_bar").show(ui, |ui| {

@@ -14,7 +14,11 @@ pub const CARM_PREFIX: &str = "40-carm/";
 /// Layer name prefix of the table's links.
 pub const TABLE_PREFIX: &str = "41-table/";
 
-fn robot_layers(scene: &mut Scene, robot: &Robot, prefix: &str) -> Vec<(String, usize, nalgebra::Isometry3<f64>)> {
+fn robot_layers(
+    scene: &mut Scene,
+    robot: &Robot,
+    prefix: &str,
+) -> Vec<(String, usize, nalgebra::Isometry3<f64>)> {
     scene.remove_prefix(prefix);
     let mut out = Vec::new();
     for (li, link) in robot.links.iter().enumerate() {
@@ -25,11 +29,21 @@ fn robot_layers(scene: &mut Scene, robot: &Robot, prefix: &str) -> Vec<(String, 
                 .positions
                 .iter()
                 .zip(&vis.mesh.normals)
-                .map(|(p, n)| MeshVertex { pos: (*p).into(), normal: (*n).into(), color: c })
+                .map(|(p, n)| MeshVertex {
+                    pos: (*p).into(),
+                    normal: (*n).into(),
+                    color: c,
+                })
                 .collect();
             let indices = vis.mesh.triangles.iter().flatten().copied().collect();
             let name = format!("{prefix}{}#{vi}", link.name);
-            scene.set(&name, Geometry::Mesh { vertices: Arc::new(vertices), indices: Arc::new(indices) });
+            scene.set(
+                &name,
+                Geometry::Mesh {
+                    vertices: Arc::new(vertices),
+                    indices: Arc::new(indices),
+                },
+            );
             out.push((name, li, vis.link_from_visual));
         }
     }

@@ -26,7 +26,7 @@ pub fn run(cloud: Option<PathBuf>) -> anyhow::Result<()> {
     };
     let console_options = ConsoleOptions {
         cloud,
-        body_model: None,
+        ..Default::default()
     };
     eframe::run_native(
         "AutoCBCT console",

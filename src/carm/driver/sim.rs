@@ -30,6 +30,27 @@ impl Shared {
     }
 }
 
+/// Advances a manual [`SimDriver`] from another owner.
+#[derive(Clone)]
+pub struct SimClock {
+    shared: Arc<Mutex<Shared>>,
+}
+
+impl SimClock {
+    /// Advances the simulator by `dt` seconds (in steps of at most 10 ms) and publishes a state.
+    pub fn advance(&self, dt: f64) {
+        if let Ok(mut s) = self.shared.lock() {
+            let mut left = dt;
+            while left > 1e-12 {
+                let h = left.min(0.01);
+                s.sim.step(h);
+                left -= h;
+            }
+            s.publish();
+        }
+    }
+}
+
 /// The simulated controller.
 pub struct SimDriver {
     shared: Arc<Mutex<Shared>>,
@@ -86,17 +107,16 @@ impl SimDriver {
         }
     }
 
+    /// A handle that advances this simulator from elsewhere (e.g. the UI's clock).
+    pub fn clock(&self) -> SimClock {
+        SimClock {
+            shared: self.shared.clone(),
+        }
+    }
+
     /// Advances a manual simulator by `dt` seconds (in steps of at most 10 ms).
     pub fn advance(&self, dt: f64) {
-        if let Ok(mut s) = self.shared.lock() {
-            let mut left = dt;
-            while left > 1e-12 {
-                let h = left.min(0.01);
-                s.sim.step(h);
-                left -= h;
-            }
-            s.publish();
-        }
+        self.clock().advance(dt);
     }
 
     /// A controlled stop with a reason (used by the TCP server's watchdog).

@@ -1,0 +1,491 @@
+//! The C-arm panel: the system and its connection, the joint state, the protocol, reachability
+//! of the target, and the one "Move to target" button with its progress and an always-available
+//! Stop.
+//!
+//! The built-in simulator is stepped from the UI's clock (so scripted UI tests are
+//! deterministic); a TCP controller runs on its own and is only read here. Connecting runs on a
+//! named background thread so the UI never waits on the network.
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, sync_channel};
+use std::time::Duration;
+
+use nalgebra::Point3;
+
+use crate::carm::driver::client::TcpLink;
+use crate::carm::driver::sim::{SimClock, SimDriver};
+use crate::carm::driver::{CArmDriver, DriverError, Interlocked, JointLimit, MoveRequest};
+use crate::carm::plan::{Plan, PlanError, PlanOptions, plan};
+use crate::carm::protocol::{self, Protocol};
+use crate::carm::{BuiltinCArm, Suite, SuiteState};
+use crate::render3d::Scene;
+
+use super::suite_view::SuiteView;
+
+/// The operator's target, from the body map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Target {
+    /// What it is ("Right radial artery").
+    pub label: String,
+    /// Where, in the room frame.
+    pub position: Point3<f64>,
+    /// The protocol it goes with.
+    pub protocol: String,
+}
+
+/// Where the motion stands.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MoveStatus {
+    /// Nothing asked yet.
+    Idle,
+    /// Moving to the target; the id of the motion and its start distance.
+    Moving {
+        /// The motion.
+        id: u64,
+        /// Isocenter-to-target distance when it started, metres.
+        start_distance_m: f64,
+    },
+    /// Arrived: the isocenter is on the target.
+    Arrived,
+    /// Stopped before arrival.
+    Stopped(String),
+    /// Refused.
+    Refused(String),
+}
+
+/// The panel's state.
+pub struct CArmPanel {
+    suite: Arc<Suite>,
+    view: Option<SuiteView>,
+    driver: Interlocked,
+    clock: Option<SimClock>,
+    /// Simulated-time factor for the built-in simulator.
+    pub sim_speed: f64,
+    protocols: Vec<Protocol>,
+    /// The selected protocol's name.
+    pub protocol: String,
+    target: Option<Target>,
+    plan: Option<Result<Plan, PlanError>>,
+    /// The motion's status.
+    pub status: MoveStatus,
+    addr: String,
+    token: String,
+    connecting: Option<Receiver<Result<TcpLink, DriverError>>>,
+    message: Option<String>,
+    /// Seconds of motion since the last move started (simulated clock).
+    pub moved_s: f64,
+}
+
+impl CArmPanel {
+    /// A panel on the built-in simulator of a suite.
+    pub fn new(suite: Suite) -> Self {
+        let suite = Arc::new(suite);
+        let limits = JointLimit::of_suite(&suite);
+        let sim = SimDriver::manual(limits, suite.flatten(&suite.home()));
+        let clock = Some(sim.clock());
+        let protocols: Vec<Protocol> = protocol::list(&protocol::builtin_dir())
+            .into_iter()
+            .filter_map(|(_, p)| Protocol::load(&p).ok())
+            .collect();
+        Self {
+            suite,
+            view: None,
+            driver: Interlocked::new(Box::new(sim)),
+            clock,
+            sim_speed: 1.0,
+            protocol: "head-cbct-200".into(),
+            protocols,
+            target: None,
+            plan: None,
+            status: MoveStatus::Idle,
+            addr: "127.0.0.1:7410".into(),
+            token: String::new(),
+            connecting: None,
+            message: None,
+            moved_s: 0.0,
+        }
+    }
+
+    /// Loads a built-in C-arm.
+    pub fn builtin(which: BuiltinCArm) -> Result<Self, crate::carm::system::SystemError> {
+        Ok(Self::new(Suite::builtin(which)?))
+    }
+
+    /// The suite.
+    pub fn suite(&self) -> &Suite {
+        &self.suite
+    }
+
+    /// The joint state the driver reports.
+    pub fn state(&self) -> SuiteState {
+        let s = self.driver.state();
+        if s.positions.len() == self.suite.joint_names().len()
+            && s.positions.iter().all(|v| v.is_finite())
+        {
+            self.suite.unflatten(&s.positions)
+        } else {
+            self.suite.home()
+        }
+    }
+
+    /// The selected protocol.
+    pub fn protocol(&self) -> Option<&Protocol> {
+        self.protocols.iter().find(|p| p.name == self.protocol)
+    }
+
+    /// Sets (or clears) the target; re-plans.
+    pub fn set_target(&mut self, target: Option<Target>) {
+        if let Some(t) = &target {
+            self.protocol = t.protocol.clone();
+        }
+        self.target = target;
+        self.replan();
+        if !matches!(self.status, MoveStatus::Moving { .. }) {
+            self.status = MoveStatus::Idle;
+        }
+    }
+
+    /// The target.
+    pub fn target(&self) -> Option<&Target> {
+        self.target.as_ref()
+    }
+
+    /// The plan for the current target, if any.
+    pub fn current_plan(&self) -> Option<&Result<Plan, PlanError>> {
+        self.plan.as_ref()
+    }
+
+    fn replan(&mut self) {
+        self.plan = match (&self.target, self.protocol()) {
+            (Some(t), Some(p)) => Some(plan(
+                &self.suite,
+                &self.state(),
+                t.position,
+                p,
+                &PlanOptions::default(),
+            )),
+            _ => None,
+        };
+    }
+
+    /// The isocenter's distance from the target now, metres.
+    pub fn distance_to_target(&self) -> Option<f64> {
+        let t = self.target.as_ref()?;
+        let plan = self.plan.as_ref()?.as_ref().ok()?;
+        let beam = self.suite.beam(&self.suite.pose(&self.state()))?;
+        // The target moves with the table: compare with where the plan put it.
+        let _ = t;
+        Some((beam.isocenter - plan.target_after).norm())
+    }
+
+    /// Starts the move to the planned position.
+    pub fn move_to_target(&mut self) {
+        self.replan();
+        let plan = match &self.plan {
+            Some(Ok(p)) => p.clone(),
+            Some(Err(e)) => {
+                self.status = MoveStatus::Refused(e.to_string());
+                return;
+            }
+            None => {
+                self.status = MoveStatus::Refused("no target picked".into());
+                return;
+            }
+        };
+        let names = self.suite.joint_names();
+        let targets = names
+            .into_iter()
+            .zip(self.suite.flatten(&plan.state))
+            .collect();
+        let start_distance_m = self.distance_to_target().unwrap_or(0.0);
+        match self.driver.move_to(&MoveRequest {
+            targets,
+            override_collision: false,
+        }) {
+            Ok(id) => {
+                self.status = MoveStatus::Moving {
+                    id,
+                    start_distance_m,
+                };
+                self.moved_s = 0.0;
+            }
+            Err(e) => self.status = MoveStatus::Refused(e.to_string()),
+        }
+    }
+
+    /// Commands joints directly (service use and scripted tests); the interlocks apply.
+    pub fn command_joints(&mut self, targets: Vec<(String, f64)>) -> Result<u64, DriverError> {
+        self.driver.move_to(&MoveRequest {
+            targets,
+            override_collision: false,
+        })
+    }
+
+    /// Stops all motion.
+    pub fn stop(&mut self) {
+        if let Err(e) = self.driver.stop() {
+            self.message = Some(format!("Stop could not be sent: {e}"));
+        }
+    }
+
+    /// The driver (for the test run and the scan).
+    pub fn driver_mut(&mut self) -> &mut Interlocked {
+        &mut self.driver
+    }
+
+    /// Advances the built-in simulator and updates the status and the 3D view.
+    pub fn tick(&mut self, dt: f64, scene: &mut Scene) {
+        if let Some(c) = &self.clock {
+            c.advance(dt * self.sim_speed);
+        }
+        if let Some(rx) = &self.connecting
+            && let Ok(result) = rx.try_recv()
+        {
+            self.connecting = None;
+            match result {
+                Ok(link) => {
+                    self.message = Some(format!("Connected to {}", link.describe()));
+                    self.driver = Interlocked::new(Box::new(link));
+                    self.clock = None;
+                }
+                Err(e) => self.message = Some(format!("Connection failed: {e}")),
+            }
+        }
+        let s = self.driver.state();
+        if let MoveStatus::Moving { id, .. } = self.status {
+            self.moved_s += dt
+                * if self.clock.is_some() {
+                    self.sim_speed
+                } else {
+                    1.0
+                };
+            if s.arrived == Some(id) && !s.moving {
+                self.status = MoveStatus::Arrived;
+            } else if !s.moving && s.move_id.is_none() {
+                self.status =
+                    MoveStatus::Stopped(s.fault.clone().unwrap_or_else(|| "stopped".into()));
+            }
+        }
+        let state = self.state();
+        let view = self
+            .view
+            .get_or_insert_with(|| SuiteView::new(scene, &self.suite));
+        view.update(scene, &self.suite, &state);
+    }
+
+    /// True while something moves (the UI keeps repainting).
+    pub fn is_moving(&self) -> bool {
+        self.driver.state().moving
+    }
+
+    /// A one-line reachability verdict for the target.
+    pub fn reachability(&self) -> Option<(bool, String)> {
+        let plan = self.plan.as_ref()?;
+        Some(match plan {
+            Ok(p) => {
+                let home = self.state();
+                let moves: Vec<String> = self
+                    .suite
+                    .joint_names()
+                    .iter()
+                    .filter(|n| n.starts_with("table_"))
+                    .filter_map(|n| {
+                        let (a, b) = (self.suite.get(&home, n)?, self.suite.get(&p.state, n)?);
+                        ((b - a).abs() > 0.005).then(|| {
+                            format!(
+                                "{} {:+.1} cm",
+                                n.trim_start_matches("table_"),
+                                (b - a) * 100.0
+                            )
+                        })
+                    })
+                    .collect();
+                let table = if moves.is_empty() {
+                    "the table stays".to_owned()
+                } else {
+                    format!("the table moves: {}", moves.join(", "))
+                };
+                (true, format!("Reachable; {table}"))
+            }
+            Err(e) => (false, explain(e)),
+        })
+    }
+
+    /// The panel.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        let s = self.driver.state();
+        ui.label(format!(
+            "{} via {}",
+            self.suite.carm.name,
+            self.driver.describe()
+        ));
+        let (state_text, color) = match &s.fault {
+            Some(f) if f.starts_with("link") => (f.clone(), egui::Color32::from_rgb(235, 90, 80)),
+            _ if s.moving => ("Moving".to_owned(), egui::Color32::from_rgb(90, 170, 240)),
+            Some(f) => (format!("Idle ({f})"), egui::Color32::from_rgb(230, 180, 60)),
+            None => ("Idle".to_owned(), ui.visuals().text_color()),
+        };
+        ui.colored_label(color, state_text);
+        egui::ComboBox::from_label("Protocol")
+            .selected_text(self.protocol.clone())
+            .show_ui(ui, |ui| {
+                let names: Vec<(String, String)> = self
+                    .protocols
+                    .iter()
+                    .map(|p| (p.name.clone(), p.description.clone()))
+                    .collect();
+                for (n, d) in names {
+                    if ui
+                        .selectable_value(&mut self.protocol, n.clone(), &n)
+                        .on_hover_text(d)
+                        .changed()
+                    {
+                        self.replan();
+                    }
+                }
+            });
+        if let Some(t) = &self.target {
+            ui.label(format!("Target: {}", t.label));
+        } else {
+            ui.label(egui::RichText::new("No target: pick a region on the body map").weak());
+        }
+        if let Some((ok, text)) = self.reachability() {
+            let c = if ok {
+                egui::Color32::from_rgb(110, 200, 120)
+            } else {
+                egui::Color32::from_rgb(235, 90, 80)
+            };
+            ui.colored_label(c, text);
+        }
+        ui.horizontal(|ui| {
+            let can_move = matches!(self.plan, Some(Ok(_))) && !s.moving;
+            if ui
+                .add_enabled(can_move, egui::Button::new("Move to target"))
+                .on_hover_text("Move the C-arm (and the table if needed) so the isocenter is on the target. No X-ray.")
+                .on_disabled_hover_text("Pick a reachable target first")
+                .clicked()
+            {
+                self.move_to_target();
+            }
+            let stop = egui::Button::new(egui::RichText::new("Stop").strong().color(egui::Color32::WHITE)).fill(egui::Color32::from_rgb(170, 40, 40));
+            if ui.add(stop).on_hover_text("Stop all motion now (Esc)").clicked() {
+                self.stop();
+            }
+        });
+        match &self.status {
+            MoveStatus::Moving {
+                start_distance_m, ..
+            } => {
+                let d = self.distance_to_target().unwrap_or(0.0);
+                let frac = if *start_distance_m > 1e-6 {
+                    (1.0 - d / start_distance_m).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                ui.add(
+                    egui::ProgressBar::new(frac as f32).text(format!("{:.0} mm to go", d * 1000.0)),
+                );
+            }
+            MoveStatus::Arrived => {
+                let d = self.distance_to_target().unwrap_or(0.0);
+                ui.colored_label(
+                    egui::Color32::from_rgb(110, 200, 120),
+                    format!("In position ({:.1} mm)", d * 1000.0),
+                );
+            }
+            MoveStatus::Stopped(why) => {
+                ui.colored_label(
+                    egui::Color32::from_rgb(230, 180, 60),
+                    format!("Stopped: {why}"),
+                );
+            }
+            MoveStatus::Refused(why) => {
+                ui.colored_label(egui::Color32::from_rgb(235, 90, 80), why);
+            }
+            MoveStatus::Idle => {}
+        }
+        egui::CollapsingHeader::new("Joints").show(ui, |ui| {
+            egui::Grid::new("carm-joints").striped(true).show(ui, |ui| {
+                for (l, v) in self.driver.joints().to_vec().iter().zip(&s.positions) {
+                    ui.label(&l.name);
+                    let angular = self.suite.joint(&l.name).is_some_and(|j| j.is_angular());
+                    ui.label(if angular {
+                        format!("{:7.1}°", v.to_degrees())
+                    } else {
+                        format!("{:7.1} cm", v * 100.0)
+                    });
+                    ui.end_row();
+                }
+            });
+        });
+        egui::CollapsingHeader::new("Controller link").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                ui.label("Address");
+                ui.add(egui::TextEdit::singleline(&mut self.addr).desired_width(120.0));
+            });
+            ui.horizontal(|ui| {
+                ui.label("Token");
+                ui.add(
+                    egui::TextEdit::singleline(&mut self.token)
+                        .password(true)
+                        .desired_width(120.0),
+                );
+            });
+            let busy = self.connecting.is_some();
+            if ui
+                .add_enabled(
+                    !busy,
+                    egui::Button::new(if busy { "Connecting…" } else { "Connect" }),
+                )
+                .clicked()
+            {
+                let (tx, rx) = sync_channel(1);
+                let (addr, token) = (self.addr.clone(), self.token.clone());
+                let spawned = std::thread::Builder::new()
+                    .name("carm-connect".into())
+                    .spawn(move || {
+                        tx.send(TcpLink::connect(&addr, &token, Duration::from_secs(3)))
+                            .ok();
+                    });
+                if spawned.is_ok() {
+                    self.connecting = Some(rx);
+                }
+            }
+            if let Some(m) = &self.message {
+                ui.label(m);
+            }
+        });
+    }
+}
+
+/// Turns a refusal into the operator's words ("table at lower limit: raise it 4 cm").
+pub fn explain(e: &PlanError) -> String {
+    match e {
+        PlanError::Limit {
+            joint,
+            excess,
+            direction,
+            ..
+        } if joint == "table_height" => {
+            let verb = if *direction == "below" {
+                "lower"
+            } else {
+                "higher"
+            };
+            format!(
+                "Unreachable: the table would have to go {:.0} cm {verb} than it can. Move the patient or choose another target.",
+                excess * 100.0
+            )
+        }
+        PlanError::Limit {
+            joint,
+            amount,
+            direction,
+            which,
+            ..
+        } => {
+            format!("Unreachable: {joint} would need {amount} {direction} its {which} limit")
+        }
+        other => other.to_string(),
+    }
+}
