@@ -18,4 +18,6 @@ pub mod doctor;
 pub mod geometry;
 pub mod ml;
 pub mod render3d;
+pub mod sensors;
+pub mod sim;
 pub mod util;

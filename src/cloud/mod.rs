@@ -4,6 +4,7 @@
 //! A [`PointCloud`] holds positions in metres and optional 8-bit colours. Clouds come from the
 //! depth cameras (back-projection and fusion) or from PLY files ([`ply`]).
 
+pub mod fuse;
 pub mod ply;
 
 /// A coloured point cloud. Positions are metres in the frame named by the producer (the room frame

@@ -37,6 +37,7 @@
 //! Depth images are `u16` millimetres with 0 meaning "no return", as ROS `16UC1` and the
 //! RealSense drivers publish them.
 
+pub mod camera;
 pub mod mesh;
 
 use nalgebra::Isometry3;

@@ -1,0 +1,210 @@
+//! The simulated suite against its own truth: projection, rendering consistency, determinism, and
+//! the fused cloud of a scene of known boxes.
+
+use autocbct::cloud::fuse::{FuseOptions, distance_to_box_surface, fuse};
+use autocbct::geometry::camera::{Camera, Intrinsics};
+use autocbct::geometry::mesh::TriMesh;
+use autocbct::sim::render::render_view;
+use autocbct::sim::scenario::SensorSpec;
+use autocbct::sim::truth::GroundTruth;
+use autocbct::sim::world::{Material, ObjectKind, World};
+use autocbct::sim::{Scenario, SimulatedSuite};
+use glam::Vec3;
+use nalgebra::Point3;
+
+fn suite(name: &str, seed: u64) -> SimulatedSuite {
+    SimulatedSuite::new(Scenario::by_name_or_path(name).unwrap(), seed).unwrap()
+}
+
+#[test]
+fn reprojected_truth_joints_are_the_truth_2d_joints_and_the_renderer_agrees() {
+    let sim = suite("lab-head", 7);
+    let (_, gt) = sim.frame(0, &sim.initial_state);
+    // Through JSON, as it is written to recordings.
+    let gt: GroundTruth = serde_json::from_str(&serde_json::to_string(&gt).unwrap()).unwrap();
+    let mut checked = 0;
+    for (cam, view) in sim.cameras.iter().zip(&gt.views) {
+        for (p, j2) in gt.paper15.iter().zip(&view.paper15) {
+            let Some((px, d)) = cam.project(&Point3::from(*p)) else {
+                continue;
+            };
+            if !j2.in_frustum {
+                continue;
+            }
+            assert!(
+                (px.x - j2.uv[0]).abs() < 1e-9 && (px.y - j2.uv[1]).abs() < 1e-9,
+                "{}",
+                cam.name
+            );
+            assert!((d - j2.depth_m).abs() < 1e-9);
+            checked += 1;
+        }
+    }
+    assert!(checked >= 30, "only {checked} joints in view");
+    // The rendered surface at each visible joint is the patient, just in front of the joint.
+    let (_, views, world) = sim.render(0, &sim.initial_state);
+    let mut agreed = 0;
+    for (v, view) in views.iter().zip(&gt.views) {
+        for j in view.paper15.iter().filter(|j| j.visible()) {
+            let idx = j.uv[1] as usize * v.width as usize + j.uv[0] as usize;
+            let d = f64::from(v.true_depth_m[idx]);
+            assert_eq!(
+                world.objects[v.object[idx] as usize].kind,
+                ObjectKind::Patient
+            );
+            assert!(
+                d <= j.depth_m + 1e-3 && d > j.depth_m - 0.2,
+                "surface at {d:.3} m, joint at {:.3} m",
+                j.depth_m
+            );
+            agreed += 1;
+        }
+    }
+    assert!(agreed >= 20, "{agreed}");
+}
+
+#[test]
+fn a_seed_makes_a_scenario_deterministic() {
+    let a = suite("cluttered", 11);
+    let b = suite("cluttered", 11);
+    let c = suite("cluttered", 12);
+    let (fa, ga) = a.frame(3, &a.initial_state);
+    let (fb, gb) = b.frame(3, &b.initial_state);
+    let (fc, _) = c.frame(3, &c.initial_state);
+    assert!(fa == fb && ga == gb);
+    assert!(fa.views[0].depth != fc.views[0].depth);
+}
+
+#[test]
+fn the_depth_sensor_model_is_realistic() {
+    let sim = suite("cluttered", 3);
+    let (fs, _) = sim.frame(0, &sim.initial_state);
+    let (_, views, _) = sim.render(0, &sim.initial_state);
+    for (v, r) in fs.views.iter().zip(&views) {
+        let fill = v.depth.fill_ratio();
+        assert!(
+            fill > 0.6 && fill < 0.995,
+            "{}: {fill:.3} of pixels return",
+            v.camera
+        );
+        // Noise grows with range: compare residuals near and far.
+        let (mut near, mut far) = (Vec::new(), Vec::new());
+        for (d, t) in v.depth.depth_mm.iter().zip(&r.true_depth_m) {
+            if *d == 0 || *t == 0.0 {
+                continue;
+            }
+            let e = (f64::from(*d) * 1e-3 - f64::from(*t)).abs();
+            if e > 0.05 {
+                continue; // flying pixels
+            }
+            if *t < 1.8 {
+                near.push(e)
+            } else if *t > 3.5 {
+                far.push(e)
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        assert!(!near.is_empty() && !far.is_empty());
+        assert!(
+            mean(&far) > 2.0 * mean(&near),
+            "{}: near {:.4} far {:.4}",
+            v.camera,
+            mean(&near),
+            mean(&far)
+        );
+    }
+}
+
+#[test]
+fn the_fused_cloud_of_known_boxes_lies_on_their_faces() {
+    let boxes = [
+        (Vec3::new(-0.3, -0.5, -1.05), Vec3::new(0.3, 0.5, -0.3)),
+        (Vec3::new(0.6, 0.2, -1.05), Vec3::new(1.0, 0.6, 0.2)),
+        (Vec3::new(-1.2, -1.0, -1.05), Vec3::new(-0.8, -0.7, -0.55)),
+    ];
+    let mut world = World::default();
+    let mut floor = TriMesh::new();
+    floor.add_box(Vec3::new(-3.0, -3.0, -1.07), Vec3::new(3.0, 3.0, -1.05));
+    world.push(ObjectKind::Room, "floor", floor, Material::plain([0.5; 3]));
+    for (lo, hi) in boxes {
+        let mut m = TriMesh::new();
+        m.add_box(lo, hi);
+        world.push(
+            ObjectKind::Equipment(0),
+            "box",
+            m,
+            Material::plain([0.6, 0.5, 0.4]),
+        );
+    }
+    let cams: Vec<Camera> = autocbct::sim::scenario::default_cameras()
+        .iter()
+        .map(|c| {
+            Camera::looking_at(
+                &c.name,
+                Intrinsics::l515_640x480(),
+                Point3::from(c.position_m),
+                Point3::from(c.look_at_m),
+            )
+        })
+        .collect();
+    let sensor = SensorSpec {
+        realistic: false,
+        ..Default::default()
+    };
+    let views: Vec<autocbct::sensors::View> = cams
+        .iter()
+        .map(|c| {
+            let r = render_view(&world, c, &sensor, 1);
+            autocbct::sensors::View {
+                camera: c.name.clone(),
+                stamp_ns: 0,
+                rgb: std::sync::Arc::new(autocbct::sensors::RgbImage {
+                    width: r.width,
+                    height: r.height,
+                    data: r.rgb,
+                }),
+                depth: std::sync::Arc::new(autocbct::sensors::DepthImage {
+                    width: r.width,
+                    height: r.height,
+                    depth_mm: r.depth_mm,
+                }),
+            }
+        })
+        .collect();
+    let pairs: Vec<_> = views.iter().zip(&cams).collect();
+    let cloud = fuse(
+        &pairs,
+        &FuseOptions {
+            voxel_m: 0.005,
+            ..Default::default()
+        },
+    );
+    assert!(cloud.len() > 20_000, "{} points", cloud.len());
+    let mut sum = 0.0;
+    let mut n = 0;
+    for p in &cloud.positions_m {
+        let q = Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        if q.z < -1.04 {
+            sum += (q.z + 1.05).abs();
+        } else {
+            let d = boxes
+                .iter()
+                .map(|(lo, hi)| {
+                    distance_to_box_surface(
+                        q,
+                        Point3::new(lo.x.into(), lo.y.into(), lo.z.into()),
+                        Point3::new(hi.x.into(), hi.y.into(), hi.z.into()),
+                    )
+                })
+                .fold(f64::MAX, f64::min);
+            sum += d;
+        }
+        n += 1;
+    }
+    let mean = sum / n as f64;
+    println!(
+        "fused cloud: {n} points, mean distance to the box faces {:.2} mm",
+        mean * 1000.0
+    );
+    assert!(mean < 0.005, "mean distance {mean:.4} m");
+}
