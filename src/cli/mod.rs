@@ -4,6 +4,7 @@ mod bench;
 mod carm_sim;
 mod console;
 mod doctor;
+mod sim;
 
 use std::path::PathBuf;
 
@@ -25,6 +26,8 @@ enum Command {
     Console,
     /// Report ONNX Runtime, the GPU adapters, and the shipped models and assets.
     Doctor,
+    /// Render a simulated scenario into an MCAP recording.
+    Sim(sim::SimArgs),
     /// Serve the C-arm controller link protocol from the simulator.
     CarmSim(carm_sim::CarmSimArgs),
     /// Developer tools: regenerate the shipped CAD models.
@@ -55,6 +58,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),
+        Some(Command::Sim(args)) => sim::run(args),
         Some(Command::Dev(DevCommand::GenCad { out })) => {
             autocbct::carm::cadgen::generate_all(&out)
                 .map_err(|e| anyhow::anyhow!("writing the CAD models to {}: {e}", out.display()))?;

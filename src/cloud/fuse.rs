@@ -109,8 +109,7 @@ type VoxelSum = ([f64; 3], [u32; 3], u32);
 pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
     let inv = 1.0 / voxel_m;
     let colored = cloud.has_colors();
-    let mut cells: HashMap<(i32, i32, i32), VoxelSum> =
-        HashMap::with_capacity(cloud.len() / 4);
+    let mut cells: HashMap<(i32, i32, i32), VoxelSum> = HashMap::with_capacity(cloud.len() / 4);
     let mut order = Vec::new();
     for (i, p) in cloud.positions_m.iter().enumerate() {
         let key = (

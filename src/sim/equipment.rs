@@ -44,7 +44,11 @@ pub fn parts(kind: EquipmentKind, height_m: Option<f64>) -> Vec<Part> {
             );
             // Hooks.
             for a in 0..4 {
-                let d = Vec3::new((a as f32 * std::f32::consts::FRAC_PI_2).cos(), (a as f32 * std::f32::consts::FRAC_PI_2).sin(), 0.0);
+                let d = Vec3::new(
+                    (a as f32 * std::f32::consts::FRAC_PI_2).cos(),
+                    (a as f32 * std::f32::consts::FRAC_PI_2).sin(),
+                    0.0,
+                );
                 pole.add_cylinder(
                     Vec3::new(0.0, 0.0, 1.92),
                     Vec3::new(0.0, 0.0, 1.92) + d * 0.14,

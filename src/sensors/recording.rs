@@ -1,0 +1,710 @@
+//! MCAP recordings: writing Foxglove schemas (protobuf), and reading our recordings and ROS 2
+//! bags as the RealSense ROS 2 driver records them.
+//!
+//! Written topics, per camera `C`:
+//! - `/C/color/image`: `foxglove.RawImage`, `rgb8`;
+//! - `/C/depth/image`: `foxglove.RawImage`, `16UC1` (millimetres, aligned to colour);
+//! - `/C/calibration`: `foxglove.CameraCalibration`;
+//! - `/tf`: `foxglove.FrameTransforms`, `room` → `C_optical` (room_from_cam);
+//! - `/robot/joint_states`: JSON `{"names": [...], "positions": [...]}` (SI units), as reported;
+//! - `/groundtruth`: JSON ground truth (simulated recordings only).
+//!
+//! The reader also takes `sensor_msgs/msg/Image` and `CameraInfo` in CDR on topics
+//! `/<ns>/<name>/color/image_raw`, `/<ns>/<name>/aligned_depth_to_color/image_raw` and their
+//! `camera_info` topics, for any number of camera namespaces. Views are synchronized by time
+//! (nearest frame within a tolerance); frames with a missing view are dropped and counted. A
+//! truncated or corrupt file stops the reading with an error that names the file, and every
+//! frame before the damage is still returned.
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use foxglove::Decode as _;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+
+use super::{DepthImage, FrameSet, RgbImage, View, cdr};
+use crate::geometry::camera::{Camera, Intrinsics};
+
+/// What can go wrong with a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// Reading or writing failed.
+    #[error("recording {path}: {reason}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// Writes a recording; the file appears at its path only when [`RecordingWriter::finish`] succeeds.
+pub struct RecordingWriter {
+    path: PathBuf,
+    tmp: PathBuf,
+    writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    channels: BTreeMap<String, u16>,
+    schemas: BTreeMap<String, u16>,
+    seq: u32,
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> RecordingError {
+    RecordingError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
+
+fn ts(ns: u64) -> foxglove::schemas::Timestamp {
+    foxglove::schemas::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+const JSON_SCHEMA_JOINTS: &str = r#"{"type":"object","properties":{"names":{"type":"array","items":{"type":"string"}},"positions":{"type":"array","items":{"type":"number"}}}}"#;
+const JSON_SCHEMA_ANY: &str = r#"{"type":"object"}"#;
+
+impl RecordingWriter {
+    /// Starts a recording.
+    pub fn create(path: &Path) -> Result<Self, RecordingError> {
+        let tmp = path.with_extension("mcap.partial");
+        let file = std::fs::File::create(&tmp).map_err(|e| io_err(path, e))?;
+        let writer = mcap::WriteOptions::new()
+            .profile("")
+            .library(format!("autocbct {}", env!("CARGO_PKG_VERSION")))
+            .create(std::io::BufWriter::new(file))
+            .map_err(|e| io_err(path, e))?;
+        Ok(Self {
+            path: path.to_owned(),
+            tmp,
+            writer,
+            channels: BTreeMap::new(),
+            schemas: BTreeMap::new(),
+            seq: 0,
+        })
+    }
+
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_encoding: &str,
+        schema_data: &[u8],
+        message_encoding: &str,
+    ) -> Result<u16, RecordingError> {
+        if let Some(c) = self.channels.get(topic) {
+            return Ok(*c);
+        }
+        let sid = match self.schemas.get(schema_name) {
+            Some(s) => *s,
+            None => {
+                let s = self
+                    .writer
+                    .add_schema(schema_name, schema_encoding, schema_data)
+                    .map_err(|e| io_err(&self.path, e))?;
+                self.schemas.insert(schema_name.to_owned(), s);
+                s
+            }
+        };
+        let c = self
+            .writer
+            .add_channel(sid, topic, message_encoding, &BTreeMap::new())
+            .map_err(|e| io_err(&self.path, e))?;
+        self.channels.insert(topic.to_owned(), c);
+        Ok(c)
+    }
+
+    fn write_foxglove<T: foxglove::Encode>(
+        &mut self,
+        topic: &str,
+        msg: &T,
+        stamp_ns: u64,
+    ) -> Result<(), RecordingError> {
+        let schema = T::get_schema()
+            .ok_or_else(|| io_err(&self.path, "a Foxglove message without a schema"))?;
+        let c = self.channel(
+            topic,
+            &schema.name,
+            &schema.encoding,
+            &schema.data,
+            &T::get_message_encoding(),
+        )?;
+        let mut buf = Vec::with_capacity(msg.encoded_len().unwrap_or(256));
+        msg.encode(&mut buf).map_err(|e| io_err(&self.path, e))?;
+        self.write_raw(c, &buf, stamp_ns)
+    }
+
+    fn write_raw(
+        &mut self,
+        channel: u16,
+        data: &[u8],
+        stamp_ns: u64,
+    ) -> Result<(), RecordingError> {
+        self.seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.seq,
+            log_time: stamp_ns,
+            publish_time: stamp_ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|e| io_err(&self.path, e))
+    }
+
+    /// Writes a JSON message on a topic.
+    pub fn write_json(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        value: &impl serde::Serialize,
+        stamp_ns: u64,
+    ) -> Result<(), RecordingError> {
+        let schema = if schema_name == "autocbct.JointState" {
+            JSON_SCHEMA_JOINTS
+        } else {
+            JSON_SCHEMA_ANY
+        };
+        let c = self.channel(topic, schema_name, "jsonschema", schema.as_bytes(), "json")?;
+        let data = serde_json::to_vec(value).map_err(|e| io_err(&self.path, e))?;
+        self.write_raw(c, &data, stamp_ns)
+    }
+
+    /// Writes the cameras' calibrations and their poses in the room.
+    pub fn write_cameras(
+        &mut self,
+        cameras: &[Camera],
+        stamp_ns: u64,
+    ) -> Result<(), RecordingError> {
+        let mut transforms = Vec::new();
+        for cam in cameras {
+            let k = &cam.intrinsics;
+            let msg = foxglove::schemas::CameraCalibration {
+                timestamp: Some(ts(stamp_ns)),
+                frame_id: format!("{}_optical", cam.name),
+                width: k.width,
+                height: k.height,
+                distortion_model: "plumb_bob".into(),
+                d: k.distortion.to_vec(),
+                k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+                r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                p: vec![
+                    k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+                ],
+            };
+            self.write_foxglove(&format!("/{}/calibration", cam.name), &msg, stamp_ns)?;
+            let t = cam.room_from_cam.translation.vector;
+            let q = cam.room_from_cam.rotation;
+            transforms.push(foxglove::schemas::FrameTransform {
+                timestamp: Some(ts(stamp_ns)),
+                parent_frame_id: "room".into(),
+                child_frame_id: format!("{}_optical", cam.name),
+                translation: Some(foxglove::schemas::Vector3 {
+                    x: t.x,
+                    y: t.y,
+                    z: t.z,
+                }),
+                rotation: Some(foxglove::schemas::Quaternion {
+                    x: q.i,
+                    y: q.j,
+                    z: q.k,
+                    w: q.w,
+                }),
+            });
+        }
+        self.write_foxglove(
+            "/tf",
+            &foxglove::schemas::FrameTransforms { transforms },
+            stamp_ns,
+        )
+    }
+
+    /// Writes one frameset (images and joint states).
+    pub fn write_frameset(&mut self, fs: &FrameSet) -> Result<(), RecordingError> {
+        for v in &fs.views {
+            let frame = format!("{}_optical", v.camera);
+            let color = foxglove::schemas::RawImage {
+                timestamp: Some(ts(v.stamp_ns)),
+                frame_id: frame.clone(),
+                width: v.rgb.width,
+                height: v.rgb.height,
+                encoding: "rgb8".into(),
+                step: v.rgb.width * 3,
+                data: v.rgb.data.clone().into(),
+            };
+            self.write_foxglove(&format!("/{}/color/image", v.camera), &color, v.stamp_ns)?;
+            let bytes: Vec<u8> = v
+                .depth
+                .depth_mm
+                .iter()
+                .flat_map(|d| d.to_le_bytes())
+                .collect();
+            let depth = foxglove::schemas::RawImage {
+                timestamp: Some(ts(v.stamp_ns)),
+                frame_id: frame,
+                width: v.depth.width,
+                height: v.depth.height,
+                encoding: "16UC1".into(),
+                step: v.depth.width * 2,
+                data: bytes.into(),
+            };
+            self.write_foxglove(&format!("/{}/depth/image", v.camera), &depth, v.stamp_ns)?;
+        }
+        if let Some(j) = &fs.joints {
+            let names: Vec<&String> = j.keys().collect();
+            let positions: Vec<f64> = j.values().copied().collect();
+            self.write_json(
+                "/robot/joint_states",
+                "autocbct.JointState",
+                &serde_json::json!({"names": names, "positions": positions}),
+                fs.stamp_ns,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Adds a metadata record.
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        values: BTreeMap<String, String>,
+    ) -> Result<(), RecordingError> {
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_owned(),
+                metadata: values,
+            })
+            .map_err(|e| io_err(&self.path, e))
+    }
+
+    /// Finishes the file and moves it into place.
+    pub fn finish(mut self) -> Result<PathBuf, RecordingError> {
+        self.writer.finish().map_err(|e| io_err(&self.path, e))?;
+        drop(self.writer);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| io_err(&self.path, e))?;
+        std::fs::File::open(&self.path)
+            .and_then(|f| f.sync_all())
+            .ok();
+        let _ = std::io::stdout().flush();
+        Ok(self.path.clone())
+    }
+}
+
+/// One camera found in a recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedCamera {
+    /// Its name.
+    pub name: String,
+    /// Intrinsics from the calibration messages.
+    pub intrinsics: Option<Intrinsics>,
+    /// Its pose in the room, when the recording has it (`/tf`).
+    pub room_from_cam: Option<Isometry3<f64>>,
+}
+
+impl RecordedCamera {
+    /// A camera model, when both parts are known.
+    pub fn camera(&self) -> Option<Camera> {
+        Some(Camera {
+            name: self.name.clone(),
+            intrinsics: self.intrinsics.clone()?,
+            room_from_cam: self.room_from_cam?,
+        })
+    }
+}
+
+/// What reading found.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ReadReport {
+    /// Messages read.
+    pub messages: usize,
+    /// Frames dropped because a view was missing or too far off in time.
+    pub dropped_frames: usize,
+    /// Messages of unknown topics or schemas, by topic.
+    pub skipped_topics: BTreeMap<String, usize>,
+    /// The error that ended the reading early, if any.
+    pub error: Option<String>,
+}
+
+/// A recording read into memory.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// The cameras, in name order.
+    pub cameras: Vec<RecordedCamera>,
+    /// Synchronized framesets in time order.
+    pub framesets: Vec<FrameSet>,
+    /// Ground truth per frame index, for simulated recordings.
+    pub truth: BTreeMap<u64, serde_json::Value>,
+    /// Metadata records.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// The reading's report.
+    pub report: ReadReport,
+}
+
+#[derive(Default)]
+struct CameraParts {
+    color: Vec<(u64, Arc<RgbImage>)>,
+    depth: Vec<(u64, Arc<DepthImage>)>,
+    intrinsics: Option<Intrinsics>,
+}
+
+/// Splits a topic into (camera, kind) for the topics the reader knows.
+fn classify(topic: &str) -> Option<(String, &'static str)> {
+    let t = topic.trim_start_matches('/');
+    for (suffix, kind) in [
+        ("/color/image", "color"),
+        ("/color/image_raw", "color"),
+        ("/depth/image", "depth"),
+        ("/aligned_depth_to_color/image_raw", "depth"),
+        ("/calibration", "info"),
+        ("/color/camera_info", "info"),
+    ] {
+        if let Some(cam) = t.strip_suffix(suffix) {
+            return Some((cam.to_owned(), kind));
+        }
+    }
+    None
+}
+
+fn rgb_from(
+    encoding: &str,
+    width: u32,
+    height: u32,
+    step: u32,
+    data: &[u8],
+) -> Result<RgbImage, String> {
+    let (w, h, step) = (width as usize, height as usize, step as usize);
+    let (bpp, swap) = match encoding {
+        "rgb8" => (3, false),
+        "bgr8" => (3, true),
+        "rgba8" => (4, false),
+        "bgra8" => (4, true),
+        other => {
+            return Err(format!(
+                "colour encoding '{other}' is not supported (rgb8, bgr8, rgba8, bgra8)"
+            ));
+        }
+    };
+    if step < w * bpp || data.len() < step * h {
+        return Err(format!(
+            "image of {w}x{h} {encoding} has {} bytes with step {step}",
+            data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        for x in 0..w {
+            let p = &data[y * step + x * bpp..y * step + x * bpp + 3];
+            if swap {
+                out.extend_from_slice(&[p[2], p[1], p[0]])
+            } else {
+                out.extend_from_slice(p)
+            }
+        }
+    }
+    Ok(RgbImage {
+        width,
+        height,
+        data: out,
+    })
+}
+
+fn depth_from(
+    encoding: &str,
+    width: u32,
+    height: u32,
+    step: u32,
+    big_endian: bool,
+    data: &[u8],
+) -> Result<DepthImage, String> {
+    if encoding != "16UC1" && encoding != "mono16" {
+        return Err(format!(
+            "depth encoding '{encoding}' is not supported (16UC1 millimetres)"
+        ));
+    }
+    let (w, h, step) = (width as usize, height as usize, step as usize);
+    if step < w * 2 || data.len() < step * h {
+        return Err(format!(
+            "depth image of {w}x{h} has {} bytes with step {step}",
+            data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let b = [data[y * step + 2 * x], data[y * step + 2 * x + 1]];
+            out.push(if big_endian {
+                u16::from_be_bytes(b)
+            } else {
+                u16::from_le_bytes(b)
+            });
+        }
+    }
+    Ok(DepthImage {
+        width,
+        height,
+        depth_mm: out,
+    })
+}
+
+fn intrinsics_from(width: u32, height: u32, d: &[f64], k: &[f64]) -> Option<Intrinsics> {
+    if k.len() < 9 || k[0] == 0.0 {
+        return None;
+    }
+    let mut dist = [0.0; 5];
+    for (i, v) in d.iter().take(5).enumerate() {
+        dist[i] = *v;
+    }
+    Some(Intrinsics {
+        width,
+        height,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        distortion: dist,
+    })
+}
+
+/// Reads a recording. `sync_tolerance_ns` is how far apart a frameset's views may be.
+pub fn read(path: &Path, sync_tolerance_ns: u64) -> Result<Recording, RecordingError> {
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    if !bytes.starts_with(b"\x89MCAP0\r\n") {
+        return Err(io_err(
+            path,
+            "not an MCAP file (no MCAP magic at the start)",
+        ));
+    }
+    let mut rec = Recording::default();
+    let mut parts: BTreeMap<String, CameraParts> = BTreeMap::new();
+    let mut poses: BTreeMap<String, Isometry3<f64>> = BTreeMap::new();
+    let mut joints: Vec<(u64, BTreeMap<String, f64>)> = Vec::new();
+    let stream = mcap::MessageStream::new(&bytes)
+        .map_err(|e| io_err(path, format!("not a readable MCAP file: {e}")))?;
+    for msg in stream {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(e) => {
+                rec.report.error = Some(format!(
+                    "{}: the file is damaged after {} messages: {e}",
+                    path.display(),
+                    rec.report.messages
+                ));
+                break;
+            }
+        };
+        rec.report.messages += 1;
+        let topic = msg.channel.topic.clone();
+        let schema = msg
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        let data: &[u8] = &msg.data;
+        let t = msg.log_time;
+        let mut handled = true;
+        let result: Result<(), String> = (|| {
+            match (schema.as_str(), classify(&topic)) {
+                ("foxglove.RawImage", Some((cam, kind))) => {
+                    let m = foxglove::schemas::RawImage::decode(data).map_err(|e| e.to_string())?;
+                    let p = parts.entry(cam).or_default();
+                    if kind == "color" {
+                        p.color.push((
+                            t,
+                            Arc::new(rgb_from(&m.encoding, m.width, m.height, m.step, &m.data)?),
+                        ));
+                    } else {
+                        p.depth.push((
+                            t,
+                            Arc::new(depth_from(
+                                &m.encoding,
+                                m.width,
+                                m.height,
+                                m.step,
+                                false,
+                                &m.data,
+                            )?),
+                        ));
+                    }
+                }
+                ("sensor_msgs/msg/Image", Some((cam, kind))) => {
+                    let m = cdr::image(data).map_err(|e| e.to_string())?;
+                    let stamp = if m.header.stamp_ns > 0 {
+                        m.header.stamp_ns
+                    } else {
+                        t
+                    };
+                    let p = parts.entry(cam).or_default();
+                    if kind == "color" {
+                        p.color.push((
+                            stamp,
+                            Arc::new(rgb_from(&m.encoding, m.width, m.height, m.step, &m.data)?),
+                        ));
+                    } else {
+                        p.depth.push((
+                            stamp,
+                            Arc::new(depth_from(
+                                &m.encoding,
+                                m.width,
+                                m.height,
+                                m.step,
+                                m.is_bigendian,
+                                &m.data,
+                            )?),
+                        ));
+                    }
+                }
+                ("foxglove.CameraCalibration", Some((cam, _))) => {
+                    let m = foxglove::schemas::CameraCalibration::decode(data)
+                        .map_err(|e| e.to_string())?;
+                    parts.entry(cam).or_default().intrinsics =
+                        intrinsics_from(m.width, m.height, &m.d, &m.k);
+                }
+                ("sensor_msgs/msg/CameraInfo", Some((cam, _))) => {
+                    let m = cdr::camera_info(data).map_err(|e| e.to_string())?;
+                    parts.entry(cam).or_default().intrinsics =
+                        intrinsics_from(m.width, m.height, &m.d, &m.k);
+                }
+                ("foxglove.FrameTransforms", _) => {
+                    let m = foxglove::schemas::FrameTransforms::decode(data)
+                        .map_err(|e| e.to_string())?;
+                    for tr in m.transforms {
+                        if tr.parent_frame_id != "room" {
+                            continue;
+                        }
+                        let cam = tr.child_frame_id.trim_end_matches("_optical").to_owned();
+                        let (Some(v), Some(q)) = (tr.translation, tr.rotation) else {
+                            continue;
+                        };
+                        poses.insert(
+                            cam,
+                            Isometry3::from_parts(
+                                Translation3::new(v.x, v.y, v.z),
+                                UnitQuaternion::from_quaternion(Quaternion::new(
+                                    q.w, q.x, q.y, q.z,
+                                )),
+                            ),
+                        );
+                    }
+                }
+                ("autocbct.JointState", _) => {
+                    let v: serde_json::Value =
+                        serde_json::from_slice(data).map_err(|e| e.to_string())?;
+                    let names = v["names"].as_array().cloned().unwrap_or_default();
+                    let pos = v["positions"].as_array().cloned().unwrap_or_default();
+                    let map = names
+                        .iter()
+                        .zip(&pos)
+                        .filter_map(|(n, p)| Some((n.as_str()?.to_owned(), p.as_f64()?)))
+                        .collect();
+                    joints.push((t, map));
+                }
+                (_, _) if topic == "/groundtruth" => {
+                    let v: serde_json::Value =
+                        serde_json::from_slice(data).map_err(|e| e.to_string())?;
+                    if let Some(f) = v["frame"].as_u64() {
+                        rec.truth.insert(f, v);
+                    }
+                }
+                _ => handled = false,
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            rec.report.error = Some(format!(
+                "{}: message {} on {topic}: {e}",
+                path.display(),
+                rec.report.messages
+            ));
+            break;
+        }
+        if !handled {
+            *rec.report.skipped_topics.entry(topic).or_default() += 1;
+        }
+    }
+    if rec.report.error.is_none() {
+        // The summary section lets us tell a clean end from a cut one.
+        if let Err(e) = mcap::Summary::read(&bytes) {
+            rec.report.error = Some(format!(
+                "{}: the file's summary is damaged: {e}",
+                path.display()
+            ));
+        }
+    }
+    if let Ok(reader) = mcap::read::LinearReader::new(&bytes) {
+        // Stop at the first error: a damaged file may yield errors forever.
+        for record in reader.map_while(Result::ok) {
+            if let mcap::records::Record::Metadata(m) = record {
+                rec.metadata.insert(m.name.clone(), m.metadata.clone());
+            }
+        }
+    }
+    rec.cameras = parts
+        .iter()
+        .map(|(name, p)| RecordedCamera {
+            name: name.clone(),
+            intrinsics: p.intrinsics.clone(),
+            room_from_cam: poses.get(name).copied(),
+        })
+        .collect();
+    sync(&mut rec, parts, joints, sync_tolerance_ns);
+    Ok(rec)
+}
+
+/// The latest joint state at or before a time.
+fn joints_at(joints: &[(u64, BTreeMap<String, f64>)], t: u64) -> Option<BTreeMap<String, f64>> {
+    joints
+        .iter()
+        .rev()
+        .find(|(jt, _)| *jt <= t)
+        .or(joints.first())
+        .map(|(_, j)| j.clone())
+}
+
+fn nearest<T: Clone>(list: &[(u64, T)], t: u64, tol: u64) -> Option<(u64, T)> {
+    let i = list.partition_point(|(s, _)| *s < t);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| list.get(k))
+        .filter(|(s, _)| s.abs_diff(t) <= tol)
+        .min_by_key(|(s, _)| s.abs_diff(t))
+        .cloned()
+}
+
+fn sync(
+    rec: &mut Recording,
+    parts: BTreeMap<String, CameraParts>,
+    joints: Vec<(u64, BTreeMap<String, f64>)>,
+    tol: u64,
+) {
+    let names: Vec<&String> = parts.keys().collect();
+    let Some(reference) = names.first().and_then(|n| parts.get(*n)) else {
+        return;
+    };
+    for (index, (t, _)) in reference.color.iter().enumerate() {
+        let mut views = Vec::new();
+        for name in &names {
+            let p = &parts[*name];
+            match (nearest(&p.color, *t, tol), nearest(&p.depth, *t, tol)) {
+                (Some((ct, rgb)), Some((_, depth))) => views.push(View {
+                    camera: (*name).clone(),
+                    stamp_ns: ct,
+                    rgb,
+                    depth,
+                }),
+                _ => break,
+            }
+        }
+        if views.len() == names.len() {
+            rec.framesets.push(FrameSet {
+                index: index as u64,
+                stamp_ns: *t,
+                views,
+                joints: joints_at(&joints, *t),
+            });
+        } else {
+            rec.report.dropped_frames += 1;
+        }
+    }
+}

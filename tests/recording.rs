@@ -1,0 +1,122 @@
+//! MCAP recordings: what the simulator writes reads back identically; damaged files keep their
+//! good frames; ROS 2 bags written by the official Python writer are read.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use autocbct::sensors::recording::{self, RecordingWriter};
+use autocbct::sim::{Scenario, SimulatedSuite};
+
+const TOL: u64 = 20_000_000;
+
+fn write_sim(path: &Path, frames: u64) -> (SimulatedSuite, Vec<autocbct::sensors::FrameSet>) {
+    let sim =
+        SimulatedSuite::new(Scenario::by_name_or_path("staff-walkthrough").unwrap(), 9).unwrap();
+    let mut w = RecordingWriter::create(path).unwrap();
+    w.write_cameras(&sim.cameras, 0).unwrap();
+    let mut written = Vec::new();
+    for i in 0..frames {
+        let (fs, gt) = sim.frame(i, &sim.initial_state);
+        w.write_frameset(&fs).unwrap();
+        w.write_json("/groundtruth", "autocbct.GroundTruth", &gt, fs.stamp_ns)
+            .unwrap();
+        written.push(fs);
+    }
+    w.write_metadata(
+        "autocbct.simulation",
+        BTreeMap::from([("seed".to_owned(), "9".to_owned())]),
+    )
+    .unwrap();
+    w.finish().unwrap();
+    (sim, written)
+}
+
+#[test]
+fn sim_to_mcap_to_reader_gives_identical_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rec.mcap");
+    let (sim, written) = write_sim(&path, 4);
+    let rec = recording::read(&path, TOL).unwrap();
+    assert!(rec.report.error.is_none(), "{:?}", rec.report.error);
+    assert_eq!(rec.report.dropped_frames, 0);
+    assert_eq!(rec.framesets, written);
+    assert_eq!(rec.truth.len(), 4);
+    assert_eq!(rec.metadata["autocbct.simulation"]["seed"], "9");
+    for cam in &sim.cameras {
+        let r = rec
+            .cameras
+            .iter()
+            .find(|c| c.name == cam.name)
+            .unwrap()
+            .camera()
+            .expect("intrinsics and pose recorded");
+        assert_eq!(r.intrinsics, cam.intrinsics);
+        assert!(
+            (r.room_from_cam.translation.vector - cam.room_from_cam.translation.vector).norm()
+                < 1e-12
+        );
+        assert!(
+            r.room_from_cam
+                .rotation
+                .angle_to(&cam.room_from_cam.rotation)
+                < 1e-12
+        );
+    }
+}
+
+#[test]
+fn a_truncated_or_corrupt_recording_reports_and_keeps_the_frames_before_the_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rec.mcap");
+    write_sim(&path, 6);
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let rec = recording::read(&cut, TOL).unwrap();
+    let err = rec.report.error.clone().expect("the damage is reported");
+    assert!(err.contains("cut.mcap"), "{err}");
+    assert!(
+        !rec.framesets.is_empty() && rec.framesets.len() < 6,
+        "{} frames kept",
+        rec.framesets.len()
+    );
+    // Corrupt bytes in the middle.
+    let mut bad = bytes.clone();
+    let mid = bad.len() / 2;
+    for b in &mut bad[mid..mid + 4096] {
+        *b ^= 0x5a;
+    }
+    let corrupt = dir.path().join("corrupt.mcap");
+    std::fs::write(&corrupt, &bad).unwrap();
+    let rec = recording::read(&corrupt, TOL).unwrap();
+    assert!(rec.report.error.is_some());
+    assert!(rec.framesets.len() < 6);
+    // Not an MCAP at all.
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"hello").unwrap();
+    let err = recording::read(&junk, TOL).unwrap_err().to_string();
+    assert!(err.contains("junk.mcap"), "{err}");
+}
+
+#[test]
+fn a_ros2_realsense_bag_from_the_official_writer_is_read() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/realsense_ros2.mcap");
+    let rec = recording::read(&path, TOL).unwrap();
+    assert!(rec.report.error.is_none(), "{:?}", rec.report.error);
+    let names: Vec<&str> = rec.cameras.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["cam_a/camera", "cam_b/camera", "cam_c/camera"]);
+    assert_eq!(rec.framesets.len(), 2);
+    assert_eq!(
+        rec.report.dropped_frames, 1,
+        "the fixture's third frame lacks cam_c's depth"
+    );
+    for c in &rec.cameras {
+        let k = c.intrinsics.as_ref().expect("camera_info read");
+        assert_eq!((k.width, k.height), (64, 48));
+        assert!((k.fx - 50.0).abs() < 1e-9 && (k.cy - 23.5).abs() < 1e-9);
+    }
+    let v = &rec.framesets[1].views[1];
+    // The fixture writes bgr8 with known values and 16UC1 depth = 1000 + x + 10 y mm.
+    assert_eq!(v.rgb.get(3, 2), [30, 20, 10]);
+    assert_eq!(v.depth.get(5, 7), 1000 + 5 + 70);
+}
