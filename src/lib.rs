@@ -12,6 +12,7 @@
 pub mod app;
 pub mod bench;
 pub mod body;
+pub mod calib;
 pub mod carm;
 pub mod cloud;
 pub mod doctor;

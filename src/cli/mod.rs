@@ -1,6 +1,7 @@
 //! Command-line interface: the subcommands and their dispatch.
 
 mod bench;
+mod calibrate;
 mod carm_sim;
 mod console;
 mod doctor;
@@ -26,6 +27,8 @@ enum Command {
     Console,
     /// Report ONNX Runtime, the GPU adapters, and the shipped models and assets.
     Doctor,
+    /// Calibrate the cameras from the markers seen in a recording.
+    Calibrate(calibrate::CalibrateArgs),
     /// Render a simulated scenario into an MCAP recording.
     Sim(sim::SimArgs),
     /// Serve the C-arm controller link protocol from the simulator.
@@ -59,6 +62,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),
         Some(Command::Sim(args)) => sim::run(args),
+        Some(Command::Calibrate(args)) => calibrate::run(args),
         Some(Command::Dev(DevCommand::GenCad { out })) => {
             autocbct::carm::cadgen::generate_all(&out)
                 .map_err(|e| anyhow::anyhow!("writing the CAD models to {}: {e}", out.display()))?;

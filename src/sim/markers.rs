@@ -136,7 +136,7 @@ pub fn default_markers() -> Vec<Marker> {
         });
     };
     // Table top, near the corners and at mid length (the surface frame: z = 0 is the mattress).
-    for (x, y) in [(0.19, 1.2), (-0.19, 1.2), (0.19, -0.95), (-0.19, -0.95)] {
+    for (x, y) in [(0.19, 1.2), (-0.19, 1.2), (0.19, -0.8), (-0.19, -0.8)] {
         add(
             MarkerMount::TableTop,
             [x, y, 0.0005],
@@ -155,6 +155,14 @@ pub fn default_markers() -> Vec<Marker> {
             0.07,
         );
     }
+    // The table top's foot end, facing the foot of the room.
+    add(
+        MarkerMount::TableTop,
+        [0.0, -1.1005, -0.03],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        0.04,
+    );
     // The floor around the table (room frame, z = floor + 0.5 mm).
     let floor = -f64::from(crate::carm::cadgen::ISO_HEIGHT_M) + 0.0005;
     for (x, y) in [

@@ -1,0 +1,132 @@
+//! Calibration on the simulated markers: the detector finds them where the truth says, and PnP
+//! recovers every camera's pose.
+
+use autocbct::calib::detect::detect;
+use autocbct::calib::files;
+use autocbct::calib::rig::{calibrate_camera, detections_from_truth, marker_corners_room, moved};
+use autocbct::sim::{Scenario, SimulatedSuite};
+
+fn sim(realistic: bool) -> SimulatedSuite {
+    let mut s = Scenario::by_name_or_path("lab-head").unwrap();
+    s.sensor.realistic = realistic;
+    SimulatedSuite::new(s, 21).unwrap()
+}
+
+fn corners(sim: &SimulatedSuite) -> std::collections::BTreeMap<u32, [nalgebra::Point3<f64>; 4]> {
+    let pose = sim.suite.pose(&sim.initial_state);
+    marker_corners_room(&sim.markers, &sim.suite.patient_surface(&pose).unwrap())
+}
+
+#[test]
+fn noise_free_detections_give_the_poses_within_5mm_and_0_2_degrees() {
+    let sim = sim(false);
+    let (_, gt) = sim.frame(0, &sim.initial_state);
+    let map = corners(&sim);
+    for (cam, vt) in sim.cameras.iter().zip(&gt.views) {
+        let det = detections_from_truth(&vt.markers);
+        let fit = calibrate_camera(&cam.name, &cam.intrinsics, &[det], &map).unwrap();
+        let (dt, dr) = moved(&cam.room_from_cam, &fit.camera.room_from_cam);
+        println!(
+            "{}: {} markers, {:.3} mm, {:.4}°, rms {:.3} px",
+            cam.name,
+            fit.markers,
+            dt * 1e3,
+            dr,
+            fit.rms_px
+        );
+        assert!(dt < 0.005 && dr < 0.2, "{}: {dt:.4} m, {dr:.3}°", cam.name);
+    }
+}
+
+#[test]
+fn the_detector_finds_the_markers_where_the_truth_says() {
+    let sim = sim(true);
+    let (fs, gt) = sim.frame(0, &sim.initial_state);
+    let mut matched = 0;
+    for (view, vt) in fs.views.iter().zip(&gt.views) {
+        let dets = detect(&view.rgb);
+        for d in &dets {
+            let t = vt
+                .markers
+                .iter()
+                .find(|m| m.id == d.id)
+                .expect("no false ids");
+            for k in 0..4 {
+                let e = ((d.corners[k].x - t.corners[k][0]).powi(2)
+                    + (d.corners[k].y - t.corners[k][1]).powi(2))
+                .sqrt();
+                assert!(
+                    e < 2.0,
+                    "{} marker {} corner {k}: {e:.2} px off",
+                    view.camera,
+                    d.id
+                );
+            }
+            matched += 1;
+        }
+    }
+    assert!(matched >= 10, "{matched} markers detected");
+}
+
+#[test]
+fn detections_in_noisy_renders_give_the_poses_within_15mm_and_0_5_degrees() {
+    let sim = sim(true);
+    let map = corners(&sim);
+    let frames: Vec<_> = (0..3).map(|i| sim.frame(i, &sim.initial_state).0).collect();
+    for (ci, cam) in sim.cameras.iter().enumerate() {
+        let dets: Vec<_> = frames.iter().map(|f| detect(&f.views[ci].rgb)).collect();
+        let fit = calibrate_camera(&cam.name, &cam.intrinsics, &dets, &map).unwrap();
+        let (dt, dr) = moved(&cam.room_from_cam, &fit.camera.room_from_cam);
+        println!(
+            "{}: {} markers, {:.2} mm, {:.3}°, rms {:.2} px",
+            cam.name,
+            fit.markers,
+            dt * 1e3,
+            dr,
+            fit.rms_px
+        );
+        assert!(dt < 0.015 && dr < 0.5, "{}: {dt:.4} m, {dr:.3}°", cam.name);
+    }
+}
+
+#[test]
+fn cameras_toml_and_anipose_round_trip() {
+    let sim = sim(false);
+    let dir = tempfile::tempdir().unwrap();
+    let ours: Vec<files::CalibratedCamera> = sim
+        .cameras
+        .iter()
+        .map(|c| files::CalibratedCamera {
+            camera: c.clone(),
+            rms_px: Some(0.3),
+        })
+        .collect();
+    files::write_cameras(&dir.path().join("cameras.toml"), &ours).unwrap();
+    let back = files::read_cameras(&dir.path().join("cameras.toml")).unwrap();
+    files::write_anipose(&dir.path().join("calibration.toml"), &sim.cameras, 0.3).unwrap();
+    let ani = files::read_anipose(&dir.path().join("calibration.toml")).unwrap();
+    for ((a, b), c) in sim.cameras.iter().zip(&back).zip(&ani) {
+        for other in [&b.camera, c] {
+            assert_eq!(other.name, a.name);
+            assert_eq!(other.intrinsics, a.intrinsics);
+            let (dt, dr) = moved(&a.room_from_cam, &other.room_from_cam);
+            assert!(dt < 1e-9 && dr < 1e-6);
+        }
+    }
+    std::fs::write(dir.path().join("bad.toml"), "[[camera]]\nname = 3\n").unwrap();
+    let err = files::read_cameras(&dir.path().join("bad.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("bad.toml"), "{err}");
+}
+
+#[test]
+fn the_shipped_marker_file_is_the_simulators_marker_set() {
+    let path = autocbct::doctor::assets_dir().join("markers/default.toml");
+    let shipped = autocbct::calib::rig::read_markers(&path).unwrap();
+    assert_eq!(
+        shipped,
+        autocbct::sim::markers::default_markers(),
+        "regenerate with `cargo run --example write_markers`"
+    );
+}
