@@ -77,11 +77,16 @@ pub struct CArmPanel {
 }
 
 impl CArmPanel {
-    /// A panel on the built-in simulator of a suite.
+    /// A panel on the built-in simulator of a suite, at home.
     pub fn new(suite: Suite) -> Self {
-        let suite = Arc::new(suite);
+        let home = suite.home();
+        Self::with_state(Arc::new(suite), home)
+    }
+
+    /// A panel on the built-in simulator of a suite, starting at `state`.
+    pub fn with_state(suite: Arc<Suite>, state: SuiteState) -> Self {
         let limits = JointLimit::of_suite(&suite);
-        let sim = SimDriver::manual(limits, suite.flatten(&suite.home()));
+        let sim = SimDriver::manual(limits, suite.flatten(&state));
         let clock = Some(sim.clock());
         let protocols: Vec<Protocol> = protocol::list(&protocol::builtin_dir())
             .into_iter()

@@ -8,9 +8,12 @@
 pub mod body_panel;
 pub mod carm_panel;
 pub mod files;
+pub mod live;
 pub mod selftest_scene;
+pub mod source;
 pub mod status;
 pub mod suite_view;
+pub mod tiles;
 
 use std::path::{Path, PathBuf};
 
@@ -29,8 +32,13 @@ pub struct ConsoleOptions {
     pub cloud: Option<PathBuf>,
     /// An SMPL-format body model to use instead of the shipped default.
     pub body_model: Option<PathBuf>,
-    /// The C-arm system (`system.toml`) to use instead of the built-in floor C-arm.
+    /// The C-arm system (`system.toml`) to use instead of the built-in floor C-arm (when the
+    /// source does not bring its own).
     pub carm_system: Option<PathBuf>,
+    /// The live source; none shows the render self-test scene.
+    pub source: Option<source::SourceSpec>,
+    /// Run the perception pipeline on the UI thread, one frame per UI frame (scripted tests).
+    pub inline_pipeline: bool,
 }
 
 /// A point cloud shown in the view, with where it came from.
@@ -55,6 +63,7 @@ pub struct ConsoleApp {
     frame_times: status::FrameTimer,
     body: Option<body_panel::BodyPreview>,
     carm: Option<carm_panel::CArmPanel>,
+    live: Option<live::LiveInput>,
 }
 
 /// Names of the layers the console manages.
@@ -93,19 +102,36 @@ impl ConsoleApp {
             frame_times: status::FrameTimer::default(),
             body: None,
             carm: None,
+            live: None,
         };
+        if let Some(spec) = options.source.clone() {
+            match live::LiveInput::open(spec, options.inline_pipeline) {
+                Ok(l) => {
+                    app.carm = l.carm_panel();
+                    app.status
+                        .push(Severity::Info, format!("Source: {}", l.label()));
+                    app.live = Some(l);
+                }
+                Err(e) => app.status.push(
+                    Severity::Error,
+                    format!("The source could not be opened: {e}"),
+                ),
+            }
+        }
         let carm_system = options
             .carm_system
             .clone()
             .unwrap_or_else(|| crate::carm::BuiltinCArm::Floor.path());
-        match crate::carm::system::Suite::load(
-            &carm_system,
-            &crate::carm::system::builtin_table_path(),
-        ) {
-            Ok(s) => app.carm = Some(carm_panel::CArmPanel::new(s)),
-            Err(e) => app
-                .status
-                .push(Severity::Error, format!("No C-arm model: {e}")),
+        if app.carm.is_none() {
+            match crate::carm::system::Suite::load(
+                &carm_system,
+                &crate::carm::system::builtin_table_path(),
+            ) {
+                Ok(s) => app.carm = Some(carm_panel::CArmPanel::new(s)),
+                Err(e) => app
+                    .status
+                    .push(Severity::Error, format!("No C-arm model: {e}")),
+            }
         }
         let body_path = options
             .body_model
@@ -120,9 +146,10 @@ impl ConsoleApp {
         app.scene
             .set(layers::GRID, primitives::floor_grid(-1.05, 4.0, 0.25));
         app.scene.set(layers::AXES, primitives::axes(0.5));
-        match &options.cloud {
-            Some(path) => app.open_cloud(path),
-            None => {
+        match (&options.cloud, &app.live) {
+            (Some(path), _) => app.open_cloud(path),
+            (None, Some(_)) => {}
+            (None, None) => {
                 selftest_scene::add_to(&mut app.scene);
                 app.status
                     .push(Severity::Info, "Showing the render self-test scene");
@@ -146,6 +173,11 @@ impl ConsoleApp {
         self.body.as_mut()
     }
 
+    /// The live input, when a source is open.
+    pub fn live(&mut self) -> Option<&mut live::LiveInput> {
+        self.live.as_mut()
+    }
+
     /// The C-arm panel, when a C-arm model is loaded.
     pub fn carm_panel(&mut self) -> Option<&mut carm_panel::CArmPanel> {
         self.carm.as_mut()
@@ -156,6 +188,11 @@ impl ConsoleApp {
         self.scene.remove_prefix(suite_view::CARM_PREFIX);
         self.scene.remove_prefix(suite_view::TABLE_PREFIX);
         self.carm = Some(panel);
+    }
+
+    /// Shows or hides a layer.
+    pub fn set_layer_visible(&mut self, name: &str, visible: bool) {
+        self.scene.set_visible(name, visible);
     }
 
     /// Removes the render self-test layers.
@@ -319,6 +356,11 @@ impl ConsoleApp {
                 }
             }
         });
+        if let Some(l) = &mut self.live {
+            ui.separator();
+            ui.heading("Source");
+            l.ui(ui);
+        }
         ui.separator();
         ui.heading("C-arm");
         match &mut self.carm {
@@ -388,10 +430,23 @@ impl eframe::App for ConsoleApp {
                 ui.ctx().request_repaint();
             }
         }
+        if let Some(l) = &mut self.live {
+            let state = self.carm.as_ref().map(|c| c.state());
+            l.tick(ui.ctx(), &mut self.scene, state);
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(50));
+        }
         egui::Panel::top("top_bar").show(ui, |ui| self.top_bar(ui));
         egui::Panel::bottom("status_bar").show(ui, |ui| {
             status::status_bar(ui, &self.status, &self.frame_times);
         });
+        if let Some(l) = &mut self.live {
+            egui::Panel::bottom("camera_tiles")
+                .resizable(true)
+                .show(ui, |ui| {
+                    l.tiles.ui(ui, &[]);
+                });
+        }
         egui::Panel::left("workflow")
             .resizable(true)
             .default_size(230.0)

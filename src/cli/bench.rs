@@ -42,6 +42,37 @@ pub fn run(filter: &str) -> anyhow::Result<()> {
         println!("{}", r.row());
         results.push(r);
     }
+    for scenario in ["lab-head", "cluttered"] {
+        let name = format!("sim-render-{scenario}");
+        if !wanted(&name) {
+            continue;
+        }
+        let s = autocbct::sim::Scenario::by_name_or_path(scenario)?;
+        let seed = s.seed;
+        let sim =
+            autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+        let mut i = 0;
+        let r = bench::measure(
+            &name,
+            &format!(
+                "3 views 640x480, RGB + depth + truth ({} cores)",
+                rayon::current_num_threads()
+            ),
+            Some(Duration::from_millis(100)),
+            Duration::from_secs(5),
+            10,
+            || {
+                let _ = sim.frame(i, &sim.initial_state);
+                i += 1;
+            },
+        );
+        println!(
+            "{}   ({:.1} framesets/s)",
+            r.row(),
+            1.0 / r.median.as_secs_f64()
+        );
+        results.push(r);
+    }
     if results.is_empty() {
         anyhow::bail!("no benchmark matches '{filter}'");
     }

@@ -85,7 +85,10 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     let used: Vec<_> = rec.framesets.iter().take(args.frames).collect();
     let mut out = Vec::new();
     let mut failures = Vec::new();
-    println!("{:<16} {:>7} {:>11} {:>9}  vs previous", "camera", "markers", "corners", "RMS (px)");
+    println!(
+        "{:<16} {:>7} {:>11} {:>9}  vs previous",
+        "camera", "markers", "corners", "RMS (px)"
+    );
     for (ci, cam) in rec.cameras.iter().enumerate() {
         let Some(k) = &cam.intrinsics else {
             failures.push(format!(

@@ -38,6 +38,8 @@ struct Raster {
     depth: Vec<f32>,
     object: Vec<u32>,
     tri: Vec<u32>,
+    /// Perspective-correct barycentric weights of vertices 0 and 1.
+    bary: Vec<[f32; 2]>,
 }
 
 /// A 64-bit mix (SplitMix64's finalizer), for per-pixel random numbers.
@@ -47,15 +49,24 @@ fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-fn uniform(seed: u64, a: u64, b: u64) -> f32 {
-    (mix(seed ^ mix(a.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ mix(b))) >> 40) as f32
-        / (1u64 << 24) as f32
+/// Standard normal values, drawn once: a per-pixel draw is a table lookup by hash.
+fn gaussian_table() -> &'static [f32; 4096] {
+    static TABLE: std::sync::OnceLock<[f32; 4096]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = crate::util::rng::Rng::new(0x5eed);
+        std::array::from_fn(|_| rng.normal() as f32)
+    })
 }
 
-fn normal(seed: u64, a: u64, b: u64) -> f32 {
-    let u1 = uniform(seed, a, b.wrapping_mul(2)).max(1e-7);
-    let u2 = uniform(seed, a, b.wrapping_mul(2) + 1);
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+/// Linear light (0..1) to an 8-bit sRGB level, through a table.
+fn srgb8(v: f32) -> f32 {
+    static LUT: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    let lut = LUT.get_or_init(|| {
+        (0..=4096)
+            .map(|i| linear_to_srgb(i as f32 / 4096.0) * 255.0)
+            .collect()
+    });
+    lut[(v.clamp(0.0, 1.0) * 4096.0) as usize]
 }
 
 /// Clips a triangle (camera frame) against z >= NEAR; returns 0, 1 or 2 triangles.
@@ -85,18 +96,16 @@ fn clip_near(tri: [Vec3; 3]) -> Vec<[Vec3; 3]> {
     }
 }
 
+/// Rasterizes the world for one camera: vertices are moved into the camera frame once, then
+/// horizontal bands of the image are filled in parallel (each band keeps the triangles that
+/// touch it), which balances three views over any number of cores.
 fn rasterize(world: &World, cam: &Camera) -> Raster {
     let k = &cam.intrinsics;
     let (w, h) = (k.width as usize, k.height as usize);
-    let mut r = Raster {
-        w,
-        h,
-        depth: vec![f32::INFINITY; w * h],
-        object: vec![u32::MAX; w * h],
-        tri: vec![u32::MAX; w * h],
-    };
     let cam_from_room = crate::geometry::iso_to_mat4(&cam.room_from_cam.inverse());
     let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
+    // Screen-space triangles: (x, y, 1/z) per vertex, with object and triangle ids.
+    let mut screen: Vec<([Vec3; 3], u32, u32, bool)> = Vec::new();
     let mut cam_pts: Vec<Vec3> = Vec::new();
     for (oi, obj) in world.objects.iter().enumerate() {
         cam_pts.clear();
@@ -111,11 +120,57 @@ fn rasterize(world: &World, cam: &Camera) -> Raster {
         }
         for (ti, t) in obj.mesh.triangles.iter().enumerate() {
             let v = t.map(|i| cam_pts[i as usize]);
+            if v.iter().all(|p| p.z < NEAR) {
+                continue;
+            }
+            let clipped = v.iter().any(|p| p.z < NEAR);
             for tri in clip_near(v) {
                 let s = tri.map(|p| Vec3::new(fx * p.x / p.z + cx, fy * p.y / p.z + cy, 1.0 / p.z));
                 let area =
                     (s[1].x - s[0].x) * (s[2].y - s[0].y) - (s[1].y - s[0].y) * (s[2].x - s[0].x);
                 if area.abs() < 1e-9 {
+                    continue;
+                }
+                let (minx, maxx) = (
+                    s.iter().map(|p| p.x).fold(f32::INFINITY, f32::min),
+                    s.iter().map(|p| p.x).fold(f32::NEG_INFINITY, f32::max),
+                );
+                let (miny, maxy) = (
+                    s.iter().map(|p| p.y).fold(f32::INFINITY, f32::min),
+                    s.iter().map(|p| p.y).fold(f32::NEG_INFINITY, f32::max),
+                );
+                if maxx < 0.0 || maxy < 0.0 || minx > w as f32 || miny > h as f32 {
+                    continue;
+                }
+                screen.push((s, oi as u32, ti as u32, clipped));
+            }
+        }
+    }
+    const BANDS: usize = 8;
+    let band_h = h.div_ceil(BANDS);
+    type Band = (Vec<f32>, Vec<u32>, Vec<u32>, Vec<[f32; 2]>);
+    let bands: Vec<Band> = (0..BANDS)
+        .into_par_iter()
+        .map(|b| {
+            let (y0, y1) = (b * band_h, ((b + 1) * band_h).min(h));
+            let n = (y1.saturating_sub(y0)) * w;
+            let (mut depth, mut object, mut tri_id) =
+                (vec![f32::INFINITY; n], vec![u32::MAX; n], vec![u32::MAX; n]);
+            let mut bary = vec![[0f32; 2]; n];
+            for (s, oi, ti, clipped) in &screen {
+                let miny = s
+                    .iter()
+                    .map(|p| p.y)
+                    .fold(f32::INFINITY, f32::min)
+                    .floor()
+                    .max(y0 as f32) as i64;
+                let maxy = s
+                    .iter()
+                    .map(|p| p.y)
+                    .fold(f32::NEG_INFINITY, f32::max)
+                    .ceil()
+                    .min(y1 as f32 - 1.0) as i64;
+                if miny > maxy {
                     continue;
                 }
                 let minx = s
@@ -130,24 +185,15 @@ fn rasterize(world: &World, cam: &Camera) -> Raster {
                     .fold(f32::NEG_INFINITY, f32::max)
                     .ceil()
                     .min(w as f32 - 1.0) as i64;
-                let miny = s
-                    .iter()
-                    .map(|p| p.y)
-                    .fold(f32::INFINITY, f32::min)
-                    .floor()
-                    .max(0.0) as i64;
-                let maxy = s
-                    .iter()
-                    .map(|p| p.y)
-                    .fold(f32::NEG_INFINITY, f32::max)
-                    .ceil()
-                    .min(h as f32 - 1.0) as i64;
-                if minx > maxx || miny > maxy {
+                if minx > maxx {
                     continue;
                 }
+                let area =
+                    (s[1].x - s[0].x) * (s[2].y - s[0].y) - (s[1].y - s[0].y) * (s[2].x - s[0].x);
                 let inv = 1.0 / area;
                 for py in miny..=maxy {
                     let y = py as f32 + 0.5;
+                    let row = (py as usize - y0) * w;
                     for px in minx..=maxx {
                         let x = px as f32 + 0.5;
                         let w0 = ((s[1].x - x) * (s[2].y - y) - (s[1].y - y) * (s[2].x - x)) * inv;
@@ -156,18 +202,37 @@ fn rasterize(world: &World, cam: &Camera) -> Raster {
                         if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
                             continue;
                         }
-                        let inv_z = w0 * s[0].z + w1 * s[1].z + w2 * s[2].z;
-                        let z = 1.0 / inv_z;
-                        let idx = py as usize * w + px as usize;
-                        if z < r.depth[idx] {
-                            r.depth[idx] = z;
-                            r.object[idx] = oi as u32;
-                            r.tri[idx] = ti as u32;
+                        let z = 1.0 / (w0 * s[0].z + w1 * s[1].z + w2 * s[2].z);
+                        let idx = row + px as usize;
+                        if z < depth[idx] {
+                            depth[idx] = z;
+                            object[idx] = *oi;
+                            tri_id[idx] = *ti;
+                            bary[idx] = if *clipped {
+                                [f32::NAN; 2]
+                            } else {
+                                [w0 * s[0].z * z, w1 * s[1].z * z]
+                            };
                         }
                     }
                 }
             }
-        }
+            (depth, object, tri_id, bary)
+        })
+        .collect();
+    let mut r = Raster {
+        w,
+        h,
+        depth: Vec::with_capacity(w * h),
+        object: Vec::with_capacity(w * h),
+        tri: Vec::with_capacity(w * h),
+        bary: Vec::with_capacity(w * h),
+    };
+    for (d, o, t, b) in bands {
+        r.depth.extend(d);
+        r.object.extend(o);
+        r.tri.extend(t);
+        r.bary.extend(b);
     }
     r
 }
@@ -215,11 +280,16 @@ pub fn render_view(world: &World, cam: &Camera, sensor: &SensorSpec, seed: u64) 
                         1.0,
                     );
                     let p = room_from_cam.transform_point3(ray_cam * z);
-                    // Barycentrics of p in the triangle, for smooth normals.
+                    // Perspective-correct barycentrics from the rasterizer, for smooth normals.
+                    // (A clipped triangle lies in the original's plane, but its corners differ:
+                    // recompute those pixels' weights from the point.)
                     let n_face = (b - a).cross(c - a);
-                    let area2 = n_face.length_squared().max(1e-20);
-                    let l0 = (c - b).cross(p - b).dot(n_face) / area2;
-                    let l1 = (a - c).cross(p - c).dot(n_face) / area2;
+                    let [mut l0, mut l1] = r.bary[idx];
+                    if !(0.0..=1.001).contains(&(l0 + l1)) || l0 < -1e-3 || l1 < -1e-3 {
+                        let area2 = n_face.length_squared().max(1e-20);
+                        l0 = (c - b).cross(p - b).dot(n_face) / area2;
+                        l1 = (a - c).cross(p - c).dot(n_face) / area2;
+                    }
                     let l2 = 1.0 - l0 - l1;
                     let nrm = &obj.mesh.normals;
                     let mut n = if nrm.len() == obj.mesh.positions.len() {
@@ -265,10 +335,17 @@ pub fn render_view(world: &World, cam: &Camera, sensor: &SensorSpec, seed: u64) 
                             / (1.0 + 0.08 * d.length_squared());
                     }
                     let mut col = [0u8; 3];
+                    let noise_bits = if realistic {
+                        mix(seed.rotate_left(17) ^ mix(pixel_id))
+                    } else {
+                        0
+                    };
+                    let table = gaussian_table();
                     for ch in 0..3 {
-                        let mut v = linear_to_srgb((albedo[ch] * light).clamp(0.0, 1.0)) * 255.0;
+                        let mut v = srgb8(albedo[ch] * light);
                         if realistic {
-                            v += normal(seed, pixel_id, 10 + ch as u64) * sensor.color_noise as f32;
+                            v += table[(noise_bits >> (ch * 12)) as usize & 4095]
+                                * sensor.color_noise as f32;
                         }
                         col[ch] = v.round().clamp(0.0, 255.0) as u8;
                     }
@@ -318,7 +395,9 @@ fn sensor_depth(
     }
     let mut z = z;
     if s.realistic {
-        let u = |k: u64| uniform(seed, id, k);
+        // One 64-bit hash gives the pixel's six uniform draws (10 bits each) and a noise index.
+        let h = mix(seed ^ mix(id.wrapping_mul(0x9e37_79b9_7f4a_7c15)));
+        let u = |k: u64| ((h >> (k * 10)) & 1023) as f32 / 1024.0 + 0.5 / 1024.0;
         if u(1) < s.random_hole_probability as f32 {
             return 0;
         }
@@ -351,7 +430,7 @@ fn sensor_depth(
             z += (far - z) * u(6);
         }
         let sigma = s.depth_noise_floor_m as f32 + s.depth_noise_at_1m_m as f32 * z * z;
-        z += normal(seed, id, 7) * sigma;
+        z += gaussian_table()[(h >> 52) as usize & 4095] * sigma;
     }
     (z * 1000.0).round().clamp(0.0, 65535.0) as u16
 }

@@ -1,0 +1,161 @@
+//! The live input of the console: the perception worker, the camera tiles, and the room cloud in
+//! the 3D view; and the source panel (scenario, seed, play/pause, scenario controls).
+
+use std::sync::Arc;
+
+use super::carm_panel::CArmPanel;
+use super::source::{Command, Pipeline, SimInfo, Snapshot, SourceSpec, Worker};
+use super::tiles::Tiles;
+use crate::carm::system::SuiteState;
+use crate::render3d::{Scene, primitives};
+
+/// The layer of the fused room cloud.
+pub const CLOUD_LAYER: &str = "10-cloud";
+
+/// The live input.
+pub struct LiveInput {
+    worker: Worker,
+    /// The simulated source's facts, when it is one.
+    pub sim: Option<SimInfo>,
+    /// The camera tiles.
+    pub tiles: Tiles,
+    latest: Option<Arc<Snapshot>>,
+    shown: Option<u64>,
+    sent_state: Option<SuiteState>,
+    /// Which equipment is in the room (scenario control).
+    pub equipment_on: Vec<bool>,
+    paused: bool,
+    /// The source it was opened from.
+    pub spec: SourceSpec,
+}
+
+impl LiveInput {
+    /// Opens a source; `inline` runs the pipeline on the UI thread (scripted tests).
+    pub fn open(spec: SourceSpec, inline: bool) -> Result<Self, String> {
+        let pipeline = Pipeline::open(&spec)?;
+        let sim = pipeline.sim_info();
+        let worker = if inline {
+            Worker::inline(pipeline)
+        } else {
+            Worker::threaded(pipeline)?
+        };
+        let equipment_on = sim
+            .as_ref()
+            .map(|s| vec![true; s.equipment.len()])
+            .unwrap_or_default();
+        Ok(Self {
+            worker,
+            sim,
+            tiles: Tiles::default(),
+            latest: None,
+            shown: None,
+            sent_state: None,
+            equipment_on,
+            paused: false,
+            spec,
+        })
+    }
+
+    /// A C-arm panel for the simulated source's C-arm, at the scenario's start.
+    pub fn carm_panel(&self) -> Option<CArmPanel> {
+        let s = self.sim.as_ref()?;
+        Some(CArmPanel::with_state(
+            s.suite.clone(),
+            s.initial_state.clone(),
+        ))
+    }
+
+    /// The newest snapshot.
+    pub fn latest(&self) -> Option<&Arc<Snapshot>> {
+        self.latest.as_ref()
+    }
+
+    /// A label for the status bar.
+    pub fn label(&self) -> &str {
+        &self.worker.label
+    }
+
+    /// Runs one UI frame's worth: feeds the C-arm's state, takes the newest snapshot, updates the
+    /// cloud layer and the tiles. Returns true when a new snapshot arrived.
+    pub fn tick(
+        &mut self,
+        ctx: &egui::Context,
+        scene: &mut Scene,
+        state: Option<SuiteState>,
+    ) -> bool {
+        if let Some(s) = state
+            && self.sent_state.as_ref() != Some(&s)
+        {
+            self.worker.send(Command::SetState(s.clone()));
+            self.sent_state = Some(s);
+        }
+        self.worker.tick();
+        let Some(snap) = self.worker.latest() else {
+            return false;
+        };
+        let index = snap.frameset.index;
+        let fresh = self.shown != Some(index)
+            || self.latest.as_ref().is_none_or(|l| !Arc::ptr_eq(l, &snap));
+        if fresh {
+            scene.set(CLOUD_LAYER, primitives::cloud_points(&snap.cloud));
+            self.tiles.update(ctx, &snap.frameset);
+            self.shown = Some(index);
+            self.latest = Some(snap);
+        }
+        fresh
+    }
+
+    /// Removes or restores a piece of equipment (simulated sources).
+    pub fn set_equipment(&mut self, index: usize, on: bool) {
+        if let Some(e) = self.equipment_on.get_mut(index) {
+            *e = on;
+            self.worker.send(Command::SetEquipment(index, on));
+        }
+    }
+
+    /// The source panel.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        ui.label(self.worker.label.clone());
+        if let Some(s) = &self.latest {
+            let t = &s.timings;
+            ui.label(
+                egui::RichText::new(format!(
+                    "frame {} · {} points · render {:.0} ms · cloud {:.0} ms",
+                    s.frameset.index,
+                    s.cloud.len(),
+                    t.source_ms,
+                    t.cloud_ms
+                ))
+                .small()
+                .weak(),
+            );
+        }
+        ui.horizontal(|ui| {
+            let label = if self.paused { "Play" } else { "Pause" };
+            if ui
+                .button(label)
+                .on_hover_text("Pause or resume the cameras (Space)")
+                .clicked()
+            {
+                self.paused = !self.paused;
+                self.worker.send(Command::Pause(self.paused));
+            }
+        });
+        if let Some(sim) = &self.sim {
+            if !sim.equipment.is_empty() {
+                ui.label(egui::RichText::new("Equipment in the room").small());
+            }
+            let names = sim.equipment.clone();
+            for (i, name) in names.iter().enumerate() {
+                let mut on = self.equipment_on.get(i).copied().unwrap_or(true);
+                if ui
+                    .checkbox(&mut on, name.as_str())
+                    .on_hover_text("Scenario control: take it out of the room or bring it back")
+                    .changed()
+                {
+                    self.set_equipment(i, on);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,386 @@
+//! The console's input: the perception worker that turns a source (the simulated suite or a
+//! recording) into snapshots for the UI — framesets, the fused room cloud, ground truth and stage
+//! timings.
+//!
+//! In the running console the worker is a named thread; the UI reads the newest snapshot behind
+//! an `Arc` and sends commands over a bounded channel, so it never waits on perception. Scripted UI
+//! tests run the same pipeline inline, one frame per UI frame, so their screenshots are
+//! deterministic.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::carm::system::SuiteState;
+use crate::cloud::fuse::{FuseOptions, fuse};
+use crate::cloud::{Aabb, PointCloud};
+use crate::geometry::camera::Camera;
+use crate::sensors::FrameSet;
+use crate::sensors::recording::{self, Recording};
+use crate::sim::truth::GroundTruth;
+use crate::sim::{Scenario, SimulatedSuite};
+
+/// Where frames come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SourceSpec {
+    /// A shipped scenario (or file) with a seed.
+    Sim {
+        /// Scenario name or path.
+        scenario: String,
+        /// Seed.
+        seed: u64,
+    },
+    /// An MCAP recording.
+    Recording(PathBuf),
+}
+
+/// Per-stage timings of one snapshot, milliseconds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// Producing the frameset (rendering or decoding).
+    pub source_ms: f64,
+    /// Fusing the room cloud.
+    pub cloud_ms: f64,
+}
+
+/// What the UI shows of one frame.
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    /// The frameset.
+    pub frameset: FrameSet,
+    /// The cameras used to fuse it.
+    pub cameras: Vec<Camera>,
+    /// The fused room cloud.
+    pub cloud: Arc<PointCloud>,
+    /// Ground truth, for simulated frames.
+    pub truth: Option<Arc<GroundTruth>>,
+    /// Stage timings.
+    pub timings: Timings,
+}
+
+/// A simulated source's fixed facts.
+#[derive(Clone, Debug)]
+pub struct SimInfo {
+    /// The C-arm and table models.
+    pub suite: Arc<crate::carm::Suite>,
+    /// The joint state the scenario starts in.
+    pub initial_state: SuiteState,
+    /// The equipment, by index.
+    pub equipment: Vec<String>,
+    /// The scenario's name.
+    pub scenario: String,
+    /// Its protocol.
+    pub protocol: String,
+}
+
+/// Commands to the worker.
+#[derive(Clone, Debug)]
+pub enum Command {
+    /// The C-arm and table as the driver reports them (the simulator renders them there).
+    SetState(SuiteState),
+    /// Removes or restores a piece of the scenario's equipment.
+    SetEquipment(usize, bool),
+    /// Pauses or resumes.
+    Pause(bool),
+    /// Jumps to a frame.
+    Seek(u64),
+}
+
+enum Source {
+    Sim(Box<SimulatedSuite>),
+    Recording {
+        rec: Recording,
+        cameras: Vec<Camera>,
+    },
+}
+
+/// The perception pipeline: source, fusion (and later the patient model).
+pub struct Pipeline {
+    source: Source,
+    state: Option<SuiteState>,
+    next: u64,
+    paused: bool,
+    /// A label for the status bar.
+    pub label: String,
+}
+
+/// The box the room cloud is cropped to (the suite, without walls and ceiling).
+pub fn room_crop() -> Aabb {
+    Aabb {
+        min_m: [-3.3, -4.0, -1.04],
+        max_m: [3.3, 4.3, 1.7],
+    }
+}
+
+impl Pipeline {
+    /// Opens a source.
+    pub fn open(spec: &SourceSpec) -> Result<Self, String> {
+        match spec {
+            SourceSpec::Sim { scenario, seed } => {
+                let s = Scenario::by_name_or_path(scenario).map_err(|e| e.to_string())?;
+                let sim = SimulatedSuite::new(s, *seed).map_err(|e| e.to_string())?;
+                let label = format!("simulated suite: {} (seed {seed})", sim.scenario.name);
+                Ok(Self {
+                    source: Source::Sim(Box::new(sim)),
+                    state: None,
+                    next: 0,
+                    paused: false,
+                    label,
+                })
+            }
+            SourceSpec::Recording(path) => {
+                let rec = recording::read(path, 20_000_000).map_err(|e| e.to_string())?;
+                if rec.framesets.is_empty() {
+                    return Err(format!(
+                        "{}: no complete framesets{}",
+                        path.display(),
+                        rec.report
+                            .error
+                            .as_ref()
+                            .map(|e| format!(" ({e})"))
+                            .unwrap_or_default()
+                    ));
+                }
+                let cameras: Vec<Camera> = rec.cameras.iter().filter_map(|c| c.camera()).collect();
+                if cameras.len() != rec.cameras.len() {
+                    return Err(format!(
+                        "{}: some cameras have no pose in the recording; calibrate them first (autocbct calibrate)",
+                        path.display()
+                    ));
+                }
+                let label = format!(
+                    "recording {}",
+                    path.file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default()
+                );
+                Ok(Self {
+                    source: Source::Recording { rec, cameras },
+                    state: None,
+                    next: 0,
+                    paused: false,
+                    label,
+                })
+            }
+        }
+    }
+
+    /// The simulated suite, when the source is one.
+    pub fn sim(&self) -> Option<&SimulatedSuite> {
+        match &self.source {
+            Source::Sim(s) => Some(s),
+            Source::Recording { .. } => None,
+        }
+    }
+
+    /// What the console needs to know about a simulated source before the pipeline moves to its
+    /// thread.
+    pub fn sim_info(&self) -> Option<SimInfo> {
+        let s = self.sim()?;
+        Some(SimInfo {
+            suite: s.suite.clone(),
+            initial_state: s.initial_state.clone(),
+            equipment: s
+                .scenario
+                .equipment
+                .iter()
+                .map(|e| crate::sim::equipment::label(e.kind).to_owned())
+                .collect(),
+            scenario: s.scenario.name.clone(),
+            protocol: s.protocol.name.clone(),
+        })
+    }
+
+    /// Frames per second of the source.
+    pub fn fps(&self) -> f64 {
+        match &self.source {
+            Source::Sim(s) => s.scenario.frames_per_second,
+            Source::Recording { rec, .. } => {
+                let f = &rec.framesets;
+                if f.len() > 1 {
+                    let span = (f[f.len() - 1].stamp_ns - f[0].stamp_ns) as f64 * 1e-9;
+                    ((f.len() - 1) as f64 / span.max(1e-3)).clamp(0.5, 60.0)
+                } else {
+                    10.0
+                }
+            }
+        }
+    }
+
+    /// Applies a command.
+    pub fn apply(&mut self, cmd: Command) {
+        match cmd {
+            Command::SetState(s) => self.state = Some(s),
+            Command::SetEquipment(i, on) => {
+                if let Source::Sim(s) = &mut self.source {
+                    s.set_equipment_enabled(i, on);
+                }
+            }
+            Command::Pause(p) => self.paused = p,
+            Command::Seek(i) => self.next = i,
+        }
+    }
+
+    /// Produces the next snapshot (the same frame again while paused).
+    pub fn step(&mut self) -> Snapshot {
+        let index = self.next;
+        let t0 = Instant::now();
+        let (frameset, cameras, truth) = match &self.source {
+            Source::Sim(sim) => {
+                let state = self
+                    .state
+                    .clone()
+                    .unwrap_or_else(|| sim.initial_state.clone());
+                let (fs, gt) = sim.frame(index, &state);
+                (fs, sim.cameras.clone(), Some(Arc::new(gt)))
+            }
+            Source::Recording { rec, cameras } => {
+                let i = (index as usize) % rec.framesets.len();
+                (rec.framesets[i].clone(), cameras.clone(), None)
+            }
+        };
+        let source_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = Instant::now();
+        let pairs: Vec<_> = frameset.views.iter().zip(&cameras).collect();
+        let cloud = fuse(
+            &pairs,
+            &FuseOptions {
+                voxel_m: 0.015,
+                crop: Some(room_crop()),
+                stride: 2,
+                max_range_m: 8.0,
+            },
+        );
+        let cloud_ms = t1.elapsed().as_secs_f64() * 1e3;
+        if !self.paused {
+            self.next += 1;
+        }
+        Snapshot {
+            frameset,
+            cameras,
+            cloud: Arc::new(cloud),
+            truth,
+            timings: Timings {
+                source_ms,
+                cloud_ms,
+            },
+        }
+    }
+}
+
+/// Runs a pipeline, in a thread or inline.
+pub struct Worker {
+    commands: SyncSender<Command>,
+    latest: Arc<Mutex<Option<Arc<Snapshot>>>>,
+    inline: Option<(Pipeline, Receiver<Command>)>,
+    errors: Arc<Mutex<Option<String>>>,
+    /// A label for the status bar.
+    pub label: String,
+    thread: Option<std::thread::JoinHandle<()>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Worker {
+    /// Starts a pipeline on a named thread ("perception").
+    pub fn threaded(pipeline: Pipeline) -> Result<Self, String> {
+        let (tx, rx) = sync_channel(32);
+        let latest = Arc::new(Mutex::new(None));
+        let errors = Arc::new(Mutex::new(None));
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let label = pipeline.label.clone();
+        let (l, s) = (latest.clone(), stop.clone());
+        let thread = std::thread::Builder::new()
+            .name("perception".into())
+            .spawn(move || {
+                let mut p = pipeline;
+                let period = Duration::from_secs_f64(1.0 / p.fps());
+                while !s.load(std::sync::atomic::Ordering::Relaxed) {
+                    let start = Instant::now();
+                    loop {
+                        match rx.try_recv() {
+                            Ok(c) => p.apply(c),
+                            Err(TryRecvError::Empty) => break,
+                            Err(TryRecvError::Disconnected) => return,
+                        }
+                    }
+                    let snap = Arc::new(p.step());
+                    if let Ok(mut g) = l.lock() {
+                        *g = Some(snap);
+                    }
+                    if let Some(rest) = period.checked_sub(start.elapsed()) {
+                        std::thread::sleep(rest);
+                    }
+                }
+            })
+            .map_err(|e| e.to_string())?;
+        Ok(Self {
+            commands: tx,
+            latest,
+            inline: None,
+            errors,
+            label,
+            thread: Some(thread),
+            stop,
+        })
+    }
+
+    /// Runs the pipeline inline: [`Worker::tick`] produces one snapshot per call.
+    pub fn inline(pipeline: Pipeline) -> Self {
+        let (tx, rx) = sync_channel(32);
+        let label = pipeline.label.clone();
+        Self {
+            commands: tx,
+            latest: Arc::new(Mutex::new(None)),
+            inline: Some((pipeline, rx)),
+            errors: Arc::new(Mutex::new(None)),
+            label,
+            thread: None,
+            stop: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        }
+    }
+
+    /// Sends a command (dropped with a log line if the worker is far behind).
+    pub fn send(&self, cmd: Command) {
+        if self.commands.try_send(cmd).is_err() {
+            log::warn!("perception worker busy: a command was dropped");
+        }
+    }
+
+    /// For an inline worker: runs one frame. No-op when threaded.
+    pub fn tick(&mut self) {
+        if let Some((p, rx)) = &mut self.inline {
+            while let Ok(c) = rx.try_recv() {
+                p.apply(c);
+            }
+            let snap = Arc::new(p.step());
+            if let Ok(mut g) = self.latest.lock() {
+                *g = Some(snap);
+            }
+        }
+    }
+
+    /// The newest snapshot.
+    pub fn latest(&self) -> Option<Arc<Snapshot>> {
+        self.latest.lock().ok().and_then(|g| g.clone())
+    }
+
+    /// The inline pipeline (tests and tools).
+    pub fn pipeline(&self) -> Option<&Pipeline> {
+        self.inline.as_ref().map(|(p, _)| p)
+    }
+
+    /// An error the worker reported.
+    pub fn error(&self) -> Option<String> {
+        self.errors.lock().ok().and_then(|g| g.clone())
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.join().ok();
+        }
+    }
+}

@@ -1,0 +1,107 @@
+//! The camera tiles: the views side by side, in colour or colour-mapped depth, with overlays drawn
+//! on top (2D detections and reprojected joints once the patient model runs).
+
+use crate::sensors::FrameSet;
+use crate::sensors::colormap::depth_to_rgb;
+
+/// Colour or depth.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TileMode {
+    /// The colour images.
+    Color,
+    /// Depth, colour-mapped (near warm, far cool).
+    Depth,
+}
+
+/// A point drawn over a tile.
+#[derive(Clone, Debug)]
+pub struct Overlay {
+    /// Pixel position in the camera image.
+    pub uv: [f32; 2],
+    /// Fill colour.
+    pub color: egui::Color32,
+    /// Radius in screen points.
+    pub radius: f32,
+}
+
+/// The tiles' textures.
+#[derive(Default)]
+pub struct Tiles {
+    textures: Vec<(String, egui::TextureHandle, [usize; 2])>,
+    /// Colour or depth.
+    pub mode: Option<TileMode>,
+    shown_index: Option<(u64, TileMode)>,
+}
+
+impl Tiles {
+    /// Updates the textures when a new frameset arrives or the mode changes.
+    pub fn update(&mut self, ctx: &egui::Context, fs: &FrameSet) {
+        let mode = self.mode.unwrap_or(TileMode::Color);
+        if self.shown_index == Some((fs.index, mode)) && self.textures.len() == fs.views.len() {
+            return;
+        }
+        self.shown_index = Some((fs.index, mode));
+        for (i, v) in fs.views.iter().enumerate() {
+            let size = [v.rgb.width as usize, v.rgb.height as usize];
+            let pixels = match mode {
+                TileMode::Color => v.rgb.data.clone(),
+                TileMode::Depth => depth_to_rgb(&v.depth, 500, 5000),
+            };
+            let image = egui::ColorImage::from_rgb(size, &pixels);
+            match self.textures.get_mut(i) {
+                Some((name, tex, s)) => {
+                    tex.set(image, egui::TextureOptions::LINEAR);
+                    *name = v.camera.clone();
+                    *s = size;
+                }
+                None => {
+                    let tex = ctx.load_texture(
+                        format!("camera-tile-{i}"),
+                        image,
+                        egui::TextureOptions::LINEAR,
+                    );
+                    self.textures.push((v.camera.clone(), tex, size));
+                }
+            }
+        }
+        self.textures.truncate(fs.views.len());
+    }
+
+    /// Draws the tiles in a row; `overlays[i]` are drawn on tile `i`.
+    pub fn ui(&mut self, ui: &mut egui::Ui, overlays: &[Vec<Overlay>]) {
+        ui.horizontal(|ui| {
+            ui.label(egui::RichText::new("Cameras").strong());
+            let mut mode = self.mode.unwrap_or(TileMode::Color);
+            ui.selectable_value(&mut mode, TileMode::Color, "Colour")
+                .on_hover_text("Show the colour images");
+            ui.selectable_value(&mut mode, TileMode::Depth, "Depth")
+                .on_hover_text("Show depth, near = warm, far = cool, black = no return");
+            self.mode = Some(mode);
+        });
+        if self.textures.is_empty() {
+            ui.label(egui::RichText::new("No camera images").weak());
+            return;
+        }
+        let n = self.textures.len() as f32;
+        let avail = ui.available_width();
+        let tile_w = ((avail - 8.0 * (n - 1.0)) / n).clamp(80.0, 260.0);
+        ui.horizontal(|ui| {
+            for (i, (name, tex, size)) in self.textures.iter().enumerate() {
+                let aspect = size[1] as f32 / size[0].max(1) as f32;
+                let tile = egui::vec2(tile_w, tile_w * aspect);
+                ui.vertical(|ui| {
+                    let r = ui.add(egui::Image::new((tex.id(), tile)).sense(egui::Sense::hover()));
+                    let painter = ui.painter_at(r.rect);
+                    let scale = tile.x / size[0].max(1) as f32;
+                    for o in overlays.get(i).into_iter().flatten() {
+                        if o.uv[0].is_finite() && o.uv[1].is_finite() {
+                            let p = r.rect.min + egui::vec2(o.uv[0] * scale, o.uv[1] * scale);
+                            painter.circle_filled(p, o.radius, o.color);
+                        }
+                    }
+                    ui.label(egui::RichText::new(name).small());
+                });
+            }
+        });
+    }
+}

@@ -1,0 +1,86 @@
+//! Screenshots of the simulated suite: the camera views of the cluttered and draped scenarios in
+//! colour and colour-mapped depth, and the fused room cloud in the console's 3D view.
+
+mod common;
+
+use autocbct::app::source::SourceSpec;
+use autocbct::app::{ConsoleOptions, files::ScriptedPicker};
+use autocbct::sensors::colormap::depth_to_rgb;
+use autocbct::sim::{Scenario, SimulatedSuite};
+
+/// Three views side by side, colour on top and depth below, at half resolution.
+fn composite(fs: &autocbct::sensors::FrameSet) -> image::RgbaImage {
+    let (w, h) = (fs.views[0].rgb.width / 2, fs.views[0].rgb.height / 2);
+    let mut out = image::RgbaImage::new(w * fs.views.len() as u32, h * 2);
+    for (i, v) in fs.views.iter().enumerate() {
+        let depth = depth_to_rgb(&v.depth, 500, 5000);
+        for y in 0..h {
+            for x in 0..w {
+                let c = v.rgb.get(2 * x, 2 * y);
+                out.put_pixel(i as u32 * w + x, y, image::Rgba([c[0], c[1], c[2], 255]));
+                let k = ((2 * y * v.depth.width + 2 * x) * 3) as usize;
+                out.put_pixel(
+                    i as u32 * w + x,
+                    h + y,
+                    image::Rgba([depth[k], depth[k + 1], depth[k + 2], 255]),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn camera_views_of_the_cluttered_and_draped_scenarios() {
+    let mut results = egui_kittest::SnapshotResults::new();
+    for name in ["cluttered", "draped"] {
+        let s = Scenario::by_name_or_path(name).unwrap();
+        let seed = s.seed;
+        let sim = SimulatedSuite::new(s, seed).unwrap();
+        let (fs, _) = sim.frame(5, &sim.initial_state);
+        results.add(egui_kittest::try_image_snapshot(
+            &composite(&fs),
+            format!("views-{name}"),
+        ));
+    }
+    results.unwrap();
+}
+
+#[test]
+fn the_fused_room_cloud_in_the_3d_view() {
+    if !common::gpu_available("the_fused_room_cloud_in_the_3d_view") {
+        return;
+    }
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: "cluttered".into(),
+            seed: 3,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1200.0, 800.0], options, ScriptedPicker::default());
+    h.run_steps(3);
+    {
+        let app = h.state_mut();
+        let snap = app.live().unwrap().latest().cloned().expect("a snapshot");
+        assert!(snap.cloud.len() > 50_000, "{} points", snap.cloud.len());
+        app.frame_equipment();
+    }
+    h.run_steps(1);
+    h.snapshot("suite-cluttered");
+    {
+        let app = h.state_mut();
+        let names: Vec<String> = app
+            .scene()
+            .layers()
+            .map(|(n, _)| n.to_owned())
+            .filter(|n| n.starts_with("40-") || n.starts_with("41-"))
+            .collect();
+        for n in names {
+            app.set_layer_visible(&n, false);
+        }
+    }
+    h.run_steps(1);
+    h.snapshot("suite-cloud-only");
+}
