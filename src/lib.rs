@@ -21,4 +21,6 @@ pub mod ml;
 pub mod render3d;
 pub mod sensors;
 pub mod sim;
+pub mod temporal;
+pub mod triangulate;
 pub mod util;

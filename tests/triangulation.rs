@@ -1,0 +1,172 @@
+//! Triangulation against the simulated ground truth, with noisy and outlying detections.
+
+use autocbct::body::joints::KeypointSet;
+use autocbct::geometry::camera::Camera;
+use autocbct::sim::{Scenario, SimulatedSuite};
+use autocbct::triangulate::{Observation, Triangulator, TriangulatorOptions};
+use autocbct::util::rng::Rng;
+use nalgebra::{Point2, Point3};
+
+/// Truth joints (paper 15) of several patients in the suite, and the cameras.
+fn truth() -> (Vec<Camera>, Vec<Point3<f64>>) {
+    let mut points = Vec::new();
+    let mut cams = Vec::new();
+    for seed in 0..8 {
+        let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-head").unwrap(), 100 + seed)
+            .unwrap();
+        let posed = sim.patient_at(&sim.initial_state);
+        for p in sim.body.keypoints.keypoints(KeypointSet::Paper15, &posed) {
+            points.push(Point3::new(p.x, p.y, p.z));
+        }
+        cams = sim.cameras.clone();
+    }
+    (cams, points)
+}
+
+fn detections(
+    cams: &[Camera],
+    p: &Point3<f64>,
+    sigma: f64,
+    outliers: f64,
+    rng: &mut Rng,
+) -> Vec<Option<Observation>> {
+    cams.iter()
+        .map(|c| {
+            let (uv, _) = c.project(p)?;
+            let outlier = rng.chance(outliers);
+            let (du, dv, rho) = if outlier {
+                let (r, a) = (
+                    rng.range(30.0, 150.0),
+                    rng.range(0.0, std::f64::consts::TAU),
+                );
+                (r * a.cos(), r * a.sin(), rng.range(0.2, 0.9))
+            } else {
+                (
+                    rng.normal() * sigma,
+                    rng.normal() * sigma,
+                    rng.range(0.6, 1.0),
+                )
+            };
+            Some(Observation {
+                uv: Point2::new(uv.x + du, uv.y + dv),
+                confidence: rho,
+                visibility: 1.0,
+            })
+        })
+        .collect()
+}
+
+fn mean_error(
+    cams: &[Camera],
+    points: &[Point3<f64>],
+    opts: TriangulatorOptions,
+    sigma: f64,
+    outliers: f64,
+) -> (f64, f64) {
+    let mut t = Triangulator::new(cams.to_vec(), opts);
+    let mut rng = Rng::new(2024);
+    let mut sum = 0.0;
+    let mut n = 0;
+    for _ in 0..4 {
+        for p in points {
+            let obs = detections(cams, p, sigma, outliers, &mut rng);
+            if let Some(x) = t.triangulate(&obs) {
+                sum += (x.point - p).norm();
+                n += 1;
+            }
+        }
+    }
+    (sum / n as f64, t.refusal_rate())
+}
+
+#[test]
+fn two_stage_cuts_the_error_under_outliers_threefold() {
+    let (cams, points) = truth();
+    let baseline = TriangulatorOptions {
+        weighted: false,
+        subset_search: false,
+        refine: false,
+        truncate_px: None,
+        require_consensus: false,
+        ..Default::default()
+    };
+    let paper = TriangulatorOptions {
+        truncate_px: None,
+        require_consensus: false,
+        ..Default::default()
+    };
+    println!(
+        "| noise σ (px) | outliers | all-view DLT (mm) | paper's two-stage (mm) | ours (mm) | ours refused | ratio | ratio of the excess over no outliers |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for sigma in [2.0, 5.0] {
+        let (b0, _) = mean_error(&cams, &points, baseline.clone(), sigma, 0.0);
+        let (o0, _) = mean_error(&cams, &points, TriangulatorOptions::default(), sigma, 0.0);
+        println!(
+            "| {sigma} | 0 % | {:.1} | - | {:.1} | - | {:.1}x | - |",
+            b0 * 1000.0,
+            o0 * 1000.0,
+            b0 / o0
+        );
+        assert!(
+            o0 <= b0 * 1.2,
+            "no outliers: two-stage {o0:.4} vs DLT {b0:.4}"
+        );
+        for outliers in [0.1, 0.3] {
+            let (b, _) = mean_error(&cams, &points, baseline.clone(), sigma, outliers);
+            let (p, _) = mean_error(&cams, &points, paper.clone(), sigma, outliers);
+            let (o, refused) = mean_error(
+                &cams,
+                &points,
+                TriangulatorOptions::default(),
+                sigma,
+                outliers,
+            );
+            let excess = (b - b0) / (o - o0).max(1e-4);
+            println!(
+                "| {sigma} | {:.0} % | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1}x | {excess:.1}x |",
+                outliers * 100.0,
+                b * 1000.0,
+                p * 1000.0,
+                o * 1000.0,
+                refused * 100.0,
+                b / o
+            );
+            // The outliers' damage is cut at least threefold at 10 %. At 30 %, 22 % of joints have
+            // two or three outlying views of three, and no subset is clean: see the issue note.
+            let goal = if outliers < 0.2 { 3.0 } else { 2.0 };
+            assert!(
+                excess >= goal,
+                "σ {sigma}, {outliers}: excess ratio {excess:.2}"
+            );
+        }
+    }
+}
+
+#[test]
+fn fewer_than_two_views_never_triangulate_and_exclusions_are_counted() {
+    let (cams, points) = truth();
+    let mut t = Triangulator::new(cams.clone(), TriangulatorOptions::default());
+    let p = points[0];
+    let mut obs = detections(&cams, &p, 0.0, 0.0, &mut Rng::new(1));
+    obs[1] = None;
+    obs[2] = None;
+    assert!(
+        t.triangulate(&obs).is_none(),
+        "one view must not triangulate"
+    );
+    // A gross outlier in camera 2 every time: it is the excluded one.
+    let mut rng = Rng::new(5);
+    for p in &points {
+        let mut obs = detections(&cams, p, 1.0, 0.0, &mut rng);
+        if let Some(o) = obs[2].as_mut() {
+            o.uv.x += 120.0;
+        }
+        t.triangulate(&obs).unwrap();
+    }
+    let rates = t.exclusion_rates();
+    assert!(
+        rates[2].1 > 0.95 && rates[0].1 < 0.05 && rates[1].1 < 0.05,
+        "{rates:?}"
+    );
+}
