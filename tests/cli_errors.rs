@@ -102,3 +102,84 @@ fn console_refuses_a_file_that_is_not_a_ply() {
         "{stderr}"
     );
 }
+
+fn triangulate_fixture(
+    dir: &std::path::Path,
+    detections: serde_json::Value,
+) -> std::process::Output {
+    let sim = autocbct::sim::SimulatedSuite::new(
+        autocbct::sim::Scenario::by_name_or_path("lab-head").unwrap(),
+        1,
+    )
+    .unwrap();
+    let calib = dir.join("calibration.toml");
+    autocbct::calib::files::write_anipose(&calib, &sim.cameras, 0.0).unwrap();
+    let det = dir.join("detections.json");
+    std::fs::write(&det, detections.to_string()).unwrap();
+    autocbct()
+        .arg("triangulate")
+        .arg("--calib")
+        .arg(&calib)
+        .arg("--keypoints")
+        .arg(&det)
+        .arg("--out")
+        .arg(dir.join("out.json"))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn triangulate_works_on_pose2sim_style_inputs_and_names_bad_frames_and_cameras() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = autocbct::sim::SimulatedSuite::new(
+        autocbct::sim::Scenario::by_name_or_path("lab-head").unwrap(),
+        1,
+    )
+    .unwrap();
+    let (_, gt) = sim.frame(0, &sim.initial_state);
+    let frame: Vec<Vec<Option<[f64; 3]>>> = gt
+        .views
+        .iter()
+        .map(|v| {
+            v.paper15
+                .iter()
+                .map(|j| j.in_frustum.then_some([j.uv[0], j.uv[1], 0.9]))
+                .collect()
+        })
+        .collect();
+    let names: Vec<&str> = autocbct::body::joints::PAPER15.to_vec();
+    let good = serde_json::json!({"joints": names, "cameras": ["cam0", "cam1", "cam2"], "frames": [frame.clone(), frame.clone()]});
+    let out = triangulate_fixture(dir.path(), good);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let res: autocbct::triangulate::detections::TriangulationOut =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("out.json")).unwrap())
+            .unwrap();
+    let p = res.frames[1][0].xyz.expect("right ankle triangulated");
+    let t = gt.paper15[0];
+    assert!(((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt() < 1e-3);
+    // A camera the calibration does not have.
+    let bad = serde_json::json!({"joints": names, "cameras": ["cam0", "cam1", "cam9"], "frames": [frame.clone()]});
+    let out = triangulate_fixture(dir.path(), bad);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("cam9") && err.contains("frame 0"),
+        "{err}"
+    );
+    // A frame with a wrong number of joints for one camera.
+    let mut short = frame.clone();
+    short[1].pop();
+    let bad = serde_json::json!({"joints": names, "cameras": ["cam0", "cam1", "cam2"], "frames": [frame, short]});
+    let out = triangulate_fixture(dir.path(), bad);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && err.contains("frame 1")
+            && err.contains("'cam1'")
+            && err.contains("14 joints"),
+        "{err}"
+    );
+}

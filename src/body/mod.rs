@@ -14,6 +14,7 @@ pub mod joints;
 pub mod keypoints;
 pub mod model;
 pub mod npz;
+pub mod pairs;
 pub mod prior;
 pub mod roi;
 

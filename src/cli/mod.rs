@@ -6,6 +6,7 @@ mod carm_sim;
 mod console;
 mod doctor;
 mod sim;
+mod triangulate;
 
 use std::path::PathBuf;
 
@@ -29,6 +30,8 @@ enum Command {
     Doctor,
     /// Calibrate the cameras from the markers seen in a recording.
     Calibrate(calibrate::CalibrateArgs),
+    /// Triangulate 2D detections (detections.json) with an anipose/Pose2Sim calibration.
+    Triangulate(triangulate::TriangulateArgs),
     /// Render a simulated scenario into an MCAP recording.
     Sim(sim::SimArgs),
     /// Serve the C-arm controller link protocol from the simulator.
@@ -52,6 +55,21 @@ enum DevCommand {
         #[arg(long, default_value = "cad")]
         out: PathBuf,
     },
+    /// Write synthetic (keypoints, θ, β) pairs for training the body regressor (npz).
+    SmplPairs {
+        /// How many pairs.
+        #[arg(long, default_value_t = 100_000)]
+        n: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Keypoint noise, metres.
+        #[arg(long, default_value_t = 0.01)]
+        noise_m: f64,
+        /// The output npz.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// Runs the parsed command line.
@@ -63,6 +81,27 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::CarmSim(args)) => carm_sim::run(args),
         Some(Command::Sim(args)) => sim::run(args),
         Some(Command::Calibrate(args)) => calibrate::run(args),
+        Some(Command::Triangulate(args)) => triangulate::run(args),
+        Some(Command::Dev(DevCommand::SmplPairs {
+            n,
+            seed,
+            noise_m,
+            out,
+        })) => {
+            let body = autocbct::body::Body::load_default()?;
+            let (k, t, b) = autocbct::body::pairs::generate(&body, n, seed, noise_m);
+            autocbct::body::npz::write_npz_f64(
+                &out,
+                &[
+                    ("keypoints", vec![n, 15, 3], k),
+                    ("theta", vec![n, 72], t),
+                    ("betas", vec![n, 10], b),
+                ],
+            )
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", out.display()))?;
+            println!("wrote {n} pairs to {}", out.display());
+            Ok(())
+        }
         Some(Command::Dev(DevCommand::GenCad { out })) => {
             autocbct::carm::cadgen::generate_all(&out)
                 .map_err(|e| anyhow::anyhow!("writing the CAD models to {}: {e}", out.display()))?;

@@ -2,6 +2,7 @@
 //! triangulation (eq. 1) with a robust refinement ([`two_stage`]), the plain DLT it starts from
 //! ([`dlt`]), and per-camera exclusion statistics.
 
+pub mod detections;
 pub mod dlt;
 pub mod two_stage;
 
