@@ -24,3 +24,4 @@ pub mod sim;
 pub mod temporal;
 pub mod triangulate;
 pub mod util;
+pub mod vtr;

@@ -250,6 +250,7 @@ impl Pipeline {
                 crop: Some(room_crop()),
                 stride: 2,
                 max_range_m: 8.0,
+                ..FuseOptions::default()
             },
         );
         let cloud_ms = t1.elapsed().as_secs_f64() * 1e3;

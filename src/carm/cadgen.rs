@@ -22,7 +22,7 @@ pub const ISO_HEIGHT_M: f32 = 1.05;
 /// Source-to-isocenter distance.
 pub const SOURCE_ISO_M: f32 = 0.78;
 /// Radius of the C-arc's centre line.
-pub const ARC_RADIUS_M: f32 = 0.95;
+pub const ARC_RADIUS_M: f32 = 0.9;
 
 struct LinkSpec {
     name: &'static str,
@@ -173,16 +173,16 @@ fn c_arc_mesh() -> TriMesh {
     });
     // X-ray tube housing below the isocenter, across the beam, and the collimator up to the source.
     m.add_cylinder(
-        Vec3::new(-0.2, 0.0, -0.93),
-        Vec3::new(0.2, 0.0, -0.93),
-        0.11,
+        Vec3::new(-0.19, 0.0, -0.885),
+        Vec3::new(0.19, 0.0, -0.885),
+        0.085,
         28,
     );
-    m.add_box(Vec3::new(-0.11, -0.11, -0.87), Vec3::new(0.11, 0.11, -0.82));
+    m.add_box(Vec3::new(-0.1, -0.1, -0.84), Vec3::new(0.1, 0.1, -0.81));
     m.add_frustum(
-        Vec3::new(0.0, 0.0, -0.82),
+        Vec3::new(0.0, 0.0, -0.81),
         Vec3::new(0.0, 0.0, -SOURCE_ISO_M + 0.02),
-        0.09,
+        0.08,
         0.06,
         24,
     );

@@ -7,6 +7,7 @@ mod console;
 mod doctor;
 mod sim;
 mod triangulate;
+mod vtr;
 
 use std::path::PathBuf;
 
@@ -32,6 +33,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Triangulate 2D detections (detections.json) with an anipose/Pose2Sim calibration.
     Triangulate(triangulate::TriangulateArgs),
+    /// The virtual test run: a protocol's sweep against a room cloud, collision regions as JSON.
+    Vtr(vtr::VtrArgs),
     /// Render a simulated scenario into an MCAP recording.
     Sim(sim::SimArgs),
     /// Serve the C-arm controller link protocol from the simulator.
@@ -82,6 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Sim(args)) => sim::run(args),
         Some(Command::Calibrate(args)) => calibrate::run(args),
         Some(Command::Triangulate(args)) => triangulate::run(args),
+        Some(Command::Vtr(args)) => vtr::run(args),
         Some(Command::Dev(DevCommand::SmplPairs {
             n,
             seed,

@@ -21,6 +21,11 @@ pub struct FuseOptions {
     pub stride: u32,
     /// Ignore returns farther than this, metres.
     pub max_range_m: f64,
+    /// Flying-pixel filter: a pixel is kept only when at least two of its eight neighbours agree
+    /// with its depth within 1 cm plus this many metres times the squared range (depth noise
+    /// grows with the square of the range). Mixed pixels at depth edges, which float between the
+    /// foreground and the background, agree with neither and go. 0 turns the filter off.
+    pub flying_pixel_tol_at_1m_m: f64,
 }
 
 impl Default for FuseOptions {
@@ -30,12 +35,19 @@ impl Default for FuseOptions {
             crop: None,
             stride: 1,
             max_range_m: 8.0,
+            flying_pixel_tol_at_1m_m: 0.004,
         }
     }
 }
 
 /// Back-projects one view into the room frame (colour from the aligned RGB image).
-pub fn back_project(view: &View, camera: &Camera, stride: u32, max_range_m: f64) -> PointCloud {
+pub fn back_project(
+    view: &View,
+    camera: &Camera,
+    stride: u32,
+    max_range_m: f64,
+    flying_pixel_tol_at_1m_m: f64,
+) -> PointCloud {
     let (w, h) = (view.depth.width, view.depth.height);
     let mut cloud = PointCloud::default();
     let stride = stride.max(1);
@@ -49,6 +61,11 @@ pub fn back_project(view: &View, camera: &Camera, stride: u32, max_range_m: f64)
             }
             let z = f64::from(d) * 1e-3;
             if z > max_range_m {
+                continue;
+            }
+            if flying_pixel_tol_at_1m_m > 0.0
+                && !agrees_with_neighbours(view, x, y, z, flying_pixel_tol_at_1m_m)
+            {
                 continue;
             }
             let r = camera
@@ -65,11 +82,48 @@ pub fn back_project(view: &View, camera: &Camera, stride: u32, max_range_m: f64)
     cloud
 }
 
+/// Whether at least two of the pixel's eight neighbours have a depth within the tolerance.
+fn agrees_with_neighbours(view: &View, x: u32, y: u32, z_m: f64, tol_at_1m_m: f64) -> bool {
+    let tol_mm = (0.01 + tol_at_1m_m * z_m * z_m) * 1e3;
+    let z_mm = z_m * 1e3;
+    let (w, h) = (view.depth.width, view.depth.height);
+    let mut agree = 0;
+    for (dx, dy) in [
+        (-1i32, -1i32),
+        (0, -1),
+        (1, -1),
+        (-1, 0),
+        (1, 0),
+        (-1, 1),
+        (0, 1),
+        (1, 1),
+    ] {
+        let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+        if nx < 0 || ny < 0 || nx >= w as i32 || ny >= h as i32 {
+            continue;
+        }
+        let d = view.depth.get(nx as u32, ny as u32);
+        if d != 0 && (f64::from(d) - z_mm).abs() <= tol_mm {
+            agree += 1;
+            if agree >= 2 {
+                return true;
+            }
+        }
+    }
+    false
+}
+
 /// Fuses views (each with its camera) into one room cloud.
 pub fn fuse(views: &[(&View, &Camera)], opts: &FuseOptions) -> PointCloud {
     let mut all = PointCloud::default();
     for (v, c) in views {
-        let mut part = back_project(v, c, opts.stride, opts.max_range_m);
+        let mut part = back_project(
+            v,
+            c,
+            opts.stride,
+            opts.max_range_m,
+            opts.flying_pixel_tol_at_1m_m,
+        );
         if part.colors.len() != part.positions_m.len() {
             part.colors = vec![[180, 180, 180]; part.positions_m.len()];
         }
@@ -158,5 +212,64 @@ pub fn distance_to_box_surface(p: Point3<f64>, min: Point3<f64>, max: Point3<f64
             .map(|i| (min[i] - p[i]).max(0.0).max(p[i] - max[i]).powi(2))
             .sum();
         d.sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::geometry::camera::Intrinsics;
+    use crate::sensors::{DepthImage, RgbImage};
+
+    /// A wall at 2 m with a box at 1 m in front, and mixed pixels along the box's edge.
+    #[test]
+    fn flying_pixels_at_a_depth_edge_are_dropped_and_the_surfaces_kept() {
+        let (w, h) = (64u32, 48u32);
+        let mut depth = vec![2000u16; (w * h) as usize];
+        for y in 10..30 {
+            for x in 20..40 {
+                depth[(y * w + x) as usize] = 1000;
+            }
+            // Mixed pixels just right of the box's edge, every other row.
+            if y % 2 == 0 {
+                depth[(y * w + 40) as usize] = 1500;
+            }
+        }
+        let view = View {
+            camera: "cam0".into(),
+            stamp_ns: 0,
+            rgb: Arc::new(RgbImage {
+                width: w,
+                height: h,
+                data: vec![0; (w * h * 3) as usize],
+            }),
+            depth: Arc::new(DepthImage {
+                width: w,
+                height: h,
+                depth_mm: depth,
+            }),
+        };
+        let cam = Camera {
+            name: "cam0".into(),
+            intrinsics: Intrinsics::l515_640x480(),
+            room_from_cam: nalgebra::Isometry3::identity(),
+        };
+        let count = |tol: f64| {
+            let c = back_project(&view, &cam, 1, 8.0, tol);
+            let mixed = c
+                .positions_m
+                .iter()
+                .filter(|p| (p[2] - 1.5).abs() < 0.1)
+                .count();
+            (c.len(), mixed)
+        };
+        let (raw, raw_mixed) = count(0.0);
+        let (kept, mixed) = count(0.004);
+        assert_eq!(raw_mixed, 10);
+        assert_eq!(mixed, 0, "flying pixels survive");
+        // Everything else stays (the box's own edge and corners included).
+        assert_eq!(kept, raw - 10);
     }
 }

@@ -260,8 +260,9 @@ pub struct ObstacleHit {
     pub name: String,
     /// What it is.
     pub kind: ObjectKind,
-    /// The smallest distance to the C-arm over the sweep, metres.
-    pub min_distance_m: f64,
+    /// The smallest distance to the C-arm over the sweep, metres, when below the margin plus
+    /// 10 cm (farther pairs are not measured).
+    pub min_distance_m: Option<f64>,
     /// It comes within the margin.
     pub hit: bool,
     /// Protocol time at which it first comes within the margin, seconds.
@@ -357,7 +358,7 @@ pub fn collisions(sim: &SimulatedSuite, start: &SuiteState, margin_m: f64) -> Co
         let mut hit = ObstacleHit {
             name,
             kind,
-            min_distance_m: f64::INFINITY,
+            min_distance_m: None,
             hit: false,
             first_hit_s: None,
             links: Vec::new(),
@@ -382,17 +383,26 @@ pub fn collisions(sim: &SimulatedSuite, start: &SuiteState, margin_m: f64) -> Co
                     |(a, b), p| (a.min(p), b.max(p)),
                 );
                 for (pm, plo, phi) in &parts {
-                    let reach = (hit.min_distance_m.min(1.0) as f32).max(margin_m as f32);
+                    let reach = margin_m as f32 + 0.1;
                     if (wlo - Vec3::splat(reach)).cmpgt(*phi).any()
                         || (whi + Vec3::splat(reach)).cmplt(*plo).any()
                     {
                         continue;
                     }
-                    let Ok(d) = parry3d::query::distance(&lpose, lm, &Pose::identity(), pm) else {
+                    // Closest points with a search limit: far pairs end early in parry's BVH.
+                    let Ok(cp) =
+                        parry3d::query::closest_points(&lpose, lm, &Pose::identity(), pm, reach)
+                    else {
                         continue;
                     };
-                    let d = f64::from(d.distance);
-                    hit.min_distance_m = hit.min_distance_m.min(d);
+                    let d = match cp {
+                        parry3d::query::ClosestPoints::Intersecting => 0.0,
+                        parry3d::query::ClosestPoints::WithinMargin(a, b) => {
+                            f64::from((a - b).length())
+                        }
+                        parry3d::query::ClosestPoints::Disjoint => continue,
+                    };
+                    hit.min_distance_m = Some(hit.min_distance_m.map_or(d, |m: f64| m.min(d)));
                     if d <= margin_m {
                         hit.hit = true;
                         hit.first_hit_s = Some(hit.first_hit_s.map_or(*t, |f: f64| f.min(*t)));

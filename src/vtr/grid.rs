@@ -1,0 +1,209 @@
+//! A dense voxel grid over the C-arm's workspace: obstacle occupancy with point counts, a dilated
+//! "danger" bitset (obstacles grown by the safety margin) for O(1) sweep queries, and a coarse
+//! distance field for clearances.
+
+use std::collections::VecDeque;
+
+use glam::{IVec3, Vec3};
+
+/// Grid geometry: origin (min corner), voxel size (may differ per axis), dimensions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridSpec {
+    /// The min corner, room frame, metres.
+    pub origin: Vec3,
+    /// Voxel edge per axis, metres.
+    pub voxel: Vec3,
+    /// Cells per axis.
+    pub dims: IVec3,
+}
+
+impl GridSpec {
+    /// A grid covering a box.
+    pub fn covering(min: Vec3, max: Vec3, voxel: Vec3) -> Self {
+        let dims = ((max - min) / voxel).ceil().as_ivec3().max(IVec3::ONE);
+        Self {
+            origin: min,
+            voxel,
+            dims,
+        }
+    }
+
+    /// The number of cells.
+    pub fn len(&self) -> usize {
+        (self.dims.x as usize) * (self.dims.y as usize) * (self.dims.z as usize)
+    }
+
+    /// True for a grid with no cells.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The cell of a point (may be outside the grid).
+    pub fn cell(&self, p: Vec3) -> IVec3 {
+        ((p - self.origin) / self.voxel).floor().as_ivec3()
+    }
+
+    /// The linear index of a cell inside the grid.
+    pub fn index(&self, c: IVec3) -> Option<usize> {
+        if c.x < 0
+            || c.y < 0
+            || c.z < 0
+            || c.x >= self.dims.x
+            || c.y >= self.dims.y
+            || c.z >= self.dims.z
+        {
+            return None;
+        }
+        Some(
+            (c.z as usize * self.dims.y as usize + c.y as usize) * self.dims.x as usize
+                + c.x as usize,
+        )
+    }
+
+    /// The cell of a linear index.
+    pub fn cell_of(&self, i: usize) -> IVec3 {
+        let x = (i % self.dims.x as usize) as i32;
+        let y = ((i / self.dims.x as usize) % self.dims.y as usize) as i32;
+        let z = (i / (self.dims.x as usize * self.dims.y as usize)) as i32;
+        IVec3::new(x, y, z)
+    }
+
+    /// The centre of a cell.
+    pub fn centre(&self, c: IVec3) -> Vec3 {
+        self.origin + (c.as_vec3() + Vec3::splat(0.5)) * self.voxel
+    }
+}
+
+/// A compact bitset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bits(Vec<u64>);
+
+impl Bits {
+    /// `n` cleared bits.
+    pub fn new(n: usize) -> Self {
+        Self(vec![0; n.div_ceil(64)])
+    }
+
+    /// Sets bit `i`.
+    pub fn set(&mut self, i: usize) {
+        self.0[i >> 6] |= 1 << (i & 63);
+    }
+
+    /// Tests bit `i`.
+    pub fn get(&self, i: usize) -> bool {
+        self.0[i >> 6] >> (i & 63) & 1 == 1
+    }
+}
+
+/// Occupied cells: (linear index, number of points).
+pub fn occupancy(spec: &GridSpec, points: &[[f32; 3]]) -> Vec<(usize, u32)> {
+    let mut counts: std::collections::HashMap<usize, u32> = std::collections::HashMap::new();
+    for p in points {
+        if let Some(i) = spec.index(spec.cell(Vec3::from(*p))) {
+            *counts.entry(i).or_default() += 1;
+        }
+    }
+    let mut v: Vec<(usize, u32)> = counts.into_iter().collect();
+    v.sort_unstable();
+    v
+}
+
+/// Removes speckle: a cell with fewer than `min_points` points and no occupied neighbour among its
+/// 26 is dropped. A thin real object (an IV pole) has neighbours along its length and stays.
+pub fn despeckle(spec: &GridSpec, cells: &[(usize, u32)], min_points: u32) -> Vec<usize> {
+    let mut occupied = Bits::new(spec.len());
+    for (i, _) in cells {
+        occupied.set(*i);
+    }
+    cells
+        .iter()
+        .filter(|(i, n)| {
+            if *n >= min_points {
+                return true;
+            }
+            let c = spec.cell_of(*i);
+            let mut neighbours = 0;
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        if (dx, dy, dz) == (0, 0, 0) {
+                            continue;
+                        }
+                        if spec
+                            .index(c + IVec3::new(dx, dy, dz))
+                            .is_some_and(|j| occupied.get(j))
+                        {
+                            neighbours += 1;
+                        }
+                    }
+                }
+            }
+            neighbours >= 2
+        })
+        .map(|(i, _)| *i)
+        .collect()
+}
+
+/// Obstacle cells grown by `margin`: a cell is set when some obstacle cell centre lies within
+/// `margin` (plus half a voxel diagonal, so nothing between cell centres is missed).
+pub fn dilate(spec: &GridSpec, cells: &[usize], margin: f32) -> Bits {
+    let mut out = Bits::new(spec.len());
+    let reach = margin + 0.5 * spec.voxel.length();
+    let r = (Vec3::splat(reach) / spec.voxel).ceil().as_ivec3();
+    let mut offsets = Vec::new();
+    for dz in -r.z..=r.z {
+        for dy in -r.y..=r.y {
+            for dx in -r.x..=r.x {
+                let d = IVec3::new(dx, dy, dz).as_vec3() * spec.voxel;
+                if d.length() <= reach {
+                    offsets.push(IVec3::new(dx, dy, dz));
+                }
+            }
+        }
+    }
+    for &i in cells {
+        let c = spec.cell_of(i);
+        for o in &offsets {
+            if let Some(j) = spec.index(c + *o) {
+                out.set(j);
+            }
+        }
+    }
+    out
+}
+
+/// A coarse distance field to the nearest obstacle (breadth-first over 26-neighbours with
+/// Euclidean step lengths), capped at `max_m`; `f32::INFINITY` beyond.
+pub fn distance_field(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> {
+    let mut d = vec![f32::INFINITY; spec.len()];
+    let mut queue = VecDeque::new();
+    for &i in cells {
+        d[i] = 0.0;
+        queue.push_back(i);
+    }
+    let mut steps = Vec::new();
+    for dz in -1..=1 {
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                if (dx, dy, dz) != (0, 0, 0) {
+                    let o = IVec3::new(dx, dy, dz);
+                    steps.push((o, (o.as_vec3() * spec.voxel).length()));
+                }
+            }
+        }
+    }
+    while let Some(i) = queue.pop_front() {
+        let c = spec.cell_of(i);
+        for (o, len) in &steps {
+            let Some(j) = spec.index(c + *o) else {
+                continue;
+            };
+            let nd = d[i] + len;
+            if nd < d[j] && nd <= max_m {
+                d[j] = nd;
+                queue.push_back(j);
+            }
+        }
+    }
+    d
+}

@@ -1,0 +1,22 @@
+//! The virtual test run: the scan rotation simulated against the room as the cameras see it.
+//!
+//! 1. **Obstacles**: the fused room cloud, cropped to the C-arm's swept workspace; the C-arm
+//!    itself (its meshes at the current joint state, with a margin) is subtracted; everything
+//!    else stays (the patient, the table and arm boards are obstacles too). The rest is voxelized
+//!    (10 mm by default; anisotropic sizes such as the paper's 30 × 20 × 20 mm work too) and
+//!    isolated speckle voxels are dropped.
+//! 2. **Sweep**: the C-arm's surface samples move along the trajectory (a protocol or a move's
+//!    path) in steps small enough that no sample travels more than one voxel; every obstacle voxel
+//!    within the safety margin of a sample is in the collision set. A dilated bitset makes each
+//!    query O(1).
+//! 3. **Regions**: the collision set's connected components, each with its centroid, extent, the
+//!    protocol times and angles at which it is hit, the link that hits it, and a suggestion; each
+//!    region is confirmed exactly with parry (link mesh against the voxel's box). Also: the first
+//!    collision and the minimum clearance at each step.
+
+pub mod grid;
+pub mod hook;
+pub mod run;
+pub mod surface;
+
+pub use run::{Region, Verdict, VtrConfig, VtrError, VtrResult, protocol_trajectory, run};

@@ -1,0 +1,724 @@
+//! The virtual test run's pipeline; see the module docs of [`crate::vtr`].
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Instant;
+
+use glam::{Affine3A, IVec3, Vec3};
+use rayon::prelude::*;
+
+use super::grid::{Bits, GridSpec, despeckle, dilate, distance_field, occupancy};
+use super::surface::LinkSamples;
+use crate::carm::system::{Suite, SuiteState};
+use crate::cloud::PointCloud;
+
+/// The virtual test run's settings.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VtrConfig {
+    /// Voxel size per axis, metres (the paper's granularity is 0.03 × 0.02 × 0.02).
+    pub voxel_m: [f32; 3],
+    /// Safety margin: obstacles closer than this to the swept C-arm collide, metres.
+    pub margin_m: f32,
+    /// The C-arm is subtracted from the cloud within this distance of its surface, metres.
+    pub subtract_margin_m: f32,
+    /// Voxels with fewer points and no occupied neighbours are speckle.
+    pub min_points: u32,
+    /// Points below this height are the floor, not obstacles (room frame, metres).
+    pub floor_z_m: Option<f32>,
+}
+
+impl Default for VtrConfig {
+    fn default() -> Self {
+        Self {
+            voxel_m: [0.01; 3],
+            margin_m: 0.02,
+            subtract_margin_m: 0.05,
+            min_points: 3,
+            floor_z_m: Some(-crate::carm::cadgen::ISO_HEIGHT_M + 0.05),
+        }
+    }
+}
+
+/// What can make the test run refuse to run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VtrError {
+    /// No points at all.
+    #[error("the room cloud is empty: the cameras returned nothing usable")]
+    EmptyCloud,
+    /// Mostly not-a-number.
+    #[error("the room cloud has {bad} non-finite points of {total}: the depth data is broken")]
+    NonFinite {
+        /// Bad points.
+        bad: usize,
+        /// All points.
+        total: usize,
+    },
+    /// The cloud looks like millimetres.
+    #[error(
+        "the room cloud spans {extent_m:.0} m, which looks like millimetres, not metres: convert it (divide by 1000)"
+    )]
+    LooksLikeMillimetres {
+        /// The cloud's largest extent as read, in "metres".
+        extent_m: f32,
+    },
+    /// The trajectory is empty.
+    #[error("the trajectory has no poses")]
+    NoTrajectory,
+}
+
+/// Collision or not.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Nothing within the margin along the whole run.
+    Clear,
+    /// At least one confirmed collision region.
+    Collision,
+}
+
+/// One collision region.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Region {
+    /// Region number (largest first).
+    pub id: usize,
+    /// Centroid of its voxels, room frame, metres.
+    pub centroid_m: [f32; 3],
+    /// Bounding box, room frame.
+    pub min_m: [f32; 3],
+    /// Bounding box, room frame.
+    pub max_m: [f32; 3],
+    /// Number of voxels.
+    pub voxels: usize,
+    /// Trajectory time at which it is first and last hit, seconds.
+    pub time_range_s: [f64; 2],
+    /// Propeller angle range over which it is hit, degrees (when the system has a propeller).
+    pub angle_range_deg: Option<[f64; 2]>,
+    /// The C-arm links that hit it.
+    pub links: Vec<String>,
+    /// Confirmed exactly (link mesh against the voxel boxes).
+    pub confirmed: bool,
+    /// An exact distance between the link mesh and the region's voxels: the smallest found, or
+    /// the first one within the margin (the check stops there), metres.
+    pub exact_distance_m: f32,
+    /// What the operator can do.
+    pub suggestion: String,
+}
+
+/// One step of the sweep.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Step {
+    /// Trajectory time, seconds.
+    pub t_s: f64,
+    /// Propeller angle, degrees, if the system has one.
+    pub propeller_deg: Option<f64>,
+    /// Minimum clearance between the C-arm and any obstacle, metres (coarse; capped at 0.5).
+    pub clearance_m: f32,
+    /// The joint values (the console animates them).
+    pub joints: Vec<f64>,
+    /// Voxels first hit at this step.
+    pub new_hits: usize,
+}
+
+/// Timings, milliseconds.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VtrTimings {
+    /// Validation, cropping and C-arm subtraction.
+    pub crop_subtract_ms: f64,
+    /// Voxelization, speckle removal, dilation and the distance field.
+    pub voxelize_ms: f64,
+    /// The sweep.
+    pub sweep_ms: f64,
+    /// Regions and exact confirmation.
+    pub regions_ms: f64,
+    /// Everything.
+    pub total_ms: f64,
+}
+
+/// The test run's result.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VtrResult {
+    /// Clear or collision.
+    pub verdict: Verdict,
+    /// Collision regions, largest first.
+    pub regions: Vec<Region>,
+    /// The steps.
+    pub steps: Vec<Step>,
+    /// Time and propeller angle of the first collision.
+    pub first_collision: Option<(f64, Option<f64>)>,
+    /// Hit voxel centres with the step at which each is first hit (for the animation).
+    pub hit_voxels: Vec<([f32; 3], usize)>,
+    /// Obstacle voxels kept, and cloud points the C-arm subtraction removed.
+    pub obstacle_voxels: usize,
+    /// Points removed as the C-arm.
+    pub carm_points_removed: usize,
+    /// Warnings for the operator and the service engineer.
+    pub warnings: Vec<String>,
+    /// The voxel size used.
+    pub voxel_m: [f32; 3],
+    /// Timings.
+    pub timings: VtrTimings,
+}
+
+fn link_pose(suite: &Suite, state: &SuiteState) -> Vec<Affine3A> {
+    let pose = suite.pose(state);
+    pose.carm
+        .iter()
+        .map(|iso| Affine3A::from_mat4(crate::geometry::iso_to_mat4(iso)))
+        .collect()
+}
+
+fn interpolate(a: &SuiteState, b: &SuiteState, f: f64) -> SuiteState {
+    let lerp = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p + (q - p) * f).collect();
+    SuiteState {
+        carm: lerp(&a.carm, &b.carm),
+        table: lerp(&a.table, &b.table),
+    }
+}
+
+/// Refines a trajectory so that no C-arm sample moves more than `max_step` between steps.
+fn fine_steps(
+    suite: &Suite,
+    samples: &[LinkSamples],
+    traj: &[(f64, SuiteState)],
+    max_step: f32,
+) -> Vec<(f64, SuiteState)> {
+    let extreme: Vec<(usize, Vec<Vec3>)> = samples
+        .iter()
+        .map(|s| {
+            let (lo, hi) = s.points.iter().fold(
+                (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+                |(a, b), p| (a.min(*p), b.max(*p)),
+            );
+            (
+                s.link,
+                (0..8)
+                    .map(|k| {
+                        Vec3::new(
+                            if k & 1 == 0 { lo.x } else { hi.x },
+                            if k & 2 == 0 { lo.y } else { hi.y },
+                            if k & 4 == 0 { lo.z } else { hi.z },
+                        )
+                    })
+                    .collect(),
+            )
+        })
+        .collect();
+    let mut out = vec![traj[0].clone()];
+    for w in traj.windows(2) {
+        let (pa, pb) = (link_pose(suite, &w[0].1), link_pose(suite, &w[1].1));
+        let disp = extreme
+            .iter()
+            .flat_map(|(l, corners)| {
+                corners
+                    .iter()
+                    .map(|c| (pa[*l].transform_point3(*c) - pb[*l].transform_point3(*c)).length())
+            })
+            .fold(0.0f32, f32::max);
+        // Rotations move mid-points farther than the chord between corners: a factor 1.6 covers it.
+        let n = ((disp * 1.6 / max_step).ceil() as usize).max(1);
+        for k in 1..=n {
+            let f = k as f64 / n as f64;
+            out.push((
+                w[0].0 + (w[1].0 - w[0].0) * f,
+                interpolate(&w[0].1, &w[1].1, f),
+            ));
+        }
+    }
+    out
+}
+
+/// The trajectory of a protocol from a start state: the start (the C-arm as it is), then the
+/// protocol's keyframes (the sweep refines between them).
+pub fn protocol_trajectory(
+    suite: &Suite,
+    start: &SuiteState,
+    protocol: &crate::carm::Protocol,
+) -> Vec<(f64, SuiteState)> {
+    let mut out = vec![(0.0, start.clone())];
+    for &t in &protocol.times_s {
+        let mut s = start.clone();
+        for (j, v) in protocol.at(t) {
+            suite.set(&mut s, &j, v);
+        }
+        if out.last().is_some_and(|(_, p)| *p == s) {
+            continue;
+        }
+        out.push((t, s));
+    }
+    out
+}
+
+/// Runs the test run of a trajectory (times and joint states, first one = the C-arm's pose now)
+/// against a room cloud.
+pub fn run(
+    cloud: &PointCloud,
+    suite: &Suite,
+    trajectory: &[(f64, SuiteState)],
+    config: &VtrConfig,
+) -> Result<VtrResult, VtrError> {
+    let t_all = Instant::now();
+    let first = trajectory.first().ok_or(VtrError::NoTrajectory)?;
+    let total = cloud.len();
+    if total == 0 {
+        return Err(VtrError::EmptyCloud);
+    }
+    let finite: Vec<[f32; 3]> = cloud
+        .positions_m
+        .iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .copied()
+        .collect();
+    if finite.len() * 2 < total {
+        return Err(VtrError::NonFinite {
+            bad: total - finite.len(),
+            total,
+        });
+    }
+    if let Some(b) = (PointCloud {
+        positions_m: finite.clone(),
+        colors: Vec::new(),
+    })
+    .bounds()
+    {
+        let e = b.extent_m();
+        let extent = e[0].max(e[1]).max(e[2]);
+        if extent > 40.0 {
+            return Err(VtrError::LooksLikeMillimetres { extent_m: extent });
+        }
+    }
+    let mut warnings = Vec::new();
+    let voxel = Vec3::from(config.voxel_m);
+    let vmin = voxel.min_element();
+    // Samples at least every 2 cm; the search reach below grows by the spacing's coverage radius,
+    // so nothing between samples is missed (the exact check then removes what is too far).
+    let spacing = vmin.max(0.02);
+    let samples = super::surface::cached(&suite.carm.robot, spacing);
+    let samples: &[LinkSamples] = &samples;
+    let steps = fine_steps(suite, samples, trajectory, vmin);
+    // The workspace: everything the C-arm's samples cover over the sweep, plus the margin.
+    let poses: Vec<Vec<Affine3A>> = steps.par_iter().map(|(_, s)| link_pose(suite, s)).collect();
+    let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+    for pose in poses
+        .iter()
+        .step_by(1 + poses.len() / 64)
+        .chain(poses.last())
+    {
+        for s in samples {
+            for p in s.points.iter().step_by(7) {
+                let q = pose[s.link].transform_point3(*p);
+                lo = lo.min(q);
+                hi = hi.max(q);
+            }
+        }
+    }
+    let pad = Vec3::splat(config.margin_m + 2.0 * voxel.max_element() + 0.05);
+    let spec = GridSpec::covering(lo - pad, hi + pad, voxel);
+    // Subtract the C-arm at its current pose.
+    let subtract_spec = GridSpec::covering(
+        lo - pad,
+        hi + pad,
+        Vec3::splat(config.subtract_margin_m.max(0.005) * 0.5),
+    );
+    let mut carm_cells = Vec::new();
+    for s in samples {
+        for p in &s.points {
+            if let Some(i) =
+                subtract_spec.index(subtract_spec.cell(poses[0][s.link].transform_point3(*p)))
+            {
+                carm_cells.push(i);
+            }
+        }
+    }
+    carm_cells.sort_unstable();
+    carm_cells.dedup();
+    let carm_zone = dilate(&subtract_spec, &carm_cells, config.subtract_margin_m);
+    let mut kept = Vec::with_capacity(finite.len());
+    let mut removed = 0usize;
+    for p in &finite {
+        let v = Vec3::from(*p);
+        if spec.index(spec.cell(v)).is_none() || config.floor_z_m.is_some_and(|f| v.z < f) {
+            continue;
+        }
+        if subtract_spec
+            .index(subtract_spec.cell(v))
+            .is_some_and(|i| carm_zone.get(i))
+        {
+            removed += 1;
+        } else {
+            kept.push(*p);
+        }
+    }
+    // The table is known: its model at its reported state joins the obstacles, so even the parts
+    // no camera sees (the underside, the far edge) count.
+    let table_points = super::surface::cached(&suite.table.robot, vmin.min(0.02));
+    let mut table_poses = Vec::new();
+    suite.table.robot.forward(&first.1.table, &mut table_poses);
+    for s in table_points.iter() {
+        let m = Affine3A::from_mat4(crate::geometry::iso_to_mat4(&table_poses[s.link]));
+        for p in &s.points {
+            let q = m.transform_point3(*p);
+            if spec.index(spec.cell(q)).is_some() {
+                // Enough copies that a table voxel is never speckle.
+                for _ in 0..config.min_points {
+                    kept.push(q.into());
+                }
+            }
+        }
+    }
+    if removed == 0 {
+        warnings.push("The C-arm subtraction found no points near the C-arm: the cameras' calibration may be off, or the cloud is not in the room frame.".into());
+    }
+    let t_crop = t_all.elapsed().as_secs_f64() * 1e3;
+    // Voxelize, despeckle, dilate.
+    let t1 = Instant::now();
+    let occ = occupancy(&spec, &kept);
+    let obstacles = despeckle(&spec, &occ, config.min_points);
+    let mut is_obstacle = Bits::new(spec.len());
+    for &i in &obstacles {
+        is_obstacle.set(i);
+    }
+    let danger = dilate(
+        &spec,
+        &obstacles,
+        config.margin_m + spacing * std::f32::consts::FRAC_1_SQRT_2,
+    );
+    let coarse = GridSpec {
+        origin: spec.origin,
+        voxel: voxel * 4.0,
+        dims: (spec.dims + IVec3::splat(3)) / 4,
+    };
+    let mut coarse_cells: Vec<usize> = obstacles
+        .iter()
+        .filter_map(|&i| coarse.index(coarse.cell(spec.centre(spec.cell_of(i)))))
+        .collect();
+    coarse_cells.sort_unstable();
+    coarse_cells.dedup();
+    let dist = distance_field(&coarse, &coarse_cells, 0.5);
+    let t_vox = t1.elapsed().as_secs_f64() * 1e3;
+    // Sweep.
+    let t2 = Instant::now();
+    // A sample marks its cell when the cell may be within reach of an obstacle; the obstacle cells
+    // near each marked cell are found once per cell after the sweep (consecutive steps mark the
+    // same cells, so this is far cheaper than searching around every sample at every step).
+    let reach = config.margin_m + spacing * std::f32::consts::FRAC_1_SQRT_2 + voxel.length();
+    let r = (Vec3::splat(reach) / voxel).ceil().as_ivec3();
+    let coarse_diag = coarse.voxel.length();
+    let dist_at = |q: Vec3| {
+        coarse
+            .index(coarse.cell(q))
+            .map_or(f32::INFINITY, |ci| dist[ci])
+    };
+    // Links that do not move along the trajectory are checked at the first step only.
+    let moving: Vec<bool> = samples
+        .iter()
+        .map(|s| {
+            poses
+                .iter()
+                .any(|p| !p[s.link].abs_diff_eq(poses[0][s.link], 1e-6))
+        })
+        .collect();
+    let per_step: Vec<(Vec<(u32, u16)>, f32)> = poses
+        .par_iter()
+        .enumerate()
+        .map(|(k, pose)| {
+            let mut hits = Vec::new();
+            let mut clearance = f32::INFINITY;
+            for (si, s) in samples.iter().enumerate() {
+                if k > 0 && !moving[si] {
+                    continue;
+                }
+                let m = pose[s.link];
+                for chunk in &s.chunks {
+                    // Cull a chunk whose ball is farther from every obstacle than the margin.
+                    let cq = m.transform_point3(chunk.centre);
+                    let d = dist_at(cq);
+                    clearance = clearance.min((d - chunk.radius).max(0.0));
+                    if d > chunk.radius + reach + coarse_diag {
+                        continue;
+                    }
+                    for p in &s.points[chunk.range.clone()] {
+                        let q = m.transform_point3(*p);
+                        clearance = clearance.min(dist_at(q));
+                        let c = spec.cell(q);
+                        let Some(i) = spec.index(c) else { continue };
+                        if danger.get(i) {
+                            hits.push((i as u32, si as u16));
+                        }
+                    }
+                }
+            }
+            hits.sort_unstable();
+            hits.dedup();
+            (hits, clearance)
+        })
+        .collect();
+    let t_sweep = t2.elapsed().as_secs_f64() * 1e3;
+    // Aggregate.
+    let t3 = Instant::now();
+    let propeller = suite.carm.robot.joint_slot("propeller");
+    // Swept cells near obstacles, with the steps and links that pass them.
+    let mut swept: std::collections::HashMap<u32, (usize, usize, BTreeSet<usize>)> =
+        std::collections::HashMap::new();
+    for (step, (hits, _)) in per_step.iter().enumerate() {
+        for &(cell, link) in hits {
+            let e = swept.entry(cell).or_insert((step, step, BTreeSet::new()));
+            e.0 = e.0.min(step);
+            e.1 = e.1.max(step);
+            e.2.insert(usize::from(link));
+        }
+    }
+    // Obstacle cells within reach of a swept cell (cell centre to cell centre).
+    let mut offsets: Vec<(IVec3, isize)> = Vec::new();
+    let (sx, sy) = (spec.dims.x as isize, spec.dims.y as isize);
+    for dz in -r.z..=r.z {
+        for dy in -r.y..=r.y {
+            for dx in -r.x..=r.x {
+                let o = IVec3::new(dx, dy, dz);
+                if (o.as_vec3() * voxel).length() <= reach {
+                    offsets.push((o, (dz as isize * sy + dy as isize) * sx + dx as isize));
+                }
+            }
+        }
+    }
+    let mut first_hit: std::collections::HashMap<usize, (usize, usize, BTreeSet<usize>)> =
+        std::collections::HashMap::new();
+    for (&cell, (s0, s1, links)) in &swept {
+        let c = spec.cell_of(cell as usize);
+        let interior = (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all();
+        for (o, delta) in &offsets {
+            let j = if interior {
+                (cell as isize + delta) as usize
+            } else {
+                match spec.index(c + *o) {
+                    Some(j) => j,
+                    None => continue,
+                }
+            };
+            if is_obstacle.get(j) {
+                let e = first_hit.entry(j).or_insert((*s0, *s1, BTreeSet::new()));
+                e.0 = e.0.min(*s0);
+                e.1 = e.1.max(*s1);
+                e.2.extend(links.iter().copied());
+            }
+        }
+    }
+    let mut new_hits = vec![0usize; steps.len()];
+    for (first_step, _, _) in first_hit.values() {
+        new_hits[*first_step] += 1;
+    }
+    let step_out: Vec<Step> = steps
+        .iter()
+        .zip(&per_step)
+        .enumerate()
+        .map(|(k, ((t, s), (_, c)))| Step {
+            t_s: *t,
+            propeller_deg: propeller.map(|p| s.carm[p].to_degrees()),
+            clearance_m: c.min(0.5),
+            joints: suite.flatten(s),
+            new_hits: new_hits[k],
+        })
+        .collect();
+    // Connected components (26-connectivity) of the hit cells.
+    let mut cells: Vec<usize> = first_hit.keys().copied().collect();
+    cells.sort_unstable();
+    let mut label: BTreeMap<usize, usize> = BTreeMap::new();
+    let mut comps: Vec<Vec<usize>> = Vec::new();
+    for &c in &cells {
+        if label.contains_key(&c) {
+            continue;
+        }
+        let id = comps.len();
+        let mut stack = vec![c];
+        let mut comp = Vec::new();
+        label.insert(c, id);
+        while let Some(x) = stack.pop() {
+            comp.push(x);
+            let xc = spec.cell_of(x);
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let Some(j) = spec.index(xc + IVec3::new(dx, dy, dz)) else {
+                            continue;
+                        };
+                        if first_hit.contains_key(&j) && !label.contains_key(&j) {
+                            label.insert(j, id);
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+        }
+        comps.push(comp);
+    }
+    comps.sort_by_key(|c| std::cmp::Reverse(c.len()));
+    let table_top = suite
+        .patient_surface(&suite.pose(&first.1))
+        .map(|s| s.translation.z as f32);
+    let mut regions = Vec::new();
+    let mut confirmed_comps = Vec::new();
+    let mut exact_meshes: BTreeMap<usize, Vec<(parry3d::shape::TriMesh, Affine3A)>> =
+        BTreeMap::new();
+    for (id, comp) in comps.iter().enumerate() {
+        let centres: Vec<Vec3> = comp.iter().map(|&c| spec.centre(spec.cell_of(c))).collect();
+        let centroid = centres.iter().fold(Vec3::ZERO, |a, b| a + *b) / centres.len() as f32;
+        let (rlo, rhi) = centres.iter().fold(
+            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+            |(a, b), p| (a.min(*p), b.max(*p)),
+        );
+        let (s0, s1) = comp.iter().fold((usize::MAX, 0), |(a, b), c| {
+            (a.min(first_hit[c].0), b.max(first_hit[c].1))
+        });
+        let links: BTreeSet<usize> = comp
+            .iter()
+            .flat_map(|c| first_hit[c].2.iter().copied())
+            .collect();
+        let link_names: Vec<String> = links
+            .iter()
+            .map(|&i| samples[i].name.clone())
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        let angle = |k: usize| step_out[k].propeller_deg;
+        let angle_range_deg = match (angle(s0), angle(s1)) {
+            (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
+            _ => None,
+        };
+        // Exact confirmation with parry: the link meshes against the region's voxel centres, at
+        // steps across the range in which the region is hit.
+        let mut exact = f32::INFINITY;
+        let n_steps = (s1 - s0).min(24) + 1;
+        for &li in &links {
+            let s = &samples[li];
+            for (mesh, link_from_visual) in exact_meshes.entry(s.link).or_insert_with(|| {
+                suite.carm.robot.links[s.link]
+                    .visuals
+                    .iter()
+                    .filter_map(|vis| {
+                        let mesh = parry3d::shape::TriMesh::new(
+                            vis.mesh.positions.clone(),
+                            vis.mesh.triangles.clone(),
+                        )
+                        .ok()?;
+                        Some((
+                            mesh,
+                            Affine3A::from_mat4(crate::geometry::iso_to_mat4(
+                                &vis.link_from_visual,
+                            )),
+                        ))
+                    })
+                    .collect()
+            }) {
+                for k in 0..n_steps {
+                    let step = s0 + (s1 - s0) * k / n_steps.max(2).saturating_sub(1).max(1);
+                    let inv = (poses[step.min(s1)][s.link] * *link_from_visual).inverse();
+                    for c in centres.iter().step_by(1 + centres.len() / 100) {
+                        use parry3d::query::PointQuery as _;
+                        exact =
+                            exact.min(mesh.distance_to_local_point(inv.transform_point3(*c), true));
+                        if exact <= config.margin_m {
+                            break;
+                        }
+                    }
+                    if exact <= config.margin_m {
+                        break;
+                    }
+                }
+            }
+        }
+        let confirmed = exact <= config.margin_m + 0.5 * voxel.length() + 1e-4;
+        if confirmed {
+            confirmed_comps.push(id);
+        }
+        let suggestion = suggest(centroid, table_top, &link_names);
+        regions.push(Region {
+            id,
+            centroid_m: centroid.into(),
+            min_m: rlo.into(),
+            max_m: rhi.into(),
+            voxels: comp.len(),
+            time_range_s: [steps[s0].0, steps[s1].0],
+            angle_range_deg,
+            links: link_names,
+            confirmed,
+            exact_distance_m: exact,
+            suggestion,
+        });
+    }
+    regions.retain(|r| r.confirmed);
+    for (i, r) in regions.iter_mut().enumerate() {
+        r.id = i;
+    }
+    let confirmed_cells: BTreeSet<usize> = confirmed_comps
+        .iter()
+        .flat_map(|&i| comps[i].iter().copied())
+        .collect();
+    let hit_voxels: Vec<([f32; 3], usize)> = confirmed_cells
+        .iter()
+        .map(|c| (spec.centre(spec.cell_of(*c)).into(), first_hit[c].0))
+        .collect();
+    let first_collision = hit_voxels
+        .iter()
+        .map(|(_, s)| *s)
+        .min()
+        .map(|s| (steps[s].0, step_out[s].propeller_deg));
+    let t_regions = t3.elapsed().as_secs_f64() * 1e3;
+    Ok(VtrResult {
+        verdict: if regions.is_empty() {
+            Verdict::Clear
+        } else {
+            Verdict::Collision
+        },
+        regions,
+        steps: step_out,
+        first_collision,
+        hit_voxels,
+        obstacle_voxels: obstacles.len(),
+        carm_points_removed: removed,
+        warnings,
+        voxel_m: config.voxel_m,
+        timings: VtrTimings {
+            crop_subtract_ms: t_crop,
+            voxelize_ms: t_vox,
+            sweep_ms: t_sweep,
+            regions_ms: t_regions,
+            total_ms: t_all.elapsed().as_secs_f64() * 1e3,
+        },
+    })
+}
+
+fn side(p: Vec3) -> String {
+    let lr = if p.x > 0.15 {
+        "on the patient's left"
+    } else if p.x < -0.15 {
+        "on the patient's right"
+    } else {
+        "over the table"
+    };
+    let end = if p.y > 0.25 {
+        "toward the C-arm stand"
+    } else if p.y < -0.25 {
+        "toward the feet"
+    } else {
+        "at the isocenter"
+    };
+    format!("{lr}, {end}")
+}
+
+fn suggest(c: Vec3, table_top_z: Option<f32>, links: &[String]) -> String {
+    let near_table =
+        table_top_z.is_some_and(|z| c.z < z + 0.35 && c.z > z - 0.25) && c.x.abs() < 0.35;
+    let who = links.join(", ");
+    if near_table {
+        format!(
+            "The {who} would touch the patient or the table {}: move the patient's arms in, or lower the table, then run the test again.",
+            side(c)
+        )
+    } else {
+        format!(
+            "An object {} ({:.2}, {:.2}, {:.2}) is in the path of the {who}: move it away, then run the test again.",
+            side(c),
+            c.x,
+            c.y,
+            c.z
+        )
+    }
+}

@@ -1,0 +1,332 @@
+//! The virtual test run against the simulator's exact collision truth.
+
+use autocbct::carm::plan::apply_protocol_start;
+use autocbct::cloud::PointCloud;
+use autocbct::cloud::fuse::{FuseOptions, fuse};
+use autocbct::sim::scenario::EquipmentKind;
+use autocbct::sim::truth::collisions;
+use autocbct::sim::world::ObjectKind;
+use autocbct::sim::{Scenario, SimulatedSuite};
+use autocbct::util::rng::Rng;
+use autocbct::vtr::{Verdict, VtrConfig, VtrError, protocol_trajectory, run};
+use glam::Vec3;
+
+struct Case {
+    sim: SimulatedSuite,
+    start: autocbct::carm::SuiteState,
+    cloud: PointCloud,
+}
+
+fn setup(mut scenario: Scenario, seed: u64) -> (SimulatedSuite, autocbct::carm::SuiteState) {
+    scenario.staff.clear();
+    let sim = SimulatedSuite::new(scenario, seed).unwrap();
+    let mut start = sim.initial_state.clone();
+    apply_protocol_start(&sim.suite, &mut start, &sim.protocol).unwrap();
+    (sim, start)
+}
+
+fn case(scenario: Scenario, seed: u64) -> Case {
+    let (sim, start) = setup(scenario, seed);
+    render(sim, start)
+}
+
+fn render(sim: SimulatedSuite, start: autocbct::carm::SuiteState) -> Case {
+    let (fs, _) = sim.frame(0, &start);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = fuse(
+        &pairs,
+        &FuseOptions {
+            voxel_m: 0.004,
+            ..Default::default()
+        },
+    );
+    Case { sim, start, cloud }
+}
+
+/// Moves a piece of equipment to a random place around the C-arm.
+fn place_randomly(e: &mut autocbct::sim::scenario::EquipmentSpec, rng: &mut Rng) {
+    let a = rng.range(0.0, std::f64::consts::TAU);
+    let r = rng.range(0.55, 1.5);
+    let (x, y) = (r * a.cos(), 0.3 + r * a.sin() * 0.8);
+    // Keep clear of the table itself.
+    e.position_m = [
+        if x.abs() < 0.45 {
+            0.45 * x.signum() + x * 0.5
+        } else {
+            x
+        },
+        y,
+    ];
+    e.jitter_m = 0.0;
+}
+
+/// The cluttered scenario with its equipment moved to random places around the C-arm, each
+/// piece re-drawn until it is clear of the C-arm where it stands (no real room starts with the
+/// C-arm inside a cart).
+fn random_cluttered(seed: u64, margin_m: f64) -> (SimulatedSuite, autocbct::carm::SuiteState) {
+    let mut s = Scenario::by_name_or_path("cluttered").unwrap();
+    let mut rng = Rng::new(seed * 7919 + 1);
+    for e in &mut s.equipment {
+        if e.kind != EquipmentKind::MonitorBoom {
+            place_randomly(e, &mut rng);
+        }
+    }
+    for _ in 0..50 {
+        let (sim, start) = setup(s.clone(), seed);
+        let at_start = collisions(&sim, &start, margin_m + 0.03);
+        let touching: Vec<usize> = at_start
+            .obstacles
+            .iter()
+            .filter(|o| o.first_hit_s == Some(0.0))
+            .filter_map(|o| match o.kind {
+                ObjectKind::Equipment(i) => Some(i),
+                _ => None,
+            })
+            .collect();
+        if touching.is_empty() {
+            return (sim, start);
+        }
+        for i in touching {
+            place_randomly(&mut s.equipment[i], &mut rng);
+        }
+    }
+    panic!("seed {seed}: no placement clear of the C-arm in 50 draws");
+}
+
+fn world_meshes(c: &Case) -> Vec<(String, parry3d::shape::TriMesh, Vec3, Vec3)> {
+    c.sim
+        .world_at(0.0, &c.start)
+        .objects
+        .into_iter()
+        .filter(|o| o.kind.is_obstacle())
+        .filter_map(|o| {
+            let (lo, hi) = o.mesh.bounds()?;
+            let name = match o.kind {
+                autocbct::sim::world::ObjectKind::Equipment(i) => format!("{} {i}", o.name),
+                _ => o.name.clone(),
+            };
+            Some((
+                name,
+                parry3d::shape::TriMesh::new(o.mesh.positions.clone(), o.mesh.triangles.clone())
+                    .ok()?,
+                lo,
+                hi,
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn twenty_random_cluttered_scenarios_recall_and_precision() {
+    let cfg = VtrConfig::default();
+    let voxel = cfg.voxel_m[0];
+    let mut rows = Vec::new();
+    let (mut true_hits, mut found, mut regions, mut precise) = (0, 0, 0, 0);
+    let n_seeds: u64 = std::env::var("VTR_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    for seed in 0..n_seeds {
+        let (sim, start) = random_cluttered(seed, f64::from(cfg.margin_m));
+        let c = render(sim, start);
+        let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
+        let r = run(&c.cloud, &c.sim.suite, &traj, &cfg).unwrap();
+        let truth = collisions(&c.sim, &c.start, f64::from(cfg.margin_m));
+        let meshes = world_meshes(&c);
+        // Recall: every obstacle that truly comes within the margin is touched by a region.
+        let mut scenario_found = 0;
+        let hits: Vec<_> = truth.obstacles.iter().filter(|o| o.hit).collect();
+        for o in &hits {
+            let near = meshes
+                .iter()
+                .filter(|(n, ..)| *n == o.name)
+                .any(|(_, m, _, _)| {
+                    r.regions.iter().any(|g| {
+                        use parry3d::query::PointQuery as _;
+                        let pts = [
+                            Vec3::from(g.centroid_m),
+                            Vec3::from(g.min_m),
+                            Vec3::from(g.max_m),
+                        ];
+                        r.hit_voxels
+                            .iter()
+                            .filter(|(p, _)| {
+                                let p = Vec3::from(*p);
+                                p.cmpge(pts[1] - Vec3::splat(0.001)).all()
+                                    && p.cmple(pts[2] + Vec3::splat(0.001)).all()
+                            })
+                            .any(|(p, _)| {
+                                m.distance_to_local_point(Vec3::from(*p), true)
+                                    <= voxel * 2.0 + cfg.margin_m
+                            })
+                    })
+                });
+            scenario_found += usize::from(near);
+            if !near {
+                use parry3d::query::PointQuery as _;
+                let seen = meshes
+                    .iter()
+                    .filter(|(n, ..)| *n == o.name)
+                    .map(|(_, m, _, _)| {
+                        c.cloud
+                            .positions_m
+                            .iter()
+                            .filter(|p| m.distance_to_local_point(Vec3::from(**p), true) < 0.02)
+                            .count()
+                    })
+                    .sum::<usize>();
+                println!(
+                    "seed {seed}: missed {} (truth min distance {:?}, links {:?}, {seen} cloud points on it)",
+                    o.name, o.min_distance_m, o.links
+                );
+            }
+        }
+        // Precision: every region lies on a real obstacle and near the true swept volume.
+        let mut scenario_precise = 0;
+        for g in &r.regions {
+            use parry3d::query::PointQuery as _;
+            let on_obstacle = r
+                .hit_voxels
+                .iter()
+                .filter(|(p, _)| {
+                    Vec3::from(*p).cmpge(Vec3::from(g.min_m) - 0.001).all()
+                        && Vec3::from(*p).cmple(Vec3::from(g.max_m) + 0.001).all()
+                })
+                .any(|(p, _)| {
+                    meshes.iter().any(|(_, m, _, _)| {
+                        m.distance_to_local_point(Vec3::from(*p), true) <= voxel + cfg.margin_m
+                    })
+                });
+            let near_sweep = g.exact_distance_m <= voxel + cfg.margin_m;
+            if !(on_obstacle && near_sweep) {
+                println!(
+                    "seed {seed}: region {g:?} (on an obstacle: {on_obstacle}, near the sweep: {near_sweep})"
+                );
+            }
+            scenario_precise += usize::from(on_obstacle && near_sweep);
+        }
+        true_hits += hits.len();
+        found += scenario_found;
+        regions += r.regions.len();
+        precise += scenario_precise;
+        rows.push(format!(
+            "| {seed} | {} | {} | {} | {} | {:?} | {:.0} |",
+            hits.iter()
+                .map(|o| o.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            scenario_found,
+            r.regions.len(),
+            scenario_precise,
+            r.verdict,
+            r.timings.total_ms
+        ));
+    }
+    println!(
+        "| seed | truly hit | found | regions | regions on a real obstacle near the sweep | verdict | time (ms, debug) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for row in &rows {
+        println!("{row}");
+    }
+    println!("recall {found}/{true_hits}, precision {precise}/{regions}");
+    assert!(
+        true_hits >= 10,
+        "the random scenarios must produce collisions ({true_hits})"
+    );
+    assert_eq!(found, true_hits, "recall");
+    assert_eq!(precise, regions, "precision");
+}
+
+#[test]
+fn an_arm_on_an_arm_board_in_the_sweep_and_an_iv_pole_inside_the_c_are_flagged() {
+    // The arm on a board reaching out under the C, and an IV pole in the C's way.
+    let mut s = Scenario::by_name_or_path("lab-radial").unwrap();
+    s.carm.protocol = "head-cbct-200".into();
+    s.carm.positioned_on = Some("chest".into());
+    let c = case(s, 2);
+    let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
+    let r = run(&c.cloud, &c.sim.suite, &traj, &VtrConfig::default()).unwrap();
+    let truth = collisions(&c.sim, &c.start, 0.02);
+    let truly: Vec<&str> = truth
+        .obstacles
+        .iter()
+        .filter(|o| o.hit)
+        .map(|o| o.name.as_str())
+        .collect();
+    println!(
+        "arm boards: truth {truly:?}, regions {:?}",
+        r.regions
+            .iter()
+            .map(|g| (g.centroid_m, g.links.clone()))
+            .collect::<Vec<_>>()
+    );
+    assert!(
+        truly.iter().any(|n| *n == "patient" || *n == "arm board"),
+        "the scenario must put the arm in the sweep: {truly:?}"
+    );
+    assert_eq!(r.verdict, Verdict::Collision);
+    let mut s = Scenario::by_name_or_path("cluttered").unwrap();
+    s.equipment.retain(|e| e.kind == EquipmentKind::IvPole);
+    s.equipment[0].position_m = [-0.6, 0.3];
+    s.equipment[0].jitter_m = 0.0;
+    let c = case(s, 1);
+    let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
+    let r = run(&c.cloud, &c.sim.suite, &traj, &VtrConfig::default()).unwrap();
+    assert_eq!(r.verdict, Verdict::Collision);
+    assert!(
+        r.regions
+            .iter()
+            .any(|g| (g.centroid_m[0] + 0.6).abs() < 0.06 && (g.centroid_m[1] - 0.3).abs() < 0.06),
+        "{:?}",
+        r.regions
+    );
+}
+
+#[test]
+fn bad_clouds_are_caught() {
+    let c = case(Scenario::by_name_or_path("lab-head").unwrap(), 1);
+    let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
+    let cfg = VtrConfig::default();
+    assert_eq!(
+        run(&PointCloud::default(), &c.sim.suite, &traj, &cfg).unwrap_err(),
+        VtrError::EmptyCloud
+    );
+    let nan = PointCloud {
+        positions_m: vec![[f32::NAN; 3]; 1000],
+        colors: vec![],
+    };
+    assert!(matches!(
+        run(&nan, &c.sim.suite, &traj, &cfg).unwrap_err(),
+        VtrError::NonFinite { .. }
+    ));
+    let mm = PointCloud {
+        positions_m: c
+            .cloud
+            .positions_m
+            .iter()
+            .map(|p| [p[0] * 1000.0, p[1] * 1000.0, p[2] * 1000.0])
+            .collect(),
+        colors: vec![],
+    };
+    let err = run(&mm, &c.sim.suite, &traj, &cfg).unwrap_err().to_string();
+    assert!(err.contains("millimetres"), "{err}");
+    // A cloud with nothing near the C-arm (a shifted, miscalibrated cloud).
+    let far = PointCloud {
+        positions_m: c
+            .cloud
+            .positions_m
+            .iter()
+            .map(|p| [p[0] + 6.0, p[1] - 6.0, p[2]])
+            .collect(),
+        colors: vec![],
+    };
+    let r = run(&far, &c.sim.suite, &traj, &cfg).unwrap();
+    assert!(
+        r.warnings
+            .iter()
+            .any(|w| w.contains("subtraction found no points")),
+        "{:?}",
+        r.warnings
+    );
+}
