@@ -330,3 +330,33 @@ fn bad_clouds_are_caught() {
         r.warnings
     );
 }
+
+#[test]
+fn the_fast_run_finds_every_voxel_the_naive_parry_run_finds() {
+    let cfg = VtrConfig {
+        voxel_m: [0.02; 3],
+        ..VtrConfig::default()
+    };
+    let (sim, start) = random_cluttered(4, f64::from(cfg.margin_m));
+    let c = render(sim, start);
+    let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
+    let fast = run(&c.cloud, &c.sim.suite, &traj, &cfg).unwrap();
+    let naive = autocbct::vtr::baseline::naive(&c.cloud, &c.sim.suite, &traj, &cfg);
+    let voxel = Vec3::from(cfg.voxel_m);
+    let fast_cells: std::collections::HashSet<glam::IVec3> = fast
+        .hit_voxels
+        .iter()
+        .map(|(p, _)| (Vec3::from(*p) / voxel).floor().as_ivec3())
+        .collect();
+    let missed: Vec<_> = naive.hit_cells.difference(&fast_cells).collect();
+    println!(
+        "naive parry run: {} hit voxels of {} obstacle voxels; fast run: {} hit voxels of {}; the fast run misses {}",
+        naive.hit_cells.len(),
+        naive.obstacle_voxels,
+        fast_cells.len(),
+        fast.obstacle_voxels,
+        missed.len()
+    );
+    assert!(naive.hit_cells.len() > 20, "the scenario must collide");
+    assert!(missed.is_empty(), "missed {missed:?}");
+}

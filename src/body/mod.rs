@@ -5,17 +5,24 @@
 //! - [`joints`]: the joint and keypoint name lists, defined once;
 //! - [`keypoints`]: keypoint regressors over the mesh (keypoints = 𝒥 · v);
 //! - [`roi`]: anatomical targets on the mesh;
-//! - [`prior`]: a prior over lying patients.
+//! - [`prior`]: a prior over lying patients;
+//! - [`regressor`]: the network from 3D keypoints to (θ, β); [`fit`]: the refinement against the
+//!   keypoints ([`kpforward`]: the forward pass reduced to a few points); [`estimate`]: both, with
+//!   the targets and their uncertainty.
 //!
 //! The program ships an open default model generated from Anny (see `assets/body/`); a user's
 //! official SMPL file (`.npz`) loads in its place with `--body-model`.
 
+pub mod estimate;
+pub mod fit;
 pub mod joints;
 pub mod keypoints;
+pub mod kpforward;
 pub mod model;
 pub mod npz;
 pub mod pairs;
 pub mod prior;
+pub mod regressor;
 pub mod roi;
 
 pub use keypoints::KeypointRegressors;

@@ -128,16 +128,16 @@ impl SparseRows {
 pub struct BodyModel {
     /// Where it came from (file name or description).
     pub name: String,
-    v_template: Vec<DVec3>,
+    pub(crate) v_template: Vec<DVec3>,
     /// `[v][c][b]`, `n_betas_file` per (v, c), of which the first [`N_BETAS`] are used.
-    shapedirs: Vec<f64>,
-    n_betas_file: usize,
+    pub(crate) shapedirs: Vec<f64>,
+    pub(crate) n_betas_file: usize,
     posedirs: Option<Vec<f32>>,
-    j_regressor: SparseRows,
-    skin_offsets: Vec<u32>,
-    skin_joint: Vec<u8>,
-    skin_weight: Vec<f64>,
-    parents: [Option<usize>; 24],
+    pub(crate) j_regressor: SparseRows,
+    pub(crate) skin_offsets: Vec<u32>,
+    pub(crate) skin_joint: Vec<u8>,
+    pub(crate) skin_weight: Vec<f64>,
+    pub(crate) parents: [Option<usize>; 24],
     faces: Vec<[u32; 3]>,
     /// Regressors from vertices to keypoints, when the file provides them.
     pub(crate) file_kp15: Option<SparseRows>,

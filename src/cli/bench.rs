@@ -73,6 +73,13 @@ pub fn run(filter: &str) -> anyhow::Result<()> {
         );
         results.push(r);
     }
+    results.extend(vtr(&wanted)?);
+    if wanted("patient-3d")
+        && let Some(r) = patient_3d()?
+    {
+        println!("{}", r.row());
+        results.push(r);
+    }
     if results.is_empty() {
         anyhow::bail!("no benchmark matches '{filter}'");
     }
@@ -84,4 +91,189 @@ fn load_average() -> String {
         .ok()
         .and_then(|s| s.split_whitespace().next().map(str::to_owned))
         .unwrap_or_else(|| "unknown".into())
+}
+
+/// Triangulation, temporal consolidation and the body estimate for one frameset of 15 joints
+/// seen by the simulated suite's three cameras, with 2 px noise and 10 % outliers.
+pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
+    use autocbct::body::estimate::BodyEstimator;
+    use autocbct::body::fit::KeypointObs;
+    use autocbct::body::joints::KeypointSet;
+    use autocbct::body::regressor::{BodyRegressor, default_path};
+    use autocbct::temporal::{Consolidator, Scored, TemporalOptions};
+    use autocbct::triangulate::{Observation, Triangulator, TriangulatorOptions};
+    use nalgebra::{Point2, Point3};
+    let rt = match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("patient-3d skipped: {e}");
+            return Ok(None);
+        }
+    };
+    let backend = autocbct::ml::ort_backend::OrtBackend::new(rt, 1);
+    let s = autocbct::sim::Scenario::by_name_or_path("lab-head")?;
+    let sim = autocbct::sim::SimulatedSuite::new(s, 7).context("building the simulated suite")?;
+    let posed = sim.patient_at(&sim.initial_state);
+    let truth: Vec<Point3<f64>> = sim
+        .body
+        .keypoints
+        .keypoints(KeypointSet::Paper15, &posed)
+        .iter()
+        .map(|p| Point3::new(p.x, p.y, p.z))
+        .collect();
+    let mut rng = autocbct::util::rng::Rng::new(11);
+    let frames: Vec<Vec<Vec<Option<Observation>>>> = (0..50)
+        .map(|_| {
+            truth
+                .iter()
+                .map(|p| {
+                    sim.cameras
+                        .iter()
+                        .map(|c| {
+                            let (uv, _) = c.project(p)?;
+                            let (du, dv) = if rng.chance(0.1) {
+                                (rng.range(-120.0, 120.0), rng.range(-120.0, 120.0))
+                            } else {
+                                (rng.normal() * 2.0, rng.normal() * 2.0)
+                            };
+                            Some(Observation {
+                                uv: Point2::new(uv.x + du, uv.y + dv),
+                                confidence: rng.range(0.6, 1.0),
+                                visibility: 1.0,
+                            })
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
+    let mut tri = Triangulator::new(sim.cameras.clone(), TriangulatorOptions::default());
+    let mut temporal = Consolidator::new(15, TemporalOptions::default());
+    let regressor = BodyRegressor::load(&backend, &default_path())?;
+    let mut est = BodyEstimator::new(sim.body.clone(), regressor);
+    let focal = sim.cameras[0].intrinsics.fx;
+    let mut i = 0;
+    let r = bench::measure(
+        "patient-3d",
+        "triangulate 15 joints x 3 views, consolidate, regress + refine + targets (one core)",
+        Some(Duration::from_millis(5)),
+        Duration::from_secs(4),
+        30,
+        || {
+            let frame = &frames[i % frames.len()];
+            i += 1;
+            let scored: Vec<Option<Scored>> = frame
+                .iter()
+                .map(|obs| {
+                    tri.triangulate(obs).map(|t| Scored {
+                        point: t.point,
+                        scores: t.scores(),
+                    })
+                })
+                .collect();
+            let kept = temporal.push(&scored);
+            let mut obs = [None; 15];
+            for (o, z) in obs.iter_mut().zip(&kept) {
+                *o = z.map(|z| {
+                    KeypointObs::from_scores(
+                        glam::DVec3::new(z.point.x, z.point.y, z.point.z),
+                        z.scores,
+                        2.5,
+                        focal,
+                    )
+                });
+            }
+            let _ = est.estimate(&obs);
+        },
+    );
+    Ok(Some(r))
+}
+
+/// The virtual test run (crop, subtract, voxelize, a 200° sweep, regions) on the cluttered
+/// scenario's fused cloud, at the paper's granularity and at 10 mm, and the naive parry-only run
+/// at both, in the same process.
+pub fn vtr(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    use autocbct::carm::plan::apply_protocol_start;
+    use autocbct::cloud::fuse::{FuseOptions, fuse};
+    use autocbct::vtr::{VtrConfig, protocol_trajectory};
+    let names = [
+        "vtr-30x20x20",
+        "vtr-10mm",
+        "vtr-naive-parry-30x20x20",
+        "vtr-naive-parry-10mm",
+    ];
+    if !names.iter().any(|n| wanted(n)) {
+        return Ok(Vec::new());
+    }
+    let mut s = autocbct::sim::Scenario::by_name_or_path("cluttered")?;
+    s.staff.clear();
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let mut start = sim.initial_state.clone();
+    apply_protocol_start(&sim.suite, &mut start, &sim.protocol)?;
+    let (fs, _) = sim.frame(0, &start);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = fuse(
+        &pairs,
+        &FuseOptions {
+            voxel_m: 0.004,
+            ..FuseOptions::default()
+        },
+    );
+    let traj = protocol_trajectory(&sim.suite, &start, &sim.protocol);
+    let mut out = Vec::new();
+    for (name, voxel) in [
+        ("30x20x20", [0.03, 0.02, 0.02]),
+        ("10mm", [0.01, 0.01, 0.01]),
+    ] {
+        let cfg = VtrConfig {
+            voxel_m: voxel,
+            ..VtrConfig::default()
+        };
+        let fast = format!("vtr-{name}");
+        if wanted(&fast) {
+            let r = bench::measure(
+                &fast,
+                &format!(
+                    "{} points, {} protocol, {} cores",
+                    cloud.len(),
+                    sim.protocol.name,
+                    rayon::current_num_threads()
+                ),
+                (name == "10mm").then(|| Duration::from_millis(50)),
+                Duration::from_secs(4),
+                10,
+                || {
+                    let _ = autocbct::vtr::run(&cloud, &sim.suite, &traj, &cfg);
+                },
+            );
+            println!("{}", r.row());
+            out.push(r);
+        }
+        let naive = format!("vtr-naive-parry-{name}");
+        if wanted(&naive) {
+            let r = bench::measure(
+                &naive,
+                "the same, every point and voxel against parry (one core)",
+                None,
+                Duration::from_secs(10),
+                3,
+                || {
+                    let _ = autocbct::vtr::baseline::naive(&cloud, &sim.suite, &traj, &cfg);
+                },
+            );
+            let ratio = out
+                .iter()
+                .find(|f| f.name == fast)
+                .map(|f| r.median.as_secs_f64() / f.median.as_secs_f64());
+            println!(
+                "{}{}",
+                r.row(),
+                ratio.map_or(String::new(), |x| format!("   ({x:.0}x the fast run)"))
+            );
+            out.push(r);
+        }
+    }
+    Ok(out)
 }

@@ -20,9 +20,11 @@ pub struct GridSpec {
 impl GridSpec {
     /// A grid covering a box.
     pub fn covering(min: Vec3, max: Vec3, voxel: Vec3) -> Self {
-        let dims = ((max - min) / voxel).ceil().as_ivec3().max(IVec3::ONE);
+        // Cells aligned on the room's origin, so grids of the same voxel size share cells.
+        let origin = (min / voxel).floor() * voxel;
+        let dims = ((max - origin) / voxel).ceil().as_ivec3().max(IVec3::ONE);
         Self {
-            origin: min,
+            origin,
             voxel,
             dims,
         }

@@ -14,6 +14,7 @@
 //!    region is confirmed exactly with parry (link mesh against the voxel's box). Also: the first
 //!    collision and the minimum clearance at each step.
 
+pub mod baseline;
 pub mod grid;
 pub mod hook;
 pub mod run;

@@ -158,7 +158,7 @@ pub struct VtrResult {
     pub timings: VtrTimings,
 }
 
-fn link_pose(suite: &Suite, state: &SuiteState) -> Vec<Affine3A> {
+pub(super) fn link_pose(suite: &Suite, state: &SuiteState) -> Vec<Affine3A> {
     let pose = suite.pose(state);
     pose.carm
         .iter()
@@ -175,7 +175,7 @@ fn interpolate(a: &SuiteState, b: &SuiteState, f: f64) -> SuiteState {
 }
 
 /// Refines a trajectory so that no C-arm sample moves more than `max_step` between steps.
-fn fine_steps(
+pub(super) fn fine_steps(
     suite: &Suite,
     samples: &[LinkSamples],
     traj: &[(f64, SuiteState)],

@@ -1,0 +1,166 @@
+//! The patient model from noisy 3D keypoints against the ground truth: the regressor alone, and
+//! the regressor plus the refinement; per-keypoint errors as in the paper's Table S2, the targets'
+//! positioning errors, and whether the stated 95 % radius holds.
+
+use std::sync::Arc;
+
+use autocbct::body::estimate::BodyEstimator;
+use autocbct::body::fit::KeypointObs;
+use autocbct::body::joints::{KeypointSet, PAPER15_SHORT};
+use autocbct::body::prior::LyingPrior;
+use autocbct::body::regressor::{BodyRegressor, default_path};
+use autocbct::body::{Body, PosedBody, RoiId};
+use autocbct::ml::ort_backend::OrtBackend;
+use autocbct::util::rng::Rng;
+use glam::DVec3;
+
+fn backend() -> Option<OrtBackend> {
+    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
+    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
+        Ok(rt) => Some(OrtBackend::new(rt, 1)),
+        Err(e) if !required => {
+            eprintln!(
+                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
+            );
+            None
+        }
+        Err(e) => panic!("ONNX Runtime is required: {e}"),
+    }
+}
+
+#[test]
+fn regression_and_refinement_against_the_truth() {
+    let Some(backend) = backend() else { return };
+    let body = Arc::new(Body::load_default().unwrap());
+    let regressor = BodyRegressor::load(&backend, &default_path()).unwrap();
+    let mut est = BodyEstimator::new(body.clone(), regressor);
+    // Patients the network has not seen (training used seed 1), on the table at the isocenter.
+    let prior = LyingPrior::default();
+    let mut rng = Rng::new(4242);
+    let mut posed = PosedBody::for_model(&body.model);
+    let n = 150;
+    let sigma_m = 0.008;
+    let (mut net_err, mut fit_err) = (vec![0.0; 15], vec![0.0; 15]);
+    let mut roi_err = std::collections::BTreeMap::<RoiId, (f64, f64, usize)>::new();
+    let (mut within, mut total) = (0, 0);
+    for _ in 0..n {
+        let mut truth = prior.sample(&body.model, &mut rng).params;
+        truth.translation = DVec3::new(rng.range(-0.05, 0.05), rng.range(-0.6, -0.2), -0.12);
+        body.model.forward(&truth, &mut posed);
+        let kp = body.keypoints.keypoints(KeypointSet::Paper15, &posed);
+        let true_rois = body.rois.locate_all(&posed);
+        let mut obs = [None; 15];
+        for (o, p) in obs.iter_mut().zip(&kp) {
+            let noise = DVec3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
+            *o = Some(KeypointObs {
+                position: *p + noise,
+                sigma_m,
+            });
+        }
+        est.reset();
+        let e = est.estimate(&obs).unwrap();
+        // Network alone.
+        let mut net_posed = PosedBody::for_model(&body.model);
+        body.model.forward(&e.network, &mut net_posed);
+        let net_kp = body.keypoints.keypoints(KeypointSet::Paper15, &net_posed);
+        let fit_kp = body.keypoints.keypoints(KeypointSet::Paper15, est.posed());
+        for k in 0..15 {
+            net_err[k] += (net_kp[k] - kp[k]).length() / n as f64;
+            fit_err[k] += (fit_kp[k] - kp[k]).length() / n as f64;
+        }
+        let net_rois = body.rois.locate_all(&net_posed);
+        for t in &e.targets {
+            let Some(truth) = true_rois.iter().find(|r| r.id == t.location.id) else {
+                continue;
+            };
+            let Some(net) = net_rois.iter().find(|r| r.id == t.location.id) else {
+                continue;
+            };
+            let fit_d = (t.location.position - truth.position).length();
+            let entry = roi_err.entry(t.location.id).or_default();
+            entry.0 += (net.position - truth.position).length() / n as f64;
+            entry.1 += fit_d / n as f64;
+            entry.2 += 1;
+            within += usize::from(fit_d <= t.radius95_m);
+            total += 1;
+        }
+    }
+    println!("| keypoint | {} | mean |", PAPER15_SHORT.join(" | "));
+    println!("|---|{}---|", "---|".repeat(15));
+    for (label, err) in [
+        ("regression (cm)", &net_err),
+        ("regression + refinement (cm)", &fit_err),
+    ] {
+        println!(
+            "| {label} | {} | {:.2} |",
+            err.iter()
+                .map(|e| format!("{:.2}", e * 100.0))
+                .collect::<Vec<_>>()
+                .join(" | "),
+            err.iter().sum::<f64>() / 15.0 * 100.0
+        );
+    }
+    println!("| target | regression (cm) | + refinement (cm) |");
+    println!("|---|---|---|");
+    for (id, (a, b, _)) in &roi_err {
+        println!("| {} | {:.2} | {:.2} |", id.label(), a * 100.0, b * 100.0);
+    }
+    println!("targets within their stated 95 % radius: {within}/{total}");
+    let mean_fit = fit_err.iter().sum::<f64>() / 15.0;
+    let mean_net = net_err.iter().sum::<f64>() / 15.0;
+    // The paper's mean joint error is 2.30 cm; the refinement must not make things worse.
+    assert!(
+        mean_fit < 0.023,
+        "mean keypoint error {:.2} cm",
+        mean_fit * 100.0
+    );
+    assert!(
+        mean_fit <= mean_net,
+        "refinement made it worse: {mean_net} -> {mean_fit}"
+    );
+    let head_top = roi_err[&RoiId::HeadTop].1;
+    let radial = 0.5 * (roi_err[&RoiId::RadialArteryLeft].1 + roi_err[&RoiId::RadialArteryRight].1);
+    // With 8 mm of noise per axis on every keypoint (what the triangulation gives at 2 px), the
+    // head top lands at about 1.1 cm: above the paper's 0.86 cm, and said so in the notes.
+    assert!(
+        head_top < 0.012,
+        "head top {:.2} cm (the paper: 0.86)",
+        head_top * 100.0
+    );
+    assert!(
+        radial < 0.0234,
+        "radial artery {:.2} cm (the paper: 2.34)",
+        radial * 100.0
+    );
+    assert!(
+        within as f64 >= 0.9 * total as f64,
+        "only {within}/{total} targets within their 95 % radius"
+    );
+}
+
+#[test]
+fn missing_hips_and_a_wrong_model_file_are_refused() {
+    let Some(backend) = backend() else { return };
+    let body = Arc::new(Body::load_default().unwrap());
+    let regressor = BodyRegressor::load(&backend, &default_path()).unwrap();
+    let mut est = BodyEstimator::new(body, regressor);
+    let obs = [Some(KeypointObs {
+        position: DVec3::ZERO,
+        sigma_m: 0.01,
+    }); 15];
+    let mut no_hip = obs;
+    no_hip[3] = None;
+    let err = est.estimate(&no_hip).unwrap_err().to_string();
+    assert!(err.contains("left hip"), "{err}");
+    // A model with the wrong inputs (the self-test model) is refused by name.
+    let dir = tempfile::tempdir().unwrap();
+    let wrong = dir.path().join("wrong.onnx");
+    std::fs::write(&wrong, autocbct::ml::selftest::tiny_model()).unwrap();
+    let err = BodyRegressor::load(&backend, &wrong)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("wrong.onnx") && err.contains("15 keypoints"),
+        "{err}"
+    );
+}
