@@ -249,6 +249,17 @@ pub fn vtr(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
                 },
             );
             println!("{}", r.row());
+            if let Ok(one) = autocbct::vtr::run(&cloud, &sim.suite, &traj, &cfg) {
+                let t = &one.timings;
+                println!(
+                    "    stages of one run: crop and subtract {:.1} ms, voxelize {:.1} ms, sweep {:.1} ms ({} steps), regions {:.1} ms",
+                    t.crop_subtract_ms,
+                    t.voxelize_ms,
+                    t.sweep_ms,
+                    one.steps.len(),
+                    t.regions_ms
+                );
+            }
             out.push(r);
         }
         let naive = format!("vtr-naive-parry-{name}");

@@ -91,23 +91,32 @@ impl Bits {
         self.0[i >> 6] |= 1 << (i & 63);
     }
 
-    /// Tests bit `i`.
+    /// Sets every bit that is set in `other` (of the same size).
+    pub fn or_assign(&mut self, other: &Bits) {
+        for (a, b) in self.0.iter_mut().zip(&other.0) {
+            *a |= b;
+        }
+    }
+
+    /// Whether bit `i` is set.
     pub fn get(&self, i: usize) -> bool {
         self.0[i >> 6] >> (i & 63) & 1 == 1
     }
 }
 
-/// Occupied cells: (linear index, number of points).
-pub fn occupancy(spec: &GridSpec, points: &[[f32; 3]]) -> Vec<(usize, u32)> {
-    let mut counts: std::collections::HashMap<usize, u32> = std::collections::HashMap::new();
-    for p in points {
-        if let Some(i) = spec.index(spec.cell(Vec3::from(*p))) {
-            *counts.entry(i).or_default() += 1;
+/// Occupied cells, from the cell index of every point: (linear index, number of points), in
+/// index order.
+pub fn occupancy(mut cells: Vec<u32>) -> Vec<(usize, u32)> {
+    use rayon::slice::ParallelSliceMut as _;
+    cells.par_sort_unstable();
+    let mut out: Vec<(usize, u32)> = Vec::new();
+    for c in cells {
+        match out.last_mut() {
+            Some((last, n)) if *last == c as usize => *n += 1,
+            _ => out.push((c as usize, 1)),
         }
     }
-    let mut v: Vec<(usize, u32)> = counts.into_iter().collect();
-    v.sort_unstable();
-    v
+    out
 }
 
 /// Removes speckle: a cell with fewer than `min_points` points and no occupied neighbour among its
@@ -163,13 +172,36 @@ pub fn dilate(spec: &GridSpec, cells: &[usize], margin: f32) -> Bits {
             }
         }
     }
-    for &i in cells {
-        let c = spec.cell_of(i);
-        for o in &offsets {
-            if let Some(j) = spec.index(c + *o) {
-                out.set(j);
+    // Linear offsets for cells whose neighbourhood lies inside the grid.
+    let (sx, sy) = (spec.dims.x as isize, spec.dims.y as isize);
+    let linear: Vec<isize> = offsets
+        .iter()
+        .map(|o| (o.z as isize * sy + o.y as isize) * sx + o.x as isize)
+        .collect();
+    let mark = |part: &[usize]| {
+        let mut bits = Bits::new(spec.len());
+        for &i in part {
+            let c = spec.cell_of(i);
+            if (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all() {
+                for d in &linear {
+                    bits.set((i as isize + d) as usize);
+                }
+            } else {
+                for o in &offsets {
+                    if let Some(j) = spec.index(c + *o) {
+                        bits.set(j);
+                    }
+                }
             }
         }
+        bits
+    };
+    // Two halves in parallel (the machines this runs on have few cores), then merged.
+    use rayon::prelude::*;
+    let half = cells.len().div_ceil(2).max(1);
+    let parts: Vec<Bits> = cells.par_chunks(half).map(mark).collect();
+    for p in parts {
+        out.or_assign(&p);
     }
     out
 }

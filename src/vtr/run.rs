@@ -1,15 +1,19 @@
 //! The virtual test run's pipeline; see the module docs of [`crate::vtr`].
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::time::Instant;
 
 use glam::{Affine3A, IVec3, Vec3};
 use rayon::prelude::*;
+use rustc_hash::FxHashMap;
 
 use super::grid::{Bits, GridSpec, despeckle, dilate, distance_field, occupancy};
 use super::surface::LinkSamples;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
+
+/// Clearances are measured up to this distance, metres; farther is reported as this.
+pub const CLEARANCE_CAP_M: f32 = 0.3;
 
 /// The virtual test run's settings.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -110,7 +114,7 @@ pub struct Step {
     pub t_s: f64,
     /// Propeller angle, degrees, if the system has one.
     pub propeller_deg: Option<f64>,
-    /// Minimum clearance between the C-arm and any obstacle, metres (coarse; capped at 0.5).
+    /// Minimum clearance between the C-arm and any obstacle, metres (coarse, to a grid of four voxels; capped at [`CLEARANCE_CAP_M`]).
     pub clearance_m: f32,
     /// The joint values (the console animates them).
     pub joints: Vec<f64>,
@@ -261,27 +265,35 @@ pub fn run(
     if total == 0 {
         return Err(VtrError::EmptyCloud);
     }
-    let finite: Vec<[f32; 3]> = cloud
+    let finite_count = cloud
         .positions_m
-        .iter()
+        .par_iter()
         .filter(|p| p.iter().all(|v| v.is_finite()))
-        .copied()
-        .collect();
-    if finite.len() * 2 < total {
+        .count();
+    if finite_count * 2 < total {
         return Err(VtrError::NonFinite {
-            bad: total - finite.len(),
+            bad: total - finite_count,
             total,
         });
     }
-    if let Some(b) = (PointCloud {
-        positions_m: finite.clone(),
-        colors: Vec::new(),
-    })
-    .bounds()
-    {
-        let e = b.extent_m();
-        let extent = e[0].max(e[1]).max(e[2]);
-        if extent > 40.0 {
+    // Units: a room in metres has its points within metres of the origin; in millimetres, the
+    // typical point is hundreds to thousands away. The median distance decides (a few stray
+    // points far away do not).
+    let mut reach: Vec<f32> = cloud
+        .positions_m
+        .iter()
+        .step_by(1 + total / 4096)
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .map(|p| p[0].abs().max(p[1].abs()).max(p[2].abs()))
+        .collect();
+    if !reach.is_empty() {
+        let mid = reach.len() / 2;
+        let (_, median, _) = reach.select_nth_unstable_by(mid, f32::total_cmp);
+        if *median > 40.0 {
+            let extent = cloud.bounds().map_or(*median, |b| {
+                let e = b.extent_m();
+                e[0].max(e[1]).max(e[2])
+            });
             return Err(VtrError::LooksLikeMillimetres { extent_m: extent });
         }
     }
@@ -331,22 +343,39 @@ pub fn run(
     carm_cells.sort_unstable();
     carm_cells.dedup();
     let carm_zone = dilate(&subtract_spec, &carm_cells, config.subtract_margin_m);
-    let mut kept = Vec::with_capacity(finite.len());
-    let mut removed = 0usize;
-    for p in &finite {
-        let v = Vec3::from(*p);
-        if spec.index(spec.cell(v)).is_none() || config.floor_z_m.is_some_and(|f| v.z < f) {
-            continue;
-        }
-        if subtract_spec
-            .index(subtract_spec.cell(v))
-            .is_some_and(|i| carm_zone.get(i))
-        {
-            removed += 1;
-        } else {
-            kept.push(*p);
-        }
+    // Crop and subtract in parallel; each kept point becomes its cell index.
+    let parts: Vec<(Vec<u32>, usize)> = cloud
+        .positions_m
+        .par_chunks(32 * 1024)
+        .map(|chunk| {
+            let mut cells = Vec::with_capacity(chunk.len() / 2);
+            let mut removed = 0usize;
+            for p in chunk {
+                let v = Vec3::from(*p);
+                if !v.is_finite() || config.floor_z_m.is_some_and(|f| v.z < f) {
+                    continue;
+                }
+                let Some(i) = spec.index(spec.cell(v)) else {
+                    continue;
+                };
+                if subtract_spec
+                    .index(subtract_spec.cell(v))
+                    .is_some_and(|i| carm_zone.get(i))
+                {
+                    removed += 1;
+                } else {
+                    cells.push(i as u32);
+                }
+            }
+            (cells, removed)
+        })
+        .collect();
+    let removed: usize = parts.iter().map(|p| p.1).sum();
+    let mut kept: Vec<u32> = Vec::with_capacity(parts.iter().map(|p| p.0.len()).sum());
+    for (cells, _) in &parts {
+        kept.extend_from_slice(cells);
     }
+    drop(parts);
     // The table is known: its model at its reported state joins the obstacles, so even the parts
     // no camera sees (the underside, the far edge) count.
     let table_points = super::surface::cached(&suite.table.robot, vmin.min(0.02));
@@ -356,10 +385,10 @@ pub fn run(
         let m = Affine3A::from_mat4(crate::geometry::iso_to_mat4(&table_poses[s.link]));
         for p in &s.points {
             let q = m.transform_point3(*p);
-            if spec.index(spec.cell(q)).is_some() {
+            if let Some(i) = spec.index(spec.cell(q)) {
                 // Enough copies that a table voxel is never speckle.
                 for _ in 0..config.min_points {
-                    kept.push(q.into());
+                    kept.push(i as u32);
                 }
             }
         }
@@ -370,17 +399,26 @@ pub fn run(
     let t_crop = t_all.elapsed().as_secs_f64() * 1e3;
     // Voxelize, despeckle, dilate.
     let t1 = Instant::now();
-    let occ = occupancy(&spec, &kept);
+    let occ = occupancy(kept);
     let obstacles = despeckle(&spec, &occ, config.min_points);
     let mut is_obstacle = Bits::new(spec.len());
     for &i in &obstacles {
         is_obstacle.set(i);
     }
-    let danger = dilate(
-        &spec,
-        &obstacles,
-        config.margin_m + spacing * std::f32::consts::FRAC_1_SQRT_2,
-    );
+    // Where a sample may be within reach of an obstacle, on a grid of twice the voxel size (an
+    // eighth of the cells to grow): the reach grows by both half-diagonals, so it only errs
+    // toward marking more cells, which the exact neighbourhood scan below then sorts out.
+    let medium = GridSpec {
+        origin: spec.origin,
+        voxel: voxel * 2.0,
+        dims: (spec.dims + IVec3::ONE) / 2,
+    };
+    let mut medium_cells: Vec<usize> = obstacles
+        .iter()
+        .filter_map(|&i| medium.index(medium.cell(spec.centre(spec.cell_of(i)))))
+        .collect();
+    medium_cells.sort_unstable();
+    medium_cells.dedup();
     let coarse = GridSpec {
         origin: spec.origin,
         voxel: voxel * 4.0,
@@ -392,7 +430,20 @@ pub fn run(
         .collect();
     coarse_cells.sort_unstable();
     coarse_cells.dedup();
-    let dist = distance_field(&coarse, &coarse_cells, 0.5);
+    // The two grids are independent: grow one while the other's distances spread.
+    let (danger, dist) = rayon::join(
+        || {
+            dilate(
+                &medium,
+                &medium_cells,
+                config.margin_m
+                    + spacing * std::f32::consts::FRAC_1_SQRT_2
+                    + 0.5 * voxel.length()
+                    + 0.5 * medium.voxel.length(),
+            )
+        },
+        || distance_field(&coarse, &coarse_cells, CLEARANCE_CAP_M),
+    );
     let t_vox = t1.elapsed().as_secs_f64() * 1e3;
     // Sweep.
     let t2 = Instant::now();
@@ -438,9 +489,12 @@ pub fn run(
                     for p in &s.points[chunk.range.clone()] {
                         let q = m.transform_point3(*p);
                         clearance = clearance.min(dist_at(q));
-                        let c = spec.cell(q);
-                        let Some(i) = spec.index(c) else { continue };
-                        if danger.get(i) {
+                        let Some(mi) = medium.index(medium.cell(q)) else {
+                            continue;
+                        };
+                        if danger.get(mi)
+                            && let Some(i) = spec.index(spec.cell(q))
+                        {
                             hits.push((i as u32, si as u16));
                         }
                     }
@@ -456,14 +510,14 @@ pub fn run(
     let t3 = Instant::now();
     let propeller = suite.carm.robot.joint_slot("propeller");
     // Swept cells near obstacles, with the steps and links that pass them.
-    let mut swept: std::collections::HashMap<u32, (usize, usize, BTreeSet<usize>)> =
-        std::collections::HashMap::new();
+    // (first step, last step, links as a bitmask over `samples`)
+    let mut swept: FxHashMap<u32, (usize, usize, u64)> = FxHashMap::default();
     for (step, (hits, _)) in per_step.iter().enumerate() {
         for &(cell, link) in hits {
-            let e = swept.entry(cell).or_insert((step, step, BTreeSet::new()));
+            let e = swept.entry(cell).or_insert((step, step, 0));
             e.0 = e.0.min(step);
             e.1 = e.1.max(step);
-            e.2.insert(usize::from(link));
+            e.2 |= 1u64 << link.min(63);
         }
     }
     // Obstacle cells within reach of a swept cell (cell centre to cell centre).
@@ -479,26 +533,43 @@ pub fn run(
             }
         }
     }
-    let mut first_hit: std::collections::HashMap<usize, (usize, usize, BTreeSet<usize>)> =
-        std::collections::HashMap::new();
-    for (&cell, (s0, s1, links)) in &swept {
-        let c = spec.cell_of(cell as usize);
-        let interior = (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all();
-        for (o, delta) in &offsets {
-            let j = if interior {
-                (cell as isize + delta) as usize
-            } else {
-                match spec.index(c + *o) {
-                    Some(j) => j,
-                    None => continue,
+    // In parallel over the swept cells (two halves), merged after.
+    let swept: Vec<(u32, (usize, usize, u64))> = swept.into_iter().collect();
+    let scan = |part: &[(u32, (usize, usize, u64))]| {
+        let mut found: FxHashMap<usize, (usize, usize, u64)> = FxHashMap::default();
+        for &(cell, (s0, s1, links)) in part {
+            let c = spec.cell_of(cell as usize);
+            let interior = (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all();
+            for (o, delta) in &offsets {
+                let j = if interior {
+                    (cell as isize + delta) as usize
+                } else {
+                    match spec.index(c + *o) {
+                        Some(j) => j,
+                        None => continue,
+                    }
+                };
+                if is_obstacle.get(j) {
+                    let e = found.entry(j).or_insert((s0, s1, 0));
+                    e.0 = e.0.min(s0);
+                    e.1 = e.1.max(s1);
+                    e.2 |= links;
                 }
-            };
-            if is_obstacle.get(j) {
-                let e = first_hit.entry(j).or_insert((*s0, *s1, BTreeSet::new()));
-                e.0 = e.0.min(*s0);
-                e.1 = e.1.max(*s1);
-                e.2.extend(links.iter().copied());
             }
+        }
+        found
+    };
+    let mut parts: Vec<FxHashMap<usize, (usize, usize, u64)>> = swept
+        .par_chunks(swept.len().div_ceil(2).max(1))
+        .map(scan)
+        .collect();
+    let mut first_hit = parts.pop().unwrap_or_default();
+    for part in parts {
+        for (j, (s0, s1, links)) in part {
+            let e = first_hit.entry(j).or_insert((s0, s1, 0));
+            e.0 = e.0.min(s0);
+            e.1 = e.1.max(s1);
+            e.2 |= links;
         }
     }
     let mut new_hits = vec![0usize; steps.len()];
@@ -512,7 +583,7 @@ pub fn run(
         .map(|(k, ((t, s), (_, c)))| Step {
             t_s: *t,
             propeller_deg: propeller.map(|p| s.carm[p].to_degrees()),
-            clearance_m: c.min(0.5),
+            clearance_m: c.min(CLEARANCE_CAP_M),
             joints: suite.flatten(s),
             new_hits: new_hits[k],
         })
@@ -520,7 +591,7 @@ pub fn run(
     // Connected components (26-connectivity) of the hit cells.
     let mut cells: Vec<usize> = first_hit.keys().copied().collect();
     cells.sort_unstable();
-    let mut label: BTreeMap<usize, usize> = BTreeMap::new();
+    let mut label: FxHashMap<usize, usize> = FxHashMap::default();
     let mut comps: Vec<Vec<usize>> = Vec::new();
     for &c in &cells {
         if label.contains_key(&c) {
@@ -553,96 +624,66 @@ pub fn run(
     let table_top = suite
         .patient_surface(&suite.pose(&first.1))
         .map(|s| s.translation.z as f32);
-    let mut regions = Vec::new();
-    let mut confirmed_comps = Vec::new();
-    let mut exact_meshes: BTreeMap<usize, Vec<(parry3d::shape::TriMesh, Affine3A)>> =
-        BTreeMap::new();
-    for (id, comp) in comps.iter().enumerate() {
-        let centres: Vec<Vec3> = comp.iter().map(|&c| spec.centre(spec.cell_of(c))).collect();
-        let centroid = centres.iter().fold(Vec3::ZERO, |a, b| a + *b) / centres.len() as f32;
-        let (rlo, rhi) = centres.iter().fold(
-            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-            |(a, b), p| (a.min(*p), b.max(*p)),
-        );
-        let (s0, s1) = comp.iter().fold((usize::MAX, 0), |(a, b), c| {
-            (a.min(first_hit[c].0), b.max(first_hit[c].1))
-        });
-        let links: BTreeSet<usize> = comp
-            .iter()
-            .flat_map(|c| first_hit[c].2.iter().copied())
-            .collect();
-        let link_names: Vec<String> = links
-            .iter()
-            .map(|&i| samples[i].name.clone())
-            .collect::<BTreeSet<_>>()
-            .into_iter()
-            .collect();
-        let angle = |k: usize| step_out[k].propeller_deg;
-        let angle_range_deg = match (angle(s0), angle(s1)) {
-            (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
-            _ => None,
-        };
-        // Exact confirmation with parry: the link meshes against the region's voxel centres, at
-        // steps across the range in which the region is hit.
-        let mut exact = f32::INFINITY;
-        let n_steps = (s1 - s0).min(24) + 1;
-        for &li in &links {
-            let s = &samples[li];
-            for (mesh, link_from_visual) in exact_meshes.entry(s.link).or_insert_with(|| {
-                suite.carm.robot.links[s.link]
-                    .visuals
-                    .iter()
-                    .filter_map(|vis| {
-                        let mesh = parry3d::shape::TriMesh::new(
-                            vis.mesh.positions.clone(),
-                            vis.mesh.triangles.clone(),
-                        )
-                        .ok()?;
-                        Some((
-                            mesh,
-                            Affine3A::from_mat4(crate::geometry::iso_to_mat4(
-                                &vis.link_from_visual,
-                            )),
-                        ))
-                    })
-                    .collect()
-            }) {
-                for k in 0..n_steps {
-                    let step = s0 + (s1 - s0) * k / n_steps.max(2).saturating_sub(1).max(1);
-                    let inv = (poses[step.min(s1)][s.link] * *link_from_visual).inverse();
-                    for c in centres.iter().step_by(1 + centres.len() / 100) {
-                        use parry3d::query::PointQuery as _;
-                        exact =
-                            exact.min(mesh.distance_to_local_point(inv.transform_point3(*c), true));
-                        if exact <= config.margin_m {
-                            break;
-                        }
-                    }
-                    if exact <= config.margin_m {
-                        break;
-                    }
-                }
+    let exact_meshes = super::surface::cached_meshes(&suite.carm.robot);
+    // Each region on its own, in parallel: its extent, steps and links, and the exact check.
+    let mut regions: Vec<Region> = comps
+        .par_iter()
+        .enumerate()
+        .map(|(id, comp)| {
+            let centres: Vec<Vec3> = comp.iter().map(|&c| spec.centre(spec.cell_of(c))).collect();
+            let centroid = centres.iter().fold(Vec3::ZERO, |a, b| a + *b) / centres.len() as f32;
+            let (rlo, rhi) = centres.iter().fold(
+                (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+                |(a, b), p| (a.min(*p), b.max(*p)),
+            );
+            let (s0, s1) = comp.iter().fold((usize::MAX, 0), |(a, b), c| {
+                (a.min(first_hit[c].0), b.max(first_hit[c].1))
+            });
+            let mask = comp.iter().fold(0u64, |m, c| m | first_hit[c].2);
+            let links: Vec<usize> = (0..samples.len().min(64))
+                .filter(|i| mask >> i & 1 == 1)
+                .collect();
+            let link_names: Vec<String> = links
+                .iter()
+                .map(|&i| samples[i].name.clone())
+                .collect::<BTreeSet<_>>()
+                .into_iter()
+                .collect();
+            let angle = |k: usize| step_out[k].propeller_deg;
+            let angle_range_deg = match (angle(s0), angle(s1)) {
+                (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
+                _ => None,
+            };
+            // Exact confirmation with parry: the link meshes against the region's voxel centres,
+            // at steps across the range in which the region is hit.
+            let exact = exact_distance(
+                &links.iter().map(|&li| samples[li].link).collect::<Vec<_>>(),
+                &exact_meshes,
+                &poses[s0..=s1],
+                &centres,
+                config.margin_m,
+            );
+            let confirmed = exact <= config.margin_m + 0.5 * voxel.length() + 1e-4;
+            Region {
+                id,
+                centroid_m: centroid.into(),
+                min_m: rlo.into(),
+                max_m: rhi.into(),
+                voxels: comp.len(),
+                time_range_s: [steps[s0].0, steps[s1].0],
+                angle_range_deg,
+                suggestion: suggest(centroid, table_top, &link_names),
+                links: link_names,
+                confirmed,
+                exact_distance_m: exact,
             }
-        }
-        let confirmed = exact <= config.margin_m + 0.5 * voxel.length() + 1e-4;
-        if confirmed {
-            confirmed_comps.push(id);
-        }
-        let suggestion = suggest(centroid, table_top, &link_names);
-        regions.push(Region {
-            id,
-            centroid_m: centroid.into(),
-            min_m: rlo.into(),
-            max_m: rhi.into(),
-            voxels: comp.len(),
-            time_range_s: [steps[s0].0, steps[s1].0],
-            angle_range_deg,
-            links: link_names,
-            confirmed,
-            exact_distance_m: exact,
-            suggestion,
-        });
-    }
+        })
+        .collect();
+    let confirmed_comps: Vec<usize> = regions
+        .iter()
+        .filter(|r| r.confirmed)
+        .map(|r| r.id)
+        .collect();
     regions.retain(|r| r.confirmed);
     for (i, r) in regions.iter_mut().enumerate() {
         r.id = i;
@@ -683,6 +724,35 @@ pub fn run(
             total_ms: t_all.elapsed().as_secs_f64() * 1e3,
         },
     })
+}
+
+/// The smallest exact distance from the links' meshes, over up to 25 of the poses, to up to a
+/// hundred of the points; it stops as soon as one is within `enough`.
+fn exact_distance(
+    links: &[usize],
+    meshes: &[super::surface::LinkMeshes],
+    poses: &[Vec<Affine3A>],
+    points: &[Vec3],
+    enough: f32,
+) -> f32 {
+    use parry3d::query::PointQuery as _;
+    let mut exact = f32::INFINITY;
+    let n_steps = poses.len().min(25);
+    for &link in links {
+        for (mesh, link_from_visual) in &meshes[link] {
+            for k in 0..n_steps {
+                let step = (poses.len() - 1) * k / (n_steps - 1).max(1);
+                let inv = (poses[step][link] * *link_from_visual).inverse();
+                for c in points.iter().step_by(1 + points.len() / 100) {
+                    exact = exact.min(mesh.distance_to_local_point(inv.transform_point3(*c), true));
+                    if exact <= enough {
+                        return exact;
+                    }
+                }
+            }
+        }
+    }
+    exact
 }
 
 fn side(p: Vec3) -> String {

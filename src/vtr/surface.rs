@@ -118,3 +118,47 @@ pub fn sample_robot(robot: &Robot, spacing: f32) -> Vec<LinkSamples> {
     }
     out
 }
+
+/// A link's meshes for exact queries: parry meshes (with their bounding-volume trees) and the
+/// link-from-mesh transforms.
+pub type LinkMeshes = Vec<(parry3d::shape::TriMesh, glam::Affine3A)>;
+
+/// Every link's exact meshes, built once per robot file and shared (building the trees costs
+/// milliseconds; the test run needs them every time).
+pub fn cached_meshes(robot: &Robot) -> std::sync::Arc<Vec<LinkMeshes>> {
+    type Cache = std::sync::Mutex<
+        std::collections::HashMap<std::path::PathBuf, std::sync::Arc<Vec<LinkMeshes>>>,
+    >;
+    static CACHE: std::sync::OnceLock<Cache> = std::sync::OnceLock::new();
+    let cache = CACHE.get_or_init(Default::default);
+    if let Some(m) = cache.lock().ok().and_then(|c| c.get(&robot.path).cloned()) {
+        return m;
+    }
+    let meshes: Vec<LinkMeshes> = robot
+        .links
+        .iter()
+        .map(|link| {
+            link.visuals
+                .iter()
+                .filter_map(|vis| {
+                    let mesh = parry3d::shape::TriMesh::new(
+                        vis.mesh.positions.clone(),
+                        vis.mesh.triangles.clone(),
+                    )
+                    .ok()?;
+                    Some((
+                        mesh,
+                        glam::Affine3A::from_mat4(crate::geometry::iso_to_mat4(
+                            &vis.link_from_visual,
+                        )),
+                    ))
+                })
+                .collect()
+        })
+        .collect();
+    let m = std::sync::Arc::new(meshes);
+    if let Ok(mut c) = cache.lock() {
+        c.insert(robot.path.clone(), m.clone());
+    }
+    m
+}
