@@ -15,6 +15,7 @@ pub mod body;
 pub mod calib;
 pub mod carm;
 pub mod cloud;
+pub mod detect;
 pub mod doctor;
 pub mod geometry;
 pub mod ml;

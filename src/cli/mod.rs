@@ -5,6 +5,7 @@ mod calibrate;
 mod carm_sim;
 mod console;
 mod doctor;
+mod eval;
 mod sim;
 mod triangulate;
 mod vtr;
@@ -35,6 +36,9 @@ enum Command {
     Triangulate(triangulate::TriangulateArgs),
     /// The virtual test run: a protocol's sweep against a room cloud, collision regions as JSON.
     Vtr(vtr::VtrArgs),
+    /// Measure against the simulated suite's ground truth.
+    #[command(subcommand)]
+    Eval(eval::EvalCommand),
     /// Render a simulated scenario into an MCAP recording.
     Sim(sim::SimArgs),
     /// Serve the C-arm controller link protocol from the simulator.
@@ -86,6 +90,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Calibrate(args)) => calibrate::run(args),
         Some(Command::Triangulate(args)) => triangulate::run(args),
         Some(Command::Vtr(args)) => vtr::run(args),
+        Some(Command::Eval(cmd)) => eval::run(cmd),
         Some(Command::Dev(DevCommand::SmplPairs {
             n,
             seed,

@@ -118,7 +118,14 @@ impl SimulatedSuite {
             .patient_surface(&pose)
             .ok_or_else(|| bad("the table has no patient surface".into()))?;
         let mut prng = Rng::fork(seed, 2);
-        let placed = patient::place(&body, &scenario.patient, &mut prng, &surface, 1.3, -1.08);
+        let placed = patient::place(
+            &body,
+            &scenario.patient,
+            &mut prng,
+            &surface,
+            crate::detect::crop::SURFACE_HEAD_END_Y_M,
+            crate::detect::crop::SURFACE_FOOT_END_Y_M,
+        );
         if let Some(key) = &scenario.carm.positioned_on {
             let id = crate::body::RoiId::from_key(key)
                 .ok_or_else(|| bad(format!("unknown target '{key}'")))?;

@@ -1,0 +1,314 @@
+//! Upright crops: the square network input cut from a camera image so that the patient stands
+//! head-up in it.
+//!
+//! Public pose networks are trained on upright people; their scores drop for a lying one. The table
+//! and its head end are known in the room frame (calibration plus the table's joint state), so each
+//! view is rotated by the angle of the table's long axis in that image before inference, and the
+//! crop is fitted to the projection of the patient region. A crop may reach past the image; those
+//! pixels are black, and a keypoint that lands there is outside the frustum.
+
+use glam::DVec2;
+use nalgebra::{Isometry3, Point2, Point3};
+
+use crate::geometry::camera::Camera;
+
+/// The head end of the patient surface, along its +Y, metres (the table's mattress frame).
+pub const SURFACE_HEAD_END_Y_M: f64 = 1.3;
+/// The foot end of the patient surface, metres.
+pub const SURFACE_FOOT_END_Y_M: f64 = -1.08;
+
+/// Where the patient lies: the table's patient surface and a box on it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatientRegion {
+    /// The patient surface (z up, mattress at z = 0, head end toward +Y).
+    pub room_from_surface: Isometry3<f64>,
+    /// The box's half width across the table, metres.
+    pub half_width_m: f64,
+    /// Its head end and foot end along the surface's Y, metres.
+    pub head_end_y_m: f64,
+    /// The foot end.
+    pub foot_end_y_m: f64,
+    /// Its height above the mattress, metres (a supine patient, arms on boards included).
+    pub height_m: f64,
+    /// Head first on the table (toward +Y), or feet first.
+    pub head_first: bool,
+}
+
+impl PatientRegion {
+    /// The region of a table surface with the default extents.
+    pub fn on_surface(room_from_surface: Isometry3<f64>, head_first: bool) -> Self {
+        Self {
+            room_from_surface,
+            half_width_m: 0.45,
+            head_end_y_m: SURFACE_HEAD_END_Y_M,
+            foot_end_y_m: SURFACE_FOOT_END_Y_M,
+            height_m: 0.4,
+            head_first,
+        }
+    }
+
+    /// The region on a suite's table at a joint state; `None` when the table has no patient
+    /// surface.
+    pub fn for_suite(
+        suite: &crate::carm::system::Suite,
+        state: &crate::carm::system::SuiteState,
+        head_first: bool,
+    ) -> Option<Self> {
+        let surface = suite.patient_surface(&suite.pose(state))?;
+        Some(Self::on_surface(surface, head_first))
+    }
+
+    /// A point of the region in the room frame, from surface coordinates.
+    pub fn room(&self, x: f64, y: f64, z: f64) -> Point3<f64> {
+        self.room_from_surface * Point3::new(x, y, z)
+    }
+
+    /// A room point in surface coordinates.
+    pub fn surface(&self, p_room: &Point3<f64>) -> Point3<f64> {
+        self.room_from_surface.inverse_transform_point(p_room)
+    }
+
+    /// The region's corners in the room frame.
+    pub fn corners(&self) -> [Point3<f64>; 8] {
+        let (w, h) = (self.half_width_m, self.height_m);
+        let (a, b) = (self.foot_end_y_m, self.head_end_y_m);
+        let mut out = [Point3::origin(); 8];
+        for (i, c) in out.iter_mut().enumerate() {
+            let x = if i & 1 == 0 { -w } else { w };
+            let y = if i & 2 == 0 { a } else { b };
+            let z = if i & 4 == 0 { 0.0 } else { h };
+            *c = self.room(x, y, z);
+        }
+        out
+    }
+
+    /// The head end and the foot end on the midline, a little above the mattress.
+    pub fn head_and_foot(&self) -> (Point3<f64>, Point3<f64>) {
+        let (head, foot) = if self.head_first {
+            (self.head_end_y_m, self.foot_end_y_m)
+        } else {
+            (self.foot_end_y_m, self.head_end_y_m)
+        };
+        (self.room(0.0, head, 0.15), self.room(0.0, foot, 0.15))
+    }
+}
+
+/// A square crop: crop pixel → image pixel is `centre + rotation · scale · (q − size / 2)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UprightCrop {
+    /// The crop's side, pixels of the network input.
+    pub size: u32,
+    /// The crop centre, image pixels.
+    pub centre_px: DVec2,
+    /// The image direction of the crop's +x axis (unit); its +y is this turned by +90°.
+    pub x_axis: DVec2,
+    /// Image pixels per crop pixel.
+    pub scale: f64,
+}
+
+impl UprightCrop {
+    /// The crop for a region seen by a camera; `None` when the region is behind the camera or
+    /// its projection is degenerate.
+    pub fn for_region(camera: &Camera, region: &PatientRegion, size: u32) -> Option<Self> {
+        let (head, foot) = region.head_and_foot();
+        let (ph, _) = camera.project(&head)?;
+        let (pf, _) = camera.project(&foot)?;
+        let up = DVec2::new(ph.x - pf.x, ph.y - pf.y);
+        if up.length() < 4.0 {
+            return None;
+        }
+        let up = up.normalize();
+        // The crop's −y is the head direction, so its +y is −up and its +x is −up turned by −90°.
+        let x_axis = DVec2::new(-up.y, up.x);
+        let y_axis = DVec2::new(-x_axis.y, x_axis.x);
+        let pts: Vec<DVec2> = region
+            .corners()
+            .iter()
+            .filter_map(|c| camera.project(c))
+            .map(|(p, _)| DVec2::new(p.x, p.y))
+            .collect();
+        if pts.len() < 4 {
+            return None;
+        }
+        let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
+        for p in &pts {
+            let q = DVec2::new(p.dot(x_axis), p.dot(y_axis));
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        let mid = (lo + hi) * 0.5;
+        let extent = (hi - lo).max_element() * 1.08;
+        if !(extent.is_finite() && extent > 8.0) {
+            return None;
+        }
+        Some(Self {
+            size,
+            centre_px: x_axis * mid.x + y_axis * mid.y,
+            x_axis,
+            scale: extent / f64::from(size),
+        })
+    }
+
+    /// A crop around a set of image points, upright along `up` (image direction of the head),
+    /// `pad` times their extent, at least `min_extent_px`.
+    pub fn around(
+        points: &[DVec2],
+        up: DVec2,
+        size: u32,
+        pad: f64,
+        min_extent_px: f64,
+    ) -> Option<Self> {
+        if points.is_empty() || up.length() < 1e-9 {
+            return None;
+        }
+        let up = up.normalize();
+        let x_axis = DVec2::new(-up.y, up.x);
+        let y_axis = DVec2::new(-x_axis.y, x_axis.x);
+        let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
+        for p in points {
+            let q = DVec2::new(p.dot(x_axis), p.dot(y_axis));
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        let mid = (lo + hi) * 0.5;
+        let extent = ((hi - lo).max_element() * pad).max(min_extent_px);
+        Some(Self {
+            size,
+            centre_px: x_axis * mid.x + y_axis * mid.y,
+            x_axis,
+            scale: extent / f64::from(size),
+        })
+    }
+
+    /// The crop's +y direction in the image.
+    pub fn y_axis(&self) -> DVec2 {
+        DVec2::new(-self.x_axis.y, self.x_axis.x)
+    }
+
+    /// The image direction of "up" in the crop (the patient's head).
+    pub fn up(&self) -> DVec2 {
+        -self.y_axis()
+    }
+
+    /// Crop pixel (continuous) → image pixel.
+    pub fn to_image(&self, q: DVec2) -> DVec2 {
+        let half = f64::from(self.size) * 0.5;
+        let d = (q - DVec2::splat(half)) * self.scale;
+        self.centre_px + self.x_axis * d.x + self.y_axis() * d.y
+    }
+
+    /// Image pixel → crop pixel.
+    pub fn to_crop(&self, p: DVec2) -> DVec2 {
+        let half = f64::from(self.size) * 0.5;
+        let d = p - self.centre_px;
+        DVec2::new(d.dot(self.x_axis), d.dot(self.y_axis())) / self.scale + DVec2::splat(half)
+    }
+
+    /// Fills an interleaved `size × size × 3` buffer from an RGB image with bilinear sampling;
+    /// pixels outside the image are 0.
+    pub fn sample_rgb(&self, width: u32, height: u32, rgb: &[u8], out: &mut [i32]) {
+        let n = self.size as usize;
+        debug_assert_eq!(out.len(), n * n * 3);
+        let (w, h) = (width as usize, height as usize);
+        for (row, line) in out.chunks_exact_mut(n * 3).enumerate() {
+            for col in 0..n {
+                let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
+                let (fx, fy) = (p.x - 0.5, p.y - 0.5);
+                let px = &mut line[col * 3..col * 3 + 3];
+                if fx < 0.0 || fy < 0.0 || fx > (w - 1) as f64 || fy > (h - 1) as f64 {
+                    px.fill(0);
+                    continue;
+                }
+                let (x0, y0) = (fx as usize, fy as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
+                for (c, v) in px.iter_mut().enumerate() {
+                    let at = |x: usize, y: usize| f64::from(rgb[(y * w + x) * 3 + c]);
+                    let top = at(x0, y0) * (1.0 - ax) + at(x1, y0) * ax;
+                    let bot = at(x0, y1) * (1.0 - ax) + at(x1, y1) * ax;
+                    *v = (top * (1.0 - ay) + bot * ay).round() as i32;
+                }
+            }
+        }
+    }
+
+    /// Fills a `size × size` buffer with depth in metres (nearest sample; 0 where there is no
+    /// return or outside the image), clamped to `range_m`.
+    pub fn sample_depth(
+        &self,
+        width: u32,
+        height: u32,
+        depth_mm: &[u16],
+        range_m: [f64; 2],
+        out: &mut [f32],
+    ) {
+        let n = self.size as usize;
+        debug_assert_eq!(out.len(), n * n);
+        for (row, line) in out.chunks_exact_mut(n).enumerate() {
+            for (col, v) in line.iter_mut().enumerate() {
+                let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
+                let (x, y) = (p.x.floor(), p.y.floor());
+                *v = if x < 0.0 || y < 0.0 || x >= f64::from(width) || y >= f64::from(height) {
+                    0.0
+                } else {
+                    let d = depth_mm[y as usize * width as usize + x as usize];
+                    if d == 0 {
+                        0.0
+                    } else {
+                        (f64::from(d) * 1e-3).clamp(range_m[0], range_m[1]) as f32
+                    }
+                };
+            }
+        }
+    }
+}
+
+/// An image pixel as a nalgebra point.
+pub fn point(p: DVec2) -> Point2<f64> {
+    Point2::new(p.x, p.y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crop_and_image_coordinates_invert_and_head_is_up() {
+        let c = UprightCrop {
+            size: 192,
+            centre_px: DVec2::new(320.0, 240.0),
+            x_axis: DVec2::new(0.0, 1.0),
+            scale: 2.0,
+        };
+        let p = DVec2::new(100.0, 400.0);
+        assert!((c.to_image(c.to_crop(p)) - p).length() < 1e-9);
+        // Crop "up" (toward row 0) is the image's +x here.
+        let top = c.to_image(DVec2::new(96.0, 0.0));
+        let mid = c.to_image(DVec2::new(96.0, 96.0));
+        assert!(((top - mid).normalize() - c.up()).length() < 1e-9);
+        assert!((c.up() - DVec2::new(1.0, 0.0)).length() < 1e-9);
+    }
+
+    #[test]
+    fn sampling_copies_an_unrotated_image_and_blacks_out_the_outside() {
+        let (w, h) = (8u32, 8u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i % 251) as u8).collect();
+        let c = UprightCrop {
+            size: 8,
+            centre_px: DVec2::new(4.0, 4.0),
+            x_axis: DVec2::new(1.0, 0.0),
+            scale: 1.0,
+        };
+        let mut out = vec![0; 8 * 8 * 3];
+        c.sample_rgb(w, h, &rgb, &mut out);
+        for (a, b) in out.iter().zip(&rgb) {
+            assert_eq!(*a, i32::from(*b));
+        }
+        let shifted = UprightCrop {
+            centre_px: DVec2::new(-100.0, 4.0),
+            ..c
+        };
+        shifted.sample_rgb(w, h, &rgb, &mut out);
+        assert!(out.iter().all(|v| *v == 0));
+    }
+}

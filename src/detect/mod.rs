@@ -1,0 +1,93 @@
+//! 2D keypoint detection: the paper's 15 joints in every camera view, each with a confidence ρ
+//! and a visibility v.
+//!
+//! - [`sidecar`]: the JSON that describes a keypoint model, checked against the model at load.
+//! - [`crop`]: upright crops, so the lying patient stands head-up in the network's input.
+//! - [`onnx`]: a sidecar-described network run through the inference backend ([`Detector`]).
+//! - [`paper15`]: COCO-17 (or any named set) to the paper's 15 joints (neck, head top).
+//! - [`visibility`]: inside the frustum, and not occluded, from the aligned depth.
+//! - [`multiview`]: all views in parallel, with the second stage on zoomed crops.
+//! - [`score`]: PCK and pixel errors against the simulated suite's truth.
+//!
+//! What ships is the colour branch (MoveNet, converted here). A depth branch loads through the
+//! same sidecar when a user supplies one; none is trained and shipped yet.
+
+pub mod crop;
+pub mod multiview;
+pub mod onnx;
+pub mod paper15;
+pub mod score;
+pub mod sidecar;
+pub mod visibility;
+
+use glam::DVec2;
+
+pub use crop::{PatientRegion, UprightCrop};
+pub use multiview::{MultiViewDetector, ViewDetections};
+pub use sidecar::{Branch, Sidecar};
+
+use crate::ml::MlError;
+use crate::sensors::View;
+
+/// What can go wrong loading or running a detector.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectError {
+    /// The sidecar could not be read, or says something the detector cannot use.
+    #[error("keypoint model sidecar {path}: {reason}")]
+    Sidecar {
+        /// The sidecar file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The model does not fit its sidecar, or its output is unusable.
+    #[error("keypoint model {model}: {reason}")]
+    Model {
+        /// The model.
+        model: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The inference backend failed.
+    #[error(transparent)]
+    Ml(#[from] MlError),
+    /// The inputs do not fit together.
+    #[error("keypoint detection: {0}")]
+    Input(String),
+}
+
+/// A network's keypoint in image pixels with its score, in the network's joint order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RawKeypoint {
+    /// Image pixel (NaN when the network gave none).
+    pub uv_px: DVec2,
+    /// The network's score in [0, 1].
+    pub score: f64,
+}
+
+/// A detected joint of the paper's 15.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Keypoint2d {
+    /// Image pixel.
+    pub uv_px: [f64; 2],
+    /// Confidence ρ in [0, 1].
+    pub rho: f64,
+    /// Visibility v in [0, 1]: inside the frustum and not occluded.
+    pub visibility: f64,
+    /// True when the second stage refined it.
+    pub refined: bool,
+}
+
+/// A keypoint network for one view.
+pub trait Detector: Send {
+    /// A name for messages.
+    fn name(&self) -> &str;
+    /// Colour or depth.
+    fn branch(&self) -> Branch;
+    /// The joint names, in output order.
+    fn joints(&self) -> &[String];
+    /// The side of the square input, pixels.
+    fn input_size(&self) -> u32;
+    /// Runs on a crop of a view; keypoints come back in image pixels.
+    fn detect(&mut self, view: &View, crop: &UprightCrop) -> Result<Vec<RawKeypoint>, DetectError>;
+}

@@ -1,0 +1,266 @@
+//! All camera views at once: one network session per view, run in parallel, the first stage on
+//! the upright patient crop and the second on a zoomed crop of the upper body, which refines the
+//! arms (the radial artery lies at the wrist) and the head.
+
+use std::path::Path;
+use std::time::Instant;
+
+use glam::DVec2;
+use rayon::prelude::*;
+
+use super::crop::{PatientRegion, UprightCrop};
+use super::onnx::OnnxDetector;
+use super::paper15::{Scored, to_paper15};
+use super::visibility::visibility;
+use super::{DetectError, Detector, Keypoint2d, RawKeypoint};
+use crate::body::joints::PAPER15;
+use crate::geometry::camera::Camera;
+use crate::ml::InferenceBackend;
+use crate::sensors::{FrameSet, View};
+
+/// The joints the second stage may override.
+pub const REFINED: [&str; 11] = [
+    "right_hip",
+    "left_hip",
+    "right_wrist",
+    "left_wrist",
+    "right_elbow",
+    "left_elbow",
+    "right_shoulder",
+    "left_shoulder",
+    "neck",
+    "head_top",
+    "nose",
+];
+
+/// One view's detections.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ViewDetections {
+    /// The camera.
+    pub camera: String,
+    /// The paper's 15 joints, in order.
+    pub joints: Vec<Keypoint2d>,
+    /// The first-stage crop (`None` when the patient region is not in view).
+    pub crop: Option<UprightCrop>,
+    /// The second-stage crop, when it ran.
+    pub zoom: Option<UprightCrop>,
+    /// Wall time of this view, milliseconds.
+    pub latency_ms: f64,
+}
+
+/// Options.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DetectOptions {
+    /// Run the second stage.
+    pub second_stage: bool,
+    /// The refined point replaces the first stage's when its score is at least this share of it.
+    pub refine_score_ratio: f64,
+}
+
+impl Default for DetectOptions {
+    fn default() -> Self {
+        Self {
+            second_stage: true,
+            refine_score_ratio: 0.8,
+        }
+    }
+}
+
+/// A detector per view.
+pub struct MultiViewDetector {
+    detectors: Vec<Box<dyn Detector>>,
+    /// Options.
+    pub options: DetectOptions,
+}
+
+impl std::fmt::Debug for MultiViewDetector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MultiViewDetector")
+            .field("views", &self.detectors.len())
+            .field("options", &self.options)
+            .finish()
+    }
+}
+
+impl MultiViewDetector {
+    /// Loads `views` sessions of the model a sidecar describes.
+    pub fn load(
+        backend: &dyn InferenceBackend,
+        sidecar: &Path,
+        views: usize,
+    ) -> Result<Self, DetectError> {
+        let detectors = (0..views)
+            .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self::new(detectors))
+    }
+
+    /// From ready detectors, one per view.
+    pub fn new(detectors: Vec<Box<dyn Detector>>) -> Self {
+        Self {
+            detectors,
+            options: DetectOptions::default(),
+        }
+    }
+
+    /// The first detector's name.
+    pub fn name(&self) -> &str {
+        self.detectors.first().map_or("none", |d| d.name())
+    }
+
+    /// Detects in every view of a frameset; `cameras` are matched to views by name.
+    pub fn detect(
+        &mut self,
+        frames: &FrameSet,
+        cameras: &[Camera],
+        region: &PatientRegion,
+    ) -> Result<Vec<ViewDetections>, DetectError> {
+        if frames.views.len() > self.detectors.len() {
+            return Err(DetectError::Input(format!(
+                "{} views but {} detector sessions",
+                frames.views.len(),
+                self.detectors.len()
+            )));
+        }
+        let mut jobs = Vec::with_capacity(frames.views.len());
+        for view in &frames.views {
+            let cam = cameras
+                .iter()
+                .find(|c| c.name == view.camera)
+                .ok_or_else(|| {
+                    DetectError::Input(format!(
+                        "view {} has no calibration (calibrated: {})",
+                        view.camera,
+                        cameras
+                            .iter()
+                            .map(|c| c.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ))
+                })?;
+            jobs.push((view, cam));
+        }
+        let options = self.options;
+        self.detectors
+            .par_iter_mut()
+            .zip(jobs)
+            .map(|(det, (view, cam))| detect_view(det.as_mut(), view, cam, region, options))
+            .collect()
+    }
+}
+
+fn detect_view(
+    det: &mut dyn Detector,
+    view: &View,
+    cam: &Camera,
+    region: &PatientRegion,
+    options: DetectOptions,
+) -> Result<ViewDetections, DetectError> {
+    let t = Instant::now();
+    let size = det.input_size();
+    let none = Keypoint2d {
+        uv_px: [f64::NAN; 2],
+        rho: 0.0,
+        visibility: 0.0,
+        refined: false,
+    };
+    let Some(crop) = UprightCrop::for_region(cam, region, size) else {
+        return Ok(ViewDetections {
+            camera: view.camera.clone(),
+            joints: vec![none; 15],
+            crop: None,
+            zoom: None,
+            latency_ms: t.elapsed().as_secs_f64() * 1e3,
+        });
+    };
+    let names = det.joints().to_vec();
+    let raw = det.detect(view, &crop)?;
+    let mut p15 = to_paper15(&names, &raw);
+    let mut refined = [false; 15];
+    let mut zoom = None;
+    if options.second_stage
+        && let Some(z) = upper_body_crop(&names, &raw, &crop, cam)
+    {
+        let raw2 = det.detect(view, &z)?;
+        let p2 = to_paper15(&names, &raw2);
+        let gate_px = z.scale * f64::from(z.size) * 0.25;
+        for (i, name) in PAPER15.iter().enumerate() {
+            if !REFINED.contains(name) {
+                continue;
+            }
+            if let (Some((a, sa)), Some((b, sb))) = (p15[i], p2[i])
+                && sb >= sa * options.refine_score_ratio
+                && (a - b).length() < gate_px
+                && inside_crop(&z, b)
+            {
+                p15[i] = Some((b, sb));
+                refined[i] = true;
+            }
+        }
+        zoom = Some(z);
+    }
+    let joints = p15
+        .iter()
+        .zip(refined)
+        .map(|(k, refined): (&Scored, bool)| match k {
+            Some((uv, s)) => Keypoint2d {
+                uv_px: [uv.x, uv.y],
+                rho: *s,
+                visibility: visibility(cam, &view.depth, region, *uv),
+                refined,
+            },
+            None => none,
+        })
+        .collect();
+    Ok(ViewDetections {
+        camera: view.camera.clone(),
+        joints,
+        crop: Some(crop),
+        zoom,
+        latency_ms: t.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+fn inside_crop(c: &UprightCrop, p: DVec2) -> bool {
+    let q = c.to_crop(p);
+    let s = f64::from(c.size);
+    q.x >= 0.0 && q.y >= 0.0 && q.x < s && q.y < s
+}
+
+/// The zoomed crop: the head, shoulders, arms and hips the first stage found (score ≥ 0.2),
+/// padded, upright like the first crop; `None` when too little was found or the zoom would not
+/// gain resolution.
+fn upper_body_crop(
+    names: &[String],
+    raw: &[RawKeypoint],
+    first: &UprightCrop,
+    cam: &Camera,
+) -> Option<UprightCrop> {
+    const PARTS: [&str; 13] = [
+        "nose",
+        "left_ear",
+        "right_ear",
+        "left_shoulder",
+        "right_shoulder",
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
+        "left_hip",
+        "right_hip",
+        "neck",
+        "head_top",
+    ];
+    let pts: Vec<DVec2> = names
+        .iter()
+        .zip(raw)
+        .filter(|(n, k)| PARTS.contains(&n.as_str()) && k.score >= 0.2 && k.uv_px.is_finite())
+        .map(|(_, k)| k.uv_px)
+        .collect();
+    if pts.len() < 5 {
+        return None;
+    }
+    let z = UprightCrop::around(&pts, first.up(), first.size, 1.35, 48.0)?;
+    let w = f64::from(cam.intrinsics.width.max(cam.intrinsics.height));
+    (z.scale < first.scale * 0.8 && z.scale * f64::from(z.size) < w * 2.0).then_some(z)
+}

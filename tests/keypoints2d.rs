@@ -1,0 +1,138 @@
+//! The 2D keypoint detector against the simulated suite's truth, and its refusals of models that
+//! do not fit their sidecar.
+
+use std::path::PathBuf;
+
+use autocbct::detect::score::Scorecard;
+use autocbct::detect::{DetectError, MultiViewDetector, PatientRegion, Sidecar};
+use autocbct::ml::onnx_build::{Attr, DataType, ModelBuilder};
+use autocbct::ml::ort_backend::OrtBackend;
+use autocbct::sim::{Scenario, SimulatedSuite};
+
+fn backend() -> Option<OrtBackend> {
+    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
+    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
+        Ok(rt) => Some(OrtBackend::new(rt, 1)),
+        Err(e) if !required => {
+            eprintln!(
+                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
+            );
+            None
+        }
+        Err(e) => panic!("ONNX Runtime is required: {e}"),
+    }
+}
+
+fn shipped() -> PathBuf {
+    autocbct::detect::onnx::default_rgb_sidecar()
+}
+
+fn score(scenario: &str, frames: u64, second_stage: bool, backend: &OrtBackend) -> Scorecard {
+    let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), 1).unwrap();
+    let mut det = MultiViewDetector::load(backend, &shipped(), sim.cameras.len()).unwrap();
+    det.options.second_stage = second_stage;
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let mut card = Scorecard::default();
+    for k in 0..frames {
+        let (fs, truth) = sim.frame(k * 10, &state);
+        let views = det.detect(&fs, &sim.cameras, &region).unwrap();
+        assert_eq!(views.len(), 3);
+        for (v, t) in views.iter().zip(&truth.views) {
+            assert_eq!(v.camera, t.camera);
+            card.add(&v.joints, &t.paper15);
+        }
+    }
+    card
+}
+
+#[test]
+fn the_detector_finds_the_lying_patient_and_the_second_stage_helps() {
+    let Some(backend) = backend() else { return };
+    let first = score("lab-head", 6, false, &backend).total();
+    let second = score("lab-head", 6, true, &backend).total();
+    eprintln!(
+        "lab-head PCK@0.1/0.15, MPJPE: stage 1 {:.1}/{:.1}, {:.1} px; + stage 2 {:.1}/{:.1}, {:.1} px",
+        first.pck10(),
+        first.pck15(),
+        first.mpjpe_px(),
+        second.pck10(),
+        second.pck15(),
+        second.mpjpe_px()
+    );
+    assert_eq!(
+        second.n,
+        6 * 3 * 15,
+        "every joint is in the image and scored"
+    );
+    assert!(second.pck15() > 88.0, "PCK@0.15 {:.1}", second.pck15());
+    assert!(
+        second.mpjpe_px() < 10.0,
+        "MPJPE {:.1} px",
+        second.mpjpe_px()
+    );
+    assert!(second.pck10() > first.pck10() + 5.0);
+}
+
+#[test]
+fn a_model_that_does_not_fit_its_sidecar_is_refused_naming_both_shapes() {
+    let Some(backend) = backend() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    // A model with a 128-pixel input where the sidecar says 192.
+    let bytes = ModelBuilder::new()
+        .input("input:0", DataType::Int32, &[1, 128, 128, 3])
+        .output("Identity:0", DataType::Float, &[1, 128, 128, 3])
+        .node(
+            "Cast",
+            &["input:0"],
+            &["Identity:0"],
+            vec![("to", Attr::Int(1))],
+        )
+        .build();
+    std::fs::write(dir.path().join("movenet_lightning.onnx"), bytes).unwrap();
+    let text = std::fs::read_to_string(shipped()).unwrap();
+    let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    json.as_object_mut().unwrap().remove("sha256");
+    let sidecar = dir.path().join("model.json");
+    std::fs::write(&sidecar, json.to_string()).unwrap();
+    let err = MultiViewDetector::load(&backend, &sidecar, 3).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, DetectError::Model { .. }), "{msg}");
+    assert!(
+        msg.contains("[1, 192, 192, 3]") && msg.contains("[1, 128, 128, 3]"),
+        "{msg}"
+    );
+
+    // A checksum that does not match is refused before the model is used.
+    json["sha256"] = serde_json::Value::String("00".repeat(32));
+    std::fs::write(&sidecar, json.to_string()).unwrap();
+    let msg = MultiViewDetector::load(&backend, &sidecar, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("SHA-256"), "{msg}");
+}
+
+#[test]
+fn a_sidecar_with_a_missing_field_names_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(shipped()).unwrap();
+    let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    json.as_object_mut().unwrap().remove("joints");
+    let sidecar = dir.path().join("model.json");
+    std::fs::write(&sidecar, json.to_string()).unwrap();
+    let msg = Sidecar::read(&sidecar).unwrap_err().to_string();
+    assert!(
+        msg.contains("model.json") && msg.contains("joints"),
+        "{msg}"
+    );
+
+    json = serde_json::from_str(&text).unwrap();
+    json["output"]["shape"] = serde_json::json!([1, 1, 15, 3]);
+    std::fs::write(&sidecar, json.to_string()).unwrap();
+    let msg = Sidecar::read(&sidecar).unwrap_err().to_string();
+    assert!(
+        msg.contains("[1, 1, 17, 3]") && msg.contains("[1, 1, 15, 3]"),
+        "{msg}"
+    );
+}
