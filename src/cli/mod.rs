@@ -62,6 +62,29 @@ enum DevCommand {
         #[arg(long, default_value = "cad")]
         out: PathBuf,
     },
+    /// Write height-map crops of simulated views with their true joints, for training the depth
+    /// keypoint network (npz).
+    DepthCrops {
+        /// Scenarios, comma-separated.
+        #[arg(
+            long,
+            default_value = "lab-head,lab-radial,draped,cluttered,staff-walkthrough",
+            value_delimiter = ','
+        )]
+        scenario: Vec<String>,
+        /// Seeds per scenario (first seed 100: the evaluation uses the scenarios' own).
+        #[arg(long, default_value_t = 60)]
+        seeds: u64,
+        /// Framesets per seed.
+        #[arg(long, default_value_t = 4)]
+        per_seed: u64,
+        /// Crop side, pixels.
+        #[arg(long, default_value_t = 128)]
+        size: u32,
+        /// The output npz.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write synthetic (keypoints, θ, β) pairs for training the body regressor (npz).
     SmplPairs {
         /// How many pairs.
@@ -109,6 +132,59 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             )
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", out.display()))?;
             println!("wrote {n} pairs to {}", out.display());
+            Ok(())
+        }
+        Some(Command::Dev(DevCommand::DepthCrops {
+            scenario,
+            seeds,
+            per_seed,
+            size,
+            out,
+        })) => {
+            let scenarios = scenario
+                .iter()
+                .map(|s| autocbct::sim::Scenario::by_name_or_path(s))
+                .collect::<Result<Vec<_>, _>>()?;
+            let samples = autocbct::detect::training::depth_crops(
+                &scenarios,
+                100..100 + seeds,
+                per_seed,
+                size,
+                &|d, t| eprint!("\rscenario seeds {d}/{t} "),
+            )?;
+            eprintln!();
+            let n = samples.len();
+            let s = size as usize;
+            let mut height = Vec::with_capacity(n * s * s);
+            let (mut uv, mut inf, mut occ) = (Vec::new(), Vec::new(), Vec::new());
+            let mut scen = Vec::new();
+            for x in &samples {
+                height.extend(
+                    x.height_m
+                        .iter()
+                        .map(|v| (f64::from(*v) * 1000.0).round() / 1000.0),
+                );
+                uv.extend(x.uv.iter().flatten());
+                inf.extend(x.in_frustum.iter().map(|b| f64::from(u8::from(*b))));
+                occ.extend(x.occluded.iter().map(|b| f64::from(u8::from(*b))));
+                let k = scenarios
+                    .iter()
+                    .position(|c| c.name == x.scenario)
+                    .unwrap_or(0);
+                scen.push(k as f64);
+            }
+            autocbct::body::npz::write_npz_f64(
+                &out,
+                &[
+                    ("height_m", vec![n, s, s], height),
+                    ("uv", vec![n, 15, 2], uv),
+                    ("in_frustum", vec![n, 15], inf),
+                    ("occluded", vec![n, 15], occ),
+                    ("scenario", vec![n], scen),
+                ],
+            )
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", out.display()))?;
+            println!("wrote {n} crops to {}", out.display());
             Ok(())
         }
         Some(Command::Dev(DevCommand::GenCad { out })) => {

@@ -263,6 +263,42 @@ impl UprightCrop {
     }
 }
 
+impl UprightCrop {
+    /// Fills a `size × size` buffer with the height above the patient surface, metres, seen by
+    /// the camera (nearest depth sample, back-projected); clamped to `range_m`, and `range_m[0]`
+    /// where there is no return or the crop is outside the image. Invariant to where the camera
+    /// hangs, which is what lets a depth network trained on three cameras work on a fourth.
+    pub fn sample_height(
+        &self,
+        camera: &Camera,
+        region: &PatientRegion,
+        depth: &crate::sensors::DepthImage,
+        range_m: [f64; 2],
+        out: &mut [f32],
+    ) {
+        let n = self.size as usize;
+        debug_assert_eq!(out.len(), n * n);
+        let (w, h) = (f64::from(depth.width), f64::from(depth.height));
+        for (row, line) in out.chunks_exact_mut(n).enumerate() {
+            for (col, v) in line.iter_mut().enumerate() {
+                let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
+                let (x, y) = (p.x.floor(), p.y.floor());
+                let d = if x < 0.0 || y < 0.0 || x >= w || y >= h {
+                    0
+                } else {
+                    depth.get(x as u32, y as u32)
+                };
+                *v = if d == 0 {
+                    range_m[0] as f32
+                } else {
+                    let q = camera.unproject(&Point2::new(x + 0.5, y + 0.5), f64::from(d) * 1e-3);
+                    region.surface(&q).z.clamp(range_m[0], range_m[1]) as f32
+                };
+            }
+        }
+    }
+}
+
 /// An image pixel as a nalgebra point.
 pub fn point(p: DVec2) -> Point2<f64> {
     Point2::new(p.x, p.y)

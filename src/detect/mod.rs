@@ -18,6 +18,7 @@ pub mod onnx;
 pub mod paper15;
 pub mod score;
 pub mod sidecar;
+pub mod training;
 pub mod visibility;
 
 use glam::DVec2;
@@ -26,6 +27,7 @@ pub use crop::{PatientRegion, UprightCrop};
 pub use multiview::{MultiViewDetector, ViewDetections};
 pub use sidecar::{Branch, Sidecar};
 
+use crate::geometry::camera::Camera;
 use crate::ml::MlError;
 use crate::sensors::View;
 
@@ -88,6 +90,12 @@ pub trait Detector: Send {
     fn joints(&self) -> &[String];
     /// The side of the square input, pixels.
     fn input_size(&self) -> u32;
-    /// Runs on a crop of a view; keypoints come back in image pixels.
-    fn detect(&mut self, view: &View, crop: &UprightCrop) -> Result<Vec<RawKeypoint>, DetectError>;
+    /// Runs on a crop of a view seen by `camera`; keypoints come back in image pixels.
+    fn detect(
+        &mut self,
+        view: &View,
+        camera: &Camera,
+        region: &PatientRegion,
+        crop: &UprightCrop,
+    ) -> Result<Vec<RawKeypoint>, DetectError>;
 }

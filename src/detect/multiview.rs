@@ -174,14 +174,14 @@ fn detect_view(
         });
     };
     let names = det.joints().to_vec();
-    let raw = det.detect(view, &crop)?;
+    let raw = det.detect(view, cam, region, &crop)?;
     let mut p15 = to_paper15(&names, &raw);
     let mut refined = [false; 15];
     let mut zoom = None;
     if options.second_stage
         && let Some(z) = upper_body_crop(&names, &raw, &crop, cam)
     {
-        let raw2 = det.detect(view, &z)?;
+        let raw2 = det.detect(view, cam, region, &z)?;
         let p2 = to_paper15(&names, &raw2);
         let gate_px = z.scale * f64::from(z.size) * 0.25;
         for (i, name) in PAPER15.iter().enumerate() {

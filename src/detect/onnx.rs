@@ -5,9 +5,10 @@ use std::path::Path;
 
 use glam::DVec2;
 
-use super::crop::UprightCrop;
+use super::crop::{PatientRegion, UprightCrop};
 use super::sidecar::{Branch, Sidecar};
 use super::{DetectError, Detector, RawKeypoint};
+use crate::geometry::camera::Camera;
 use crate::ml::tensor::{TensorView, TensorViewData};
 use crate::ml::{InferenceBackend, InferenceModel};
 use crate::sensors::View;
@@ -79,7 +80,7 @@ impl OnnxDetector {
         &self.sidecar
     }
 
-    fn fill(&mut self, view: &View, crop: &UprightCrop) {
+    fn fill(&mut self, view: &View, camera: &Camera, region: &PatientRegion, crop: &UprightCrop) {
         let [lo, hi] = self.sidecar.input.range;
         match self.sidecar.branch {
             Branch::Rgb => {
@@ -100,13 +101,10 @@ impl OnnxDetector {
                 }
             }
             Branch::Depth => {
+                // The sidecar check makes depth inputs float32.
                 let d = &view.depth;
-                if self.input_f32.is_empty() {
-                    let mut tmp = vec![0f32; self.input_i32.len()];
-                    crop.sample_depth(d.width, d.height, &d.depth_mm, [lo, hi], &mut tmp);
-                    for (dst, s) in self.input_i32.iter_mut().zip(&tmp) {
-                        *dst = (*s * 1000.0).round() as i32;
-                    }
+                if self.sidecar.input.channels == "height_m" {
+                    crop.sample_height(camera, region, d, [lo, hi], &mut self.input_f32);
                 } else {
                     crop.sample_depth(
                         d.width,
@@ -138,8 +136,14 @@ impl Detector for OnnxDetector {
         self.sidecar.input.shape[1].min(self.sidecar.input.shape[2]) as u32
     }
 
-    fn detect(&mut self, view: &View, crop: &UprightCrop) -> Result<Vec<RawKeypoint>, DetectError> {
-        self.fill(view, crop);
+    fn detect(
+        &mut self,
+        view: &View,
+        camera: &Camera,
+        region: &PatientRegion,
+        crop: &UprightCrop,
+    ) -> Result<Vec<RawKeypoint>, DetectError> {
+        self.fill(view, camera, region, crop);
         let shape = self.sidecar.input.shape.clone();
         let data = if self.input_i32.is_empty() {
             TensorViewData::F32(&self.input_f32)

@@ -31,7 +31,8 @@ pub struct InputSpec {
     pub dtype: String,
     /// `NHWC` (the only layout read so far).
     pub layout: String,
-    /// `RGB` for colour, `depth_m` for depth in metres.
+    /// `RGB` for colour; `depth_m` for depth in metres, or `height_m` for the height above the
+    /// patient surface in metres (see [`super::crop::UprightCrop::sample_height`]).
     pub channels: String,
     /// The value range the pixels are mapped to, e.g. `[0, 255]`.
     pub range: [f64; 2],
@@ -114,10 +115,11 @@ impl Sidecar {
         }
         let channels = match (self.branch, i.channels.as_str()) {
             (Branch::Rgb, "RGB") => 3,
-            (Branch::Depth, "depth_m") => 1,
+            (Branch::Depth, "depth_m" | "height_m") if i.dtype == "float32" => 1,
             (b, c) => {
                 return Err(format!(
-                    "input: channels {c:?} do not fit the {b:?} branch (RGB or depth_m)"
+                    "input: channels {c:?} ({}) do not fit the {b:?} branch (RGB; float32 depth_m or height_m)",
+                    i.dtype
                 ));
             }
         };

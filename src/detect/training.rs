@@ -1,0 +1,86 @@
+//! Training data for a depth keypoint network, made by the simulated suite: upright height-map
+//! crops of every view (the same crops the detector cuts at run time) with the true joints in
+//! crop coordinates.
+//!
+//! `autocbct dev depth-crops` writes them as npz; the recipe in `assets/models/depth_keypoints/`
+//! trains on that file.
+
+use super::crop::{PatientRegion, UprightCrop};
+use crate::sim::{Scenario, SimulatedSuite};
+
+/// The height range the depth network reads, metres above the patient surface.
+pub const HEIGHT_RANGE_M: [f64; 2] = [-0.1, 0.6];
+
+/// One crop and its truth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DepthSample {
+    /// `size × size` heights above the patient surface, metres.
+    pub height_m: Vec<f32>,
+    /// The paper's 15 joints in the crop, (x, y) as fractions of its side.
+    pub uv: [[f64; 2]; 15],
+    /// Inside the image.
+    pub in_frustum: [bool; 15],
+    /// Hidden by something (drape, staff, C-arm, the patient's own body).
+    pub occluded: [bool; 15],
+    /// The scenario's name.
+    pub scenario: String,
+}
+
+/// Renders `per_seed` framesets for each of `seeds` seeds of each scenario and cuts a crop of
+/// every view. `progress` gets (done, total).
+pub fn depth_crops(
+    scenarios: &[Scenario],
+    seeds: std::ops::Range<u64>,
+    per_seed: u64,
+    size: u32,
+    progress: &dyn Fn(usize, usize),
+) -> Result<Vec<DepthSample>, crate::sim::suite::SimError> {
+    let total = scenarios.len() * seeds.clone().count();
+    let mut out = Vec::new();
+    let mut done = 0;
+    let body = std::sync::Arc::new(
+        crate::body::Body::load_default()
+            .map_err(|e| crate::sim::suite::SimError::Model(e.to_string()))?,
+    );
+    for sc in scenarios {
+        for seed in seeds.clone() {
+            let sim = SimulatedSuite::with_body(sc.clone(), seed, body.clone())?;
+            let state = sim.initial_state.clone();
+            let Some(region) =
+                PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first)
+            else {
+                continue;
+            };
+            for k in 0..per_seed {
+                let (fs, truth) = sim.frame(k * 9 + seed % 5, &state);
+                for (view, vt) in fs.views.iter().zip(&truth.views) {
+                    let Some(cam) = sim.cameras.iter().find(|c| c.name == view.camera) else {
+                        continue;
+                    };
+                    let Some(crop) = UprightCrop::for_region(cam, &region, size) else {
+                        continue;
+                    };
+                    let mut height_m = vec![0.0; (size * size) as usize];
+                    crop.sample_height(cam, &region, &view.depth, HEIGHT_RANGE_M, &mut height_m);
+                    let mut s = DepthSample {
+                        height_m,
+                        uv: [[0.0; 2]; 15],
+                        in_frustum: [false; 15],
+                        occluded: [false; 15],
+                        scenario: sc.name.clone(),
+                    };
+                    for (i, j) in vt.paper15.iter().enumerate() {
+                        let q = crop.to_crop(glam::DVec2::new(j.uv[0], j.uv[1]));
+                        s.uv[i] = [q.x / f64::from(size), q.y / f64::from(size)];
+                        s.in_frustum[i] = j.in_frustum;
+                        s.occluded[i] = j.occluded_by.is_some();
+                    }
+                    out.push(s);
+                }
+            }
+            done += 1;
+            progress(done, total);
+        }
+    }
+    Ok(out)
+}
