@@ -23,6 +23,7 @@ pub mod render3d;
 pub mod sensors;
 pub mod sim;
 pub mod temporal;
+pub mod track;
 pub mod triangulate;
 pub mod util;
 pub mod vtr;

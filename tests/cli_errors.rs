@@ -183,3 +183,67 @@ fn triangulate_works_on_pose2sim_style_inputs_and_names_bad_frames_and_cameras()
         "{err}"
     );
 }
+
+#[test]
+fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    // The RealSense fixture has no extrinsics: tracking needs calibrated cameras.
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/realsense_ros2.mcap");
+    let out = autocbct()
+        .args(["track", "--input"])
+        .arg(&fixture)
+        .arg("--out")
+        .arg(dir.path().join("t.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("realsense_ros2.mcap") && stderr.contains("calibrate"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    if !ort_expected() {
+        eprintln!("SKIPPED the tracking half: ONNX Runtime is not installed here");
+        return;
+    }
+    let rec = dir.path().join("rec.mcap");
+    let sim = autocbct()
+        .args(["sim", "--scenario", "lab-radial", "--frames", "6", "--out"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let json = dir.path().join("track.json");
+    let out = autocbct()
+        .args(["track", "--input"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("patient_3d") && stdout.contains("p95"),
+        "{stdout}"
+    );
+    let t: autocbct::track::output::TrackJson =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(t.frames.len(), 6);
+    assert_eq!(t.joints.len(), 15);
+    let last = t.frames.last().unwrap();
+    assert!(last.body_error.is_none(), "{:?}", last.body_error);
+    assert_eq!(last.theta.as_ref().map(Vec::len), Some(72));
+    assert!(last.targets.contains_key("radial_artery_right"));
+    assert!(last.joints.iter().all(Option::is_some));
+}

@@ -7,6 +7,7 @@ mod console;
 mod doctor;
 mod eval;
 mod sim;
+mod track;
 mod triangulate;
 mod vtr;
 
@@ -39,6 +40,8 @@ enum Command {
     /// Measure against the simulated suite's ground truth.
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// The whole patient pipeline on a recording: 3D joints, the body and its targets as JSON.
+    Track(track::TrackArgs),
     /// Render a simulated scenario into an MCAP recording.
     Sim(sim::SimArgs),
     /// Serve the C-arm controller link protocol from the simulator.
@@ -114,6 +117,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Triangulate(args)) => triangulate::run(args),
         Some(Command::Vtr(args)) => vtr::run(args),
         Some(Command::Eval(cmd)) => eval::run(cmd),
+        Some(Command::Track(args)) => track::run(args),
         Some(Command::Dev(DevCommand::SmplPairs {
             n,
             seed,

@@ -247,7 +247,7 @@ fn from_recording(path: &Path, frame: usize) -> anyhow::Result<(PointCloud, Reco
 }
 
 /// A C-arm argument as a system file.
-fn resolve_carm(arg: &str) -> anyhow::Result<PathBuf> {
+pub(super) fn resolve_carm(arg: &str) -> anyhow::Result<PathBuf> {
     match arg {
         "floor" => return Ok(BuiltinCArm::Floor.path()),
         "ceiling" => return Ok(BuiltinCArm::Ceiling.path()),

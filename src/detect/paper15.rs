@@ -6,9 +6,10 @@
 //! - neck: the midpoint of the shoulders, with the lower of their two scores;
 //! - head top: the head centre (the ears' midpoint; the eyes' when an ear is missing) carried on
 //!   along the neck-to-head direction by [`HEAD_TOP_FROM_EARS`] times the neck-to-head distance.
-//!   For a supine patient seen from above, the crown lies on that line. The factor was fitted on
-//!   the simulated suite's ground truth (lab-head, 3 views, 40 frames: `autocbct eval
-//!   keypoints2d`), where it minimized the head-top pixel error.
+//!   For a supine patient seen from above, the crown lies on that line. The factor was chosen on
+//!   the simulated suite's truth (`autocbct eval keypoints2d` on lab-head, lab-radial and draped,
+//!   6 framesets of 3 views each): of 0.3, 0.45, 0.55, 0.65, 0.8 and 1.0, 0.55 gave the lowest
+//!   mean head-top error with the second stage (8.5 px; 8.6 px at 0.45, 10.2 px at 0.65).
 
 use glam::DVec2;
 

@@ -1,0 +1,162 @@
+//! `autocbct track`: the whole headless patient pipeline on a recording — 2D keypoints,
+//! triangulation, temporal consolidation, the body and its targets — written as `track.json`
+//! (format in `autocbct::track::output`), with a per-stage latency summary.
+
+use std::io::IsTerminal as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context as _, bail};
+
+use autocbct::body::Body;
+use autocbct::body::estimate::BodyEstimator;
+use autocbct::body::regressor::{self, BodyRegressor};
+use autocbct::carm::system::{Suite, builtin_table_path};
+use autocbct::detect::{MultiViewDetector, PatientRegion};
+use autocbct::ml::ort_backend::OrtBackend;
+use autocbct::track::output::{TrackJson, frame_json, joint_names, latency_summary};
+use autocbct::track::{Tracker, TrackerOptions};
+
+/// `autocbct track`.
+#[derive(Debug, clap::Args)]
+pub struct TrackArgs {
+    /// The recording (MCAP) with calibrated cameras.
+    #[arg(long)]
+    input: PathBuf,
+    /// The output JSON.
+    #[arg(long)]
+    out: PathBuf,
+    /// The C-arm system whose table the patient lies on (floor, ceiling, a system.toml or a
+    /// URDF); the recording's own when it names one.
+    #[arg(long)]
+    carm: Option<String>,
+    /// The patient lies feet first (toward the table's foot end is the head).
+    #[arg(long)]
+    feet_first: bool,
+    /// The 2D keypoint model's sidecar (the shipped MoveNet when absent).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Track at most this many framesets.
+    #[arg(long)]
+    frames: Option<usize>,
+}
+
+/// Runs the tracker over a recording.
+pub fn run(args: TrackArgs) -> anyhow::Result<()> {
+    let rec = autocbct::sensors::recording::read(&args.input, 20_000_000)?;
+    if let Some(e) = &rec.report.error {
+        eprintln!(
+            "warning: {}: the reading stopped early, tracking what was read: {e}",
+            args.input.display()
+        );
+    }
+    let cameras: Vec<_> = rec.cameras.iter().filter_map(|c| c.camera()).collect();
+    if cameras.len() != rec.cameras.len() || cameras.len() < 2 {
+        bail!(
+            "{}: {} cameras with intrinsics and pose (of {}); tracking needs at least two calibrated cameras (autocbct calibrate)",
+            args.input.display(),
+            cameras.len(),
+            rec.cameras.len()
+        );
+    }
+    if rec.framesets.is_empty() {
+        bail!("{}: no complete framesets", args.input.display());
+    }
+    let sim_meta = rec.metadata.get("autocbct.simulation");
+    let carm_arg = args
+        .carm
+        .clone()
+        .or_else(|| sim_meta.and_then(|m| m.get("carm_system").cloned()));
+    let Some(carm_arg) = carm_arg else {
+        bail!(
+            "which table? Give --carm (floor, ceiling, a system.toml or a URDF); the recording does not name its C-arm system"
+        );
+    };
+    let suite = Suite::load(&super::vtr::resolve_carm(&carm_arg)?, &builtin_table_path())?;
+    let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
+    let backend = OrtBackend::new(rt, 1);
+    let sidecar = args
+        .model
+        .clone()
+        .unwrap_or_else(autocbct::detect::onnx::default_rgb_sidecar);
+    let detector = MultiViewDetector::load(&backend, &sidecar, cameras.len())?;
+    let body = Arc::new(Body::load_default()?);
+    let regressor = BodyRegressor::load(&backend, &regressor::default_path())?;
+    let estimator = BodyEstimator::new(body, regressor);
+    let names: Vec<String> = cameras.iter().map(|c| c.name.clone()).collect();
+    let mut tracker = Tracker::new(detector, cameras, estimator, TrackerOptions::default());
+    let total = args.frames.unwrap_or(usize::MAX).min(rec.framesets.len());
+    let terminal = std::io::stderr().is_terminal();
+    let mut frames = Vec::with_capacity(total);
+    let mut times = Vec::with_capacity(total);
+    let mut no_joints_warned = false;
+    for (k, fs) in rec.framesets.iter().take(total).enumerate() {
+        let mut state = suite.home();
+        match &fs.joints {
+            Some(j) => {
+                for (name, v) in j {
+                    suite.set(&mut state, name, *v);
+                }
+            }
+            None if !no_joints_warned => {
+                eprintln!(
+                    "warning: frameset {} carries no table joints; the table is assumed at its home pose",
+                    fs.index
+                );
+                no_joints_warned = true;
+            }
+            None => {}
+        }
+        let region = PatientRegion::for_suite(&suite, &state, !args.feet_first)
+            .context("the table model has no patient surface")?;
+        let f = tracker
+            .step(fs, &region)
+            .with_context(|| format!("frameset {}", fs.index))?;
+        times.push(f.times);
+        frames.push(frame_json(&f, &names));
+        if terminal {
+            let done = (k + 1) * 30 / total;
+            eprint!(
+                "\r[{}{}] {}/{} framesets, {:.0} ms ",
+                "#".repeat(done),
+                " ".repeat(30 - done),
+                k + 1,
+                total,
+                f.times.detect_ms + f.times.triangulate_ms + f.times.temporal_ms + f.times.body_ms
+            );
+        } else if (k + 1) % 25 == 0 || k + 1 == total {
+            eprintln!("{}/{} framesets", k + 1, total);
+        }
+    }
+    if terminal {
+        eprintln!();
+    }
+    let latency = latency_summary(&times);
+    let with_body = frames.iter().filter(|f| f.body_error.is_none()).count();
+    let out = TrackJson {
+        source: args.input.display().to_string(),
+        joints: joint_names(),
+        cameras: names,
+        frames,
+        latency_ms: latency.clone(),
+        camera_exclusion: tracker
+            .exclusion_rates()
+            .into_iter()
+            .map(|(n, r, _)| (n, r))
+            .collect(),
+    };
+    let text = serde_json::to_string(&out)?;
+    autocbct::util::write_atomically(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "tracked {} framesets ({} with a body) into {}",
+        out.frames.len(),
+        with_body,
+        args.out.display()
+    );
+    println!("stage          median ms   p95 ms");
+    for (stage, l) in &latency {
+        println!("{stage:<14} {:>9.2} {:>8.2}", l.median, l.p95);
+    }
+    Ok(())
+}

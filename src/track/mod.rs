@@ -1,0 +1,214 @@
+//! The patient tracker: one frameset in, the patient out. 2D keypoints in every view, the
+//! two-stage weighted triangulation, the temporal consolidation, the body regression with its
+//! refinement, and the ROI targets, with the time each stage took.
+//!
+//! The console's perception worker and `autocbct track` both run it, so the headless numbers
+//! are the console's numbers.
+
+pub mod output;
+
+use std::time::Instant;
+
+use glam::DVec3;
+use nalgebra::Point2;
+
+use crate::body::estimate::{BodyEstimate, BodyEstimator};
+use crate::body::fit::KeypointObs;
+use crate::detect::{DetectError, MultiViewDetector, PatientRegion, ViewDetections};
+use crate::geometry::camera::Camera;
+use crate::sensors::FrameSet;
+use crate::temporal::{Consolidator, Scored, TemporalOptions};
+use crate::triangulate::two_stage::{Observation, Triangulated, Triangulator, TriangulatorOptions};
+
+/// Below this confidence a 2D detection is not used.
+pub const MIN_RHO: f64 = 0.15;
+/// Below this visibility a 2D detection is not used.
+pub const MIN_VISIBILITY: f64 = 0.25;
+
+/// Wall time of each stage, milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// 2D keypoints, all views.
+    pub detect_ms: f64,
+    /// Triangulation of the 15 joints.
+    pub triangulate_ms: f64,
+    /// Temporal consolidation.
+    pub temporal_ms: f64,
+    /// Body regression, refinement and targets.
+    pub body_ms: f64,
+}
+
+/// One tracked frameset.
+#[derive(Clone, Debug)]
+pub struct TrackFrame {
+    /// The frameset's index.
+    pub index: u64,
+    /// Its time, nanoseconds.
+    pub stamp_ns: u64,
+    /// The 2D detections per view.
+    pub views: Vec<ViewDetections>,
+    /// The triangulated joints before consolidation.
+    pub raw: Vec<Option<Triangulated>>,
+    /// The consolidated joints.
+    pub joints: Vec<Option<Scored>>,
+    /// The body and its targets, or why there is none.
+    pub body: Result<BodyEstimate, String>,
+    /// Stage times.
+    pub times: StageTimes,
+}
+
+/// The tracker's settings.
+#[derive(Clone, Debug, Default)]
+pub struct TrackerOptions {
+    /// Triangulation.
+    pub triangulation: TriangulatorOptions,
+    /// Temporal consolidation.
+    pub temporal: TemporalOptions,
+}
+
+/// The patient tracker.
+pub struct Tracker {
+    detector: MultiViewDetector,
+    cameras: Vec<Camera>,
+    triangulator: Triangulator,
+    consolidator: Consolidator,
+    temporal: TemporalOptions,
+    estimator: BodyEstimator,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker")
+            .field("detector", &self.detector)
+            .field("cameras", &self.cameras.len())
+            .finish()
+    }
+}
+
+impl Tracker {
+    /// A tracker for calibrated cameras.
+    pub fn new(
+        detector: MultiViewDetector,
+        cameras: Vec<Camera>,
+        estimator: BodyEstimator,
+        options: TrackerOptions,
+    ) -> Self {
+        Self {
+            triangulator: Triangulator::new(cameras.clone(), options.triangulation),
+            consolidator: Consolidator::new(15, options.temporal.clone()),
+            temporal: options.temporal,
+            detector,
+            cameras,
+            estimator,
+        }
+    }
+
+    /// The cameras, in triangulation order.
+    pub fn cameras(&self) -> &[Camera] {
+        &self.cameras
+    }
+
+    /// Per camera: its name, how often it was left out, and how often it could have been used.
+    pub fn exclusion_rates(&self) -> Vec<(String, f64, u64)> {
+        self.triangulator.exclusion_rates()
+    }
+
+    /// The detector, to change its options.
+    pub fn detector_mut(&mut self) -> &mut MultiViewDetector {
+        &mut self.detector
+    }
+
+    /// Forgets the temporal history and the previous body (a new patient or a new session).
+    pub fn reset(&mut self) {
+        self.consolidator = Consolidator::new(15, self.temporal.clone());
+        self.estimator.reset();
+    }
+
+    /// Tracks one frameset.
+    pub fn step(
+        &mut self,
+        fs: &FrameSet,
+        region: &PatientRegion,
+    ) -> Result<TrackFrame, DetectError> {
+        let t0 = Instant::now();
+        let views = self.detector.detect(fs, &self.cameras, region)?;
+        let t1 = Instant::now();
+        let raw = self.triangulate(&views);
+        let t2 = Instant::now();
+        let candidates: Vec<Option<Scored>> = raw
+            .iter()
+            .map(|r| {
+                r.as_ref().map(|t| Scored {
+                    point: t.point,
+                    scores: t.scores(),
+                })
+            })
+            .collect();
+        let joints = self.consolidator.push(&candidates);
+        let t3 = Instant::now();
+        let body = self.body(&joints);
+        let t4 = Instant::now();
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        Ok(TrackFrame {
+            index: fs.index,
+            stamp_ns: fs.stamp_ns,
+            views,
+            raw,
+            joints,
+            body,
+            times: StageTimes {
+                detect_ms: ms(t0, t1),
+                triangulate_ms: ms(t1, t2),
+                temporal_ms: ms(t2, t3),
+                body_ms: ms(t3, t4),
+            },
+        })
+    }
+
+    /// Triangulates the 15 joints from the views' detections (views matched to cameras by name).
+    pub fn triangulate(&mut self, views: &[ViewDetections]) -> Vec<Option<Triangulated>> {
+        let order: Vec<Option<&ViewDetections>> = self
+            .cameras
+            .iter()
+            .map(|c| views.iter().find(|v| v.camera == c.name))
+            .collect();
+        (0..15)
+            .map(|j| {
+                let obs: Vec<Option<Observation>> = order
+                    .iter()
+                    .map(|v| {
+                        let k = (*v)?.joints.get(j)?;
+                        let ok = k.rho >= MIN_RHO
+                            && k.visibility >= MIN_VISIBILITY
+                            && k.uv_px.iter().all(|x| x.is_finite());
+                        ok.then(|| Observation {
+                            uv: Point2::new(k.uv_px[0], k.uv_px[1]),
+                            confidence: k.rho,
+                            visibility: k.visibility,
+                        })
+                    })
+                    .collect();
+                self.triangulator.triangulate(&obs)
+            })
+            .collect()
+    }
+
+    fn body(&mut self, joints: &[Option<Scored>]) -> Result<BodyEstimate, String> {
+        let focal = self.cameras.iter().map(|c| c.intrinsics.fx).sum::<f64>()
+            / self.cameras.len().max(1) as f64;
+        let mut obs = [None; 15];
+        for (o, j) in obs.iter_mut().zip(joints) {
+            if let Some(s) = j {
+                let p = DVec3::new(s.point.x, s.point.y, s.point.z);
+                let range = self
+                    .cameras
+                    .iter()
+                    .map(|c| (c.room_from_cam.translation.vector - s.point.coords).norm())
+                    .sum::<f64>()
+                    / self.cameras.len().max(1) as f64;
+                *o = Some(KeypointObs::from_scores(p, s.scores, range, focal));
+            }
+        }
+        self.estimator.estimate(&obs).map_err(|e| e.to_string())
+    }
+}

@@ -1,0 +1,237 @@
+//! The `track.json` format `autocbct track` writes:
+//!
+//! ```json
+//! {"source": "rec.mcap", "joints": ["right_ankle", ...], "cameras": ["cam0", ...],
+//!  "frames": [{"index": 0, "t_s": 0.0,
+//!              "joints": [{"xyz": [x, y, z], "rho": ρ, "visibility": v, "reprojection_px": ℓ,
+//!                          "cameras": ["cam0", "cam2"]} or null, ...],
+//!              "theta": [72 values] or null, "betas": [10 values] or null,
+//!              "targets": {"radial_artery_right": {"xyz": [...], "normal": [...], "radius95_m": r}},
+//!              "body_error": null or "why there is no body",
+//!              "times": {"detect_ms": ..., "triangulate_ms": ..., "temporal_ms": ..., "body_ms": ...}}],
+//!  "latency_ms": {"detect": {"median": m, "p95": p}, ...},
+//!  "camera_exclusion": [["cam0", 0.05], ...]}
+//! ```
+//!
+//! Metres in the room (calibration) frame. The joints are the consolidated ones; `cameras` names
+//! the views the frame's own triangulation used (empty when the joint was held from earlier).
+
+use std::collections::BTreeMap;
+
+use super::{StageTimes, TrackFrame};
+use crate::body::joints::PAPER15;
+
+/// One joint.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct JointJson {
+    /// Room frame, metres.
+    pub xyz: [f64; 3],
+    /// Confidence ρ.
+    pub rho: f64,
+    /// Visibility v.
+    pub visibility: f64,
+    /// Reprojection error ℓ, pixels.
+    pub reprojection_px: f64,
+    /// The cameras this frame's triangulation used.
+    pub cameras: Vec<String>,
+}
+
+/// A target.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TargetJson {
+    /// Room frame, metres.
+    pub xyz: [f64; 3],
+    /// Outward surface normal (zero for interior targets).
+    pub normal: [f64; 3],
+    /// The 95 % radius of the position, metres.
+    pub radius95_m: f64,
+}
+
+/// One frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameJson {
+    /// The frameset's index.
+    pub index: u64,
+    /// Its time, seconds.
+    pub t_s: f64,
+    /// The 15 joints.
+    pub joints: Vec<Option<JointJson>>,
+    /// SMPL pose θ.
+    pub theta: Option<Vec<f64>>,
+    /// Shape β.
+    pub betas: Option<Vec<f64>>,
+    /// The targets by key.
+    pub targets: BTreeMap<String, TargetJson>,
+    /// Why there is no body, when there is none.
+    pub body_error: Option<String>,
+    /// Stage times, milliseconds.
+    pub times: StageTimesJson,
+}
+
+/// Stage times, milliseconds.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageTimesJson {
+    /// 2D keypoints.
+    pub detect_ms: f64,
+    /// Triangulation.
+    pub triangulate_ms: f64,
+    /// Temporal consolidation.
+    pub temporal_ms: f64,
+    /// Body and targets.
+    pub body_ms: f64,
+}
+
+/// Median and 95th percentile.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Latency {
+    /// Median, milliseconds.
+    pub median: f64,
+    /// 95th percentile, milliseconds.
+    pub p95: f64,
+}
+
+/// The whole file.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackJson {
+    /// The input.
+    pub source: String,
+    /// Joint names.
+    pub joints: Vec<String>,
+    /// Camera names.
+    pub cameras: Vec<String>,
+    /// The frames.
+    pub frames: Vec<FrameJson>,
+    /// Per stage.
+    pub latency_ms: BTreeMap<String, Latency>,
+    /// Per camera, the share of joints it was left out of.
+    pub camera_exclusion: Vec<(String, f64)>,
+}
+
+/// A tracked frame as JSON; `cameras` in triangulation order.
+pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
+    let joints = f
+        .joints
+        .iter()
+        .zip(&f.raw)
+        .map(|(j, raw)| {
+            j.map(|s| JointJson {
+                xyz: [s.point.x, s.point.y, s.point.z],
+                rho: s.scores[0],
+                visibility: s.scores[1],
+                reprojection_px: 1.0 / s.scores[2].max(1e-9),
+                cameras: raw
+                    .as_ref()
+                    .filter(|r| (r.point - s.point).norm() < 1e-9)
+                    .map(|r| {
+                        r.cameras
+                            .iter()
+                            .filter_map(|c| cameras.get(*c).cloned())
+                            .collect()
+                    })
+                    .unwrap_or_default(),
+            })
+        })
+        .collect();
+    let (theta, betas, targets, body_error) = match &f.body {
+        Ok(b) => (
+            Some(b.fit.params.theta72().to_vec()),
+            Some(b.fit.params.betas.to_vec()),
+            b.targets
+                .iter()
+                .map(|t| {
+                    (
+                        t.location.id.key().to_owned(),
+                        TargetJson {
+                            xyz: t.location.position.to_array(),
+                            normal: t.location.normal.to_array(),
+                            radius95_m: t.radius95_m,
+                        },
+                    )
+                })
+                .collect(),
+            None,
+        ),
+        Err(e) => (None, None, BTreeMap::new(), Some(e.clone())),
+    };
+    let StageTimes {
+        detect_ms,
+        triangulate_ms,
+        temporal_ms,
+        body_ms,
+    } = f.times;
+    FrameJson {
+        index: f.index,
+        t_s: f.stamp_ns as f64 * 1e-9,
+        joints,
+        theta,
+        betas,
+        targets,
+        body_error,
+        times: StageTimesJson {
+            detect_ms,
+            triangulate_ms,
+            temporal_ms,
+            body_ms,
+        },
+    }
+}
+
+/// The median and p95 of each stage, and of the 3D stages together (triangulation, temporal,
+/// body).
+pub fn latency_summary(times: &[StageTimes]) -> BTreeMap<String, Latency> {
+    let stat = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v[((v.len() - 1) as f64 * q).round() as usize]
+            }
+        };
+        Latency {
+            median: at(0.5),
+            p95: at(0.95),
+        }
+    };
+    let mut out = BTreeMap::new();
+    out.insert(
+        "detect".into(),
+        stat(times.iter().map(|t| t.detect_ms).collect()),
+    );
+    out.insert(
+        "triangulate".into(),
+        stat(times.iter().map(|t| t.triangulate_ms).collect()),
+    );
+    out.insert(
+        "temporal".into(),
+        stat(times.iter().map(|t| t.temporal_ms).collect()),
+    );
+    out.insert(
+        "body".into(),
+        stat(times.iter().map(|t| t.body_ms).collect()),
+    );
+    out.insert(
+        "patient_3d".into(),
+        stat(
+            times
+                .iter()
+                .map(|t| t.triangulate_ms + t.temporal_ms + t.body_ms)
+                .collect(),
+        ),
+    );
+    out.insert(
+        "total".into(),
+        stat(
+            times
+                .iter()
+                .map(|t| t.detect_ms + t.triangulate_ms + t.temporal_ms + t.body_ms)
+                .collect(),
+        ),
+    );
+    out
+}
+
+/// The joint names, in output order.
+pub fn joint_names() -> Vec<String> {
+    PAPER15.iter().map(|s| (*s).to_owned()).collect()
+}

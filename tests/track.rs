@@ -1,0 +1,125 @@
+//! The whole patient pipeline (2D keypoints → triangulation → temporal → body → targets) on
+//! rendered framesets, against the simulated suite's truth.
+
+use std::sync::Arc;
+
+use autocbct::body::Body;
+use autocbct::body::estimate::BodyEstimator;
+use autocbct::body::joints::PAPER15_SHORT;
+use autocbct::body::regressor::{BodyRegressor, default_path};
+use autocbct::detect::{MultiViewDetector, PatientRegion};
+use autocbct::ml::ort_backend::OrtBackend;
+use autocbct::sim::{Scenario, SimulatedSuite};
+use autocbct::track::{Tracker, TrackerOptions};
+
+fn backend() -> Option<OrtBackend> {
+    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
+    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
+        Ok(rt) => Some(OrtBackend::new(rt, 1)),
+        Err(e) if !required => {
+            eprintln!(
+                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
+            );
+            None
+        }
+        Err(e) => panic!("ONNX Runtime is required: {e}"),
+    }
+}
+
+struct Errors {
+    joints_cm: Vec<f64>,
+    targets_xy_cm: std::collections::BTreeMap<String, f64>,
+}
+
+fn run(scenario: &str, frames: u64, backend: &OrtBackend) -> Errors {
+    let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), 1).unwrap();
+    let det = MultiViewDetector::load(
+        backend,
+        &autocbct::detect::onnx::default_rgb_sidecar(),
+        sim.cameras.len(),
+    )
+    .unwrap();
+    let body = Arc::new(Body::load_default().unwrap());
+    let est = BodyEstimator::new(body, BodyRegressor::load(backend, &default_path()).unwrap());
+    let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let mut joint_err = vec![(0.0, 0usize); 15];
+    let mut target_err = std::collections::BTreeMap::<String, (f64, usize)>::new();
+    for k in 0..frames {
+        let (fs, truth) = sim.frame(k, &state);
+        let f = tracker.step(&fs, &region).unwrap();
+        // Score after the temporal window has something in it.
+        if k < 5 {
+            continue;
+        }
+        for (i, j) in f.joints.iter().enumerate() {
+            if let Some(s) = j {
+                let t = truth.paper15[i];
+                let e = ((s.point.x - t[0]).powi(2)
+                    + (s.point.y - t[1]).powi(2)
+                    + (s.point.z - t[2]).powi(2))
+                .sqrt();
+                joint_err[i].0 += e;
+                joint_err[i].1 += 1;
+            }
+        }
+        let b = f.body.as_ref().expect("a body every frame");
+        for t in &b.targets {
+            let key = t.location.id.key().to_owned();
+            if let Some(tr) = truth.rois.get(&key) {
+                let p = t.location.position;
+                let e = (p.x - tr[0]).hypot(p.y - tr[1]);
+                let s = target_err.entry(key).or_default();
+                s.0 += e;
+                s.1 += 1;
+            }
+        }
+    }
+    Errors {
+        joints_cm: joint_err
+            .iter()
+            .map(|(s, n)| {
+                if *n == 0 {
+                    f64::NAN
+                } else {
+                    100.0 * s / *n as f64
+                }
+            })
+            .collect(),
+        targets_xy_cm: target_err
+            .into_iter()
+            .map(|(k, (s, n))| (k, 100.0 * s / n as f64))
+            .collect(),
+    }
+}
+
+#[test]
+fn the_pipeline_places_the_patient_and_the_targets() {
+    let Some(backend) = backend() else { return };
+    for scenario in ["lab-head", "lab-radial"] {
+        let e = run(scenario, 25, &backend);
+        let line: Vec<String> = PAPER15_SHORT
+            .iter()
+            .zip(&e.joints_cm)
+            .map(|(n, v)| format!("{n} {v:.1}"))
+            .collect();
+        eprintln!("{scenario}: 3D joint error, cm: {}", line.join(", "));
+        let mean = e.joints_cm.iter().sum::<f64>() / 15.0;
+        eprintln!("{scenario}: mean {mean:.2} cm (the paper: 2.30 cm)");
+        eprintln!("{scenario}: target error in X-Y, cm: {:?}", e.targets_xy_cm);
+        assert!(
+            e.joints_cm.iter().all(|v| v.is_finite()),
+            "every joint tracked"
+        );
+        assert!(mean < 4.0, "{scenario}: mean joint error {mean:.2} cm");
+        let head = e.targets_xy_cm["head_top"];
+        let radial = e.targets_xy_cm["radial_artery_right"];
+        assert!(head < 6.0, "{scenario}: head top {head:.2} cm");
+        assert!(
+            radial < 3.0,
+            "{scenario}: right radial artery {radial:.2} cm"
+        );
+    }
+}
