@@ -74,6 +74,11 @@ pub struct CArmPanel {
     message: Option<String>,
     /// Seconds of motion since the last move started (simulated clock).
     pub moved_s: f64,
+    /// A pose to show instead of the live one (the virtual test run's animation).
+    pub preview: Option<SuiteState>,
+    /// The scan run in progress, if one was started.
+    pub scan: Option<u64>,
+    hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
 }
 
 impl CArmPanel {
@@ -108,6 +113,9 @@ impl CArmPanel {
             connecting: None,
             message: None,
             moved_s: 0.0,
+            preview: None,
+            scan: None,
+            hook: None,
         }
     }
 
@@ -119,6 +127,11 @@ impl CArmPanel {
     /// The suite.
     pub fn suite(&self) -> &Suite {
         &self.suite
+    }
+
+    /// The suite, shared.
+    pub fn suite_arc(&self) -> Arc<Suite> {
+        self.suite.clone()
     }
 
     /// The joint state the driver reports.
@@ -226,6 +239,36 @@ impl CArmPanel {
         })
     }
 
+    /// Sends a scan run (the protocol's timed trajectory) through the interlocks; with
+    /// `override_collision` the operator has confirmed a run the collision check refused.
+    pub fn run_scan(
+        &mut self,
+        trajectory: &[(f64, SuiteState)],
+        override_collision: bool,
+    ) -> Result<u64, DriverError> {
+        let names = self.suite.joint_names();
+        let req = crate::carm::driver::TrajectoryRequest {
+            times_s: trajectory.iter().map(|(t, _)| *t).collect(),
+            waypoints: trajectory
+                .iter()
+                .map(|(_, s)| names.iter().cloned().zip(self.suite.flatten(s)).collect())
+                .collect(),
+            override_collision,
+        };
+        let id = self.driver.run_trajectory(&req)?;
+        self.scan = Some(id);
+        Ok(id)
+    }
+
+    /// Installs the collision check every move and scan run must pass.
+    pub fn set_collision_hook(
+        &mut self,
+        hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
+    ) {
+        self.driver.set_hook(hook.clone());
+        self.hook = hook;
+    }
+
     /// Stops all motion.
     pub fn stop(&mut self) {
         if let Err(e) = self.driver.stop() {
@@ -251,6 +294,7 @@ impl CArmPanel {
                 Ok(link) => {
                     self.message = Some(format!("Connected to {}", link.describe()));
                     self.driver = Interlocked::new(Box::new(link));
+                    self.driver.set_hook(self.hook.clone());
                     self.clock = None;
                 }
                 Err(e) => self.message = Some(format!("Connection failed: {e}")),
@@ -271,7 +315,7 @@ impl CArmPanel {
                     MoveStatus::Stopped(s.fault.clone().unwrap_or_else(|| "stopped".into()));
             }
         }
-        let state = self.state();
+        let state = self.preview.clone().unwrap_or_else(|| self.state());
         let view = self
             .view
             .get_or_insert_with(|| SuiteView::new(scene, &self.suite));

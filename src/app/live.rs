@@ -27,6 +27,9 @@ pub struct LiveInput {
     paused: bool,
     /// The source it was opened from.
     pub spec: SourceSpec,
+    /// The tiles' overlays of the newest snapshot (detections and reprojections).
+    pub overlays: Vec<Vec<super::tiles::Overlay>>,
+    sent_generation: u64,
 }
 
 impl LiveInput {
@@ -53,6 +56,8 @@ impl LiveInput {
             equipment_on,
             paused: false,
             spec,
+            overlays: Vec::new(),
+            sent_generation: 0,
         })
     }
 
@@ -88,6 +93,7 @@ impl LiveInput {
         {
             self.worker.send(Command::SetState(s.clone()));
             self.sent_state = Some(s);
+            self.sent_generation += 1;
         }
         self.worker.tick();
         let Some(snap) = self.worker.latest() else {
@@ -99,10 +105,30 @@ impl LiveInput {
         if fresh {
             scene.set(CLOUD_LAYER, primitives::cloud_points(&snap.cloud));
             self.tiles.update(ctx, &snap.frameset);
+            super::patient::update_scene(scene, snap.patient.as_deref());
+            let names: Vec<String> = snap
+                .frameset
+                .views
+                .iter()
+                .map(|v| v.camera.clone())
+                .collect();
+            self.overlays = snap
+                .patient
+                .as_deref()
+                .map(|p| super::patient::overlays(p, &names))
+                .unwrap_or_default();
             self.shown = Some(index);
             self.latest = Some(snap);
         }
         fresh
+    }
+
+    /// The newest snapshot, when it was made after every scene change sent so far (the C-arm's
+    /// pose and the equipment are as the console knows them).
+    pub fn in_sync(&self) -> Option<&Arc<Snapshot>> {
+        self.latest
+            .as_ref()
+            .filter(|s| s.generation == self.sent_generation)
     }
 
     /// Removes or restores a piece of equipment (simulated sources).
@@ -110,6 +136,7 @@ impl LiveInput {
         if let Some(e) = self.equipment_on.get_mut(index) {
             *e = on;
             self.worker.send(Command::SetEquipment(index, on));
+            self.sent_generation += 1;
         }
     }
 
@@ -120,11 +147,18 @@ impl LiveInput {
             let t = &s.timings;
             ui.label(
                 egui::RichText::new(format!(
-                    "frame {} · {} points · render {:.0} ms · cloud {:.0} ms",
+                    "frame {} · {} points · render {:.0} ms · cloud {:.0} ms{}",
                     s.frameset.index,
                     s.cloud.len(),
                     t.source_ms,
-                    t.cloud_ms
+                    t.cloud_ms,
+                    t.patient
+                        .map(|p| format!(
+                            " · keypoints {:.0} ms · 3D + body {:.1} ms",
+                            p.detect_ms,
+                            p.triangulate_ms + p.temporal_ms + p.body_ms
+                        ))
+                        .unwrap_or_default()
                 ))
                 .small()
                 .weak(),

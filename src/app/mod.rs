@@ -5,15 +5,20 @@
 //! elsewhere. File dialogs go through [`files::FilePicker`] so that tests never open a native
 //! dialog.
 
+pub mod body_map;
 pub mod body_panel;
 pub mod carm_panel;
 pub mod files;
+pub mod flow;
 pub mod live;
+pub mod patient;
 pub mod selftest_scene;
 pub mod source;
 pub mod status;
 pub mod suite_view;
 pub mod tiles;
+pub mod vtr_panel;
+pub mod workflow;
 
 use std::path::{Path, PathBuf};
 
@@ -64,6 +69,7 @@ pub struct ConsoleApp {
     body: Option<body_panel::BodyPreview>,
     carm: Option<carm_panel::CArmPanel>,
     live: Option<live::LiveInput>,
+    flow: flow::Flow,
 }
 
 /// Names of the layers the console manages.
@@ -103,6 +109,7 @@ impl ConsoleApp {
             body: None,
             carm: None,
             live: None,
+            flow: flow::Flow::default(),
         };
         if let Some(spec) = options.source.clone() {
             match live::LiveInput::open(spec, options.inline_pipeline) {
@@ -143,6 +150,7 @@ impl ConsoleApp {
                 .status
                 .push(Severity::Error, format!("No patient model: {e}")),
         }
+        app.install_collision_hook();
         app.scene
             .set(layers::GRID, primitives::floor_grid(-1.05, 4.0, 0.25));
         app.scene.set(layers::AXES, primitives::axes(0.5));
@@ -188,6 +196,7 @@ impl ConsoleApp {
         self.scene.remove_prefix(suite_view::CARM_PREFIX);
         self.scene.remove_prefix(suite_view::TABLE_PREFIX);
         self.carm = Some(panel);
+        self.install_collision_hook();
     }
 
     /// Shows or hides a layer.
@@ -301,6 +310,39 @@ impl ConsoleApp {
                     }
                 }
             });
+            ui.menu_button("Source", |ui| {
+                for name in crate::sim::scenario::list() {
+                    if ui
+                        .button(format!("Simulated suite: {name}"))
+                        .on_hover_text("The built-in simulated angio suite with this scenario")
+                        .clicked()
+                    {
+                        self.open_source(
+                            source::SourceSpec::Sim {
+                                scenario: name.clone(),
+                                seed: crate::sim::Scenario::by_name_or_path(&name)
+                                    .map_or(1, |s| s.seed),
+                            },
+                            false,
+                        );
+                        ui.close();
+                    }
+                }
+                ui.separator();
+                if ui
+                    .button("Open recording…")
+                    .on_hover_text("An MCAP recording with calibrated cameras")
+                    .clicked()
+                {
+                    if let Some(path) = self
+                        .picker
+                        .pick_file("Open recording", &[("MCAP recording", &["mcap"])])
+                    {
+                        self.open_source(source::SourceSpec::Recording(path), false);
+                    }
+                    ui.close();
+                }
+            });
             ui.separator();
             ui.strong("AutoCBCT");
             ui.label(egui::RichText::new("operator console").weak());
@@ -317,8 +359,50 @@ impl ConsoleApp {
     }
 
     fn workflow_panel(&mut self, ui: &mut egui::Ui) {
+        if let Some(l) = &mut self.live {
+            ui.heading("Source");
+            l.ui(ui);
+        }
+        ui.separator();
+        ui.heading("C-arm");
+        match &mut self.carm {
+            Some(c) => c.ui(ui),
+            None => {
+                ui.colored_label(
+                    egui::Color32::from_rgb(235, 90, 80),
+                    "No C-arm model loaded",
+                );
+            }
+        }
+        ui.separator();
+        ui.heading("Patient model");
+        if let Some(l) = &self.live {
+            live_patient_ui(ui, l);
+        } else {
+            match &mut self.body {
+                Some(b) => b.ui(ui),
+                None => {
+                    ui.colored_label(egui::Color32::from_rgb(235, 90, 80), "No body model loaded");
+                }
+            }
+        }
+        if let Some(c) = &self.cloud {
+            ui.separator();
+            ui.heading("Point cloud");
+            ui.label(format!("{} points", c.points));
+            ui.label(
+                egui::RichText::new(
+                    c.path
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                )
+                .monospace(),
+            );
+        }
+        ui.separator();
         egui::CollapsingHeader::new(egui::RichText::new("Layers").heading())
-            .default_open(true)
+            .default_open(self.live.is_none())
             .show(ui, |ui| {
                 for (label, prefix) in LAYER_GROUPS {
                     let members: Vec<(String, bool)> = self
@@ -356,43 +440,28 @@ impl ConsoleApp {
                 }
             }
         });
-        if let Some(l) = &mut self.live {
-            ui.separator();
-            ui.heading("Source");
-            l.ui(ui);
+    }
+}
+
+/// The live patient model's state.
+fn live_patient_ui(ui: &mut egui::Ui, l: &live::LiveInput) {
+    let Some(s) = l.latest() else {
+        ui.label(egui::RichText::new("Waiting for the cameras").weak());
+        return;
+    };
+    if let Some(e) = &s.patient_error {
+        ui.colored_label(egui::Color32::from_rgb(235, 90, 80), e);
+        return;
+    }
+    let Some(p) = &s.patient else { return };
+    let seen = p.joints.iter().filter(|j| j.is_some()).count();
+    ui.label(format!("{seen} of 15 joints tracked"));
+    match &p.body_error {
+        Some(e) => {
+            ui.colored_label(egui::Color32::from_rgb(240, 200, 80), e);
         }
-        ui.separator();
-        ui.heading("C-arm");
-        match &mut self.carm {
-            Some(c) => c.ui(ui),
-            None => {
-                ui.colored_label(
-                    egui::Color32::from_rgb(235, 90, 80),
-                    "No C-arm model loaded",
-                );
-            }
-        }
-        ui.separator();
-        ui.heading("Patient model");
-        match &mut self.body {
-            Some(b) => b.ui(ui),
-            None => {
-                ui.colored_label(egui::Color32::from_rgb(235, 90, 80), "No body model loaded");
-            }
-        }
-        if let Some(c) = &self.cloud {
-            ui.separator();
-            ui.heading("Point cloud");
-            ui.label(format!("{} points", c.points));
-            ui.label(
-                egui::RichText::new(
-                    c.path
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default(),
-                )
-                .monospace(),
-            );
+        None => {
+            ui.label(format!("body fitted, {} targets located", p.targets.len()));
         }
     }
 }
@@ -404,6 +473,9 @@ pub const LAYER_GROUPS: &[(&str, &str)] = &[
     ("Room point cloud", layers::CLOUD),
     ("Patient mesh", body_panel::LAYER),
     ("Targets on the patient", body_panel::ROI_LAYER),
+    ("Patient skeleton", patient::SKELETON_LAYER),
+    ("Picked target", flow::TARGET_LAYER),
+    ("Collision regions", vtr_panel::COLLISION_LAYER),
     ("C-arm", suite_view::CARM_PREFIX),
     ("Table", suite_view::TABLE_PREFIX),
     ("Render self-test", layers::SELFTEST),
@@ -415,7 +487,9 @@ impl eframe::App for ConsoleApp {
         if ui.input_mut(|i| i.consume_key(egui::Modifiers::COMMAND, egui::Key::O)) {
             self.pick_cloud();
         }
-        if let Some(b) = &mut self.body {
+        if let Some(b) = &mut self.body
+            && self.live.is_none()
+        {
             b.update_scene(&mut self.scene);
         }
         let dt = f64::from(ui.input(|i| i.stable_dt).min(0.25));
@@ -436,7 +510,20 @@ impl eframe::App for ConsoleApp {
             ui.ctx()
                 .request_repaint_after(std::time::Duration::from_millis(50));
         }
+        if ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::R)) {
+            self.run_test_again();
+        }
+        self.flow_tick(dt);
+        if self.flow.vtr.running() || self.flow.vtr.playing {
+            ui.ctx().request_repaint();
+        }
         egui::Panel::top("top_bar").show(ui, |ui| self.top_bar(ui));
+        if self.live.is_some() {
+            let (states, details) = self.workflow_states();
+            egui::Panel::top("workflow_strip").show(ui, |ui| {
+                workflow::strip(ui, &states, &details);
+            });
+        }
         egui::Panel::bottom("status_bar").show(ui, |ui| {
             status::status_bar(ui, &self.status, &self.frame_times);
         });
@@ -444,7 +531,16 @@ impl eframe::App for ConsoleApp {
             egui::Panel::bottom("camera_tiles")
                 .resizable(true)
                 .show(ui, |ui| {
-                    l.tiles.ui(ui, &[]);
+                    let overlays = l.overlays.clone();
+                    l.tiles.ui(ui, &overlays);
+                });
+        }
+        if self.live.is_some() {
+            egui::Panel::right("clinical")
+                .resizable(true)
+                .default_size(270.0)
+                .show(ui, |ui| {
+                    egui::ScrollArea::vertical().show(ui, |ui| self.flow_panels(ui));
                 });
         }
         egui::Panel::left("workflow")

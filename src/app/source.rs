@@ -12,7 +12,8 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::carm::system::SuiteState;
+use super::patient::{PatientSnapshot, PatientTracking};
+use crate::carm::system::{BuiltinCArm, Suite, SuiteState, builtin_table_path};
 use crate::cloud::fuse::{FuseOptions, fuse};
 use crate::cloud::{Aabb, PointCloud};
 use crate::geometry::camera::Camera;
@@ -42,6 +43,8 @@ pub struct Timings {
     pub source_ms: f64,
     /// Fusing the room cloud.
     pub cloud_ms: f64,
+    /// The patient tracker's stages.
+    pub patient: Option<crate::track::StageTimes>,
 }
 
 /// What the UI shows of one frame.
@@ -57,6 +60,18 @@ pub struct Snapshot {
     pub truth: Option<Arc<GroundTruth>>,
     /// Stage timings.
     pub timings: Timings,
+    /// The dense room cloud the collision checks use (5 mm, every pixel), refreshed every
+    /// [`OBSTACLE_CLOUD_EVERY`] framesets and whenever the scene changed.
+    pub obstacle_cloud: Arc<PointCloud>,
+    /// How many scene changes (C-arm state, equipment) the pipeline had applied when it made
+    /// this snapshot.
+    pub generation: u64,
+    /// The C-arm and table joints this frameset was captured at (when the suite is known).
+    pub captured: Option<SuiteState>,
+    /// The patient model of this frameset.
+    pub patient: Option<Arc<PatientSnapshot>>,
+    /// Why there is no patient model.
+    pub patient_error: Option<String>,
 }
 
 /// A simulated source's fixed facts.
@@ -103,7 +118,14 @@ pub struct Pipeline {
     paused: bool,
     /// A label for the status bar.
     pub label: String,
+    patient: Result<PatientTracking, String>,
+    suite: Option<Arc<Suite>>,
+    obstacle_cloud: Option<(u64, Arc<PointCloud>)>,
+    generation: u64,
 }
+
+/// How often (framesets) the dense obstacle cloud is fused again.
+pub const OBSTACLE_CLOUD_EVERY: u64 = 10;
 
 /// The box the room cloud is cropped to (the suite, without walls and ceiling).
 pub fn room_crop() -> Aabb {
@@ -121,12 +143,21 @@ impl Pipeline {
                 let s = Scenario::by_name_or_path(scenario).map_err(|e| e.to_string())?;
                 let sim = SimulatedSuite::new(s, *seed).map_err(|e| e.to_string())?;
                 let label = format!("simulated suite: {} (seed {seed})", sim.scenario.name);
+                let patient = PatientTracking::open(
+                    sim.cameras.clone(),
+                    sim.suite.clone(),
+                    sim.patient.sample.head_first,
+                );
                 Ok(Self {
+                    suite: Some(sim.suite.clone()),
                     source: Source::Sim(Box::new(sim)),
                     state: None,
                     next: 0,
                     paused: false,
                     label,
+                    patient,
+                    obstacle_cloud: None,
+                    generation: 0,
                 })
             }
             SourceSpec::Recording(path) => {
@@ -155,12 +186,32 @@ impl Pipeline {
                         .map(|n| n.to_string_lossy().into_owned())
                         .unwrap_or_default()
                 );
+                let system = rec
+                    .metadata
+                    .get("autocbct.simulation")
+                    .and_then(|m| m.get("carm_system"))
+                    .map_or("floor", String::as_str);
+                let system_path = match system {
+                    "ceiling" => BuiltinCArm::Ceiling.path(),
+                    "floor" => BuiltinCArm::Floor.path(),
+                    other => PathBuf::from(other),
+                };
+                let suite = Suite::load(&system_path, &builtin_table_path())
+                    .map(Arc::new)
+                    .map_err(|e| e.to_string());
+                let patient = suite
+                    .clone()
+                    .and_then(|s| PatientTracking::open(cameras.clone(), s, true));
                 Ok(Self {
                     source: Source::Recording { rec, cameras },
                     state: None,
                     next: 0,
                     paused: false,
                     label,
+                    patient,
+                    suite: suite.ok(),
+                    obstacle_cloud: None,
+                    generation: 0,
                 })
             }
         }
@@ -211,11 +262,19 @@ impl Pipeline {
     /// Applies a command.
     pub fn apply(&mut self, cmd: Command) {
         match cmd {
-            Command::SetState(s) => self.state = Some(s),
+            Command::SetState(s) => {
+                self.generation += 1;
+                if self.state.as_ref() != Some(&s) {
+                    self.obstacle_cloud = None;
+                }
+                self.state = Some(s);
+            }
             Command::SetEquipment(i, on) => {
+                self.generation += 1;
                 if let Source::Sim(s) = &mut self.source {
                     s.set_equipment_enabled(i, on);
                 }
+                self.obstacle_cloud = None;
             }
             Command::Pause(p) => self.paused = p,
             Command::Seek(i) => self.next = i,
@@ -253,7 +312,45 @@ impl Pipeline {
                 ..FuseOptions::default()
             },
         );
+        let stale = self
+            .obstacle_cloud
+            .as_ref()
+            .is_none_or(|(at, _)| index >= at + OBSTACLE_CLOUD_EVERY || index < *at);
+        if stale {
+            let dense = fuse(
+                &pairs,
+                &FuseOptions {
+                    voxel_m: 0.005,
+                    ..FuseOptions::default()
+                },
+            );
+            self.obstacle_cloud = Some((index, Arc::new(dense)));
+        }
+        let obstacle_cloud = self
+            .obstacle_cloud
+            .as_ref()
+            .map(|(_, c)| c.clone())
+            .unwrap_or_default();
         let cloud_ms = t1.elapsed().as_secs_f64() * 1e3;
+        // The C-arm and table as this frameset saw them.
+        let captured = self.suite.as_ref().map(|suite| {
+            let mut s = match &self.source {
+                Source::Sim(sim) => sim.initial_state.clone(),
+                Source::Recording { .. } => suite.home(),
+            };
+            for (name, v) in frameset.joints.iter().flatten() {
+                suite.set(&mut s, name, *v);
+            }
+            s
+        });
+        let (patient, patient_error) = match (&mut self.patient, &captured) {
+            (Ok(p), Some(state)) => match p.step(&frameset, state) {
+                Ok(s) => (Some(Arc::new(s)), None),
+                Err(e) => (None, Some(e)),
+            },
+            (Err(e), _) => (None, Some(format!("patient model unavailable: {e}"))),
+            (Ok(_), None) => (None, Some("no table model for the patient".into())),
+        };
         if !self.paused {
             self.next += 1;
         }
@@ -265,7 +362,13 @@ impl Pipeline {
             timings: Timings {
                 source_ms,
                 cloud_ms,
+                patient: patient.as_ref().map(|p| p.times),
             },
+            obstacle_cloud,
+            generation: self.generation,
+            captured,
+            patient,
+            patient_error,
         }
     }
 }

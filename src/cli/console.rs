@@ -3,11 +3,33 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
+use autocbct::app::source::SourceSpec;
 use autocbct::app::{ConsoleApp, ConsoleOptions, files::NativePicker};
 use autocbct::ml::runtime;
 
-/// Opens the console; a bad `--cloud` file stops here with an error naming it.
-pub fn run(cloud: Option<PathBuf>) -> anyhow::Result<()> {
+/// The scenario the console opens when nothing else is asked for.
+pub const DEFAULT_SCENARIO: &str = "lab-radial";
+
+/// Opens the console; a bad `--cloud` file or scenario stops here with an error naming it.
+pub fn run(
+    cloud: Option<PathBuf>,
+    scenario: Option<String>,
+    seed: Option<u64>,
+    input: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let source = match (&input, &scenario, &cloud) {
+        (Some(path), _, _) => Some(SourceSpec::Recording(path.clone())),
+        (None, None, Some(_)) => None,
+        (None, name, _) => {
+            let name = name.as_deref().unwrap_or(DEFAULT_SCENARIO);
+            let s = autocbct::sim::Scenario::by_name_or_path(name)
+                .with_context(|| format!("--scenario {name}"))?;
+            Some(SourceSpec::Sim {
+                scenario: name.to_owned(),
+                seed: seed.unwrap_or(s.seed),
+            })
+        }
+    };
     if let Some(path) = &cloud {
         autocbct::cloud::ply::read_ply(path)
             .context("cannot open the point cloud given with --cloud")?;
@@ -26,6 +48,7 @@ pub fn run(cloud: Option<PathBuf>) -> anyhow::Result<()> {
     };
     let console_options = ConsoleOptions {
         cloud,
+        source,
         ..Default::default()
     };
     eframe::run_native(

@@ -21,6 +21,19 @@ pub struct Cli {
     #[arg(long, value_name = "FILE", global = true)]
     cloud: Option<PathBuf>,
 
+    /// The console's source: a shipped scenario of the simulated suite (the default source,
+    /// lab-radial) ...
+    #[arg(long, value_name = "NAME")]
+    scenario: Option<String>,
+
+    /// ... with this seed (the scenario's own when absent) ...
+    #[arg(long)]
+    seed: Option<u64>,
+
+    /// ... or an MCAP recording with calibrated cameras.
+    #[arg(long, value_name = "FILE", conflicts_with = "scenario")]
+    input: Option<PathBuf>,
+
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -108,7 +121,7 @@ enum DevCommand {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        None | Some(Command::Console) => console::run(cli.cloud),
+        None | Some(Command::Console) => console::run(cli.cloud, cli.scenario, cli.seed, cli.input),
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),

@@ -308,8 +308,8 @@ def main():
     opt = torch.optim.Adam(net.parameters(), lr=args.lr, weight_decay=1e-5)
     steps_per_epoch = len(tr) // args.batch
     # LR: linear warm-up over the first epoch, then cosine to 1% over the remaining epochs. With
-    # --time-limit, the epoch count is fixed after epoch 1 from its duration (the chosen count is
-    # logged; rerunning with --epochs <that count> and no limit gives the same schedule).
+    # --time-limit, the epoch count can only shrink (from epoch 2 on, from the last epochs'
+    # duration) so that training ends, annealed, in time; the final count is logged.
     plan = {"epochs": args.epochs}
 
     def lr_at(step):
@@ -324,6 +324,7 @@ def main():
     log = {"args": vars(args), "n_train": int(len(tr)), "n_val": int(len(va)),
            "parameters": int(nparam), "epochs": []}
     ep = 0
+    times = []
     while ep < plan["epochs"]:
         te = time.time()
         net.train()
@@ -353,16 +354,17 @@ def main():
         print(json.dumps(rec), flush=True)
         torch.save(net.state_dict(), os.path.join(args.out_dir, "net.pt"))
         dt = time.time() - te
-        if args.time_limit > 0 and ep == 0:
-            fit = int((args.time_limit - (time.time() - t0)) / (dt * 1.06)) + 1
-            plan["epochs"] = max(2, min(args.epochs, fit))
-            log["epochs_planned"] = plan["epochs"]
-            print(f"epoch time {dt:.0f} s -> {plan['epochs']} epochs", flush=True)
+        times.append(dt)
         ep += 1
-        if args.time_limit > 0 and ep < plan["epochs"] and time.time() - t0 + dt * 1.02 > args.time_limit:
-            print("time limit reached, stopping", flush=True)
-            log["stopped_early"] = True
-            break
+        if args.time_limit > 0 and ep >= 2 and ep < plan["epochs"]:
+            # shrink the plan (never grow it) if the remaining epochs would overrun the limit
+            per = max(float(np.mean(times[1:][-2:])), 1e-3) * 1.05
+            left = args.time_limit - (time.time() - t0)
+            fit = ep + max(int(left / per), 1)
+            if fit < plan["epochs"]:
+                print(f"epoch time {per:.0f} s: plan {plan['epochs']} -> {fit} epochs", flush=True)
+                plan["epochs"] = fit
+                log["epochs_planned"] = fit
     train_s = time.time() - t0
 
     # final validation

@@ -1,0 +1,366 @@
+//! The clinical workflow across the panels: the live patient model's targets feed the body
+//! map, a picked region becomes the C-arm's target, arrival starts the virtual test run, a
+//! changed room runs it again, and "Start scan" goes through the interlocks. The collision hook
+//! on the driver checks every move and scan run against the dense room cloud the C-arm was last
+//! seen in.
+
+use std::sync::{Arc, RwLock};
+
+use super::ConsoleApp;
+use super::body_map::protocol_for;
+use super::carm_panel::{MoveStatus, Target};
+use super::status::Severity;
+use super::vtr_panel::VtrAction;
+use super::workflow::StepState;
+use crate::body::RoiId;
+use crate::carm::system::SuiteState;
+use crate::cloud::PointCloud;
+use crate::render3d::primitives;
+use crate::vtr::hook::VtrHook;
+use crate::vtr::{Verdict, VtrConfig};
+
+/// The layer of the picked target's marker.
+pub const TARGET_LAYER: &str = "33-picked-target";
+
+/// The workflow's own state.
+#[derive(Default)]
+pub struct Flow {
+    /// The picker.
+    pub body_map: super::body_map::BodyMap,
+    /// The test run.
+    pub vtr: super::vtr_panel::VtrPanel,
+    hook_cloud: Option<Arc<RwLock<Option<Arc<PointCloud>>>>>,
+    vtr_pending: bool,
+    was_arrived: bool,
+    last_move: Option<u64>,
+    equipment_seen: Vec<bool>,
+    /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
+    pub interactions: usize,
+    /// The scan run was sent.
+    pub scan_sent: bool,
+}
+
+/// True when two poses agree to within 10 µm / 10 µrad per joint.
+fn same_pose(a: &SuiteState, b: &SuiteState) -> bool {
+    let close = |x: &[f64], y: &[f64]| {
+        x.len() == y.len() && x.iter().zip(y).all(|(p, q)| (p - q).abs() < 1e-5)
+    };
+    close(&a.carm, &b.carm) && close(&a.table, &b.table)
+}
+
+impl ConsoleApp {
+    /// Installs the collision hook on the C-arm driver (called when a C-arm panel is set up).
+    pub(super) fn install_collision_hook(&mut self) {
+        if let Some(c) = &mut self.carm {
+            let (hook, slot) = VtrHook::new(c.suite_arc(), VtrConfig::default());
+            c.set_collision_hook(Some(Arc::new(hook)));
+            self.flow.hook_cloud = Some(slot);
+        }
+    }
+
+    /// Picks a target on the live patient; the C-arm panel plans to it.
+    pub fn pick_target(&mut self, id: RoiId) -> Result<(), String> {
+        let patient = self
+            .live
+            .as_ref()
+            .and_then(|l| l.latest())
+            .and_then(|s| s.patient.clone())
+            .ok_or("no patient model yet: the target cannot be located")?;
+        let t = patient
+            .target(id)
+            .ok_or_else(|| format!("{} is not located on the patient model", id.label()))?;
+        let carm = self.carm.as_mut().ok_or("no C-arm model loaded")?;
+        let p = t.location.position;
+        carm.protocol = protocol_for(id).to_owned();
+        carm.set_target(Some(Target {
+            label: format!("{} (±{:.1} cm, 95 %)", id.label(), t.radius95_m * 100.0),
+            position: nalgebra::Point3::new(p.x, p.y, p.z),
+            protocol: protocol_for(id).to_owned(),
+        }));
+        self.flow.body_map.picked = Some(id);
+        self.flow.interactions += 1;
+        self.flow.vtr.invalidate(&mut self.scene);
+        self.scene.set(
+            TARGET_LAYER,
+            primitives::marker(
+                p.as_vec3(),
+                (t.radius95_m as f32).max(0.012),
+                [60, 200, 255, 170],
+            ),
+        );
+        self.status.push(
+            Severity::Info,
+            format!(
+                "Target: {} at ({:.3}, {:.3}, {:.3}) m, protocol {}",
+                id.label(),
+                p.x,
+                p.y,
+                p.z,
+                protocol_for(id)
+            ),
+        );
+        Ok(())
+    }
+
+    /// Opens a source (a simulated scenario or a recording) in place of the current one; the
+    /// C-arm panel follows a simulated source's C-arm.
+    pub fn open_source(&mut self, spec: super::source::SourceSpec, inline: bool) {
+        match super::live::LiveInput::open(spec, inline) {
+            Ok(l) => {
+                self.status
+                    .push(Severity::Info, format!("Source: {}", l.label()));
+                let panel = l.carm_panel();
+                self.live = Some(l);
+                self.flow = Flow::default();
+                self.scene.remove(TARGET_LAYER);
+                self.scene.remove(super::vtr_panel::COLLISION_LAYER);
+                if let Some(p) = panel {
+                    self.set_carm(p);
+                }
+            }
+            Err(e) => self.status.push(
+                Severity::Error,
+                format!("The source could not be opened: {e}"),
+            ),
+        }
+    }
+
+    /// Presses "Move to target" (counted as an operator action).
+    pub fn move_to_target(&mut self) {
+        if let Some(c) = &mut self.carm {
+            c.move_to_target();
+        }
+    }
+
+    /// Runs the test again.
+    pub fn run_test_again(&mut self) {
+        self.flow.vtr_pending = true;
+    }
+
+    /// The test run panel.
+    pub fn vtr_panel(&self) -> &super::vtr_panel::VtrPanel {
+        &self.flow.vtr
+    }
+
+    /// Operator actions so far.
+    pub fn interactions(&self) -> usize {
+        self.flow.interactions
+    }
+
+    /// The workflow's steps, in [`super::workflow::STEPS`] order, with a line each.
+    pub fn workflow_states(&self) -> ([StepState; 5], [String; 5]) {
+        let snap = self.live.as_ref().and_then(|l| l.latest());
+        let patient = match snap {
+            Some(s) if s.patient.as_ref().is_some_and(|p| p.posed.is_some()) => (
+                StepState::Done,
+                "fitted to the cameras' keypoints".to_owned(),
+            ),
+            Some(s) => match &s.patient_error {
+                Some(e) => (StepState::Blocked(e.clone()), String::new()),
+                None => (
+                    StepState::Busy,
+                    s.patient
+                        .as_ref()
+                        .and_then(|p| p.body_error.clone())
+                        .unwrap_or_else(|| "tracking".into()),
+                ),
+            },
+            None if self.live.is_some() => (StepState::Busy, "waiting for the cameras".into()),
+            None => (
+                StepState::Blocked("no camera source is open".into()),
+                String::new(),
+            ),
+        };
+        let target = self.carm.as_ref().and_then(|c| c.target().cloned());
+        let pick = match &target {
+            Some(t) => (StepState::Done, t.label.clone()),
+            None => (StepState::Waiting, "click a region on the body map".into()),
+        };
+        let status = self.carm.as_ref().map(|c| c.status.clone());
+        let mv = match (&target, status) {
+            (Some(_), Some(MoveStatus::Arrived)) => {
+                (StepState::Done, "isocenter on the target".into())
+            }
+            (Some(_), Some(MoveStatus::Moving { .. })) => (StepState::Busy, "moving".into()),
+            (Some(_), Some(MoveStatus::Refused(why))) => (StepState::Blocked(why), String::new()),
+            (Some(_), Some(MoveStatus::Stopped(why))) => {
+                (StepState::Blocked(format!("stopped: {why}")), String::new())
+            }
+            _ => (StepState::Waiting, "press Move to target".into()),
+        };
+        let v = &self.flow.vtr;
+        let vtr = if v.running() || (self.flow.vtr_pending && mv.0 == StepState::Done) {
+            (
+                StepState::Busy,
+                "sweeping the C-arm through the room cloud".into(),
+            )
+        } else if v.clear() {
+            (StepState::Done, "no collision".into())
+        } else if v.collision_stands() {
+            let n = v.outcome.as_ref().map_or(0, |o| {
+                o.result.regions.iter().filter(|g| g.confirmed).count()
+            });
+            (
+                StepState::Blocked(format!(
+                    "{n} collision region(s): clear them and run the test again"
+                )),
+                String::new(),
+            )
+        } else {
+            (StepState::Waiting, "runs when the C-arm arrives".into())
+        };
+        let ready = if mv.0 == StepState::Done && vtr.0 == StepState::Done {
+            (
+                StepState::Done,
+                if self.flow.scan_sent {
+                    "scan sent".into()
+                } else {
+                    "press Start scan".into()
+                },
+            )
+        } else {
+            (StepState::Waiting, "after a clear test run".into())
+        };
+        let (s, d): (Vec<_>, Vec<_>) = [patient, pick, mv, vtr, ready].into_iter().unzip();
+        (
+            s.try_into().unwrap_or_else(|_| unreachable!()),
+            d.try_into().unwrap_or_else(|_| unreachable!()),
+        )
+    }
+
+    /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation.
+    pub(super) fn flow_tick(&mut self, dt: f64) {
+        let Some(carm) = &mut self.carm else { return };
+        let state = carm.state();
+        let synced = self
+            .live
+            .as_ref()
+            .and_then(|l| l.in_sync())
+            .filter(|s| s.captured.as_ref().is_some_and(|c| same_pose(c, &state)))
+            .cloned();
+        if let Some(slot) = &self.flow.hook_cloud
+            && let Ok(mut w) = slot.write()
+        {
+            *w = synced.as_ref().map(|s| s.obstacle_cloud.clone());
+        }
+        if let MoveStatus::Moving { id, .. } = carm.status
+            && self.flow.last_move != Some(id)
+        {
+            // The operator pressed "Move to target".
+            self.flow.last_move = Some(id);
+            self.flow.interactions += 1;
+        }
+        let arrived = carm.status == MoveStatus::Arrived;
+        if arrived && !self.flow.was_arrived {
+            self.flow.vtr_pending = true;
+        }
+        if !arrived && self.flow.was_arrived {
+            self.flow.vtr.invalidate(&mut self.scene);
+        }
+        self.flow.was_arrived = arrived;
+        if let Some(l) = &self.live
+            && l.equipment_on != self.flow.equipment_seen
+        {
+            if !self.flow.equipment_seen.is_empty() && arrived {
+                self.flow.vtr.invalidate(&mut self.scene);
+                self.flow.vtr_pending = true;
+            }
+            self.flow.equipment_seen = l.equipment_on.clone();
+        }
+        if self.flow.vtr_pending
+            && !self.flow.vtr.running()
+            && let Some(snap) = &synced
+            && let Some(protocol) = carm.protocol().cloned()
+        {
+            self.flow.vtr_pending = false;
+            self.flow.vtr.start(
+                snap.obstacle_cloud.clone(),
+                carm.suite_arc(),
+                state,
+                protocol,
+            );
+        }
+        if self.flow.vtr.poll(&mut self.scene)
+            && let Some(o) = &self.flow.vtr.outcome
+        {
+            let n = o.result.regions.iter().filter(|g| g.confirmed).count();
+            match o.result.verdict {
+                Verdict::Clear => self.status.push(
+                    Severity::Info,
+                    format!("Virtual test run clear ({:.0} ms)", o.compute_ms),
+                ),
+                Verdict::Collision => self.status.push(
+                    Severity::Warning,
+                    format!("Virtual test run: {n} collision region(s); Start scan is held"),
+                ),
+            }
+        }
+        carm.preview = self.flow.vtr.animate(dt);
+    }
+
+    /// The body map and the test run panel, in the workflow panel.
+    pub(super) fn flow_panels(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Pick region");
+        let patient = self
+            .live
+            .as_ref()
+            .and_then(|l| l.latest())
+            .and_then(|s| s.patient.clone());
+        let located = |id: RoiId| patient.as_ref().is_some_and(|p| p.target(id).is_some());
+        if let Some(id) = self.flow.body_map.ui(ui, &located)
+            && let Err(e) = self.pick_target(id)
+        {
+            self.status.push(Severity::Warning, e);
+        }
+        ui.separator();
+        ui.heading("Virtual test run");
+        let can_scan = self
+            .carm
+            .as_ref()
+            .is_some_and(|c| c.status == MoveStatus::Arrived);
+        match self.flow.vtr.ui(ui, can_scan) {
+            VtrAction::None => {}
+            VtrAction::RunAgain => self.run_test_again(),
+            VtrAction::StartScan(overridden) => self.start_scan(overridden),
+        }
+    }
+
+    /// Sends the protocol's rotation to the C-arm through the interlocks.
+    pub fn start_scan(&mut self, override_collision: bool) {
+        let Some(o) = self.flow.vtr.outcome.clone() else {
+            self.status
+                .push(Severity::Warning, "Start scan: no virtual test run yet");
+            return;
+        };
+        if o.result.verdict == Verdict::Collision && !override_collision {
+            self.status.push(
+                Severity::Warning,
+                "Start scan is held while a collision stands",
+            );
+            return;
+        }
+        let Some(carm) = &mut self.carm else { return };
+        self.flow.interactions += 1;
+        if override_collision {
+            self.status.push(
+                Severity::Warning,
+                format!(
+                    "OVERRIDE: the operator confirmed the scan despite {} collision region(s) of the virtual test run",
+                    o.result.regions.iter().filter(|g| g.confirmed).count()
+                ),
+            );
+        }
+        match carm.run_scan(&o.trajectory, override_collision) {
+            Ok(id) => {
+                self.flow.scan_sent = true;
+                self.status.push(
+                    Severity::Info,
+                    format!("Scan {} started (run {id})", o.protocol),
+                );
+            }
+            Err(e) => self
+                .status
+                .push(Severity::Error, format!("The scan was refused: {e}")),
+        }
+    }
+}

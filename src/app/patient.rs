@@ -1,0 +1,240 @@
+//! The patient model inside the console: the perception worker's tracker (2D keypoints,
+//! triangulation, temporal consolidation, body, targets) and what the UI shows of it — the mesh
+//! and skeleton in the 3D view, the detections and reprojections on the camera tiles.
+
+use std::sync::Arc;
+
+use crate::body::estimate::{BodyEstimator, Target};
+use crate::body::regressor::{self, BodyRegressor};
+use crate::body::{Body, PosedBody, RoiId};
+use crate::carm::system::{Suite, SuiteState};
+use crate::detect::{MultiViewDetector, PatientRegion, ViewDetections};
+use crate::geometry::camera::Camera;
+use crate::ml::ort_backend::OrtBackend;
+use crate::render3d::scene::LineVertex;
+use crate::render3d::{Geometry, Scene};
+use crate::sensors::FrameSet;
+use crate::track::{StageTimes, Tracker, TrackerOptions};
+
+use super::tiles::Overlay;
+
+/// The layer of the live patient mesh.
+pub const MESH_LAYER: &str = "30-patient";
+/// The layer of the skeleton.
+pub const SKELETON_LAYER: &str = "32-patient-skeleton";
+
+/// A 3D joint projected into a view (pixel) with its distance to that view's detection.
+pub type Reprojected = ([f64; 2], Option<f64>);
+
+/// What one tracked frameset gives the UI.
+#[derive(Clone, Debug)]
+pub struct PatientSnapshot {
+    /// The 2D detections per view.
+    pub views: Vec<ViewDetections>,
+    /// Per view, the consolidated 3D joints projected into it, with their reprojection error
+    /// against that view's detection (pixels; `None` when the view did not detect the joint).
+    pub reprojected: Vec<Vec<Option<Reprojected>>>,
+    /// The consolidated 3D joints.
+    pub joints: Vec<Option<[f64; 3]>>,
+    /// The fitted body, when there is one.
+    pub posed: Option<Arc<PosedBody>>,
+    /// Its mesh, ready to draw (semi-transparent skin).
+    pub mesh: Option<Geometry>,
+    /// Its targets.
+    pub targets: Vec<Target>,
+    /// Why there is no body.
+    pub body_error: Option<String>,
+    /// Stage times.
+    pub times: StageTimes,
+}
+
+impl PatientSnapshot {
+    /// A target by id.
+    pub fn target(&self, id: RoiId) -> Option<&Target> {
+        self.targets.iter().find(|t| t.location.id == id)
+    }
+}
+
+/// The tracker and what it needs, owned by the perception worker.
+pub struct PatientTracking {
+    tracker: Tracker,
+    suite: Arc<Suite>,
+    body: Arc<Body>,
+    head_first: bool,
+}
+
+impl PatientTracking {
+    /// Loads the networks (ONNX Runtime, the shipped keypoint model and body regressor).
+    pub fn open(cameras: Vec<Camera>, suite: Arc<Suite>, head_first: bool) -> Result<Self, String> {
+        let rt = crate::ml::runtime::runtime(&|_| {}).map_err(|e| e.to_string())?;
+        let backend = OrtBackend::new(rt, 1);
+        let detector = MultiViewDetector::load(
+            &backend,
+            &crate::detect::onnx::default_rgb_sidecar(),
+            cameras.len(),
+        )
+        .map_err(|e| e.to_string())?;
+        let body = Arc::new(Body::load_default().map_err(|e| e.to_string())?);
+        let regressor =
+            BodyRegressor::load(&backend, &regressor::default_path()).map_err(|e| e.to_string())?;
+        let estimator = BodyEstimator::new(body.clone(), regressor);
+        Ok(Self {
+            tracker: Tracker::new(detector, cameras, estimator, TrackerOptions::default()),
+            suite,
+            body,
+            head_first,
+        })
+    }
+
+    /// The body model.
+    pub fn body(&self) -> &Arc<Body> {
+        &self.body
+    }
+
+    /// Tracks a frameset with the table where `state` puts it.
+    pub fn step(&mut self, fs: &FrameSet, state: &SuiteState) -> Result<PatientSnapshot, String> {
+        let region = PatientRegion::for_suite(&self.suite, state, self.head_first)
+            .ok_or("the table model has no patient surface")?;
+        let f = self.tracker.step(fs, &region).map_err(|e| e.to_string())?;
+        let joints: Vec<Option<[f64; 3]>> = f
+            .joints
+            .iter()
+            .map(|j| j.map(|s| [s.point.x, s.point.y, s.point.z]))
+            .collect();
+        let reprojected = f
+            .views
+            .iter()
+            .map(|v| {
+                let Some(cam) = self.tracker.cameras().iter().find(|c| c.name == v.camera) else {
+                    return vec![None; 15];
+                };
+                joints
+                    .iter()
+                    .zip(&v.joints)
+                    .map(|(j, d)| {
+                        let p = j.and_then(|p| cam.project(&nalgebra::Point3::from(p)))?.0;
+                        let err = (d.rho > 0.0 && d.uv_px[0].is_finite())
+                            .then(|| (p.x - d.uv_px[0]).hypot(p.y - d.uv_px[1]));
+                        Some(([p.x, p.y], err))
+                    })
+                    .collect()
+            })
+            .collect();
+        let (posed, targets, body_error) = match &f.body {
+            Ok(b) => {
+                let mut posed = PosedBody::for_model(&self.body.model);
+                self.body.model.forward(&b.fit.params, &mut posed);
+                (Some(Arc::new(posed)), b.targets.clone(), None)
+            }
+            Err(e) => (None, Vec::new(), Some(e.clone())),
+        };
+        let mesh = posed
+            .as_ref()
+            .map(|p| super::body_panel::body_geometry(&self.body, p, [235, 190, 160, 150]));
+        Ok(PatientSnapshot {
+            views: f.views,
+            reprojected,
+            joints,
+            posed,
+            mesh,
+            targets,
+            body_error,
+            times: f.times,
+        })
+    }
+}
+
+/// The tiles' overlays: blue detections shaded by ρ, green reprojections shaded by their error
+/// (bright green = on the detection, dark = 15 px or more off).
+pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
+    cameras
+        .iter()
+        .map(|name| {
+            let mut out = Vec::new();
+            let Some(i) = p.views.iter().position(|v| &v.camera == name) else {
+                return out;
+            };
+            for d in &p.views[i].joints {
+                if d.rho > 0.0 && d.uv_px[0].is_finite() {
+                    let a = (80.0 + 175.0 * d.rho.clamp(0.0, 1.0)) as u8;
+                    out.push(Overlay {
+                        uv: [d.uv_px[0] as f32, d.uv_px[1] as f32],
+                        color: egui::Color32::from_rgba_unmultiplied(40, 110, 255, a),
+                        radius: 3.0,
+                    });
+                }
+            }
+            for (uv, err) in p.reprojected[i].iter().flatten() {
+                let q = 1.0 - (err.unwrap_or(15.0) / 15.0).clamp(0.0, 1.0);
+                let g = (90.0 + 165.0 * q) as u8;
+                out.push(Overlay {
+                    uv: [uv[0] as f32, uv[1] as f32],
+                    color: egui::Color32::from_rgb(30, g, 60),
+                    radius: 2.0,
+                });
+            }
+            out
+        })
+        .collect()
+}
+
+/// Puts the patient mesh and skeleton into the scene (or clears them).
+pub fn update_scene(scene: &mut Scene, p: Option<&PatientSnapshot>) {
+    let Some(p) = p else {
+        scene.remove(MESH_LAYER);
+        scene.remove(SKELETON_LAYER);
+        return;
+    };
+    match &p.mesh {
+        Some(mesh) => scene.set(MESH_LAYER, mesh.clone()),
+        None => scene.remove(MESH_LAYER),
+    }
+    let mut segs = Vec::new();
+    for (a, b) in SKELETON {
+        if let (Some(pa), Some(pb)) = (p.joints[a], p.joints[b]) {
+            segs.push((
+                glam::Vec3::new(pa[0] as f32, pa[1] as f32, pa[2] as f32),
+                glam::Vec3::new(pb[0] as f32, pb[1] as f32, pb[2] as f32),
+            ));
+        }
+    }
+    scene.set(SKELETON_LAYER, skeleton_geometry(&segs));
+}
+
+/// The paper's 15 joints as bones (indices into `PAPER15`).
+pub const SKELETON: [(usize, usize); 14] = [
+    (0, 1),
+    (1, 2),
+    (2, 3),
+    (3, 4),
+    (4, 5),
+    (6, 7),
+    (7, 8),
+    (8, 12),
+    (12, 9),
+    (9, 10),
+    (10, 11),
+    (12, 13),
+    (12, 14),
+    (2, 8),
+];
+
+fn skeleton_geometry(segs: &[(glam::Vec3, glam::Vec3)]) -> Geometry {
+    let color = [60, 220, 90, 255];
+    let v = segs
+        .iter()
+        .flat_map(|(a, b)| {
+            [
+                LineVertex {
+                    pos: a.to_array(),
+                    color,
+                },
+                LineVertex {
+                    pos: b.to_array(),
+                    color,
+                },
+            ]
+        })
+        .collect();
+    Geometry::Lines(Arc::new(v))
+}

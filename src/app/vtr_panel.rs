@@ -1,0 +1,345 @@
+//! The virtual test run panel: runs the protocol's sweep against the dense room cloud on a
+//! named background thread, animates it (timeline scrubber, play and pause), lists the
+//! collision regions with their angles, the link that hits and what to do, draws them red in
+//! the 3D view, and holds "Start scan" disabled while a collision stands. An override needs an
+//! explicit confirmation and is logged.
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
+use std::time::Instant;
+
+use crate::carm::protocol::Protocol;
+use crate::carm::system::{Suite, SuiteState};
+use crate::cloud::PointCloud;
+use crate::render3d::{Scene, primitives};
+use crate::vtr::{Verdict, VtrConfig, VtrResult, protocol_trajectory};
+
+/// The layer of the collision voxels.
+pub const COLLISION_LAYER: &str = "40-vtr-collisions";
+
+/// A finished test run.
+#[derive(Clone, Debug)]
+pub struct VtrOutcome {
+    /// The result.
+    pub result: VtrResult,
+    /// The protocol's trajectory from the start pose.
+    pub trajectory: Vec<(f64, SuiteState)>,
+    /// The protocol's name.
+    pub protocol: String,
+    /// Its physical duration, seconds.
+    pub physical_s: f64,
+    /// Wall time of the run, milliseconds.
+    pub compute_ms: f64,
+}
+
+/// What the operator asked for this frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum VtrAction {
+    /// Nothing.
+    None,
+    /// Run the test again.
+    RunAgain,
+    /// Start the scan; `true` when a collision was overridden with confirmation.
+    StartScan(bool),
+}
+
+/// The panel's state.
+#[derive(Default)]
+pub struct VtrPanel {
+    job: Option<Receiver<Result<VtrOutcome, String>>>,
+    /// The last finished run.
+    pub outcome: Option<VtrOutcome>,
+    /// Why the last run failed.
+    pub error: Option<String>,
+    /// The animation's time, seconds along the protocol.
+    pub t_s: f64,
+    /// The animation plays.
+    pub playing: bool,
+    confirm_override: bool,
+    /// How many runs finished.
+    pub runs: usize,
+}
+
+impl VtrPanel {
+    /// Starts a run on a background thread (a running one is superseded).
+    pub fn start(
+        &mut self,
+        cloud: Arc<PointCloud>,
+        suite: Arc<Suite>,
+        start: SuiteState,
+        protocol: Protocol,
+    ) {
+        let (tx, rx) = sync_channel(1);
+        let spawned = std::thread::Builder::new()
+            .name("virtual-test-run".into())
+            .spawn(move || {
+                let t0 = Instant::now();
+                let trajectory = protocol_trajectory(&suite, &start, &protocol);
+                let r = crate::vtr::run(&cloud, &suite, &trajectory, &VtrConfig::default())
+                    .map(|result| VtrOutcome {
+                        result,
+                        physical_s: trajectory.last().map_or(0.0, |(t, _)| *t),
+                        trajectory,
+                        protocol: protocol.name.clone(),
+                        compute_ms: t0.elapsed().as_secs_f64() * 1e3,
+                    })
+                    .map_err(|e| e.to_string());
+                let _ = tx.send(r);
+            });
+        match spawned {
+            Ok(_) => {
+                self.job = Some(rx);
+                self.error = None;
+            }
+            Err(e) => self.error = Some(format!("the test run could not start: {e}")),
+        }
+    }
+
+    /// True while a run is computing.
+    pub fn running(&self) -> bool {
+        self.job.is_some()
+    }
+
+    /// Collects a finished run and draws its regions; returns true when one just finished.
+    pub fn poll(&mut self, scene: &mut Scene) -> bool {
+        let Some(rx) = &self.job else { return false };
+        let r = match rx.try_recv() {
+            Ok(r) => r,
+            Err(TryRecvError::Empty) => return false,
+            Err(TryRecvError::Disconnected) => Err("the test run stopped unexpectedly".into()),
+        };
+        self.job = None;
+        self.runs += 1;
+        self.confirm_override = false;
+        match r {
+            Ok(o) => {
+                draw_regions(scene, &o.result);
+                self.t_s = 0.0;
+                self.playing = true;
+                self.outcome = Some(o);
+            }
+            Err(e) => {
+                scene.remove(COLLISION_LAYER);
+                self.outcome = None;
+                self.error = Some(e);
+            }
+        }
+        true
+    }
+
+    /// True when the last run found a collision.
+    pub fn collision_stands(&self) -> bool {
+        self.outcome
+            .as_ref()
+            .is_some_and(|o| o.result.verdict == Verdict::Collision)
+    }
+
+    /// True when the last run is clear.
+    pub fn clear(&self) -> bool {
+        self.outcome
+            .as_ref()
+            .is_some_and(|o| o.result.verdict == Verdict::Clear)
+    }
+
+    /// Forgets the result (the pose or the room changed).
+    pub fn invalidate(&mut self, scene: &mut Scene) {
+        self.outcome = None;
+        self.playing = false;
+        scene.remove(COLLISION_LAYER);
+    }
+
+    /// Advances the animation; the pose to show, while it plays or is scrubbed.
+    pub fn animate(&mut self, dt: f64) -> Option<SuiteState> {
+        let o = self.outcome.as_ref()?;
+        let end = o.physical_s.max(1e-3);
+        if self.playing {
+            self.t_s += dt;
+            if self.t_s >= end {
+                self.t_s = end;
+                self.playing = false;
+            }
+        }
+        if !self.playing && (self.t_s <= 0.0 || self.t_s >= end) {
+            return None;
+        }
+        let traj = &o.trajectory;
+        let i = traj
+            .partition_point(|(t, _)| *t <= self.t_s)
+            .clamp(1, traj.len() - 1);
+        Some(traj[i].1.clone())
+    }
+
+    /// The panel. `can_scan` is false while the C-arm is not in position.
+    pub fn ui(&mut self, ui: &mut egui::Ui, can_scan: bool) -> VtrAction {
+        let mut action = VtrAction::None;
+        if self.running() {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label("Virtual test run…");
+            });
+        }
+        if let Some(e) = &self.error {
+            ui.colored_label(egui::Color32::from_rgb(235, 90, 80), e);
+        }
+        match &self.outcome {
+            None if !self.running() => {
+                ui.label(egui::RichText::new("Runs when the C-arm arrives at the target").weak());
+            }
+            None => {}
+            Some(o) => {
+                let r = &o.result;
+                let (color, text) = match r.verdict {
+                    Verdict::Clear => (
+                        egui::Color32::from_rgb(90, 200, 110),
+                        format!("Clear: no collision in the {} sweep", o.protocol),
+                    ),
+                    Verdict::Collision => (
+                        egui::Color32::from_rgb(235, 90, 80),
+                        format!(
+                            "{} collision region(s) in the {} sweep",
+                            r.regions.iter().filter(|g| g.confirmed).count(),
+                            o.protocol
+                        ),
+                    ),
+                };
+                ui.colored_label(color, text);
+                ui.label(
+                    egui::RichText::new(format!(
+                        "computed in {:.0} ms for a {:.0} s rotation",
+                        o.compute_ms, o.physical_s
+                    ))
+                    .small()
+                    .weak(),
+                );
+                if let Some((t, angle)) = r.first_collision {
+                    ui.label(match angle {
+                        Some(a) => format!("first contact at {t:.1} s, propeller {a:.0}°"),
+                        None => format!("first contact at {t:.1} s"),
+                    });
+                }
+                let end = o.physical_s.max(1e-3);
+                ui.horizontal(|ui| {
+                    let label = if self.playing { "Pause" } else { "Play" };
+                    if ui
+                        .button(label)
+                        .on_hover_text("Play or pause the animated sweep")
+                        .clicked()
+                    {
+                        if !self.playing && self.t_s >= end {
+                            self.t_s = 0.0;
+                        }
+                        self.playing = !self.playing;
+                    }
+                    let mut t = self.t_s;
+                    if ui
+                        .add(
+                            egui::Slider::new(&mut t, 0.0..=end)
+                                .suffix(" s")
+                                .text("Sweep time"),
+                        )
+                        .changed()
+                    {
+                        self.t_s = t;
+                        self.playing = false;
+                    }
+                });
+                for g in r.regions.iter().filter(|g| g.confirmed) {
+                    ui.group(|ui| {
+                        let angles = g
+                            .angle_range_deg
+                            .map(|[a, b]| format!("{a:.0}° to {b:.0}°"))
+                            .unwrap_or_else(|| {
+                                format!("{:.1}–{:.1} s", g.time_range_s[0], g.time_range_s[1])
+                            });
+                        ui.colored_label(
+                            egui::Color32::from_rgb(235, 90, 80),
+                            format!(
+                                "Region {}: {} hits it at {angles}",
+                                g.id,
+                                g.links.join(", ")
+                            ),
+                        );
+                        ui.label(egui::RichText::new(&g.suggestion).small());
+                    });
+                }
+            }
+        }
+        ui.horizontal(|ui| {
+            if ui
+                .add_enabled(!self.running(), egui::Button::new("Run test again"))
+                .on_hover_text("Run the virtual test run again on the newest room cloud (R)")
+                .clicked()
+            {
+                action = VtrAction::RunAgain;
+            }
+        });
+        let clear = self.clear();
+        let scan = ui
+            .add_enabled(
+                can_scan && clear && !self.running(),
+                egui::Button::new(egui::RichText::new("Start scan").strong()),
+            )
+            .on_hover_text("Send the protocol's rotation to the C-arm")
+            .on_disabled_hover_text(if !can_scan {
+                "The C-arm is not at the target"
+            } else {
+                "Disabled while a collision stands or the test run has not run"
+            });
+        if scan.clicked() {
+            action = VtrAction::StartScan(false);
+        }
+        if can_scan && self.collision_stands() {
+            ui.checkbox(
+                &mut self.confirm_override,
+                "I have checked the room: override the collision warning",
+            );
+            if ui
+                .add_enabled(
+                    self.confirm_override,
+                    egui::Button::new("Start scan despite the warning"),
+                )
+                .on_hover_text("Logged: the operator overrode the virtual test run")
+                .clicked()
+            {
+                action = VtrAction::StartScan(true);
+                self.confirm_override = false;
+            }
+        }
+        action
+    }
+}
+
+/// The hit voxels as red boxes.
+fn draw_regions(scene: &mut Scene, r: &VtrResult) {
+    if r.hit_voxels.is_empty() {
+        scene.remove(COLLISION_LAYER);
+        return;
+    }
+    let confirmed: Vec<usize> = r
+        .regions
+        .iter()
+        .filter(|g| g.confirmed)
+        .map(|g| g.id)
+        .collect();
+    let half = glam::Vec3::from(r.voxel_m) * 0.5;
+    let mut pos = Vec::new();
+    let mut tris = Vec::new();
+    for (c, region) in r.hit_voxels.iter().take(40_000) {
+        if !confirmed.contains(region) {
+            continue;
+        }
+        let c = glam::Vec3::from(*c);
+        let (p, t) = primitives::box_triangles(c - half, c + half);
+        let base = pos.len() as u32;
+        pos.extend(p);
+        tris.extend(
+            t.into_iter()
+                .map(|[a, b, c]| [a + base, b + base, c + base]),
+        );
+    }
+    let colors = vec![[235, 40, 40, 255]; pos.len()];
+    scene.set(
+        COLLISION_LAYER,
+        primitives::smooth_mesh(&pos, &tris, &colors),
+    );
+}

@@ -1,0 +1,228 @@
+//! The operator's whole workflow, scripted through the real console by its labels: the default
+//! scenario's patient model, "Right radial artery" on the body map, "Move to target", the
+//! arrival, the virtual test run, "Start scan"; then a cluttered room where a collision holds
+//! the scan until the obstacle is taken out. A screenshot of every step goes to `screenshots/`.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use autocbct::app::ConsoleApp;
+use autocbct::app::carm_panel::MoveStatus;
+use autocbct::app::source::SourceSpec;
+use autocbct::app::workflow::StepState;
+use autocbct::app::{ConsoleOptions, files::ScriptedPicker};
+use egui_kittest::Harness;
+use egui_kittest::kittest::{NodeT as _, Queryable};
+
+fn ort_available() -> bool {
+    if std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some() || autocbct::ml::runtime::locate().is_ok()
+    {
+        return true;
+    }
+    eprintln!(
+        "SKIPPED: ONNX Runtime is not available here (set AUTOCBCT_REQUIRE_ORT to fail instead)"
+    );
+    false
+}
+
+/// Steps the UI until `done` holds, sleeping between frames so background work (the test run)
+/// can finish; panics after `timeout`.
+fn step_until(
+    h: &mut Harness<'static, ConsoleApp>,
+    what: &str,
+    timeout: Duration,
+    done: impl Fn(&mut ConsoleApp) -> bool,
+) {
+    let start = Instant::now();
+    loop {
+        h.step();
+        if done(h.state_mut()) {
+            return;
+        }
+        assert!(
+            start.elapsed() < timeout,
+            "timed out waiting for {what}; status: {:?}",
+            h.state_mut().workflow_states()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn arrived(app: &mut ConsoleApp) -> bool {
+    app.carm_panel()
+        .is_some_and(|c| c.status == MoveStatus::Arrived)
+}
+
+fn start_scan_enabled(h: &Harness<'static, ConsoleApp>) -> bool {
+    !h.get_by_label("Start scan").accesskit_node().is_disabled()
+}
+
+#[test]
+fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_scan() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(3000);
+    let mut results = egui_kittest::SnapshotResults::new();
+    let scenario = "lab-radial";
+    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
+        .unwrap()
+        .seed;
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: scenario.into(),
+            seed,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    // 1. The default scenario loads and the patient model appears.
+    let t0 = Instant::now();
+    step_until(
+        &mut h,
+        "the patient model",
+        Duration::from_secs(120),
+        |app| app.workflow_states().0[0] == StepState::Done,
+    );
+    let patient_s = t0.elapsed().as_secs_f64();
+    h.state_mut().frame_equipment();
+    h.run_steps(2);
+    h.snapshot_options("flow-1-patient-model", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 2. "Right radial artery" on the body map.
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(2);
+    {
+        let app = h.state_mut();
+        let c = app.carm_panel().unwrap();
+        let t = c.target().expect("a target");
+        assert!(t.label.starts_with("Right radial artery"), "{}", t.label);
+        assert_eq!(c.protocol, "wrist-dsa");
+        // Simulated time runs 10 times faster than the wall clock in this test.
+        c.sim_speed = 10.0;
+    }
+    h.snapshot_options("flow-2-target-picked", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 3. "Move to target"; 4. the C-arm arrives.
+    h.get_by_label("Move to target").click();
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    let moved_s = h.state_mut().carm_panel().unwrap().moved_s;
+    h.run_steps(1);
+    h.snapshot_options("flow-3-arrived", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 5. The virtual test run runs on arrival.
+    step_until(
+        &mut h,
+        "the virtual test run",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
+    );
+    let (vtr_ms, clear) = {
+        let v = h.state_mut().vtr_panel();
+        (v.outcome.as_ref().unwrap().compute_ms, v.clear())
+    };
+    assert!(
+        clear,
+        "the default scenario's test run is clear: {:?}",
+        h.state_mut().workflow_states()
+    );
+    h.run_steps(2);
+    assert!(
+        start_scan_enabled(&h),
+        "Start scan is enabled after a clear run"
+    );
+    assert_eq!(h.state_mut().workflow_states().0[4], StepState::Done);
+    h.snapshot_options("flow-4-test-run-clear", &tolerant);
+    results.extend_harness(&mut h);
+    h.get_by_label("Start scan").click();
+    h.run_steps(2);
+    let its = h.state_mut().interactions();
+    // Simulated time to "Ready to scan": the first patient model (wall clock), the motion
+    // (simulated) and the test run (wall clock of its computation).
+    let art = patient_s + moved_s + vtr_ms / 1000.0;
+    eprintln!(
+        "ArT {art:.1} s (patient model {patient_s:.1} s, motion {moved_s:.1} s simulated, test run {vtr_ms:.0} ms); ITs {its} (pick, move, start scan)"
+    );
+    assert!(art < 25.0, "ArT {art:.1} s");
+    assert!(its <= 3, "{its} interactions");
+    assert!(
+        h.state_mut()
+            .status()
+            .messages()
+            .iter()
+            .any(|m| m.text.contains("Scan wrist-dsa started")),
+        "the scan was sent"
+    );
+    h.snapshot_options("flow-5-scan-started", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 6. The cluttered room: a collision is listed and "Start scan" is held.
+    let cluttered = autocbct::sim::Scenario::by_name_or_path("cluttered").unwrap();
+    h.state_mut().open_source(
+        SourceSpec::Sim {
+            scenario: "cluttered".into(),
+            seed: cluttered.seed,
+        },
+        true,
+    );
+    step_until(
+        &mut h,
+        "the cluttered patient model",
+        Duration::from_secs(120),
+        |app| app.workflow_states().0[0] == StepState::Done,
+    );
+    h.get_by_label("Head top").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    h.get_by_label("Move to target").click();
+    step_until(
+        &mut h,
+        "the arrival in the cluttered room",
+        Duration::from_secs(120),
+        arrived,
+    );
+    step_until(
+        &mut h,
+        "the cluttered test run",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
+    );
+    assert!(
+        h.state_mut().vtr_panel().collision_stands(),
+        "the IV pole is in the sweep"
+    );
+    h.run_steps(2);
+    assert!(
+        !start_scan_enabled(&h),
+        "Start scan is held while a collision stands"
+    );
+    h.state_mut().frame_equipment();
+    h.run_steps(2);
+    h.snapshot_options("flow-6-collision-holds-the-scan", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 7. The IV pole is taken out (a scenario control); 8. the test runs again, clear.
+    h.get_by_label("IV pole").click();
+    let runs = h.state_mut().vtr_panel().runs;
+    step_until(
+        &mut h,
+        "the second test run",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().runs > runs && !app.vtr_panel().running(),
+    );
+    assert!(
+        h.state_mut().vtr_panel().clear(),
+        "clear without the IV pole: {:?}",
+        h.state_mut().workflow_states()
+    );
+    h.run_steps(2);
+    assert!(start_scan_enabled(&h), "Start scan is enabled again");
+    h.snapshot_options("flow-7-obstacle-removed-clear", &tolerant);
+    results.extend_harness(&mut h);
+    results.unwrap();
+}
