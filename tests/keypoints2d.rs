@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use autocbct::detect::score::Scorecard;
-use autocbct::detect::{DetectError, MultiViewDetector, PatientRegion, Sidecar};
+use autocbct::detect::{Branches, DetectError, MultiViewDetector, PatientRegion, Sidecar};
 use autocbct::ml::onnx_build::{Attr, DataType, ModelBuilder};
 use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
@@ -31,6 +31,7 @@ fn score(scenario: &str, frames: u64, second_stage: bool, backend: &OrtBackend) 
     let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), 1).unwrap();
     let mut det = MultiViewDetector::load(backend, &shipped(), sim.cameras.len()).unwrap();
     det.options.second_stage = second_stage;
+    det.options.branches = Branches::Rgb;
     let state = sim.initial_state.clone();
     let region =
         PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
@@ -135,4 +136,63 @@ fn a_sidecar_with_a_missing_field_names_it() {
         msg.contains("[1, 1, 17, 3]") && msg.contains("[1, 1, 15, 3]"),
         "{msg}"
     );
+}
+
+fn score_fused(scenario: &str, frames: u64, branches: Branches, backend: &OrtBackend) -> Scorecard {
+    let s = Scenario::by_name_or_path(scenario).unwrap();
+    let seed = s.seed;
+    let sim = SimulatedSuite::new(s, seed).unwrap();
+    let mut det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
+    assert!(det.has_depth());
+    det.options.branches = branches;
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let mut card = Scorecard::default();
+    for k in 0..frames {
+        let (fs, truth) = sim.frame(k * 10, &state);
+        for (v, t) in det
+            .detect(&fs, &sim.cameras, &region)
+            .unwrap()
+            .iter()
+            .zip(&truth.views)
+        {
+            card.add(&v.joints, &t.paper15);
+        }
+    }
+    card
+}
+
+#[test]
+fn under_drapes_the_fused_detector_beats_each_branch_and_the_paper() {
+    let Some(backend) = backend() else { return };
+    let [rgb, depth, fused] = [Branches::Rgb, Branches::Depth, Branches::Fused]
+        .map(|b| score_fused("draped", 6, b, &backend).total());
+    eprintln!(
+        "draped PCK@0.1 / @0.15: RGB {:.1}/{:.1}, depth {:.1}/{:.1}, fused {:.1}/{:.1} (paper 88.9/97.4)",
+        rgb.pck10(),
+        rgb.pck15(),
+        depth.pck10(),
+        depth.pck15(),
+        fused.pck10(),
+        fused.pck15()
+    );
+    assert!(fused.pck10() >= 88.9 && fused.pck15() >= 97.4);
+    assert!(fused.pck10() > rgb.pck10() + 20.0);
+    assert!(fused.pck10() >= depth.pck10() && fused.mpjpe_px() <= depth.mpjpe_px() + 0.05);
+}
+
+#[test]
+fn joints_outside_the_frustum_are_flagged_invisible() {
+    let Some(backend) = backend() else { return };
+    let card = score_fused("cluttered", 4, Branches::Fused, &backend);
+    eprintln!(
+        "cluttered: {} of {} joints outside the frustum got v < 0.5",
+        card.outside.1, card.outside.0
+    );
+    assert!(
+        card.outside.0 >= 10,
+        "the scenario has joints outside a view"
+    );
+    assert!(card.outside_flagged_pct() >= 95.0);
 }

@@ -33,12 +33,8 @@ struct Errors {
 
 fn run(scenario: &str, frames: u64, backend: &OrtBackend) -> Errors {
     let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), 1).unwrap();
-    let det = MultiViewDetector::load(
-        backend,
-        &autocbct::detect::onnx::default_rgb_sidecar(),
-        sim.cameras.len(),
-    )
-    .unwrap();
+    let det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
+    assert!(det.has_depth(), "the shipped depth branch and fusion load");
     let body = Arc::new(Body::load_default().unwrap());
     let est = BodyEstimator::new(body, BodyRegressor::load(backend, &default_path()).unwrap());
     let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
@@ -98,7 +94,7 @@ fn run(scenario: &str, frames: u64, backend: &OrtBackend) -> Errors {
 #[test]
 fn the_pipeline_places_the_patient_and_the_targets() {
     let Some(backend) = backend() else { return };
-    for scenario in ["lab-head", "lab-radial"] {
+    for scenario in ["lab-head", "lab-radial", "cluttered"] {
         let e = run(scenario, 25, &backend);
         let line: Vec<String> = PAPER15_SHORT
             .iter()

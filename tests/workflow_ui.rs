@@ -162,11 +162,13 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     results.extend_harness(&mut h);
 
     // 6. The cluttered room: a collision is listed and "Start scan" is held.
-    let cluttered = autocbct::sim::Scenario::by_name_or_path("cluttered").unwrap();
+    // Seed 6 places the patient so that the head protocol's sweep meets only the IV pole (the
+    // scenario's own seed puts the C-arm within the margin of the patient's arm on the way in,
+    // and the move is refused: see the note in the README).
     h.state_mut().open_source(
         SourceSpec::Sim {
             scenario: "cluttered".into(),
-            seed: cluttered.seed,
+            seed: 6,
         },
         true,
     );
@@ -201,6 +203,12 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
         !start_scan_enabled(&h),
         "Start scan is held while a collision stands"
     );
+    let red = h
+        .state_mut()
+        .scene()
+        .get(autocbct::app::vtr_panel::COLLISION_LAYER)
+        .map_or(0, |l| l.geometry.element_count());
+    assert!(red > 0, "the collision regions are drawn in red");
     h.state_mut().frame_equipment();
     h.run_steps(2);
     h.snapshot_options("flow-6-collision-holds-the-scan", &tolerant);

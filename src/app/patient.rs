@@ -68,12 +68,8 @@ impl PatientTracking {
     pub fn open(cameras: Vec<Camera>, suite: Arc<Suite>, head_first: bool) -> Result<Self, String> {
         let rt = crate::ml::runtime::runtime(&|_| {}).map_err(|e| e.to_string())?;
         let backend = OrtBackend::new(rt, 1);
-        let detector = MultiViewDetector::load(
-            &backend,
-            &crate::detect::onnx::default_rgb_sidecar(),
-            cameras.len(),
-        )
-        .map_err(|e| e.to_string())?;
+        let detector =
+            MultiViewDetector::load_default(&backend, cameras.len()).map_err(|e| e.to_string())?;
         let body = Arc::new(Body::load_default().map_err(|e| e.to_string())?);
         let regressor =
             BodyRegressor::load(&backend, &regressor::default_path()).map_err(|e| e.to_string())?;

@@ -203,13 +203,15 @@ impl VtrPanel {
                     ),
                 };
                 ui.colored_label(color, text);
+                let what = if o.physical_s > 0.0 {
+                    format!("a {:.0} s rotation", o.physical_s)
+                } else {
+                    "a fixed view (no rotation)".to_owned()
+                };
                 ui.label(
-                    egui::RichText::new(format!(
-                        "computed in {:.0} ms for a {:.0} s rotation",
-                        o.compute_ms, o.physical_s
-                    ))
-                    .small()
-                    .weak(),
+                    egui::RichText::new(format!("computed in {:.0} ms for {what}", o.compute_ms))
+                        .small()
+                        .weak(),
                 );
                 if let Some((t, angle)) = r.first_collision {
                     ui.label(match angle {
@@ -218,31 +220,33 @@ impl VtrPanel {
                     });
                 }
                 let end = o.physical_s.max(1e-3);
-                ui.horizontal(|ui| {
-                    let label = if self.playing { "Pause" } else { "Play" };
-                    if ui
-                        .button(label)
-                        .on_hover_text("Play or pause the animated sweep")
-                        .clicked()
-                    {
-                        if !self.playing && self.t_s >= end {
-                            self.t_s = 0.0;
+                if o.physical_s > 0.0 {
+                    ui.horizontal(|ui| {
+                        let label = if self.playing { "Pause" } else { "Play" };
+                        if ui
+                            .button(label)
+                            .on_hover_text("Play or pause the animated sweep")
+                            .clicked()
+                        {
+                            if !self.playing && self.t_s >= end {
+                                self.t_s = 0.0;
+                            }
+                            self.playing = !self.playing;
                         }
-                        self.playing = !self.playing;
-                    }
-                    let mut t = self.t_s;
-                    if ui
-                        .add(
-                            egui::Slider::new(&mut t, 0.0..=end)
-                                .suffix(" s")
-                                .text("Sweep time"),
-                        )
-                        .changed()
-                    {
-                        self.t_s = t;
-                        self.playing = false;
-                    }
-                });
+                        let mut t = self.t_s;
+                        if ui
+                            .add(
+                                egui::Slider::new(&mut t, 0.0..=end)
+                                    .suffix(" s")
+                                    .text("Sweep time"),
+                            )
+                            .changed()
+                        {
+                            self.t_s = t;
+                            self.playing = false;
+                        }
+                    });
+                }
                 for g in r.regions.iter().filter(|g| g.confirmed) {
                     ui.group(|ui| {
                         let angles = g

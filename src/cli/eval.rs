@@ -10,7 +10,7 @@ use anyhow::Context;
 
 use autocbct::body::joints::PAPER15_SHORT;
 use autocbct::detect::score::Scorecard;
-use autocbct::detect::{MultiViewDetector, PatientRegion};
+use autocbct::detect::{Branches, MultiViewDetector, PatientRegion};
 use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
 
@@ -52,93 +52,211 @@ pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
     }
 }
 
+/// The variants scored, in table order.
+const VARIANTS: [(&str, Branches, bool); 4] = [
+    ("RGB stage 1", Branches::Rgb, false),
+    ("RGB", Branches::Rgb, true),
+    ("depth", Branches::Depth, false),
+    ("fused", Branches::Fused, true),
+];
+
+fn load_detector(
+    backend: &OrtBackend,
+    model: Option<&std::path::Path>,
+    views: usize,
+) -> anyhow::Result<MultiViewDetector> {
+    Ok(match model {
+        Some(m) => MultiViewDetector::load(backend, m, views)?,
+        None => MultiViewDetector::load_default(backend, views)?,
+    })
+}
+
+/// Runs every variant on every view of `frames` framesets (every `every` frames) of a scenario.
+fn score_scenario(
+    det: &mut MultiViewDetector,
+    sim: &SimulatedSuite,
+    frames: u64,
+    every: u64,
+    progress: &dyn Fn(u64),
+) -> anyhow::Result<(Vec<Scorecard>, Vec<f64>)> {
+    let state = sim.initial_state.clone();
+    let region = PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first)
+        .context("the scenario's table has no patient surface")?;
+    let mut cards = vec![Scorecard::default(); VARIANTS.len()];
+    let mut times = vec![0.0; VARIANTS.len()];
+    for k in 0..frames {
+        let (fs, truth) = sim.frame(k * every, &state);
+        for (v, (_, branches, stage2)) in VARIANTS.iter().enumerate() {
+            if *branches != Branches::Rgb && !det.has_depth() {
+                continue;
+            }
+            det.options.branches = *branches;
+            det.options.second_stage = *stage2;
+            let t1 = Instant::now();
+            let views = det.detect(&fs, &sim.cameras, &region)?;
+            times[v] += t1.elapsed().as_secs_f64() * 1e3 / frames as f64;
+            for (d, tv) in views.iter().zip(&truth.views) {
+                cards[v].add(&d.joints, &tv.paper15);
+            }
+        }
+        progress(k + 1);
+    }
+    Ok((cards, times))
+}
+
 fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
     let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
     let backend = OrtBackend::new(rt, 1);
-    let sidecar = args
-        .model
-        .clone()
-        .unwrap_or_else(autocbct::detect::onnx::default_rgb_sidecar);
     for name in &args.scenario {
         let scenario = Scenario::by_name_or_path(name)?;
         let seed = args.seed.unwrap_or(scenario.seed);
         let sim = SimulatedSuite::new(scenario, seed)
             .with_context(|| format!("building scenario {name}"))?;
-        let mut det = MultiViewDetector::load(&backend, &sidecar, sim.cameras.len())?;
-        let state = sim.initial_state.clone();
-        let region = PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first)
-            .context("the scenario's table has no patient surface")?;
-        let (mut first, mut second) = (Scorecard::default(), Scorecard::default());
-        let (mut t_first, mut t_second) = (0.0, 0.0);
+        let mut det = load_detector(&backend, args.model.as_deref(), sim.cameras.len())?;
         let t0 = Instant::now();
-        for k in 0..args.frames {
-            let index = k * args.every;
-            let (fs, truth) = sim.frame(index, &state);
-            for (stage2, card, t) in [
-                (false, &mut first, &mut t_first),
-                (true, &mut second, &mut t_second),
-            ] {
-                det.options.second_stage = stage2;
-                let t1 = Instant::now();
-                let views = det.detect(&fs, &sim.cameras, &region)?;
-                *t += t1.elapsed().as_secs_f64() * 1e3;
-                for (v, tv) in views.iter().zip(&truth.views) {
-                    card.add(&v.joints, &tv.paper15);
-                }
-            }
-            eprint!("\r{name}: frameset {}/{} ", k + 1, args.frames);
-        }
+        let (cards, times) = score_scenario(&mut det, &sim, args.frames, args.every, &|k| {
+            eprint!("\r{name}: frameset {k}/{} ", args.frames)
+        })?;
         eprintln!("({:.1} s)", t0.elapsed().as_secs_f64());
         println!(
-            "\n## {name} (seed {seed}, {} framesets × {} views; model {})\n",
+            "\n## {name} (seed {seed}, {} framesets x {} views; {})\n",
             args.frames,
             sim.cameras.len(),
-            det.name()
+            if det.has_depth() {
+                "colour and depth branches"
+            } else {
+                "colour branch only"
+            }
         );
         println!(
-            "| Joint | stage 1 PCK@0.1 | PCK@0.15 | MPJPE px | + stage 2 PCK@0.1 | PCK@0.15 | MPJPE px |"
+            "| Joint | RGB PCK@0.1 | PCK@0.15 | px | depth PCK@0.1 | PCK@0.15 | px | fused PCK@0.1 | PCK@0.15 | px |"
         );
-        println!("|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+        let cell = |c: &Scorecard, i: Option<usize>| {
+            let j = i.map_or_else(|| c.total(), |i| c.joints[i].clone());
+            if j.n == 0 {
+                "– | – | –".to_owned()
+            } else {
+                format!("{:.1} | {:.1} | {:.1}", j.pck10(), j.pck15(), j.mpjpe_px())
+            }
+        };
         for (i, short) in PAPER15_SHORT.iter().enumerate() {
-            let (a, b) = (&first.joints[i], &second.joints[i]);
             println!(
-                "| {short} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                a.pck10(),
-                a.pck15(),
-                a.mpjpe_px(),
-                b.pck10(),
-                b.pck15(),
-                b.mpjpe_px()
+                "| {short} | {} | {} | {} |",
+                cell(&cards[1], Some(i)),
+                cell(&cards[2], Some(i)),
+                cell(&cards[3], Some(i))
             );
         }
-        let (a, b) = (first.total(), second.total());
         println!(
-            "| **all** | {:.1} | {:.1} | {:.1} | **{:.1}** | **{:.1}** | {:.1} |",
-            a.pck10(),
-            a.pck15(),
-            a.mpjpe_px(),
-            b.pck10(),
-            b.pck15(),
-            b.mpjpe_px()
+            "| **all** | {} | {} | {} |",
+            cell(&cards[1], None),
+            cell(&cards[2], None),
+            cell(&cards[3], None)
         );
-        println!("| paper (fused RGB-D) | | | | 88.9 | 97.4 | |");
+        println!("| paper (fused RGB-D) | | | | | | | 88.9 | 97.4 | |");
+        let s1 = cards[0].total();
         println!(
-            "\nvisibility: {} of {} joints outside the frustum got v < 0.5 ({:.1} %); {} of {} hidden by staff or the C-arm got v < 0.5",
-            second.outside.1,
-            second.outside.0,
-            second.outside_flagged_pct(),
-            second.occluded.1,
-            second.occluded.0
+            "\nRGB without the second stage: PCK@0.1 {:.1}, PCK@0.15 {:.1}, {:.1} px",
+            s1.pck10(),
+            s1.pck15(),
+            s1.mpjpe_px()
+        );
+        let fused = if det.has_depth() {
+            &cards[3]
+        } else {
+            &cards[1]
+        };
+        println!(
+            "visibility: {} of {} joints outside the frustum got v < 0.5 ({:.1} %); {} of {} hidden by staff or the C-arm got v < 0.5",
+            fused.outside.1,
+            fused.outside.0,
+            fused.outside_flagged_pct(),
+            fused.occluded.1,
+            fused.occluded.0
         );
         println!(
-            "latency per frameset (3 views in parallel): stage 1 {:.1} ms, with stage 2 {:.1} ms; views skipped (torso outside the image): {}",
-            t_first / args.frames as f64,
-            t_second / args.frames as f64,
-            second.skipped_views
+            "latency per frameset (all views in parallel): RGB stage 1 {:.1} ms, RGB {:.1} ms, depth {:.1} ms, fused {:.1} ms",
+            times[0], times[1], times[2], times[3]
         );
     }
-    println!(
-        "\nThe depth branch and the RGB-D fusion are not shipped yet: these are the colour branch's figures."
-    );
     Ok(())
+}
+
+/// `autocbct dev fusion-calibrate`: each branch's typical pixel error per joint on seeds the
+/// evaluation does not use.
+pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyhow::Result<()> {
+    let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
+    let backend = OrtBackend::new(rt, 1);
+    let depth = autocbct::detect::onnx::default_depth_sidecar();
+    let names = [
+        "lab-head",
+        "lab-radial",
+        "draped",
+        "cluttered",
+        "staff-walkthrough",
+    ];
+    let (mut rgb, mut dep) = (Scorecard::default(), Scorecard::default());
+    for name in names {
+        for seed in 300..300 + seeds {
+            let sim = SimulatedSuite::new(Scenario::by_name_or_path(name)?, seed)?;
+            let placeholder = autocbct::detect::fusion::Fusion {
+                rgb_err_px: vec![1.0; 15],
+                depth_err_px: vec![1.0; 15],
+                gate: 1.0,
+                provenance: String::new(),
+            };
+            let mut det = MultiViewDetector::load(
+                &backend,
+                &autocbct::detect::onnx::default_rgb_sidecar(),
+                sim.cameras.len(),
+            )?
+            .with_depth(&backend, &depth, placeholder)?;
+            let (cards, _) = score_scenario(&mut det, &sim, frames, 7, &|_| {})?;
+            merge(&mut rgb, &cards[1]);
+            merge(&mut dep, &cards[2]);
+            eprint!("\r{name} seed {seed} ");
+        }
+    }
+    eprintln!();
+    let err =
+        |c: &Scorecard| -> Vec<f64> { c.joints.iter().map(|j| j.mpjpe_px().max(0.5)).collect() };
+    let f = autocbct::detect::fusion::Fusion {
+        rgb_err_px: err(&rgb),
+        depth_err_px: err(&dep),
+        gate: 3.0,
+        provenance: format!(
+            "autocbct dev fusion-calibrate --seeds {seeds} --frames {frames}: mean pixel error per joint of the colour branch (with its second stage) and the depth branch, scenarios {} with seeds 300..{}, every 7th frame",
+            names.join(", "),
+            300 + seeds
+        ),
+    };
+    let text = serde_json::to_string_pretty(&f)?;
+    autocbct::util::write_atomically(out, |w| std::io::Write::write_all(w, text.as_bytes()))
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "RGB px per joint: {:?}",
+        f.rgb_err_px
+            .iter()
+            .map(|v| (v * 10.0).round() / 10.0)
+            .collect::<Vec<_>>()
+    );
+    println!(
+        "depth px per joint: {:?}",
+        f.depth_err_px
+            .iter()
+            .map(|v| (v * 10.0).round() / 10.0)
+            .collect::<Vec<_>>()
+    );
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+fn merge(into: &mut Scorecard, from: &Scorecard) {
+    for (a, b) in into.joints.iter_mut().zip(&from.joints) {
+        a.n += b.n;
+        a.within_10 += b.within_10;
+        a.within_15 += b.within_15;
+        a.err_sum_px += b.err_sum_px;
+    }
 }

@@ -101,6 +101,19 @@ enum DevCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Measure each keypoint branch's typical error per joint on the simulated suite and write
+    /// the fusion's parameters (assets/models/fusion.json).
+    FusionCalibrate {
+        /// Seeds per scenario (from 300; the evaluation uses the scenarios' own).
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Framesets per seed.
+        #[arg(long, default_value_t = 4)]
+        frames: u64,
+        /// The output JSON.
+        #[arg(long, default_value = "assets/models/fusion.json")]
+        out: PathBuf,
+    },
     /// Write synthetic (keypoints, θ, β) pairs for training the body regressor (npz).
     SmplPairs {
         /// How many pairs.
@@ -203,6 +216,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", out.display()))?;
             println!("wrote {n} crops to {}", out.display());
             Ok(())
+        }
+        Some(Command::Dev(DevCommand::FusionCalibrate { seeds, frames, out })) => {
+            eval::fusion_calibrate(seeds, frames, &out)
         }
         Some(Command::Dev(DevCommand::GenCad { out })) => {
             autocbct::carm::cadgen::generate_all(&out)

@@ -33,7 +33,8 @@ pub struct TrackArgs {
     /// The patient lies feet first (toward the table's foot end is the head).
     #[arg(long)]
     feet_first: bool,
-    /// The 2D keypoint model's sidecar (the shipped MoveNet when absent).
+    /// A 2D keypoint model's sidecar, used alone (the shipped colour and depth branches, fused,
+    /// when absent).
     #[arg(long)]
     model: Option<PathBuf>,
     /// Track at most this many framesets.
@@ -75,11 +76,10 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     let suite = Suite::load(&super::vtr::resolve_carm(&carm_arg)?, &builtin_table_path())?;
     let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
     let backend = OrtBackend::new(rt, 1);
-    let sidecar = args
-        .model
-        .clone()
-        .unwrap_or_else(autocbct::detect::onnx::default_rgb_sidecar);
-    let detector = MultiViewDetector::load(&backend, &sidecar, cameras.len())?;
+    let detector = match &args.model {
+        Some(sidecar) => MultiViewDetector::load(&backend, sidecar, cameras.len())?,
+        None => MultiViewDetector::load_default(&backend, cameras.len())?,
+    };
     let body = Arc::new(Body::load_default()?);
     let regressor = BodyRegressor::load(&backend, &regressor::default_path())?;
     let estimator = BodyEstimator::new(body, regressor);

@@ -9,10 +9,13 @@
 //! - [`multiview`]: all views in parallel, with the second stage on zoomed crops.
 //! - [`score`]: PCK and pixel errors against the simulated suite's truth.
 //!
-//! What ships is the colour branch (MoveNet, converted here). A depth branch loads through the
-//! same sidecar when a user supplies one; none is trained and shipped yet.
+//! - [`fusion`]: the colour and depth branches weighted by their reliability per joint.
+//!
+//! What ships: the colour branch (MoveNet Lightning, converted here) and the depth branch (a
+//! height-map heatmap network trained here on the simulated suite), each with its sidecar.
 
 pub mod crop;
+pub mod fusion;
 pub mod multiview;
 pub mod onnx;
 pub mod paper15;
@@ -24,7 +27,7 @@ pub mod visibility;
 use glam::DVec2;
 
 pub use crop::{PatientRegion, UprightCrop};
-pub use multiview::{MultiViewDetector, ViewDetections};
+pub use multiview::{Branches, MultiViewDetector, ViewDetections};
 pub use sidecar::{Branch, Sidecar};
 
 use crate::geometry::camera::Camera;

@@ -9,6 +9,7 @@ use glam::DVec2;
 use rayon::prelude::*;
 
 use super::crop::{PatientRegion, UprightCrop};
+use super::fusion::Fusion;
 use super::onnx::OnnxDetector;
 use super::paper15::{Scored, to_paper15};
 use super::visibility::visibility;
@@ -48,9 +49,22 @@ pub struct ViewDetections {
     pub latency_ms: f64,
 }
 
+/// Which branches run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Branches {
+    /// Colour alone.
+    Rgb,
+    /// Depth alone.
+    Depth,
+    /// Both, fused by reliability.
+    Fused,
+}
+
 /// Options.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DetectOptions {
+    /// Which branches run (those loaded).
+    pub branches: Branches,
     /// Run the second stage.
     pub second_stage: bool,
     /// The refined point replaces the first stage's when its score is at least this share of it.
@@ -60,6 +74,7 @@ pub struct DetectOptions {
 impl Default for DetectOptions {
     fn default() -> Self {
         Self {
+            branches: Branches::Fused,
             second_stage: true,
             refine_score_ratio: 0.8,
         }
@@ -69,6 +84,8 @@ impl Default for DetectOptions {
 /// A detector per view.
 pub struct MultiViewDetector {
     detectors: Vec<Box<dyn Detector>>,
+    depth: Vec<Box<dyn Detector>>,
+    fusion: Option<Fusion>,
     /// Options.
     pub options: DetectOptions,
 }
@@ -99,8 +116,43 @@ impl MultiViewDetector {
     pub fn new(detectors: Vec<Box<dyn Detector>>) -> Self {
         Self {
             detectors,
+            depth: Vec::new(),
+            fusion: None,
             options: DetectOptions::default(),
         }
+    }
+
+    /// Adds the depth branch (one session per view) and the fusion's parameters.
+    pub fn with_depth(
+        mut self,
+        backend: &dyn InferenceBackend,
+        sidecar: &Path,
+        fusion: Fusion,
+    ) -> Result<Self, DetectError> {
+        let views = self.detectors.len();
+        self.depth = (0..views)
+            .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.fusion = Some(fusion);
+        Ok(self)
+    }
+
+    /// Loads the shipped colour and depth models and the fusion (colour alone when the depth
+    /// model or the fusion file is absent).
+    pub fn load_default(backend: &dyn InferenceBackend, views: usize) -> Result<Self, DetectError> {
+        let rgb = Self::load(backend, &super::onnx::default_rgb_sidecar(), views)?;
+        let depth = super::onnx::default_depth_sidecar();
+        let fusion = super::fusion::default_path();
+        if depth.is_file() && fusion.is_file() {
+            rgb.with_depth(backend, &depth, Fusion::read(&fusion)?)
+        } else {
+            Ok(rgb)
+        }
+    }
+
+    /// True when the depth branch is loaded.
+    pub fn has_depth(&self) -> bool {
+        !self.depth.is_empty()
     }
 
     /// The first detector's name.
@@ -141,16 +193,26 @@ impl MultiViewDetector {
             jobs.push((view, cam));
         }
         let options = self.options;
+        let fusion = self.fusion.as_ref();
+        let mut depth: Vec<Option<&mut Box<dyn Detector>>> =
+            self.depth.iter_mut().map(Some).collect();
+        depth.resize_with(self.detectors.len(), || None);
         self.detectors
             .par_iter_mut()
+            .zip(depth)
             .zip(jobs)
-            .map(|(det, (view, cam))| detect_view(det.as_mut(), view, cam, region, options))
+            .map(|((det, depth), (view, cam))| {
+                let depth = depth.map(|d| d.as_mut());
+                detect_view(det.as_mut(), depth, fusion, view, cam, region, options)
+            })
             .collect()
     }
 }
 
 fn detect_view(
     det: &mut dyn Detector,
+    depth: Option<&mut (dyn Detector + 'static)>,
+    fusion: Option<&Fusion>,
     view: &View,
     cam: &Camera,
     region: &PatientRegion,
@@ -179,6 +241,7 @@ fn detect_view(
     let mut refined = [false; 15];
     let mut zoom = None;
     if options.second_stage
+        && options.branches != Branches::Depth
         && let Some(z) = upper_body_crop(&names, &raw, &crop, cam)
     {
         let raw2 = det.detect(view, cam, region, &z)?;
@@ -198,6 +261,30 @@ fn detect_view(
             }
         }
         zoom = Some(z);
+    }
+    let branches = match (depth.is_some() && fusion.is_some(), options.branches) {
+        (false, _) => Branches::Rgb,
+        (true, b) => b,
+    };
+    if branches != Branches::Rgb
+        && let (Some(d), Some(f)) = (depth, fusion)
+        && let Some(dcrop) = UprightCrop::for_region(cam, region, d.input_size())
+    {
+        let names = d.joints().to_vec();
+        let raw = d.detect(view, cam, region, &dcrop)?;
+        let pd = to_paper15(&names, &raw);
+        for (i, slot) in p15.iter_mut().enumerate() {
+            *slot = if branches == Branches::Depth {
+                pd[i]
+            } else {
+                f.fuse(i, *slot, pd[i]).map(|(p, s, share)| {
+                    if share < 0.5 {
+                        refined[i] = false;
+                    }
+                    (p, s)
+                })
+            };
+        }
     }
     let joints = p15
         .iter()

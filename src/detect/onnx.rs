@@ -21,6 +21,14 @@ pub fn default_rgb_sidecar() -> std::path::PathBuf {
         .join("movenet_lightning.json")
 }
 
+/// The shipped depth model's sidecar.
+pub fn default_depth_sidecar() -> std::path::PathBuf {
+    crate::doctor::assets_dir()
+        .join("models")
+        .join("depth_keypoints")
+        .join("depth_keypoints.json")
+}
+
 /// A sidecar-described network with its pre-allocated input tensor.
 pub struct OnnxDetector {
     sidecar: Sidecar,
