@@ -80,10 +80,87 @@ pub fn run(filter: &str) -> anyhow::Result<()> {
         println!("{}", r.row());
         results.push(r);
     }
+    results.extend(keypoints(&wanted)?);
     if results.is_empty() {
         anyhow::bail!("no benchmark matches '{filter}'");
     }
     Ok(())
+}
+
+/// The 2D keypoint detector: each branch on one view, and all three views fused (in parallel).
+fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    use autocbct::detect::{Branches, MultiViewDetector, PatientRegion};
+    let names = [
+        "keypoints-rgb-1view",
+        "keypoints-depth-1view",
+        "keypoints-fused-3views",
+    ];
+    if !names.iter().any(|n| wanted(n)) {
+        return Ok(Vec::new());
+    }
+    let rt = match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("keypoints skipped: {e}");
+            return Ok(Vec::new());
+        }
+    };
+    let backend = autocbct::ml::ort_backend::OrtBackend::new(rt, 1);
+    let s = autocbct::sim::Scenario::by_name_or_path("lab-radial")?;
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let (fs, _) = sim.frame(0, &sim.initial_state);
+    let region = PatientRegion::for_suite(&sim.suite, &sim.initial_state, true)
+        .context("the table has no patient surface")?;
+    let one = autocbct::sensors::FrameSet {
+        views: fs.views[..1].to_vec(),
+        ..fs.clone()
+    };
+    let mut out = Vec::new();
+    for (name, branches, frames, what) in [
+        (
+            names[0],
+            Branches::Rgb,
+            &one,
+            "MoveNet on the upright crop + the zoomed second stage, 1 view",
+        ),
+        (
+            names[1],
+            Branches::Depth,
+            &one,
+            "the height-map network, 1 view",
+        ),
+        (
+            names[2],
+            Branches::Fused,
+            &fs,
+            "colour + depth + fusion + visibility, 3 views in parallel",
+        ),
+    ] {
+        if !wanted(name) {
+            continue;
+        }
+        let mut det = MultiViewDetector::load_default(&backend, 3)?;
+        det.options.branches = branches;
+        let r = bench::measure(
+            name,
+            what,
+            Some(Duration::from_millis(if name == names[2] {
+                100
+            } else {
+                35
+            })),
+            Duration::from_secs(4),
+            30,
+            || {
+                let _ = det.detect(frames, &sim.cameras, &region);
+            },
+        );
+        println!("{}", r.row());
+        out.push(r);
+    }
+    Ok(out)
 }
 
 fn load_average() -> String {

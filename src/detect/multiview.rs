@@ -236,12 +236,17 @@ fn detect_view(
         });
     };
     let names = det.joints().to_vec();
-    let raw = det.detect(view, cam, region, &crop)?;
+    let depth_alone = options.branches == Branches::Depth && depth.is_some() && fusion.is_some();
+    let raw = if depth_alone {
+        Vec::new()
+    } else {
+        det.detect(view, cam, region, &crop)?
+    };
     let mut p15 = to_paper15(&names, &raw);
     let mut refined = [false; 15];
     let mut zoom = None;
     if options.second_stage
-        && options.branches != Branches::Depth
+        && !depth_alone
         && let Some(z) = upper_body_crop(&names, &raw, &crop, cam)
     {
         let raw2 = det.detect(view, cam, region, &z)?;
