@@ -10,23 +10,12 @@ use autocbct::body::joints::{KeypointSet, PAPER15_SHORT};
 use autocbct::body::prior::LyingPrior;
 use autocbct::body::regressor::{BodyRegressor, default_path};
 use autocbct::body::{Body, PosedBody, RoiId};
-use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::util::rng::Rng;
 use glam::DVec3;
 
-fn backend() -> Option<OrtBackend> {
-    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
-    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
-        Ok(rt) => Some(OrtBackend::new(rt, 1)),
-        Err(e) if !required => {
-            eprintln!(
-                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
-            );
-            None
-        }
-        Err(e) => panic!("ONNX Runtime is required: {e}"),
-    }
-}
+mod common;
+
+use common::ort_backend as backend;
 
 #[test]
 fn regression_and_refinement_against_the_truth() {

@@ -9,29 +9,30 @@ use autocbct::ml::onnx_build::{Attr, DataType, ModelBuilder};
 use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
 
-fn backend() -> Option<OrtBackend> {
-    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
-    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
-        Ok(rt) => Some(OrtBackend::new(rt, 1)),
-        Err(e) if !required => {
-            eprintln!(
-                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
-            );
-            None
-        }
-        Err(e) => panic!("ONNX Runtime is required: {e}"),
-    }
-}
+mod common;
+
+use common::ort_backend as backend;
 
 fn shipped() -> PathBuf {
     autocbct::detect::onnx::default_rgb_sidecar()
 }
 
-fn score(scenario: &str, frames: u64, second_stage: bool, backend: &OrtBackend) -> Scorecard {
-    let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), 1).unwrap();
-    let mut det = MultiViewDetector::load(backend, &shipped(), sim.cameras.len()).unwrap();
+/// Scores a detector variant on `frames` framesets of a scenario (the scenario's seed unless
+/// given) against the truth.
+fn score(
+    scenario: &str,
+    seed: Option<u64>,
+    frames: u64,
+    (branches, second_stage): (Branches, bool),
+    backend: &OrtBackend,
+) -> Scorecard {
+    let s = Scenario::by_name_or_path(scenario).unwrap();
+    let seed = seed.unwrap_or(s.seed);
+    let sim = SimulatedSuite::new(s, seed).unwrap();
+    let mut det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
+    assert!(det.has_depth(), "the shipped depth branch and fusion load");
+    det.options.branches = branches;
     det.options.second_stage = second_stage;
-    det.options.branches = Branches::Rgb;
     let state = sim.initial_state.clone();
     let region =
         PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
@@ -51,8 +52,8 @@ fn score(scenario: &str, frames: u64, second_stage: bool, backend: &OrtBackend) 
 #[test]
 fn the_detector_finds_the_lying_patient_and_the_second_stage_helps() {
     let Some(backend) = backend() else { return };
-    let first = score("lab-head", 6, false, &backend).total();
-    let second = score("lab-head", 6, true, &backend).total();
+    let first = score("lab-head", Some(1), 6, (Branches::Rgb, false), &backend).total();
+    let second = score("lab-head", Some(1), 6, (Branches::Rgb, true), &backend).total();
     eprintln!(
         "lab-head PCK@0.1/0.15, MPJPE: stage 1 {:.1}/{:.1}, {:.1} px; + stage 2 {:.1}/{:.1}, {:.1} px",
         first.pck10(),
@@ -138,36 +139,11 @@ fn a_sidecar_with_a_missing_field_names_it() {
     );
 }
 
-fn score_fused(scenario: &str, frames: u64, branches: Branches, backend: &OrtBackend) -> Scorecard {
-    let s = Scenario::by_name_or_path(scenario).unwrap();
-    let seed = s.seed;
-    let sim = SimulatedSuite::new(s, seed).unwrap();
-    let mut det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
-    assert!(det.has_depth());
-    det.options.branches = branches;
-    let state = sim.initial_state.clone();
-    let region =
-        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
-    let mut card = Scorecard::default();
-    for k in 0..frames {
-        let (fs, truth) = sim.frame(k * 10, &state);
-        for (v, t) in det
-            .detect(&fs, &sim.cameras, &region)
-            .unwrap()
-            .iter()
-            .zip(&truth.views)
-        {
-            card.add(&v.joints, &t.paper15);
-        }
-    }
-    card
-}
-
 #[test]
 fn under_drapes_the_fused_detector_beats_each_branch_and_the_paper() {
     let Some(backend) = backend() else { return };
     let [rgb, depth, fused] = [Branches::Rgb, Branches::Depth, Branches::Fused]
-        .map(|b| score_fused("draped", 6, b, &backend).total());
+        .map(|b| score("draped", None, 6, (b, true), &backend).total());
     eprintln!(
         "draped PCK@0.1 / @0.15: RGB {:.1}/{:.1}, depth {:.1}/{:.1}, fused {:.1}/{:.1} (paper 88.9/97.4)",
         rgb.pck10(),
@@ -185,7 +161,7 @@ fn under_drapes_the_fused_detector_beats_each_branch_and_the_paper() {
 #[test]
 fn joints_outside_the_frustum_are_flagged_invisible() {
     let Some(backend) = backend() else { return };
-    let card = score_fused("cluttered", 4, Branches::Fused, &backend);
+    let card = score("cluttered", None, 4, (Branches::Fused, true), &backend);
     eprintln!(
         "cluttered: {} of {} joints outside the frustum got v < 0.5",
         card.outside.1, card.outside.0

@@ -12,19 +12,9 @@ use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
 use autocbct::track::{Tracker, TrackerOptions};
 
-fn backend() -> Option<OrtBackend> {
-    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
-    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
-        Ok(rt) => Some(OrtBackend::new(rt, 1)),
-        Err(e) if !required => {
-            eprintln!(
-                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
-            );
-            None
-        }
-        Err(e) => panic!("ONNX Runtime is required: {e}"),
-    }
-}
+mod common;
+
+use common::ort_backend as backend;
 
 struct Errors {
     joints_cm: Vec<f64>,

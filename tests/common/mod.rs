@@ -32,6 +32,22 @@ pub fn gpu_available(test: &str) -> bool {
     found
 }
 
+/// ONNX Runtime for the tests that run networks: `None` (with a message) when it is not
+/// installed, unless `AUTOCBCT_REQUIRE_ORT` is set (CI sets it), which makes it a failure.
+pub fn ort_backend() -> Option<autocbct::ml::ort_backend::OrtBackend> {
+    let required = std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some();
+    match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
+        Ok(rt) => Some(autocbct::ml::ort_backend::OrtBackend::new(rt, 1)),
+        Err(e) if !required => {
+            eprintln!(
+                "SKIPPED: ONNX Runtime is not available here ({e}); set AUTOCBCT_REQUIRE_ORT to fail instead"
+            );
+            None
+        }
+        Err(e) => panic!("ONNX Runtime is required: {e}"),
+    }
+}
+
 /// A harness around the real console, rendered by wgpu, at `size` logical pixels.
 pub fn console_harness(
     size: [f32; 2],
