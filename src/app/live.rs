@@ -30,6 +30,7 @@ pub struct LiveInput {
     /// The tiles' overlays of the newest snapshot (detections and reprojections).
     pub overlays: Vec<Vec<super::tiles::Overlay>>,
     sent_generation: u64,
+    received_at: Option<std::time::Instant>,
 }
 
 impl LiveInput {
@@ -58,6 +59,7 @@ impl LiveInput {
             spec,
             overlays: Vec::new(),
             sent_generation: 0,
+            received_at: None,
         })
     }
 
@@ -119,6 +121,7 @@ impl LiveInput {
                 .unwrap_or_default();
             self.shown = Some(index);
             self.latest = Some(snap);
+            self.received_at = Some(std::time::Instant::now());
         }
         fresh
     }
@@ -129,6 +132,41 @@ impl LiveInput {
         self.latest
             .as_ref()
             .filter(|s| s.generation == self.sent_generation)
+    }
+
+    /// Pauses or resumes the cameras.
+    pub fn toggle_pause(&mut self) {
+        self.paused = !self.paused;
+        self.worker.send(Command::Pause(self.paused));
+    }
+
+    /// The status bar's view of the source: stage times, and a warning when the newest snapshot
+    /// is older than two seconds (a stale source) or has no patient model.
+    pub fn source_status(&self) -> super::status::SourceStatus {
+        let mut out = super::status::SourceStatus::default();
+        let Some(s) = &self.latest else {
+            out.warning = Some("no frames from the source yet".into());
+            return out;
+        };
+        let t = &s.timings;
+        out.stages = format!("source {:.0} ms · cloud {:.0} ms", t.source_ms, t.cloud_ms);
+        if let Some(p) = t.patient {
+            out.stages.push_str(&format!(
+                " · keypoints {:.0} ms · 3D {:.1} ms · body {:.1} ms",
+                p.detect_ms,
+                p.triangulate_ms + p.temporal_ms,
+                p.body_ms
+            ));
+        }
+        let age = self
+            .received_at
+            .map_or(0.0, |at| at.elapsed().as_secs_f64());
+        if !self.paused && age > 2.0 {
+            out.warning = Some(format!("source stale: no new frames for {age:.0} s"));
+        } else if let Some(e) = &s.patient_error {
+            out.warning = Some(e.clone());
+        }
+        out
     }
 
     /// Removes or restores a piece of equipment (simulated sources).
@@ -171,8 +209,7 @@ impl LiveInput {
                 .on_hover_text("Pause or resume the cameras (Space)")
                 .clicked()
             {
-                self.paused = !self.paused;
-                self.worker.send(Command::Pause(self.paused));
+                self.toggle_pause();
             }
         });
         if let Some(sim) = &self.sim {

@@ -510,8 +510,15 @@ impl eframe::App for ConsoleApp {
             ui.ctx()
                 .request_repaint_after(std::time::Duration::from_millis(50));
         }
-        if ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::R)) {
+        let typing = ui.ctx().egui_wants_keyboard_input();
+        if !typing && ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::R)) {
             self.run_test_again();
+        }
+        if !typing
+            && ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::Space))
+            && let Some(l) = &mut self.live
+        {
+            l.toggle_pause();
         }
         self.flow_tick(dt);
         if self.flow.vtr.running() || self.flow.vtr.playing {
@@ -525,7 +532,12 @@ impl eframe::App for ConsoleApp {
             });
         }
         egui::Panel::bottom("status_bar").show(ui, |ui| {
-            status::status_bar(ui, &self.status, &self.frame_times);
+            let source = self
+                .live
+                .as_ref()
+                .map(|l| l.source_status())
+                .unwrap_or_default();
+            status::status_bar(ui, &self.status, &self.frame_times, &source);
         });
         if let Some(l) = &mut self.live {
             egui::Panel::bottom("camera_tiles")

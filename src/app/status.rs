@@ -76,7 +76,7 @@ impl FrameTimer {
 }
 
 /// Draws the status bar.
-pub fn status_bar(ui: &mut egui::Ui, log: &StatusLog, timer: &FrameTimer) {
+pub fn status_bar(ui: &mut egui::Ui, log: &StatusLog, timer: &FrameTimer, source: &SourceStatus) {
     ui.horizontal(|ui| {
         if let Some(m) = log.latest() {
             let (icon, color) = match m.severity {
@@ -88,8 +88,25 @@ pub fn status_bar(ui: &mut egui::Ui, log: &StatusLog, timer: &FrameTimer) {
         }
         ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
             if let Some(fps) = timer.fps() {
-                ui.label(egui::RichText::new(format!("{fps:.0} frames/s")).weak());
+                ui.label(egui::RichText::new(format!("{fps:.0} frames/s")).weak())
+                    .on_hover_text("Frames per second of the console's display");
+            }
+            if let Some(w) = &source.warning {
+                ui.colored_label(egui::Color32::from_rgb(230, 180, 60), w);
+            }
+            if !source.stages.is_empty() {
+                ui.label(egui::RichText::new(&source.stages).weak().small())
+                    .on_hover_text("The perception pipeline's stage times for the newest frameset");
             }
         });
     });
+}
+
+/// What the status bar says about the source.
+#[derive(Clone, Debug, Default)]
+pub struct SourceStatus {
+    /// Per-stage latencies of the newest snapshot, one line.
+    pub stages: String,
+    /// A warning (a stale source, no patient model), if any.
+    pub warning: Option<String>,
 }

@@ -1,8 +1,10 @@
 //! `autocbct eval`: measurements against the simulated suite's ground truth.
 //!
 //! `eval keypoints2d` renders scenarios, runs the 2D detector on every view, and prints the
-//! paper's Table S1 (PCK@0.1, PCK@0.15 torso-normalized, MPJPE in pixels) per joint, for the
-//! first stage alone and with the second stage, and the visibility figures.
+//! paper's Table S1 (PCK@0.1, PCK@0.15 torso-normalized, MPJPE in pixels) per joint for the
+//! colour branch, the depth branch and the fused detector, the colour branch without its second
+//! stage, the visibility figures and the latencies. `dev fusion-calibrate` (here too) measures
+//! the typical errors the fusion weighs the branches by.
 
 use std::time::Instant;
 
@@ -40,7 +42,8 @@ pub struct Keypoints2dArgs {
     /// Frames between the framesets scored (the staff walk through in between).
     #[arg(long, default_value_t = 10)]
     every: u64,
-    /// The keypoint model's sidecar (the shipped MoveNet when absent).
+    /// A keypoint model's sidecar, scored alone (the shipped colour and depth branches when
+    /// absent).
     #[arg(long)]
     model: Option<std::path::PathBuf>,
 }
