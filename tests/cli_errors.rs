@@ -247,3 +247,50 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
     assert!(last.targets.contains_key("radial_artery_right"));
     assert!(last.joints.iter().all(Option::is_some));
 }
+
+#[test]
+fn eval_lab_writes_the_report_with_the_papers_tables() {
+    if !ort_expected() {
+        eprintln!("SKIPPED: ONNX Runtime is not installed here");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = autocbct()
+        .args(["eval", "--suite", "lab", "--reps", "1", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let md = std::fs::read_to_string(dir.path().join("README.md")).unwrap();
+    for section in [
+        "Table S1",
+        "Table S2",
+        "Auto-positioning",
+        "Virtual test run",
+        "Ablation",
+    ] {
+        assert!(md.contains(section), "{section} missing:\n{md}");
+    }
+    assert!(md.contains("9 runs"), "{md}");
+    // The mean ℓ2 error of the fitted mesh's joints is a real figure, and a sane one.
+    let mean_l2 = md
+        .lines()
+        .find(|l| l.starts_with("| **mean** |"))
+        .and_then(|l| l.split("**").nth(3))
+        .and_then(|v| v.parse::<f64>().ok())
+        .expect("the S2 mean row");
+    assert!(mean_l2 > 0.1 && mean_l2 < 6.0, "mean ℓ2 {mean_l2} cm");
+    assert!(dir.path().join("table_s2_l2.png").is_file());
+    assert!(dir.path().join("ablation_rw.png").is_file());
+    let bad = autocbct()
+        .args(["eval", "--suite", "moon", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("lab or clinical"));
+}

@@ -16,7 +16,19 @@ use autocbct::detect::{Branches, MultiViewDetector, PatientRegion};
 use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
 
-/// `autocbct eval`.
+/// `autocbct eval`: `--suite lab|clinical` for the report, or a subcommand.
+#[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct EvalArgs {
+    /// A single measurement instead of the suite.
+    #[command(subcommand)]
+    cmd: Option<EvalCommand>,
+    /// The suite and its report.
+    #[command(flatten)]
+    suite: super::eval_suite::SuiteArgs,
+}
+
+/// `autocbct eval`'s single measurements.
 #[derive(Debug, clap::Subcommand)]
 pub enum EvalCommand {
     /// 2D keypoints against the truth, per joint (the paper's Table S1).
@@ -49,9 +61,10 @@ pub struct Keypoints2dArgs {
 }
 
 /// Runs `autocbct eval`.
-pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
-    match cmd {
-        EvalCommand::Keypoints2d(a) => keypoints2d(a),
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    match args.cmd {
+        Some(EvalCommand::Keypoints2d(a)) => keypoints2d(a),
+        None => super::eval_suite::run(&args.suite),
     }
 }
 

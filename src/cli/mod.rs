@@ -6,6 +6,8 @@ mod carm_sim;
 mod console;
 mod doctor;
 mod eval;
+mod eval_report;
+mod eval_suite;
 mod sim;
 mod track;
 mod triangulate;
@@ -50,9 +52,9 @@ enum Command {
     Triangulate(triangulate::TriangulateArgs),
     /// The virtual test run: a protocol's sweep against a room cloud, collision regions as JSON.
     Vtr(vtr::VtrArgs),
-    /// Measure against the simulated suite's ground truth.
-    #[command(subcommand)]
-    Eval(eval::EvalCommand),
+    /// Measure against the simulated suite's ground truth: `--suite lab|clinical --out report/`
+    /// writes the paper's tables; `eval keypoints2d` the 2D table alone.
+    Eval(eval::EvalArgs),
     /// The whole patient pipeline on a recording: 3D joints, the body and its targets as JSON.
     Track(track::TrackArgs),
     /// Render a simulated scenario into an MCAP recording.

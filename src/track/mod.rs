@@ -58,12 +58,27 @@ pub struct TrackFrame {
 }
 
 /// The tracker's settings.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct TrackerOptions {
     /// Triangulation.
     pub triangulation: TriangulatorOptions,
     /// Temporal consolidation.
     pub temporal: TemporalOptions,
+    /// Consolidate over time (off: each frameset's own triangulation, for the ablation).
+    pub consolidate: bool,
+    /// Use the detectors' ρ and v (off: every detection counts fully, for the ablation).
+    pub auxiliary_scores: bool,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        Self {
+            triangulation: TriangulatorOptions::default(),
+            temporal: TemporalOptions::default(),
+            consolidate: true,
+            auxiliary_scores: true,
+        }
+    }
 }
 
 /// The patient tracker.
@@ -74,6 +89,7 @@ pub struct Tracker {
     consolidator: Consolidator,
     temporal: TemporalOptions,
     estimator: BodyEstimator,
+    options: TrackerOptions,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -94,9 +110,10 @@ impl Tracker {
         options: TrackerOptions,
     ) -> Self {
         Self {
-            triangulator: Triangulator::new(cameras.clone(), options.triangulation),
+            triangulator: Triangulator::new(cameras.clone(), options.triangulation.clone()),
             consolidator: Consolidator::new(15, options.temporal.clone()),
-            temporal: options.temporal,
+            temporal: options.temporal.clone(),
+            options,
             detector,
             cameras,
             estimator,
@@ -116,6 +133,22 @@ impl Tracker {
     /// The detector, to change its options.
     pub fn detector_mut(&mut self) -> &mut MultiViewDetector {
         &mut self.detector
+    }
+
+    /// New cameras (another room or a new calibration); forgets the history and the exclusion
+    /// statistics.
+    pub fn set_cameras(&mut self, cameras: Vec<Camera>) {
+        self.triangulator = Triangulator::new(cameras.clone(), self.options.triangulation.clone());
+        self.cameras = cameras;
+        self.reset();
+    }
+
+    /// Changes the settings (the ablation); forgets the history.
+    pub fn set_options(&mut self, options: TrackerOptions) {
+        self.temporal = options.temporal.clone();
+        self.options = options;
+        let cams = self.cameras.clone();
+        self.set_cameras(cams);
     }
 
     /// Forgets the temporal history and the previous body (a new patient or a new session).
@@ -144,7 +177,11 @@ impl Tracker {
                 })
             })
             .collect();
-        let joints = self.consolidator.push(&candidates);
+        let joints = if self.options.consolidate {
+            self.consolidator.push(&candidates)
+        } else {
+            candidates
+        };
         let t3 = Instant::now();
         let body = self.body(&joints);
         let t4 = Instant::now();
@@ -167,6 +204,7 @@ impl Tracker {
 
     /// Triangulates the 15 joints from the views' detections (views matched to cameras by name).
     pub fn triangulate(&mut self, views: &[ViewDetections]) -> Vec<Option<Triangulated>> {
+        let aux = self.options.auxiliary_scores;
         let order: Vec<Option<&ViewDetections>> = self
             .cameras
             .iter()
@@ -178,9 +216,15 @@ impl Tracker {
                     .iter()
                     .map(|v| {
                         let k = (*v)?.joints.get(j)?;
-                        let ok = k.rho >= MIN_RHO
-                            && k.visibility >= MIN_VISIBILITY
-                            && k.uv_px.iter().all(|x| x.is_finite());
+                        let found = k.rho > 0.0 && k.uv_px.iter().all(|x| x.is_finite());
+                        if !aux {
+                            return found.then(|| Observation {
+                                uv: Point2::new(k.uv_px[0], k.uv_px[1]),
+                                confidence: 1.0,
+                                visibility: 1.0,
+                            });
+                        }
+                        let ok = found && k.rho >= MIN_RHO && k.visibility >= MIN_VISIBILITY;
                         ok.then(|| Observation {
                             uv: Point2::new(k.uv_px[0], k.uv_px[1]),
                             confidence: k.rho,

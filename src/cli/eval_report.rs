@@ -1,0 +1,416 @@
+//! The evaluation's results and its report: Markdown tables with the paper's figures beside
+//! ours, and PNG bar charts drawn with the `image` crate.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Context as _;
+
+use autocbct::body::joints::PAPER15_SHORT;
+use autocbct::carm::system::SuiteState;
+use autocbct::detect::score::Scorecard;
+
+use super::eval_suite::FRAMES;
+
+/// The ablation's variants, in order (the first is the full pipeline).
+pub const ABLATION: [&str; 5] = [
+    "full pipeline",
+    "without the second stage",
+    "without temporal consolidation",
+    "without weighted triangulation",
+    "without the auxiliary scores (ρ, v)",
+];
+
+/// A positioning outcome.
+#[derive(Clone, Debug, Default)]
+pub struct Target {
+    /// Isocenter to the true target in the X–Y plane, metres (infinite when refused).
+    pub error_xy_m: f64,
+    /// The simulated motion, seconds.
+    pub motion_s: f64,
+    /// Where the C-arm and table went.
+    pub state: Option<SuiteState>,
+}
+
+/// The head protocol's test run against the truth.
+#[derive(Clone, Debug, Default)]
+pub struct VtrRun {
+    /// The run reported a collision.
+    pub detected: bool,
+    /// The truth has an obstacle within the margin of the sweep.
+    pub truly_hit: bool,
+    /// Compute time, milliseconds.
+    pub compute_ms: f64,
+    /// The protocol's rotation, seconds.
+    pub physical_s: f64,
+}
+
+/// One run.
+#[derive(Clone, Debug, Default)]
+pub struct RunResult {
+    /// The scenario.
+    pub scenario: String,
+    /// Its seed.
+    pub seed: u64,
+    /// 2D keypoints of every view and frameset.
+    pub s1: Scorecard,
+    /// The fitted mesh's keypoints against the truth: |x|, |y|, ℓ2 (metres) per joint.
+    pub s2: Vec<[f64; 3]>,
+    /// Right femoral artery, right radial artery, head top.
+    pub targets: [Option<Target>; 3],
+    /// The right radial artery's positioning error per ablation variant.
+    pub ablation_rw_m: [Option<f64>; 5],
+    /// The head protocol's test run.
+    pub vtr: Option<VtrRun>,
+}
+
+/// The whole evaluation.
+#[derive(Clone, Debug)]
+pub struct Report {
+    /// lab or clinical.
+    pub suite: String,
+    /// The runs.
+    pub runs: Vec<RunResult>,
+    /// The first seed.
+    pub seed: u64,
+    /// Wall time of the evaluation, seconds.
+    pub wall_s: f64,
+}
+
+// The paper's figures (supplementary Tables S1, S2 and S3; Tables 1–3).
+const PAPER_S1: [(&str, f64, f64); 12] = [
+    ("R.Ak.", 94.6, 99.4),
+    ("R.Kn.", 91.8, 98.4),
+    ("R.H.", 87.0, 96.4),
+    ("L.H.", 88.5, 96.6),
+    ("L.Kn.", 90.7, 98.0),
+    ("L.Ak.", 94.2, 99.4),
+    ("R.Wr.", 85.5, 95.8),
+    ("R.El.", 89.5, 98.4),
+    ("R.Sh.", 90.7, 98.0),
+    ("L.Sh.", 90.1, 98.7),
+    ("L.El.", 86.7, 96.3),
+    ("L.Wr.", 77.9, 92.8),
+];
+const PAPER_S2: [(&str, f64, f64, f64); 11] = [
+    ("R.Ak.", 2.13, 3.16, 3.81),
+    ("R.Kn.", 1.94, 1.12, 2.24),
+    ("L.Kn.", 1.93, 1.18, 2.26),
+    ("L.Ak.", 1.29, 1.50, 1.98),
+    ("R.Wr.", 1.55, 1.30, 2.03),
+    ("R.El.", 1.49, 1.17, 1.90),
+    ("R.Sh.", 1.02, 1.85, 2.11),
+    ("L.Sh.", 1.27, 2.16, 2.50),
+    ("L.El.", 2.08, 1.02, 2.32),
+    ("L.Wr.", 1.55, 1.30, 2.02),
+    ("He.", 1.59, 1.43, 2.13),
+];
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Writes `README.md` and the plots into `out`.
+pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let n = r.runs.len();
+    let mut md = String::new();
+    writeln!(md, "# Evaluation: `autocbct eval --suite {}`\n", r.suite)?;
+    writeln!(
+        md,
+        "{n} runs on the simulated suite (first seed {}), {FRAMES} framesets of 3 views tracked per run; {:.0} s on this machine. Every figure is against the simulator's ground truth. Compute times depend on the machine; everything else repeats exactly with the same seed.\n",
+        r.seed, r.wall_s
+    )?;
+    let mut by_scenario = std::collections::BTreeMap::<&str, (usize, u64, u64)>::new();
+    for run in &r.runs {
+        let e = by_scenario
+            .entry(run.scenario.as_str())
+            .or_insert((0, u64::MAX, 0));
+        e.0 += 1;
+        e.1 = e.1.min(run.seed);
+        e.2 = e.2.max(run.seed);
+    }
+    let list: Vec<String> = by_scenario
+        .iter()
+        .map(|(s, (k, lo, hi))| format!("{s} × {k} (seeds {lo}–{hi})"))
+        .collect();
+    writeln!(md, "Runs: {}.\n", list.join(", "))?;
+    // Table S1.
+    let mut s1 = Scorecard::default();
+    for run in &r.runs {
+        for (a, b) in s1.joints.iter_mut().zip(&run.s1.joints) {
+            a.n += b.n;
+            a.within_10 += b.within_10;
+            a.within_15 += b.within_15;
+            a.err_sum_px += b.err_sum_px;
+        }
+    }
+    writeln!(
+        md,
+        "## Table S1: 2D keypoints (fused colour + depth), PCK torso-normalized\n"
+    )?;
+    writeln!(
+        md,
+        "| joint | PCK@0.1 ours | paper | PCK@0.15 ours | paper | MPJPE px ours |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|")?;
+    let mut ours = (Vec::new(), Vec::new());
+    for (short, p10, p15) in PAPER_S1 {
+        let Some(i) = PAPER15_SHORT.iter().position(|s| *s == short) else {
+            continue;
+        };
+        let j = &s1.joints[i];
+        ours.0.push(j.pck10());
+        ours.1.push(j.pck15());
+        writeln!(
+            md,
+            "| {short} | {:.1} | {p10} | {:.1} | {p15} | {:.1} |",
+            j.pck10(),
+            j.pck15(),
+            j.mpjpe_px()
+        )?;
+    }
+    writeln!(
+        md,
+        "| **mean of these 12** | **{:.1}** | 88.9 | **{:.1}** | 97.4 | |\n",
+        mean(ours.0.iter().copied()),
+        mean(ours.1.iter().copied())
+    )?;
+    let all = s1.total();
+    writeln!(
+        md,
+        "All 15 joints (with the hips, neck and nose the paper leaves out): PCK@0.1 {:.1}, PCK@0.15 {:.1}, MPJPE {:.1} px (the paper: 9.61 px).\n",
+        all.pck10(),
+        all.pck15(),
+        all.mpjpe_px()
+    )?;
+    // Table S2.
+    writeln!(
+        md,
+        "## Table S2: the fitted mesh's joints against the truth (cm)\n"
+    )?;
+    writeln!(
+        md,
+        "| joint | x ours | paper | y ours | paper | ℓ2 ours | paper |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
+    let mut bars = Vec::new();
+    for (short, px, py, pl) in PAPER_S2 {
+        let Some(i) = PAPER15_SHORT.iter().position(|s| *s == short) else {
+            continue;
+        };
+        let e =
+            |k: usize| 100.0 * mean(r.runs.iter().filter_map(|run| run.s2.get(i).map(|v| v[k])));
+        let (x, y, l) = (e(0), e(1), e(2));
+        bars.push((short, l, pl));
+        writeln!(
+            md,
+            "| {short} | {x:.2} | {px} | {y:.2} | {py} | {l:.2} | {pl} |"
+        )?;
+    }
+    writeln!(
+        md,
+        "| **mean** | | 1.62 | | 1.56 | **{:.2}** | 2.30 |\n",
+        mean(bars.iter().map(|b| b.1))
+    )?;
+    bar_chart(&out.join("table_s2_l2.png"), &bars)?;
+    writeln!(
+        md,
+        "![ℓ2 error per joint: ours (blue) beside the paper's (orange), cm; the grid is 1 cm](table_s2_l2.png)\n"
+    )?;
+    // Table S3 and the positioning table.
+    let names = [
+        "right femoral artery (RF)",
+        "right radial artery (RW)",
+        "head top",
+    ];
+    writeln!(
+        md,
+        "## Auto-positioning (Tables 1–2) and end-to-end error (Table S3)\n"
+    )?;
+    writeln!(
+        md,
+        "| target | X–Y error, mean cm | paper (S3) | OSR (< 25 mm) | paper | ArT s (simulated) | paper | ITs | paper | XIT s / XID mGy |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|")?;
+    let paper = [
+        ("–", "100 %", "10", "2"),
+        ("2.34", "100 %", "10", "2"),
+        ("0.86", "100 %", "24.61", "3"),
+    ];
+    for (k, name) in names.iter().enumerate() {
+        let t: Vec<&Target> = r
+            .runs
+            .iter()
+            .filter_map(|run| run.targets[k].as_ref())
+            .collect();
+        let reached: Vec<f64> = t
+            .iter()
+            .map(|x| x.error_xy_m)
+            .filter(|e| e.is_finite())
+            .collect();
+        let osr = t.iter().filter(|x| x.error_xy_m < 0.025).count();
+        // Perception (the tracked framesets at the suite's rate) plus the simulated motion.
+        let art = mean(
+            t.iter()
+                .filter(|x| x.motion_s.is_finite())
+                .map(|x| FRAMES as f64 / 15.0 + x.motion_s),
+        );
+        // Pick, move (and start the scan for a CBCT protocol): counted per run by what the
+        // evaluation does, as the console counts them.
+        let its = if k == 2 { 3 } else { 2 };
+        writeln!(
+            md,
+            "| {name} | {:.2} | {} | {:.0} % ({osr}/{}) | {} | {art:.1} | {} | {its} | {} | 0 / 0 |",
+            100.0 * mean(reached.iter().copied()),
+            paper[k].0,
+            100.0 * osr as f64 / t.len().max(1) as f64,
+            t.len(),
+            paper[k].1,
+            paper[k].2,
+            paper[k].3
+        )?;
+    }
+    writeln!(
+        md,
+        "\nX-ray time and dose before the scan are zero: positioning uses no X-ray (the simulator has none to give). ArT counts the tracked framesets at 15 framesets/s and the C-arm's simulated motion; the test run's compute (below) adds well under a second.\n"
+    )?;
+    // The test run.
+    let v: Vec<&VtrRun> = r.runs.iter().filter_map(|run| run.vtr.as_ref()).collect();
+    let tp = v.iter().filter(|x| x.detected && x.truly_hit).count();
+    let fp = v.iter().filter(|x| x.detected && !x.truly_hit).count();
+    let fneg = v.iter().filter(|x| !x.detected && x.truly_hit).count();
+    let mut ms: Vec<f64> = v.iter().map(|x| x.compute_ms).collect();
+    ms.sort_by(f64::total_cmp);
+    let median_ms = ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN);
+    writeln!(md, "## Virtual test run (Table 3, right)\n")?;
+    writeln!(
+        md,
+        "| runs | collisions in the truth | found | false alarms | missed | CDP | recall | TRT (median compute) | paper TRT | physical rotation |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(
+        md,
+        "| {} | {} | {tp} | {fp} | {fneg} | {} | {} | {:.0} ms | 2 s | {:.0} s |\n",
+        v.len(),
+        tp + fneg,
+        if tp + fp == 0 {
+            "– (nothing reported)".to_owned()
+        } else {
+            format!("{:.0} %", 100.0 * tp as f64 / (tp + fp) as f64)
+        },
+        if tp + fneg == 0 {
+            "– (no collision in the truth)".to_owned()
+        } else {
+            format!("{:.0} %", 100.0 * tp as f64 / (tp + fneg) as f64)
+        },
+        median_ms,
+        v.first().map_or(0.0, |x| x.physical_s)
+    )?;
+    // The ablation.
+    writeln!(
+        md,
+        "## Ablation: the right radial artery's positioning error (Fig. S)\n"
+    )?;
+    writeln!(md, "| variant | mean X–Y error, cm | runs with a body |")?;
+    writeln!(md, "|---|---|---|")?;
+    let mut abl = Vec::new();
+    for (k, name) in ABLATION.iter().enumerate() {
+        let e: Vec<f64> = r
+            .runs
+            .iter()
+            .filter_map(|run| run.ablation_rw_m[k])
+            .filter(|e| e.is_finite())
+            .collect();
+        let m = 100.0 * mean(e.iter().copied());
+        abl.push((*name, m, f64::NAN));
+        writeln!(md, "| {name} | {m:.2} | {}/{} |", e.len(), n)?;
+    }
+    bar_chart(&out.join("ablation_rw.png"), &abl)?;
+    writeln!(
+        md,
+        "\n![The ablation: mean right radial artery error per variant, cm, in the order of the table; the grid is 1 cm](ablation_rw.png)\n"
+    )?;
+    writeln!(md, "## Where ours is worse, and why\n")?;
+    let weak: Vec<String> = PAPER_S1
+        .iter()
+        .filter_map(|(short, p10, _)| {
+            let i = PAPER15_SHORT.iter().position(|s| s == short)?;
+            let o = s1.joints[i].pck10();
+            (o + 5.0 < *p10).then(|| format!("{short} {o:.0} % against {p10} %"))
+        })
+        .collect();
+    if !weak.is_empty() {
+        writeln!(
+            md,
+            "- 2D, PCK@0.1 more than 5 points below the paper: {}. Where they are the arms and shoulders, the cause is not analysed yet (the colour branch alone is weaker there, see `autocbct eval keypoints2d`); the paper's images are real, ours simulated, so the comparison is indicative only.",
+            weak.join(", ")
+        )?;
+    }
+    for (k, name) in names.iter().enumerate() {
+        let t: Vec<&Target> = r
+            .runs
+            .iter()
+            .filter_map(|run| run.targets[k].as_ref())
+            .collect();
+        let miss = t.iter().filter(|x| x.error_xy_m >= 0.025).count();
+        if miss > 0 {
+            writeln!(
+                md,
+                "- {name}: {miss} of {} runs land 25 mm or more from the true target. The planner puts the isocenter on the estimated target to under 1 mm (`tests/carm_kinematics.rs`), so the miss is the estimate's: the target is placed on the fitted body, whose joints are off by the figures of Table S2.",
+                t.len()
+            )?;
+        }
+    }
+    if fp > 0 {
+        writeln!(
+            md,
+            "- The test run raised {fp} false alarm(s): it confirms a region when the C-arm's mesh comes within the margin plus half a voxel's diagonal of a voxel centre (conservative by design: a voxel's points can be that much closer than its centre), while the truth counts only obstacles within the margin itself."
+        )?;
+    }
+    writeln!(
+        md,
+        "- The depth keypoint network was trained on the same simulator (other seeds): on real cameras its share of the fused figures would shrink until it is fine-tuned on real data."
+    )?;
+    std::fs::write(out.join("README.md"), md)
+        .with_context(|| format!("writing {}", out.join("README.md").display()))?;
+    Ok(())
+}
+
+/// A bar chart: for each item a blue bar (ours) and, when finite, an orange one (the paper's),
+/// heights in cm with a 1 cm grid.
+fn bar_chart(path: &Path, items: &[(&str, f64, f64)]) -> anyhow::Result<()> {
+    let (w, h) = (60 * items.len().max(1) as u32 + 40, 320u32);
+    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([250, 250, 250]));
+    let top = items
+        .iter()
+        .flat_map(|(_, a, b)| [*a, *b])
+        .filter(|v| v.is_finite())
+        .fold(1.0f64, f64::max)
+        .ceil();
+    let scale = (h - 40) as f64 / top;
+    for cm in 0..=top as u32 {
+        let y = h - 20 - (f64::from(cm) * scale) as u32;
+        for x in 20..w - 20 {
+            img.put_pixel(x, y.min(h - 1), image::Rgb([210, 210, 210]));
+        }
+    }
+    for (i, (_, ours, paper)) in items.iter().enumerate() {
+        let x0 = 30 + 60 * i as u32;
+        for (dx, v, c) in [(0, *ours, [50, 110, 220]), (22, *paper, [240, 150, 40])] {
+            if !v.is_finite() {
+                continue;
+            }
+            let bh = (v * scale) as u32;
+            for x in x0 + dx..x0 + dx + 18 {
+                for y in h - 20 - bh.min(h - 20)..h - 20 {
+                    img.put_pixel(x, y, image::Rgb(c));
+                }
+            }
+        }
+    }
+    img.save(path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
