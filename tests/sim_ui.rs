@@ -68,9 +68,11 @@ fn the_fused_room_cloud_in_the_3d_view() {
         app.frame_equipment();
     }
     h.run_steps(1);
-    // The simulated staff and the sensor noise move between frames, and the inline pipeline
-    // renders as many frames as the wall clock allows: a few hundred pixels may differ.
-    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(400);
+    // The simulated staff and the sensor noise move between frames, the inline pipeline renders
+    // as many frames as the wall clock allows, and the source panel and the status bar print the
+    // stage times the machine took: up to a few thousand pixels of text may differ. A changed
+    // layout differs in far more.
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(6000);
     h.snapshot_options("suite-cluttered", &tolerant);
     {
         let app = h.state_mut();
