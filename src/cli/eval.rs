@@ -229,8 +229,8 @@ pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyho
             )?
             .with_depth(&backend, &depth, placeholder)?;
             let (cards, _) = score_scenario(&mut det, &sim, frames, 7, &|_| {})?;
-            merge(&mut rgb, &cards[1]);
-            merge(&mut dep, &cards[2]);
+            rgb.merge(&cards[1]);
+            dep.merge(&cards[2]);
             eprint!("\r{name} seed {seed} ");
         }
     }
@@ -266,13 +266,4 @@ pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyho
     );
     println!("wrote {}", out.display());
     Ok(())
-}
-
-fn merge(into: &mut Scorecard, from: &Scorecard) {
-    for (a, b) in into.joints.iter_mut().zip(&from.joints) {
-        a.n += b.n;
-        a.within_10 += b.within_10;
-        a.within_15 += b.within_15;
-        a.err_sum_px += b.err_sum_px;
-    }
 }

@@ -139,12 +139,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     // Table S1.
     let mut s1 = Scorecard::default();
     for run in &r.runs {
-        for (a, b) in s1.joints.iter_mut().zip(&run.s1.joints) {
-            a.n += b.n;
-            a.within_10 += b.within_10;
-            a.within_15 += b.within_15;
-            a.err_sum_px += b.err_sum_px;
-        }
+        s1.merge(&run.s1);
     }
     writeln!(
         md,

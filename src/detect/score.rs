@@ -109,6 +109,21 @@ impl Scorecard {
         }
     }
 
+    /// Adds another scorecard's tallies (per joint, the visibility counts, the skipped views).
+    pub fn merge(&mut self, other: &Scorecard) {
+        for (a, b) in self.joints.iter_mut().zip(&other.joints) {
+            a.n += b.n;
+            a.within_10 += b.within_10;
+            a.within_15 += b.within_15;
+            a.err_sum_px += b.err_sum_px;
+        }
+        self.outside.0 += other.outside.0;
+        self.outside.1 += other.outside.1;
+        self.occluded.0 += other.occluded.0;
+        self.occluded.1 += other.occluded.1;
+        self.skipped_views += other.skipped_views;
+    }
+
     /// All joints pooled.
     pub fn total(&self) -> JointScore {
         self.joints.iter().fold(JointScore::default(), |mut a, s| {
