@@ -221,11 +221,8 @@ impl ConsoleApp {
         } else {
             (StepState::Waiting, "after a clear test run".into())
         };
-        let (s, d): (Vec<_>, Vec<_>) = [patient, pick, mv, vtr, ready].into_iter().unzip();
-        (
-            s.try_into().unwrap_or_else(|_| unreachable!()),
-            d.try_into().unwrap_or_else(|_| unreachable!()),
-        )
+        let steps = [patient, pick, mv, vtr, ready];
+        (steps.clone().map(|(s, _)| s), steps.map(|(_, d)| d))
     }
 
     /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation.

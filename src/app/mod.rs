@@ -543,8 +543,7 @@ impl eframe::App for ConsoleApp {
             egui::Panel::bottom("camera_tiles")
                 .resizable(true)
                 .show(ui, |ui| {
-                    let overlays = l.overlays.clone();
-                    l.tiles.ui(ui, &overlays);
+                    l.tiles.ui(ui, &l.overlays);
                 });
         }
         if self.live.is_some() {

@@ -317,13 +317,7 @@ impl Pipeline {
             .as_ref()
             .is_none_or(|(at, _)| index >= at + OBSTACLE_CLOUD_EVERY || index < *at);
         if stale {
-            let dense = fuse(
-                &pairs,
-                &FuseOptions {
-                    voxel_m: 0.005,
-                    ..FuseOptions::default()
-                },
-            );
+            let dense = fuse(&pairs, &FuseOptions::for_collision_checks());
             self.obstacle_cloud = Some((index, Arc::new(dense)));
         }
         let obstacle_cloud = self

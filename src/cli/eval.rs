@@ -103,7 +103,7 @@ fn score_scenario(
     for k in 0..frames {
         let (fs, truth) = sim.frame(k * every, &state);
         for (v, (_, branches, stage2)) in VARIANTS.iter().enumerate() {
-            if *branches != Branches::Rgb && !det.has_depth() {
+            if !det.supports(*branches) {
                 continue;
             }
             det.options.branches = *branches;
@@ -178,7 +178,7 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
             s1.pck15(),
             s1.mpjpe_px()
         );
-        let fused = if det.has_depth() {
+        let fused = if det.supports(Branches::Fused) {
             &cards[3]
         } else {
             &cards[1]
@@ -213,21 +213,14 @@ pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyho
         "staff-walkthrough",
     ];
     let (mut rgb, mut dep) = (Scorecard::default(), Scorecard::default());
+    // Both branches unfused (what is measured here is what the fusion will need); the sessions
+    // are loaded once, for the suite's three cameras.
+    let mut det =
+        MultiViewDetector::load(&backend, &autocbct::detect::onnx::default_rgb_sidecar(), 3)?
+            .with_depth(&backend, &depth, None)?;
     for name in names {
         for seed in 300..300 + seeds {
             let sim = SimulatedSuite::new(Scenario::by_name_or_path(name)?, seed)?;
-            let placeholder = autocbct::detect::fusion::Fusion {
-                rgb_err_px: vec![1.0; 15],
-                depth_err_px: vec![1.0; 15],
-                gate: 1.0,
-                provenance: String::new(),
-            };
-            let mut det = MultiViewDetector::load(
-                &backend,
-                &autocbct::detect::onnx::default_rgb_sidecar(),
-                sim.cameras.len(),
-            )?
-            .with_depth(&backend, &depth, placeholder)?;
             let (cards, _) = score_scenario(&mut det, &sim, frames, 7, &|_| {})?;
             rgb.merge(&cards[1]);
             dep.merge(&cards[2]);

@@ -281,13 +281,7 @@ fn run_one(
         {
             let (fs, _) = sim.frame(FRAMES * 3, at);
             let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
-            let cloud = fuse(
-                &pairs,
-                &FuseOptions {
-                    voxel_m: 0.005,
-                    ..FuseOptions::default()
-                },
-            );
+            let cloud = fuse(&pairs, &FuseOptions::for_collision_checks());
             let traj = autocbct::vtr::protocol_trajectory(suite, at, protocols[2]);
             let t1 = Instant::now();
             let v = autocbct::vtr::run(&cloud, suite, &traj, &autocbct::vtr::VtrConfig::default())?;

@@ -228,13 +228,7 @@ fn from_recording(path: &Path, frame: usize) -> anyhow::Result<(PointCloud, Reco
         };
         pairs.push((v, c));
     }
-    let cloud = fuse(
-        &pairs,
-        &FuseOptions {
-            voxel_m: 0.005,
-            ..FuseOptions::default()
-        },
-    );
+    let cloud = fuse(&pairs, &FuseOptions::for_collision_checks());
     let sim = rec.metadata.get("autocbct.simulation");
     Ok((
         cloud,

@@ -28,6 +28,17 @@ pub struct FuseOptions {
     pub flying_pixel_tol_at_1m_m: f64,
 }
 
+impl FuseOptions {
+    /// The dense cloud the collision checks read (the virtual test run and the driver's hook):
+    /// every pixel, 5 mm voxels, the whole room.
+    pub fn for_collision_checks() -> Self {
+        Self {
+            voxel_m: 0.005,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for FuseOptions {
     fn default() -> Self {
         Self {

@@ -299,11 +299,6 @@ impl UprightCrop {
     }
 }
 
-/// An image pixel as a nalgebra point.
-pub fn point(p: DVec2) -> Point2<f64> {
-    Point2::new(p.x, p.y)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

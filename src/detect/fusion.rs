@@ -39,7 +39,7 @@ pub struct Fusion {
 impl Fusion {
     /// Reads and checks a fusion file.
     pub fn read(path: &Path) -> Result<Self, DetectError> {
-        let bad = |reason: String| DetectError::Sidecar {
+        let bad = |reason: String| DetectError::Fusion {
             path: path.display().to_string(),
             reason,
         };

@@ -45,6 +45,14 @@ pub enum DetectError {
         /// What is wrong.
         reason: String,
     },
+    /// The fusion's parameters could not be read or are not usable.
+    #[error("keypoint fusion parameters {path}: {reason}")]
+    Fusion {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// The model does not fit its sidecar, or its output is unusable.
     #[error("keypoint model {model}: {reason}")]
     Model {

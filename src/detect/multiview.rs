@@ -122,18 +122,19 @@ impl MultiViewDetector {
         }
     }
 
-    /// Adds the depth branch (one session per view) and the fusion's parameters.
+    /// Adds the depth branch (one session per view) and, to fuse it with the colour branch, the
+    /// fusion's parameters (without them, [`Branches::Fused`] runs the colour branch alone).
     pub fn with_depth(
         mut self,
         backend: &dyn InferenceBackend,
         sidecar: &Path,
-        fusion: Fusion,
+        fusion: Option<Fusion>,
     ) -> Result<Self, DetectError> {
         let views = self.detectors.len();
         self.depth = (0..views)
             .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
             .collect::<Result<Vec<_>, _>>()?;
-        self.fusion = Some(fusion);
+        self.fusion = fusion;
         Ok(self)
     }
 
@@ -144,7 +145,7 @@ impl MultiViewDetector {
         let depth = super::onnx::default_depth_sidecar();
         let fusion = super::fusion::default_path();
         if depth.is_file() && fusion.is_file() {
-            rgb.with_depth(backend, &depth, Fusion::read(&fusion)?)
+            rgb.with_depth(backend, &depth, Some(Fusion::read(&fusion)?))
         } else {
             Ok(rgb)
         }
@@ -153,6 +154,16 @@ impl MultiViewDetector {
     /// True when the depth branch is loaded.
     pub fn has_depth(&self) -> bool {
         !self.depth.is_empty()
+    }
+
+    /// True when these branches can run as asked (the depth branch loaded; for fusion, also the
+    /// fusion's parameters).
+    pub fn supports(&self, branches: Branches) -> bool {
+        match branches {
+            Branches::Rgb => true,
+            Branches::Depth => self.has_depth(),
+            Branches::Fused => self.has_depth() && self.fusion.is_some(),
+        }
     }
 
     /// The first detector's name.
@@ -235,8 +246,13 @@ fn detect_view(
             latency_ms: t.elapsed().as_secs_f64() * 1e3,
         });
     };
+    // What runs: the branches asked for, as far as they are loaded.
+    let branches = match (depth.is_some(), fusion.is_some(), options.branches) {
+        (false, _, _) | (true, false, Branches::Fused) => Branches::Rgb,
+        (true, _, b) => b,
+    };
+    let depth_alone = branches == Branches::Depth;
     let names = det.joints().to_vec();
-    let depth_alone = options.branches == Branches::Depth && depth.is_some() && fusion.is_some();
     let raw = if depth_alone {
         Vec::new()
     } else {
@@ -267,27 +283,22 @@ fn detect_view(
         }
         zoom = Some(z);
     }
-    let branches = match (depth.is_some() && fusion.is_some(), options.branches) {
-        (false, _) => Branches::Rgb,
-        (true, b) => b,
-    };
     if branches != Branches::Rgb
-        && let (Some(d), Some(f)) = (depth, fusion)
+        && let Some(d) = depth
         && let Some(dcrop) = UprightCrop::for_region(cam, region, d.input_size())
     {
         let names = d.joints().to_vec();
         let raw = d.detect(view, cam, region, &dcrop)?;
         let pd = to_paper15(&names, &raw);
         for (i, slot) in p15.iter_mut().enumerate() {
-            *slot = if branches == Branches::Depth {
-                pd[i]
-            } else {
-                f.fuse(i, *slot, pd[i]).map(|(p, s, share)| {
+            *slot = match fusion.filter(|_| branches == Branches::Fused) {
+                None => pd[i],
+                Some(f) => f.fuse(i, *slot, pd[i]).map(|(p, s, share)| {
                     if share < 0.5 {
                         refined[i] = false;
                     }
                     (p, s)
-                })
+                }),
             };
         }
     }
