@@ -130,3 +130,35 @@ fn the_shipped_marker_file_is_the_simulators_marker_set() {
         "regenerate with `cargo run --example write_markers`"
     );
 }
+
+#[test]
+fn the_live_check_flags_a_knocked_camera_and_only_that_one() {
+    use autocbct::calib::watch::{Verdict, WatchOptions, check_camera};
+    let mut sim = sim(true);
+    let calibration = sim.cameras.clone();
+    let corners = corners(&sim);
+    let opt = WatchOptions::default();
+    let check = |sim: &SimulatedSuite| {
+        let (fs, _) = sim.frame(0, &sim.initial_state);
+        fs.views
+            .iter()
+            .zip(&calibration)
+            .map(|(v, c)| check_camera(c, &v.rgb, &corners, &opt))
+            .collect::<Vec<_>>()
+    };
+    for c in check(&sim) {
+        assert_eq!(c.verdict, Verdict::Holds, "{c:?}");
+        assert!(c.median_px < 2.0 && c.markers >= 2, "{c:?}");
+    }
+    sim.nudge_camera(1, 1.5);
+    let after = check(&sim);
+    assert_eq!(after[1].verdict, Verdict::Moved, "{:?}", after[1]);
+    assert!(
+        after[1].message().contains("has moved"),
+        "{}",
+        after[1].message()
+    );
+    for i in [0, 2] {
+        assert_eq!(after[i].verdict, Verdict::Holds, "{:?}", after[i]);
+    }
+}

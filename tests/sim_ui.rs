@@ -89,3 +89,64 @@ fn the_fused_room_cloud_in_the_3d_view() {
     h.run_steps(1);
     h.snapshot_options("suite-cloud-only", &tolerant);
 }
+
+#[test]
+fn a_knocked_camera_is_caught_and_left_out() {
+    use autocbct::calib::watch::Verdict;
+    use egui_kittest::kittest::Queryable;
+    if !common::gpu_available("a_knocked_camera_is_caught_and_left_out") {
+        return;
+    }
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: "lab-head".into(),
+            seed: 1,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    h.run_steps(3);
+    let latest = |h: &mut egui_kittest::Harness<'static, autocbct::app::ConsoleApp>| {
+        h.state_mut()
+            .live()
+            .unwrap()
+            .latest()
+            .cloned()
+            .expect("a snapshot")
+    };
+    let before = latest(&mut h);
+    assert_eq!(before.camera_checks.len(), 3);
+    for c in before.camera_checks.iter() {
+        assert_eq!(c.verdict, Verdict::Holds, "{c:?}");
+    }
+    h.get_by_label("Knock cam1").click();
+    let mut caught = None;
+    for _ in 0..20 {
+        h.step();
+        let s = latest(&mut h);
+        if s.camera_checks.iter().any(|c| c.verdict == Verdict::Moved) {
+            caught = Some(s);
+            break;
+        }
+    }
+    let after = caught.expect("the knocked camera is caught within 20 frames");
+    let verdicts: Vec<_> = after.camera_checks.iter().map(|c| c.verdict).collect();
+    assert_eq!(verdicts, [Verdict::Holds, Verdict::Moved, Verdict::Holds]);
+    // Its view is out of the room cloud: two views' points instead of three.
+    assert!(
+        (after.cloud.len() as f64) < 0.85 * before.cloud.len() as f64,
+        "{} points after, {} before",
+        after.cloud.len(),
+        before.cloud.len()
+    );
+    h.run_steps(2);
+    h.get_by_label("cam1: MOVED, left out");
+    assert!(
+        h.query_by_label_contains("cam1 has moved since calibration")
+            .is_some(),
+        "the status bar says so"
+    );
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(6000);
+    h.snapshot_options("camera-moved", &tolerant);
+}

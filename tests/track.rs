@@ -102,7 +102,7 @@ fn the_pipeline_places_the_patient_and_the_targets() {
         assert!(mean < 4.0, "{scenario}: mean joint error {mean:.2} cm");
         let head = e.targets_xy_cm["head_top"];
         let radial = e.targets_xy_cm["radial_artery_right"];
-        assert!(head < 6.0, "{scenario}: head top {head:.2} cm");
+        assert!(head < 3.0, "{scenario}: head top {head:.2} cm");
         assert!(
             radial < 3.0,
             "{scenario}: right radial artery {radial:.2} cm"

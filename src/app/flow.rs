@@ -72,8 +72,17 @@ impl ConsoleApp {
         let carm = self.carm.as_mut().ok_or("no C-arm model loaded")?;
         let p = t.location.position;
         carm.protocol = protocol_for(id).to_owned();
+        let on_crown = if id == RoiId::HeadTop && patient.crown.is_some() {
+            ", on the crown seen in depth"
+        } else {
+            ""
+        };
         carm.set_target(Some(Target {
-            label: format!("{} (±{:.1} cm, 95 %)", id.label(), t.radius95_m * 100.0),
+            label: format!(
+                "{} (±{:.1} cm, 95 %{on_crown})",
+                id.label(),
+                t.radius95_m * 100.0
+            ),
             position: nalgebra::Point3::new(p.x, p.y, p.z),
             protocol: protocol_for(id).to_owned(),
         }));

@@ -141,7 +141,8 @@ impl LiveInput {
     }
 
     /// The status bar's view of the source: stage times, and a warning when the newest snapshot
-    /// is older than two seconds (a stale source) or has no patient model.
+    /// is older than two seconds (a stale source), a camera has moved since calibration, or
+    /// there is no patient model.
     pub fn source_status(&self) -> super::status::SourceStatus {
         let mut out = super::status::SourceStatus::default();
         let Some(s) = &self.latest else {
@@ -161,8 +162,14 @@ impl LiveInput {
         let age = self
             .received_at
             .map_or(0.0, |at| at.elapsed().as_secs_f64());
+        let moved = s
+            .camera_checks
+            .iter()
+            .find(|c| c.verdict == crate::calib::watch::Verdict::Moved);
         if !self.paused && age > 2.0 {
             out.warning = Some(format!("source stale: no new frames for {age:.0} s"));
+        } else if let Some(c) = moved {
+            out.warning = Some(c.message());
         } else if let Some(e) = &s.patient_error {
             out.warning = Some(e.clone());
         }
@@ -227,6 +234,22 @@ impl LiveInput {
                     self.set_equipment(i, on);
                 }
             }
+            if ui
+                .button("Knock cam1")
+                .on_hover_text(
+                    "Scenario control: turn camera cam1 by 2° while its calibration stays; the \
+                     console should catch it within two seconds",
+                )
+                .clicked()
+            {
+                self.nudge_camera(1, 2.0);
+            }
         }
+    }
+
+    /// Knocks a simulated camera (a scenario control).
+    pub fn nudge_camera(&mut self, index: usize, yaw_deg: f64) {
+        self.worker.send(Command::NudgeCamera(index, yaw_deg));
+        self.sent_generation += 1;
     }
 }

@@ -7,6 +7,7 @@
 
 pub mod body_map;
 pub mod body_panel;
+pub mod camera_watch;
 pub mod carm_panel;
 pub mod files;
 pub mod flow;
@@ -543,7 +544,11 @@ impl eframe::App for ConsoleApp {
             egui::Panel::bottom("camera_tiles")
                 .resizable(true)
                 .show(ui, |ui| {
-                    l.tiles.ui(ui, &l.overlays);
+                    let checks = l
+                        .latest()
+                        .map(|s| s.camera_checks.clone())
+                        .unwrap_or_default();
+                    l.tiles.ui(ui, &l.overlays, &checks);
                 });
         }
         if self.live.is_some() {

@@ -44,6 +44,8 @@ pub struct PatientSnapshot {
     pub targets: Vec<Target>,
     /// Why there is no body.
     pub body_error: Option<String>,
+    /// The head top's refinement on depth, when it succeeded.
+    pub crown: Option<crate::track::crown::Crown>,
     /// Stage times.
     pub times: StageTimes,
 }
@@ -135,6 +137,7 @@ impl PatientTracking {
             mesh,
             targets,
             body_error,
+            crown: f.crown,
             times: f.times,
         })
     }

@@ -12,6 +12,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use super::camera_watch::CameraWatch;
 use super::patient::{PatientSnapshot, PatientTracking};
 use crate::carm::system::{BuiltinCArm, Suite, SuiteState, builtin_table_path};
 use crate::cloud::fuse::{FuseOptions, fuse};
@@ -72,6 +73,9 @@ pub struct Snapshot {
     pub patient: Option<Arc<PatientSnapshot>>,
     /// Why there is no patient model.
     pub patient_error: Option<String>,
+    /// The last check of each camera against its calibration; the views of cameras that moved
+    /// are left out of `cloud`, `obstacle_cloud` and `patient`.
+    pub camera_checks: Arc<Vec<crate::calib::watch::CameraCheck>>,
 }
 
 /// A simulated source's fixed facts.
@@ -100,14 +104,14 @@ pub enum Command {
     Pause(bool),
     /// Jumps to a frame.
     Seek(u64),
+    /// Knocks a simulated camera: turns it by this many degrees, its calibration unchanged (a
+    /// scenario control, to see the console catch it).
+    NudgeCamera(usize, f64),
 }
 
 enum Source {
     Sim(Box<SimulatedSuite>),
-    Recording {
-        rec: Recording,
-        cameras: Vec<Camera>,
-    },
+    Recording(Recording),
 }
 
 /// The perception pipeline: source, fusion (and later the patient model).
@@ -122,6 +126,9 @@ pub struct Pipeline {
     suite: Option<Arc<Suite>>,
     obstacle_cloud: Option<(u64, Arc<PointCloud>)>,
     generation: u64,
+    /// The cameras' calibration: what the views are fused and triangulated with.
+    calibration: Vec<Camera>,
+    watch: CameraWatch,
 }
 
 /// How often (framesets) the dense obstacle cloud is fused again.
@@ -149,6 +156,8 @@ impl Pipeline {
                     sim.patient.sample.head_first,
                 );
                 Ok(Self {
+                    calibration: sim.cameras.clone(),
+                    watch: CameraWatch::new(sim.markers.clone()),
                     suite: Some(sim.suite.clone()),
                     source: Source::Sim(Box::new(sim)),
                     state: None,
@@ -202,8 +211,15 @@ impl Pipeline {
                 let patient = suite
                     .clone()
                     .and_then(|s| PatientTracking::open(cameras.clone(), s, true));
+                // The shipped marker layout; a room without it is simply not checked.
+                let markers = crate::calib::rig::read_markers(
+                    &crate::doctor::assets_dir().join("markers/default.toml"),
+                )
+                .unwrap_or_default();
                 Ok(Self {
-                    source: Source::Recording { rec, cameras },
+                    calibration: cameras.clone(),
+                    watch: CameraWatch::new(markers),
+                    source: Source::Recording(rec),
                     state: None,
                     next: 0,
                     paused: false,
@@ -221,7 +237,7 @@ impl Pipeline {
     pub fn sim(&self) -> Option<&SimulatedSuite> {
         match &self.source {
             Source::Sim(s) => Some(s),
-            Source::Recording { .. } => None,
+            Source::Recording(_) => None,
         }
     }
 
@@ -247,7 +263,7 @@ impl Pipeline {
     pub fn fps(&self) -> f64 {
         match &self.source {
             Source::Sim(s) => s.scenario.frames_per_second,
-            Source::Recording { rec, .. } => {
+            Source::Recording(rec) => {
                 let f = &rec.framesets;
                 if f.len() > 1 {
                     let span = (f[f.len() - 1].stamp_ns - f[0].stamp_ns) as f64 * 1e-9;
@@ -278,6 +294,14 @@ impl Pipeline {
             }
             Command::Pause(p) => self.paused = p,
             Command::Seek(i) => self.next = i,
+            Command::NudgeCamera(i, deg) => {
+                self.generation += 1;
+                if let Source::Sim(s) = &mut self.source {
+                    s.nudge_camera(i, deg);
+                }
+                self.obstacle_cloud = None;
+                self.watch.recheck();
+            }
         }
     }
 
@@ -285,23 +309,46 @@ impl Pipeline {
     pub fn step(&mut self) -> Snapshot {
         let index = self.next;
         let t0 = Instant::now();
-        let (frameset, cameras, truth) = match &self.source {
+        let (frameset, truth) = match &self.source {
             Source::Sim(sim) => {
                 let state = self
                     .state
                     .clone()
                     .unwrap_or_else(|| sim.initial_state.clone());
                 let (fs, gt) = sim.frame(index, &state);
-                (fs, sim.cameras.clone(), Some(Arc::new(gt)))
+                (fs, Some(Arc::new(gt)))
             }
-            Source::Recording { rec, cameras } => {
+            Source::Recording(rec) => {
                 let i = (index as usize) % rec.framesets.len();
-                (rec.framesets[i].clone(), cameras.clone(), None)
+                (rec.framesets[i].clone(), None)
             }
         };
+        let cameras = self.calibration.clone();
         let source_ms = t0.elapsed().as_secs_f64() * 1e3;
+        // The C-arm and table as this frameset saw them.
+        let captured = self.suite.as_ref().map(|suite| {
+            let mut s = match &self.source {
+                Source::Sim(sim) => sim.initial_state.clone(),
+                Source::Recording(_) => suite.home(),
+            };
+            for (name, v) in frameset.joints.iter().flatten() {
+                suite.set(&mut s, name, *v);
+            }
+            s
+        });
+        let table_top = self
+            .suite
+            .as_ref()
+            .zip(captured.as_ref())
+            .and_then(|(suite, s)| suite.patient_surface(&suite.pose(s)));
+        self.watch.update(&frameset, &cameras, table_top.as_ref());
+        let trusted = self.watch.trusted(&frameset);
         let t1 = Instant::now();
-        let pairs: Vec<_> = frameset.views.iter().zip(&cameras).collect();
+        let pairs: Vec<_> = trusted
+            .views
+            .iter()
+            .filter_map(|v| Some((v, cameras.iter().find(|c| c.name == v.camera)?)))
+            .collect();
         let cloud = fuse(
             &pairs,
             &FuseOptions {
@@ -326,19 +373,8 @@ impl Pipeline {
             .map(|(_, c)| c.clone())
             .unwrap_or_default();
         let cloud_ms = t1.elapsed().as_secs_f64() * 1e3;
-        // The C-arm and table as this frameset saw them.
-        let captured = self.suite.as_ref().map(|suite| {
-            let mut s = match &self.source {
-                Source::Sim(sim) => sim.initial_state.clone(),
-                Source::Recording { .. } => suite.home(),
-            };
-            for (name, v) in frameset.joints.iter().flatten() {
-                suite.set(&mut s, name, *v);
-            }
-            s
-        });
         let (patient, patient_error) = match (&mut self.patient, &captured) {
-            (Ok(p), Some(state)) => match p.step(&frameset, state) {
+            (Ok(p), Some(state)) => match p.step(&trusted, state) {
                 Ok(s) => (Some(Arc::new(s)), None),
                 Err(e) => (None, Some(e)),
             },
@@ -363,6 +399,7 @@ impl Pipeline {
             captured,
             patient,
             patient_error,
+            camera_checks: self.watch.checks(),
         }
     }
 }

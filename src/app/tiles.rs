@@ -1,6 +1,7 @@
 //! The camera tiles: the views side by side, in colour or colour-mapped depth, with overlays drawn
 //! on top (2D detections and reprojected joints once the patient model runs).
 
+use crate::calib::watch::{CameraCheck, Verdict};
 use crate::sensors::FrameSet;
 use crate::sensors::colormap::depth_to_rgb;
 
@@ -67,8 +68,9 @@ impl Tiles {
         self.textures.truncate(fs.views.len());
     }
 
-    /// Draws the tiles in a row; `overlays[i]` are drawn on tile `i`.
-    pub fn ui(&mut self, ui: &mut egui::Ui, overlays: &[Vec<Overlay>]) {
+    /// Draws the tiles in a row; `overlays[i]` are drawn on tile `i`, and each tile says what the
+    /// last calibration check found for its camera (a camera that moved is framed in red).
+    pub fn ui(&mut self, ui: &mut egui::Ui, overlays: &[Vec<Overlay>], checks: &[CameraCheck]) {
         ui.horizontal(|ui| {
             ui.label(egui::RichText::new("Cameras").strong());
             let mut mode = self.mode.unwrap_or(TileMode::Color);
@@ -99,7 +101,27 @@ impl Tiles {
                             painter.circle_filled(p, o.radius, o.color);
                         }
                     }
-                    ui.label(egui::RichText::new(name).small());
+                    let check = checks.iter().find(|c| &c.camera == name);
+                    match check.map(|c| c.verdict) {
+                        Some(Verdict::Moved) => {
+                            let red = egui::Color32::from_rgb(235, 70, 60);
+                            painter.rect_stroke(
+                                r.rect,
+                                0.0,
+                                egui::Stroke::new(3.0, red),
+                                egui::StrokeKind::Inside,
+                            );
+                            ui.colored_label(red, format!("{name}: MOVED, left out"))
+                        }
+                        Some(Verdict::Holds) => ui.label(
+                            egui::RichText::new(format!("{name}: calibration holds")).small(),
+                        ),
+                        _ => ui.label(egui::RichText::new(name).small()),
+                    }
+                    .on_hover_text(check.map_or_else(
+                        || format!("{name}: calibration not checked yet"),
+                        CameraCheck::message,
+                    ));
                 });
             }
         });

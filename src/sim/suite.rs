@@ -250,6 +250,19 @@ impl SimulatedSuite {
         })
     }
 
+    /// Knocks camera `index` (its true pose, which renders the views): turns it by `yaw_deg`
+    /// about its image's vertical axis. Whoever kept the old pose as the calibration now has a
+    /// camera that moved since calibration.
+    pub fn nudge_camera(&mut self, index: usize, yaw_deg: f64) {
+        if let Some(c) = self.cameras.get_mut(index) {
+            let turn = nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::y_axis(),
+                yaw_deg.to_radians(),
+            );
+            c.room_from_cam.rotation *= turn;
+        }
+    }
+
     /// Removes or restores a piece of equipment (a scenario control).
     pub fn set_equipment_enabled(&mut self, index: usize, enabled: bool) {
         if let Some(e) = self.equipment_enabled.get_mut(index) {

@@ -5,6 +5,7 @@
 //! The console's perception worker and `autocbct track` both run it, so the headless numbers
 //! are the console's numbers.
 
+pub mod crown;
 pub mod output;
 
 use std::time::Instant;
@@ -12,12 +13,14 @@ use std::time::Instant;
 use glam::DVec3;
 use nalgebra::Point2;
 
+use crate::body::RoiId;
 use crate::body::estimate::{BodyEstimate, BodyEstimator};
 use crate::body::fit::KeypointObs;
 use crate::detect::{DetectError, MultiViewDetector, PatientRegion, ViewDetections};
 use crate::geometry::camera::Camera;
 use crate::sensors::FrameSet;
 use crate::temporal::{Consolidator, Scored, TemporalOptions};
+use crate::track::crown::{Crown, CrownOptions};
 use crate::triangulate::two_stage::{Observation, Triangulated, Triangulator, TriangulatorOptions};
 
 /// Below this confidence a 2D detection is not used.
@@ -53,6 +56,8 @@ pub struct TrackFrame {
     pub joints: Vec<Option<Scored>>,
     /// The body and its targets, or why there is none.
     pub body: Result<BodyEstimate, String>,
+    /// The head top's refinement on depth, when it succeeded (already applied to the target).
+    pub crown: Option<Crown>,
     /// Stage times.
     pub times: StageTimes,
 }
@@ -68,6 +73,8 @@ pub struct TrackerOptions {
     pub consolidate: bool,
     /// Use the detectors' ρ and v (off: every detection counts fully, for the ablation).
     pub auxiliary_scores: bool,
+    /// Refine the head top on depth (off: the mesh's head top, for the ablation).
+    pub crown: Option<CrownOptions>,
 }
 
 impl Default for TrackerOptions {
@@ -77,6 +84,7 @@ impl Default for TrackerOptions {
             temporal: TemporalOptions::default(),
             consolidate: true,
             auxiliary_scores: true,
+            crown: Some(CrownOptions::default()),
         }
     }
 }
@@ -183,7 +191,11 @@ impl Tracker {
             candidates
         };
         let t3 = Instant::now();
-        let body = self.body(&joints);
+        let mut body = self.body(&joints);
+        let crown = match (&mut body, &self.options.crown) {
+            (Ok(est), Some(opt)) => self.refine_head_top(est, fs, region, opt),
+            _ => None,
+        };
         let t4 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(TrackFrame {
@@ -193,6 +205,7 @@ impl Tracker {
             raw,
             joints,
             body,
+            crown,
             times: StageTimes {
                 detect_ms: ms(t0, t1),
                 triangulate_ms: ms(t1, t2),
@@ -235,6 +248,29 @@ impl Tracker {
                 self.triangulator.triangulate(&obs)
             })
             .collect()
+    }
+
+    /// Moves the estimate's head top onto the crown seen in depth, when it is seen.
+    fn refine_head_top(
+        &self,
+        est: &mut BodyEstimate,
+        fs: &FrameSet,
+        region: &PatientRegion,
+        opt: &CrownOptions,
+    ) -> Option<Crown> {
+        let target = est
+            .targets
+            .iter_mut()
+            .find(|t| t.location.id == RoiId::HeadTop)?;
+        let crown = crown::refine_head_top(
+            &fs.views,
+            &self.cameras,
+            region,
+            target.location.position,
+            opt,
+        )?;
+        target.location.position = crown.position_room;
+        Some(crown)
     }
 
     fn body(&mut self, joints: &[Option<Scored>]) -> Result<BodyEstimate, String> {

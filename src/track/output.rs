@@ -19,6 +19,7 @@
 use std::collections::BTreeMap;
 
 use super::{StageTimes, TrackFrame};
+use crate::body::RoiId;
 use crate::body::joints::PAPER15;
 
 /// One joint.
@@ -45,6 +46,9 @@ pub struct TargetJson {
     pub normal: [f64; 3],
     /// The 95 % radius of the position, metres.
     pub radius95_m: f64,
+    /// Moved onto what the depth images show (the head top onto the crown), not the mesh's.
+    #[serde(default)]
+    pub refined_on_depth: bool,
 }
 
 /// One frame.
@@ -145,6 +149,7 @@ pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
                             xyz: t.location.position.to_array(),
                             normal: t.location.normal.to_array(),
                             radius95_m: t.radius95_m,
+                            refined_on_depth: t.location.id == RoiId::HeadTop && f.crown.is_some(),
                         },
                     )
                 })
