@@ -333,8 +333,11 @@ fn bad_clouds_are_caught() {
 
 #[test]
 fn the_fast_run_finds_every_voxel_the_naive_parry_run_finds() {
+    // The same criterion as the naive run: voxel centres within the margin plus half a diagonal
+    // (the default confirms on the measured points, which drops some of these regions).
     let cfg = VtrConfig {
         voxel_m: [0.02; 3],
+        confirm_on_points: false,
         ..VtrConfig::default()
     };
     let (sim, start) = random_cluttered(4, f64::from(cfg.margin_m));

@@ -15,6 +15,7 @@
 //!    collision and the minimum clearance at each step.
 
 pub mod baseline;
+mod confirm;
 pub mod grid;
 pub mod hook;
 pub mod run;

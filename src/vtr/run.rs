@@ -28,6 +28,10 @@ pub struct VtrConfig {
     pub min_points: u32,
     /// Points below this height are the floor, not obstacles (room frame, metres).
     pub floor_z_m: Option<f32>,
+    /// Confirm a region on its measured points (within the margin, plus the depth noise); false
+    /// confirms on its voxel centres within the margin plus half a voxel's diagonal, the naive
+    /// reference's criterion, which raises more false alarms.
+    pub confirm_on_points: bool,
 }
 
 impl Default for VtrConfig {
@@ -38,6 +42,7 @@ impl Default for VtrConfig {
             subtract_margin_m: 0.05,
             min_points: 3,
             floor_z_m: Some(-crate::carm::cadgen::ISO_HEIGHT_M + 0.05),
+            confirm_on_points: true,
         }
     }
 }
@@ -625,6 +630,21 @@ pub fn run(
         .patient_surface(&suite.pose(&first.1))
         .map(|s| s.translation.z as f32);
     let exact_meshes = super::surface::cached_meshes(&suite.carm.robot);
+    // The measured points in the candidate regions: the room cloud's, and the table model's
+    // sampled finely.
+    let region_points = if config.confirm_on_points && !comps.is_empty() {
+        let table_fine = super::surface::cached(&suite.table.robot, TABLE_FINE_M);
+        let table_points =
+            super::confirm::table_points_near(&table_fine, &table_poses, &spec, &comps);
+        super::confirm::gather(&cloud.positions_m, &table_points, &spec, &comps, |v| {
+            !config.floor_z_m.is_some_and(|f| v.z < f)
+                && !subtract_spec
+                    .index(subtract_spec.cell(v))
+                    .is_some_and(|i| carm_zone.get(i))
+        })
+    } else {
+        vec![Vec::new(); comps.len()]
+    };
     // Each region on its own, in parallel: its extent, steps and links, and the exact check.
     let mut regions: Vec<Region> = comps
         .par_iter()
@@ -654,16 +674,40 @@ pub fn run(
                 (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
                 _ => None,
             };
-            // Exact confirmation with parry: the link meshes against the region's voxel centres,
-            // at steps across the range in which the region is hit.
-            let exact = exact_distance(
-                &links.iter().map(|&li| samples[li].link).collect::<Vec<_>>(),
-                &exact_meshes,
-                &poses[s0..=s1],
-                &centres,
-                config.margin_m,
-            );
-            let confirmed = exact <= config.margin_m + 0.5 * voxel.length() + 1e-4;
+            // Exact confirmation with parry: the link meshes against the region's measured points,
+            // at the steps their voxels were within reach; against its voxel centres (with half
+            // a voxel's diagonal more) should it have none.
+            let link_ids: Vec<usize> = links.iter().map(|&li| samples[li].link).collect();
+            let half_diagonal = 0.5 * voxel.length();
+            let measured = config
+                .confirm_on_points
+                .then(|| {
+                    super::confirm::distance(
+                        &link_ids,
+                        &exact_meshes,
+                        &poses,
+                        &spec,
+                        &region_points[id],
+                        &first_hit,
+                        vmin,
+                        config.margin_m + half_diagonal + POINT_TOLERANCE_M,
+                        config.margin_m + POINT_TOLERANCE_M,
+                    )
+                })
+                .flatten();
+            let (exact, confirmed) = match measured {
+                Some(d) => (d, d <= config.margin_m + POINT_TOLERANCE_M),
+                None => {
+                    let d = exact_distance(
+                        &link_ids,
+                        &exact_meshes,
+                        &poses[s0..=s1],
+                        &centres,
+                        config.margin_m,
+                    );
+                    (d, d <= config.margin_m + half_diagonal + 1e-4)
+                }
+            };
             Region {
                 id,
                 centroid_m: centroid.into(),
@@ -725,6 +769,14 @@ pub fn run(
         },
     })
 }
+
+/// The table model's sampling for the exact confirmation, metres (the table is known, so its
+/// surface is measured, not just its voxels).
+const TABLE_FINE_M: f32 = 0.004;
+
+/// What a measured point may be nearer than it looks (the depth noise), metres: a point this far
+/// beyond the margin still confirms a region.
+const POINT_TOLERANCE_M: f32 = 0.003;
 
 /// The smallest exact distance from the links' meshes, over up to 25 of the poses, to up to a
 /// hundred of the points; it stops as soon as one is within `enough`.

@@ -1,0 +1,215 @@
+//! The exact confirmation of a candidate collision region, on the measured points themselves.
+//!
+//! The sweep finds the voxels that come within reach of the C-arm. A voxel's points can lie
+//! anywhere in it, so judging a region by its voxel centres needs the margin plus half a voxel's
+//! diagonal, and that raised false alarms for obstacles 2–3 cm away with a 2 cm margin. Here the
+//! points that fell into the region's voxels (the room cloud's, and the table model's sampled
+//! finely, since the table is known) are measured against the C-arm's link meshes with parry, at
+//! every step in which their voxel was within reach. Only the voxels whose centre is within the
+//! margin plus the half-diagonal can hold such a point, so only their points are measured.
+
+use glam::{Affine3A, Vec3};
+use rayon::prelude::*;
+use rustc_hash::FxHashMap;
+
+use super::grid::GridSpec;
+use super::surface::LinkMeshes;
+
+/// The points of every candidate region, by region, with the cell each lies in.
+pub(super) type RegionPoints = Vec<Vec<(usize, Vec3)>>;
+
+/// Points measured per voxel at most (evenly spread over the voxel's points).
+const PER_CELL: usize = 12;
+
+/// The table model's sample points near the regions, room frame: each link's points tested
+/// against the regions' bounds carried into the link's frame, and only those inside moved.
+pub(super) fn table_points_near(
+    table: &[super::surface::LinkSamples],
+    link_poses: &[nalgebra::Isometry3<f64>],
+    spec: &GridSpec,
+    comps: &[Vec<usize>],
+) -> Vec<Vec3> {
+    let Some((lo, hi)) = bounds(spec, comps.iter().flatten().copied()) else {
+        return Vec::new();
+    };
+    table
+        .iter()
+        .flat_map(|s| {
+            let room_from_link =
+                Affine3A::from_mat4(crate::geometry::iso_to_mat4(&link_poses[s.link]));
+            let link_from_room = room_from_link.inverse();
+            let (mut llo, mut lhi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+            for k in 0..8 {
+                let c = Vec3::new(
+                    if k & 1 == 0 { lo.x } else { hi.x },
+                    if k & 2 == 0 { lo.y } else { hi.y },
+                    if k & 4 == 0 { lo.z } else { hi.z },
+                );
+                let q = link_from_room.transform_point3(c);
+                llo = llo.min(q);
+                lhi = lhi.max(q);
+            }
+            // Whole chunks whose ball misses the box are skipped.
+            s.chunks
+                .par_iter()
+                .filter(|c| {
+                    let r = Vec3::splat(c.radius);
+                    (c.centre + r).cmpge(llo).all() && (c.centre - r).cmple(lhi).all()
+                })
+                .flat_map_iter(|c| {
+                    s.points[c.range.clone()]
+                        .iter()
+                        .filter(|p| p.cmpge(llo).all() && p.cmple(lhi).all())
+                        .map(|p| room_from_link.transform_point3(*p))
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// The bounds of these cells, grown by a voxel.
+fn bounds(spec: &GridSpec, cells: impl Iterator<Item = usize>) -> Option<(Vec3, Vec3)> {
+    let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+    let mut any = false;
+    for cell in cells {
+        let c = spec.centre(spec.cell_of(cell));
+        lo = lo.min(c - spec.voxel);
+        hi = hi.max(c + spec.voxel);
+        any = true;
+    }
+    any.then_some((lo, hi))
+}
+
+/// Sorts `points` (room frame) into the regions whose cells they fall in; `keep` says which
+/// points count (inside the crop, not the C-arm itself).
+pub(super) fn gather(
+    points: &[[f32; 3]],
+    extra: &[Vec3],
+    spec: &GridSpec,
+    comps: &[Vec<usize>],
+    keep: impl Fn(Vec3) -> bool + Sync,
+) -> RegionPoints {
+    let comp_of: FxHashMap<usize, usize> = comps
+        .iter()
+        .enumerate()
+        .flat_map(|(k, c)| c.iter().map(move |&cell| (cell, k)))
+        .collect();
+    let mut member = super::grid::Bits::new(spec.len());
+    for &cell in comp_of.keys() {
+        member.set(cell);
+    }
+    let assign = |v: Vec3| -> Option<(usize, usize, Vec3)> {
+        let cell = spec.index(spec.cell(v)).filter(|c| member.get(*c))?;
+        let k = *comp_of.get(&cell)?;
+        Some((k, cell, v))
+    };
+    // The regions' bounds, to skip most points at the cost of two comparisons.
+    let Some((lo, hi)) = bounds(spec, comp_of.keys().copied()) else {
+        return vec![Vec::new(); comps.len()];
+    };
+    let inside = |v: &Vec3| v.cmpge(lo).all() && v.cmple(hi).all();
+    let found: Vec<(usize, usize, Vec3)> = points
+        .par_chunks(32 * 1024)
+        .flat_map_iter(|chunk| {
+            chunk
+                .iter()
+                .map(|p| Vec3::from(*p))
+                .filter(inside)
+                .filter_map(assign)
+                .filter(|(_, _, v)| keep(*v))
+                .collect::<Vec<_>>()
+        })
+        .chain(
+            extra
+                .par_iter()
+                .filter(|v| inside(v))
+                .filter_map(|v| assign(*v)),
+        )
+        .collect();
+    let mut per_cell: FxHashMap<usize, Vec<Vec3>> = FxHashMap::default();
+    for (_, cell, v) in &found {
+        per_cell.entry(*cell).or_default().push(*v);
+    }
+    let mut out: RegionPoints = vec![Vec::new(); comps.len()];
+    for (cell, pts) in per_cell {
+        let k = comp_of[&cell];
+        let step = pts.len().div_ceil(PER_CELL).max(1);
+        out[k].extend(pts.into_iter().step_by(step).map(|p| (cell, p)));
+    }
+    out
+}
+
+/// The region's smallest distance to the C-arm, metres, or a value within `enough` as soon as
+/// one voxel shows one: each voxel's points against the links' meshes at the steps in which the
+/// voxel's centre was within `reach` (its points are within half a diagonal of it); no part of
+/// the C-arm moves more than `step_m` from one step to the next. `None` when the region has no
+/// points to measure.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn distance(
+    links: &[usize],
+    meshes: &[LinkMeshes],
+    poses: &[Vec<Affine3A>],
+    spec: &GridSpec,
+    points: &[(usize, Vec3)],
+    hit_steps: &FxHashMap<usize, (usize, usize, u64)>,
+    step_m: f32,
+    reach: f32,
+    enough: f32,
+) -> Option<f32> {
+    use parry3d::query::PointQuery as _;
+    if points.is_empty() || poses.is_empty() {
+        return None;
+    }
+    let at = |p: Vec3, step: usize| -> f32 {
+        let mut d = f32::INFINITY;
+        for &link in links {
+            for (mesh, link_from_visual) in &meshes[link] {
+                let inv = (poses[step][link] * *link_from_visual).inverse();
+                d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
+            }
+        }
+        d
+    };
+    // The points come grouped by voxel.
+    let mut groups: Vec<&[(usize, Vec3)]> = Vec::new();
+    let mut start = 0;
+    for i in 1..=points.len() {
+        if i == points.len() || points[i].0 != points[start].0 {
+            groups.push(&points[start..i]);
+            start = i;
+        }
+    }
+    let last = poses.len() - 1;
+    let best = groups
+        .par_iter()
+        .map(|group| {
+            let cell = group[0].0;
+            let (s0, s1) = hit_steps
+                .get(&cell)
+                .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)));
+            let centre = spec.centre(spec.cell_of(cell));
+            // No C-arm sample moves more than `step_m` between steps, so a distance `d` beyond
+            // the threshold cannot fall below it for (d - threshold) / step_m steps.
+            let skip =
+                |d: f32, threshold: f32| ((d - threshold) / step_m).floor().max(1.0) as usize;
+            let mut best = f32::INFINITY;
+            let mut s = s0;
+            while s <= s1 {
+                let d = at(centre, s);
+                if d > reach {
+                    s += skip(d, reach);
+                    continue;
+                }
+                for (_, p) in group.iter() {
+                    best = best.min(at(*p, s));
+                    if best <= enough {
+                        return best;
+                    }
+                }
+                s += 1;
+            }
+            best
+        })
+        .reduce(|| f32::INFINITY, f32::min);
+    Some(best)
+}
