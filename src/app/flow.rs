@@ -72,10 +72,15 @@ impl ConsoleApp {
         let carm = self.carm.as_mut().ok_or("no C-arm model loaded")?;
         let p = t.location.position;
         carm.protocol = protocol_for(id).to_owned();
-        let on_crown = if id == RoiId::HeadTop && patient.crown.is_some() {
-            ", on the crown seen in depth"
-        } else {
-            ""
+        let on_crown = match id {
+            RoiId::HeadTop if patient.crown.is_some() => ", on the crown seen in depth",
+            RoiId::RadialArteryRight if patient.forearms[0].is_some() => {
+                ", on the forearm seen in depth"
+            }
+            RoiId::RadialArteryLeft if patient.forearms[1].is_some() => {
+                ", on the forearm seen in depth"
+            }
+            _ => "",
         };
         carm.set_target(Some(Target {
             label: format!(

@@ -46,6 +46,8 @@ pub struct PatientSnapshot {
     pub body_error: Option<String>,
     /// The head top's refinement on depth, when it succeeded.
     pub crown: Option<crate::track::crown::Crown>,
+    /// The radial arteries' refinements on depth (right, left), when they succeeded.
+    pub forearms: [Option<crate::track::forearm::Forearm>; 2],
     /// Stage times.
     pub times: StageTimes,
 }
@@ -138,6 +140,7 @@ impl PatientTracking {
             targets,
             body_error,
             crown: f.crown,
+            forearms: f.forearms,
             times: f.times,
         })
     }

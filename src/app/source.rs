@@ -211,11 +211,17 @@ impl Pipeline {
                 let patient = suite
                     .clone()
                     .and_then(|s| PatientTracking::open(cameras.clone(), s, true));
-                // The shipped marker layout; a room without it is simply not checked.
-                let markers = crate::calib::rig::read_markers(
-                    &crate::doctor::assets_dir().join("markers/default.toml"),
-                )
-                .unwrap_or_default();
+                // The shipped marker layout is the simulated suite's: a recording of it is checked
+                // against it; one of another room is not checked (its tiles say so), rather than
+                // checked against markers that are not its own.
+                let markers = if rec.metadata.contains_key("autocbct.simulation") {
+                    crate::calib::rig::read_markers(
+                        &crate::doctor::assets_dir().join("markers/default.toml"),
+                    )
+                    .unwrap_or_default()
+                } else {
+                    Vec::new()
+                };
                 Ok(Self {
                     calibration: cameras.clone(),
                     watch: CameraWatch::new(markers),

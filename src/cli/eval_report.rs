@@ -212,7 +212,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     bar_chart(&out.join("table_s2_l2.png"), &bars)?;
     writeln!(
         md,
-        "![ℓ2 error per joint: ours (blue) beside the paper's (orange), cm; the grid is 1 cm](table_s2_l2.png)\n"
+        "![ℓ2 error per joint: ours (blue) beside the paper's (orange), cm; the grid is 1 cm; the joints are numbered in the table's order](table_s2_l2.png)\n"
     )?;
     // Table S3 and the positioning table.
     let names = [
@@ -351,9 +351,14 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
             .collect();
         let miss = t.iter().filter(|x| x.error_xy_m >= 0.025).count();
         if miss > 0 {
+            let placed = if k == 2 {
+                "the head top is the crown found in the depth images where it is seen (a C-arm detector hanging low over the head can pass for more head), and the fitted body's otherwise"
+            } else {
+                "the target is placed on the fitted body, whose joints are off by the figures of Table S2"
+            };
             writeln!(
                 md,
-                "- {name}: {miss} of {} runs land 25 mm or more from the true target. The planner puts the isocenter on the estimated target to under 1 mm (`tests/carm_kinematics.rs`), so the miss is the estimate's: the target is placed on the fitted body, whose joints are off by the figures of Table S2.",
+                "- {name}: {miss} of {} runs land 25 mm or more from the true target. The planner puts the isocenter on the estimated target to under 1 mm (`tests/carm_kinematics.rs`), so the miss is the estimate's: {placed}.",
                 t.len()
             )?;
         }
@@ -361,7 +366,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     if fp > 0 {
         writeln!(
             md,
-            "- The test run raised {fp} false alarm(s): it confirms a region when the C-arm's mesh comes within the margin plus half a voxel's diagonal of a voxel centre (conservative by design: a voxel's points can be that much closer than its centre), while the truth counts only obstacles within the margin itself."
+            "- The test run raised {fp} false alarm(s): it confirms a region when one of its measured points (the room cloud's, or the table model's sampled at 4 mm) comes within the margin plus 3 mm of the C-arm's mesh, the 3 mm allowing for depth noise, while the truth counts only obstacles within the margin itself. So obstacles a few millimetres beyond the margin are flagged: conservative by design."
         )?;
     }
     writeln!(
@@ -373,8 +378,43 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Digits 0–9 in a 3 × 5 pixel font, one row of three bits per line, top line first.
+const DIGITS: [[u8; 5]; 10] = [
+    [0b111, 0b101, 0b101, 0b101, 0b111],
+    [0b010, 0b110, 0b010, 0b010, 0b111],
+    [0b111, 0b001, 0b111, 0b100, 0b111],
+    [0b111, 0b001, 0b111, 0b001, 0b111],
+    [0b101, 0b101, 0b111, 0b001, 0b001],
+    [0b111, 0b100, 0b111, 0b001, 0b111],
+    [0b111, 0b100, 0b111, 0b101, 0b111],
+    [0b111, 0b001, 0b010, 0b010, 0b010],
+    [0b111, 0b101, 0b111, 0b101, 0b111],
+    [0b111, 0b101, 0b111, 0b001, 0b111],
+];
+
+/// Writes `n` with its top-left corner at (x, y), each font pixel 2 × 2, clipped to the image.
+fn draw_number(img: &mut image::RgbImage, x: u32, y: u32, n: u32, c: image::Rgb<u8>) {
+    for (k, ch) in n.to_string().bytes().enumerate() {
+        let glyph = DIGITS[usize::from(ch - b'0')];
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..3u32 {
+                if bits >> (2 - col) & 1 == 0 {
+                    continue;
+                }
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let px = x + k as u32 * 8 + col * 2 + dx;
+                    let py = y + row as u32 * 2 + dy;
+                    if px < img.width() && py < img.height() {
+                        img.put_pixel(px, py, c);
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// A bar chart: for each item a blue bar (ours) and, when finite, an orange one (the paper's),
-/// heights in cm with a 1 cm grid.
+/// heights in cm with a 1 cm grid labelled on the left, items numbered in the table's order.
 fn bar_chart(path: &Path, items: &[(&str, f64, f64)]) -> anyhow::Result<()> {
     let (w, h) = (60 * items.len().max(1) as u32 + 40, 320u32);
     let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([250, 250, 250]));
@@ -385,14 +425,19 @@ fn bar_chart(path: &Path, items: &[(&str, f64, f64)]) -> anyhow::Result<()> {
         .fold(1.0f64, f64::max)
         .ceil();
     let scale = (h - 40) as f64 / top;
+    let ink = image::Rgb([90, 90, 90]);
     for cm in 0..=top as u32 {
         let y = h - 20 - (f64::from(cm) * scale) as u32;
         for x in 20..w - 20 {
             img.put_pixel(x, y.min(h - 1), image::Rgb([210, 210, 210]));
         }
+        // The grid line's value in cm, left of the axis.
+        draw_number(&mut img, 2, y.saturating_sub(5), cm, ink);
     }
     for (i, (_, ours, paper)) in items.iter().enumerate() {
         let x0 = 30 + 60 * i as u32;
+        // The item's number in the table's order, under its bars.
+        draw_number(&mut img, x0 + 14, h - 14, i as u32 + 1, ink);
         for (dx, v, c) in [(0, *ours, [50, 110, 220]), (22, *paper, [240, 150, 40])] {
             if !v.is_finite() {
                 continue;

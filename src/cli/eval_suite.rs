@@ -212,7 +212,10 @@ fn run_one(
     for variant in 0..eval_report::ABLATION.len() {
         let mut opts = TrackerOptions::default();
         match variant {
-            1 => opts.crown = None,
+            1 => {
+                opts.crown = None;
+                opts.forearm = None;
+            }
             2 => opts.consolidate = false,
             3 => opts.triangulation.weighted = false,
             4 => opts.auxiliary_scores = false,

@@ -6,6 +6,7 @@
 //! are the console's numbers.
 
 pub mod crown;
+pub mod forearm;
 pub mod output;
 
 use std::time::Instant;
@@ -16,11 +17,13 @@ use nalgebra::Point2;
 use crate::body::RoiId;
 use crate::body::estimate::{BodyEstimate, BodyEstimator};
 use crate::body::fit::KeypointObs;
+use crate::body::joints::smpl_index;
 use crate::detect::{DetectError, MultiViewDetector, PatientRegion, ViewDetections};
 use crate::geometry::camera::Camera;
 use crate::sensors::FrameSet;
 use crate::temporal::{Consolidator, Scored, TemporalOptions};
 use crate::track::crown::{Crown, CrownOptions};
+use crate::track::forearm::{Forearm, ForearmOptions};
 use crate::triangulate::two_stage::{Observation, Triangulated, Triangulator, TriangulatorOptions};
 
 /// Below this confidence a 2D detection is not used.
@@ -58,6 +61,9 @@ pub struct TrackFrame {
     pub body: Result<BodyEstimate, String>,
     /// The head top's refinement on depth, when it succeeded (already applied to the target).
     pub crown: Option<Crown>,
+    /// The radial arteries' refinements on depth (right, left), when they succeeded (already
+    /// applied to the targets).
+    pub forearms: [Option<Forearm>; 2],
     /// Stage times.
     pub times: StageTimes,
 }
@@ -75,6 +81,8 @@ pub struct TrackerOptions {
     pub auxiliary_scores: bool,
     /// Refine the head top on depth (off: the mesh's head top, for the ablation).
     pub crown: Option<CrownOptions>,
+    /// Refine the radial arteries across the table on depth (off: the mesh's, for the ablation).
+    pub forearm: Option<ForearmOptions>,
 }
 
 impl Default for TrackerOptions {
@@ -85,6 +93,7 @@ impl Default for TrackerOptions {
             consolidate: true,
             auxiliary_scores: true,
             crown: Some(CrownOptions::default()),
+            forearm: Some(ForearmOptions::default()),
         }
     }
 }
@@ -98,6 +107,9 @@ pub struct Tracker {
     temporal: TemporalOptions,
     estimator: BodyEstimator,
     options: TrackerOptions,
+    /// The model's forearm vertices and its elbow and wrist joints (right, left), for the
+    /// radial arteries' refinement.
+    arm_vertices: [(Vec<usize>, [usize; 2]); 2],
 }
 
 impl std::fmt::Debug for Tracker {
@@ -117,7 +129,17 @@ impl Tracker {
         estimator: BodyEstimator,
         options: TrackerOptions,
     ) -> Self {
+        let model = &estimator.body().model;
+        let arm_vertices =
+            [["right_elbow", "right_wrist"], ["left_elbow", "left_wrist"]].map(|names| {
+                let joints = names.map(|n| smpl_index(n).unwrap_or(0));
+                let vertices = (0..model.surface_vertex_count())
+                    .filter(|i| joints.contains(&model.dominant_joint(*i)))
+                    .collect();
+                (vertices, joints)
+            });
         Self {
+            arm_vertices,
             triangulator: Triangulator::new(cameras.clone(), options.triangulation.clone()),
             consolidator: Consolidator::new(15, options.temporal.clone()),
             temporal: options.temporal.clone(),
@@ -196,6 +218,12 @@ impl Tracker {
             (Ok(est), Some(opt)) => self.refine_head_top(est, fs, region, opt),
             _ => None,
         };
+        let forearms = match (&mut body, &self.options.forearm) {
+            (Ok(est), Some(opt)) => {
+                [0, 1].map(|side| self.refine_forearm(est, fs, region, opt, side))
+            }
+            _ => [None, None],
+        };
         let t4 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(TrackFrame {
@@ -206,6 +234,7 @@ impl Tracker {
             joints,
             body,
             crown,
+            forearms,
             times: StageTimes {
                 detect_ms: ms(t0, t1),
                 triangulate_ms: ms(t1, t2),
@@ -271,6 +300,32 @@ impl Tracker {
         )?;
         target.location.position = crown.position_room;
         Some(crown)
+    }
+
+    /// Moves a radial artery target across the table onto the forearm seen in depth (`side` 0:
+    /// right, 1: left), when it is seen clearly.
+    fn refine_forearm(
+        &self,
+        est: &mut BodyEstimate,
+        fs: &FrameSet,
+        region: &PatientRegion,
+        opt: &ForearmOptions,
+        side: usize,
+    ) -> Option<Forearm> {
+        let id = [RoiId::RadialArteryRight, RoiId::RadialArteryLeft][side];
+        let target = est.targets.iter_mut().find(|t| t.location.id == id)?;
+        let found = forearm::refine_radial_artery(
+            &fs.views,
+            &self.cameras,
+            region,
+            self.estimator.posed(),
+            &self.arm_vertices[side].0,
+            self.arm_vertices[side].1,
+            target.location.position,
+            opt,
+        )?;
+        target.location.position = found.position_room;
+        Some(found)
     }
 
     fn body(&mut self, joints: &[Option<Scored>]) -> Result<BodyEstimate, String> {

@@ -149,7 +149,12 @@ pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
                             xyz: t.location.position.to_array(),
                             normal: t.location.normal.to_array(),
                             radius95_m: t.radius95_m,
-                            refined_on_depth: t.location.id == RoiId::HeadTop && f.crown.is_some(),
+                            refined_on_depth: match t.location.id {
+                                RoiId::HeadTop => f.crown.is_some(),
+                                RoiId::RadialArteryRight => f.forearms[0].is_some(),
+                                RoiId::RadialArteryLeft => f.forearms[1].is_some(),
+                                _ => false,
+                            },
                         },
                     )
                 })
