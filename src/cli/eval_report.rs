@@ -351,10 +351,16 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
             .collect();
         let miss = t.iter().filter(|x| x.error_xy_m >= 0.025).count();
         if miss > 0 {
-            let placed = if k == 2 {
-                "the head top is the crown found in the depth images where it is seen (a C-arm detector hanging low over the head can pass for more head), and the fitted body's otherwise"
-            } else {
-                "the target is placed on the fitted body, whose joints are off by the figures of Table S2"
+            let placed = match k {
+                2 => {
+                    "the head top is the crown found in the depth images where it is seen (a C-arm detector hanging low over the head can pass for more head), and the fitted body's otherwise"
+                }
+                1 => {
+                    "the artery is placed on the fitted body and moved sideways onto the middle of the forearm seen in depth where it is seen; its place along the forearm stays the fitted body's, whose wrist is off by the figures of Table S2"
+                }
+                _ => {
+                    "the target is placed on the fitted body, whose joints are off by the figures of Table S2"
+                }
             };
             writeln!(
                 md,

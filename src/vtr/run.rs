@@ -632,30 +632,15 @@ pub fn run(
     let exact_meshes = super::surface::cached_meshes(&suite.carm.robot);
     // The measured points in the candidate regions: the room cloud's, and the table model's
     // sampled finely.
-    let region_points = if config.confirm_on_points && !comps.is_empty() {
-        let table_fine = super::surface::cached(&suite.table.robot, TABLE_FINE_M);
-        let table_points =
-            super::confirm::table_points_near(&table_fine, &table_poses, &spec, &comps);
-        super::confirm::gather(&cloud.positions_m, &table_points, &spec, &comps, |v| {
-            !config.floor_z_m.is_some_and(|f| v.z < f)
-                && !subtract_spec
-                    .index(subtract_spec.cell(v))
-                    .is_some_and(|i| carm_zone.get(i))
-        })
-    } else {
-        vec![Vec::new(); comps.len()]
-    };
-    // Each region on its own, in parallel: its extent, steps and links, and the exact check.
-    let mut regions: Vec<Region> = comps
+    // Each region on its own, in parallel: its extent, steps and links, and a first exact check
+    // with parry on its voxel centres. A centre within the margin less half a voxel's diagonal
+    // settles it: every point of that voxel is within the margin.
+    let half_diagonal = 0.5 * voxel.length();
+    let sure_within = config.margin_m - half_diagonal;
+    let metas: Vec<RegionMeta> = comps
         .par_iter()
-        .enumerate()
-        .map(|(id, comp)| {
+        .map(|comp| {
             let centres: Vec<Vec3> = comp.iter().map(|&c| spec.centre(spec.cell_of(c))).collect();
-            let centroid = centres.iter().fold(Vec3::ZERO, |a, b| a + *b) / centres.len() as f32;
-            let (rlo, rhi) = centres.iter().fold(
-                (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-                |(a, b), p| (a.min(*p), b.max(*p)),
-            );
             let (s0, s1) = comp.iter().fold((usize::MAX, 0), |(a, b), c| {
                 (a.min(first_hit[c].0), b.max(first_hit[c].1))
             });
@@ -663,6 +648,64 @@ pub fn run(
             let links: Vec<usize> = (0..samples.len().min(64))
                 .filter(|i| mask >> i & 1 == 1)
                 .collect();
+            let link_ids: Vec<usize> = links.iter().map(|&li| samples[li].link).collect();
+            let centre_m = exact_distance(
+                &link_ids,
+                &exact_meshes,
+                &poses[s0..=s1],
+                &centres,
+                sure_within,
+            );
+            RegionMeta {
+                centres,
+                s0,
+                s1,
+                links,
+                link_ids,
+                centre_m,
+            }
+        })
+        .collect();
+    // The others are judged on their measured points: the room cloud's, and the table model's
+    // sampled finely.
+    let undecided: Vec<usize> = (0..comps.len())
+        .filter(|&k| config.confirm_on_points && metas[k].centre_m > sure_within)
+        .collect();
+    let mut region_points = vec![Vec::new(); comps.len()];
+    if !undecided.is_empty() {
+        let these: Vec<Vec<usize>> = undecided.iter().map(|&k| comps[k].clone()).collect();
+        let table_fine = super::surface::cached(&suite.table.robot, TABLE_FINE_M);
+        let table_points =
+            super::confirm::table_points_near(&table_fine, &table_poses, &spec, &these);
+        let gathered =
+            super::confirm::gather(&cloud.positions_m, &table_points, &spec, &these, |v| {
+                !config.floor_z_m.is_some_and(|f| v.z < f)
+                    && !subtract_spec
+                        .index(subtract_spec.cell(v))
+                        .is_some_and(|i| carm_zone.get(i))
+            });
+        for (k, pts) in undecided.iter().zip(gathered) {
+            region_points[*k] = pts;
+        }
+    }
+    let mut regions: Vec<Region> = metas
+        .par_iter()
+        .enumerate()
+        .map(|(id, meta)| {
+            let RegionMeta {
+                centres,
+                s0,
+                s1,
+                links,
+                link_ids,
+                centre_m,
+            } = meta;
+            let (s0, s1) = (*s0, *s1);
+            let centroid = centres.iter().fold(Vec3::ZERO, |a, b| a + *b) / centres.len() as f32;
+            let (rlo, rhi) = centres.iter().fold(
+                (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+                |(a, b), p| (a.min(*p), b.max(*p)),
+            );
             let link_names: Vec<String> = links
                 .iter()
                 .map(|&i| samples[i].name.clone())
@@ -674,16 +717,13 @@ pub fn run(
                 (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
                 _ => None,
             };
-            // Exact confirmation with parry: the link meshes against the region's measured points,
-            // at the steps their voxels were within reach; against its voxel centres (with half
-            // a voxel's diagonal more) should it have none.
-            let link_ids: Vec<usize> = links.iter().map(|&li| samples[li].link).collect();
-            let half_diagonal = 0.5 * voxel.length();
-            let measured = config
-                .confirm_on_points
+            // Settled by a centre, or by the measured points (the link meshes against them at
+            // the steps their voxels were within reach), or, with no points, by the centres with
+            // half a voxel's diagonal more.
+            let measured = (config.confirm_on_points && *centre_m > sure_within)
                 .then(|| {
                     super::confirm::distance(
-                        &link_ids,
+                        link_ids,
                         &exact_meshes,
                         &poses,
                         &spec,
@@ -696,24 +736,19 @@ pub fn run(
                 })
                 .flatten();
             let (exact, confirmed) = match measured {
+                _ if *centre_m <= sure_within => (*centre_m, true),
                 Some(d) => (d, d <= config.margin_m + POINT_TOLERANCE_M),
-                None => {
-                    let d = exact_distance(
-                        &link_ids,
-                        &exact_meshes,
-                        &poses[s0..=s1],
-                        &centres,
-                        config.margin_m,
-                    );
-                    (d, d <= config.margin_m + half_diagonal + 1e-4)
-                }
+                None => (
+                    *centre_m,
+                    *centre_m <= config.margin_m + half_diagonal + 1e-4,
+                ),
             };
             Region {
                 id,
                 centroid_m: centroid.into(),
                 min_m: rlo.into(),
                 max_m: rhi.into(),
-                voxels: comp.len(),
+                voxels: centres.len(),
                 time_range_s: [steps[s0].0, steps[s1].0],
                 angle_range_deg,
                 suggestion: suggest(centroid, table_top, &link_names),
@@ -768,6 +803,21 @@ pub fn run(
             total_ms: t_all.elapsed().as_secs_f64() * 1e3,
         },
     })
+}
+
+/// A candidate region's facts, before it is confirmed.
+struct RegionMeta {
+    /// Its voxel centres.
+    centres: Vec<Vec3>,
+    /// The first and last steps at which any of its voxels was within reach.
+    s0: usize,
+    s1: usize,
+    /// The C-arm samples' link sets that reached it, and their robot link indices.
+    links: Vec<usize>,
+    link_ids: Vec<usize>,
+    /// The exact distance of its centres (stopping once within the margin less half a voxel's
+    /// diagonal), metres.
+    centre_m: f32,
 }
 
 /// The table model's sampling for the exact confirmation, metres (the table is known, so its
