@@ -153,10 +153,11 @@ impl LiveInput {
         out.stages = format!("source {:.0} ms · cloud {:.0} ms", t.source_ms, t.cloud_ms);
         if let Some(p) = t.patient {
             out.stages.push_str(&format!(
-                " · keypoints {:.0} ms · 3D {:.1} ms · body {:.1} ms",
+                " · keypoints {:.0} ms · 3D {:.1} ms · body {:.1} ms · depth {:.1} ms",
                 p.detect_ms,
                 p.triangulate_ms + p.temporal_ms,
-                p.body_ms
+                p.body_ms,
+                p.depth_refine_ms
             ));
         }
         let age = self

@@ -122,7 +122,11 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
                 " ".repeat(30 - done),
                 k + 1,
                 total,
-                f.times.detect_ms + f.times.triangulate_ms + f.times.temporal_ms + f.times.body_ms
+                f.times.detect_ms
+                    + f.times.triangulate_ms
+                    + f.times.temporal_ms
+                    + f.times.body_ms
+                    + f.times.depth_refine_ms
             );
         } else if (k + 1) % 25 == 0 || k + 1 == total {
             eprintln!("{}/{} framesets", k + 1, total);

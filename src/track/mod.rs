@@ -42,6 +42,8 @@ pub struct StageTimes {
     pub temporal_ms: f64,
     /// Body regression, refinement and targets.
     pub body_ms: f64,
+    /// The targets refined on depth (head top, radial arteries).
+    pub depth_refine_ms: f64,
 }
 
 /// One tracked frameset.
@@ -81,7 +83,8 @@ pub struct TrackerOptions {
     pub auxiliary_scores: bool,
     /// Refine the head top on depth (off: the mesh's head top, for the ablation).
     pub crown: Option<CrownOptions>,
-    /// Refine the radial arteries across the table on depth (off: the mesh's, for the ablation).
+    /// Refine the radial arteries sideways onto the forearm seen in depth (off: the mesh's, for
+    /// the ablation).
     pub forearm: Option<ForearmOptions>,
 }
 
@@ -214,6 +217,7 @@ impl Tracker {
         };
         let t3 = Instant::now();
         let mut body = self.body(&joints);
+        let t4 = Instant::now();
         let crown = match (&mut body, &self.options.crown) {
             (Ok(est), Some(opt)) => self.refine_head_top(est, fs, region, opt),
             _ => None,
@@ -224,7 +228,7 @@ impl Tracker {
             }
             _ => [None, None],
         };
-        let t4 = Instant::now();
+        let t5 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(TrackFrame {
             index: fs.index,
@@ -240,6 +244,7 @@ impl Tracker {
                 triangulate_ms: ms(t1, t2),
                 temporal_ms: ms(t2, t3),
                 body_ms: ms(t3, t4),
+                depth_refine_ms: ms(t4, t5),
             },
         })
     }
@@ -302,7 +307,7 @@ impl Tracker {
         Some(crown)
     }
 
-    /// Moves a radial artery target across the table onto the forearm seen in depth (`side` 0:
+    /// Moves a radial artery target sideways onto the forearm seen in depth (`side` 0:
     /// right, 1: left), when it is seen clearly.
     fn refine_forearm(
         &self,

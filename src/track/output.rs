@@ -83,6 +83,9 @@ pub struct StageTimesJson {
     pub temporal_ms: f64,
     /// Body and targets.
     pub body_ms: f64,
+    /// The targets refined on depth.
+    #[serde(default)]
+    pub depth_refine_ms: f64,
 }
 
 /// Median and 95th percentile.
@@ -168,6 +171,7 @@ pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
         triangulate_ms,
         temporal_ms,
         body_ms,
+        depth_refine_ms,
     } = f.times;
     FrameJson {
         index: f.index,
@@ -182,6 +186,7 @@ pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
             triangulate_ms,
             temporal_ms,
             body_ms,
+            depth_refine_ms,
         },
     }
 }
@@ -221,6 +226,10 @@ pub fn latency_summary(times: &[StageTimes]) -> BTreeMap<String, Latency> {
         stat(times.iter().map(|t| t.body_ms).collect()),
     );
     out.insert(
+        "depth_refine".into(),
+        stat(times.iter().map(|t| t.depth_refine_ms).collect()),
+    );
+    out.insert(
         "patient_3d".into(),
         stat(
             times
@@ -234,7 +243,9 @@ pub fn latency_summary(times: &[StageTimes]) -> BTreeMap<String, Latency> {
         stat(
             times
                 .iter()
-                .map(|t| t.detect_ms + t.triangulate_ms + t.temporal_ms + t.body_ms)
+                .map(|t| {
+                    t.detect_ms + t.triangulate_ms + t.temporal_ms + t.body_ms + t.depth_refine_ms
+                })
                 .collect(),
         ),
     );
