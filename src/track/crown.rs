@@ -19,8 +19,9 @@
 //! depth looks like more head.
 
 use glam::DVec3;
-use nalgebra::{Point2, Point3};
+use nalgebra::Point3;
 
+use super::depth_samples;
 use crate::detect::PatientRegion;
 use crate::geometry::camera::Camera;
 use crate::sensors::View;
@@ -110,37 +111,25 @@ pub fn refine_head_top(
     // Every sample near the head: across the table, along it toward the head end from the
     // estimate, and height.
     let mut near: Vec<[f64; 3]> = Vec::new();
-    for view in views {
-        let Some(camera) = cameras.iter().find(|c| c.name == view.camera) else {
-            continue;
-        };
-        let depth = &view.depth;
-        let Some((x0, y0, x1, y1)) = window(camera, region, e, opt, (depth.width, depth.height))
-        else {
-            continue;
-        };
-        let stride = opt.stride_px.max(1) as usize;
-        for y in (y0..y1).step_by(stride) {
-            for x in (x0..x1).step_by(stride) {
-                let d = depth.get(x, y);
-                if d == 0 {
-                    continue;
-                }
-                let q = region.surface(&camera.unproject(
-                    &Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5),
-                    f64::from(d) * 1e-3,
-                ));
-                let s = toward_head * (q.y - e.y);
-                if (q.x - e.x).abs() < opt.search_half_width_m
-                    && s.abs() < opt.reach_m
-                    && q.z >= opt.min_height_m
-                    && q.z <= region.height_m.min(e.z + opt.max_above_estimate_m)
-                {
-                    near.push([q.x, s, q.z]);
-                }
+    let z_max = region.height_m.min(e.z + opt.max_above_estimate_m);
+    let mut corners = Vec::with_capacity(8);
+    for dx in [-opt.search_half_width_m, opt.search_half_width_m] {
+        for dy in [-opt.reach_m, opt.reach_m] {
+            for z in [0.0, region.height_m] {
+                corners.push(Point3::new(e.x + dx, e.y + dy, z));
             }
         }
     }
+    depth_samples::for_each(views, cameras, region, &corners, opt.stride_px, |q| {
+        let s = toward_head * (q.y - e.y);
+        if (q.x - e.x).abs() < opt.search_half_width_m
+            && s.abs() < opt.reach_m
+            && q.z >= opt.min_height_m
+            && q.z <= z_max
+        {
+            near.push([q.x, s, q.z]);
+        }
+    });
     // The crown along the midline band, then the midline from the head's outline just inside
     // the crown, then the crown again on that midline.
     let (mut s, mut z, mut samples) = crown_along(&near, e.x, opt)?;
@@ -231,42 +220,11 @@ fn midline(near: &[[f64; 3]], crown_s: f64, opt: &CrownOptions) -> Option<f64> {
     Some(0.5 * (q(0.03) + q(0.97)))
 }
 
-/// The pixel window that can see the search box, clipped to the image; `None` when the box is
-/// behind the camera or outside the image (and the depth image, should it be smaller).
-fn window(
-    camera: &Camera,
-    region: &PatientRegion,
-    e: Point3<f64>,
-    opt: &CrownOptions,
-    depth_size: (u32, u32),
-) -> Option<(u32, u32, u32, u32)> {
-    let (mut lo, mut hi) = (
-        Point2::new(f64::MAX, f64::MAX),
-        Point2::new(f64::MIN, f64::MIN),
-    );
-    for dx in [-opt.search_half_width_m, opt.search_half_width_m] {
-        for dy in [-opt.reach_m, opt.reach_m] {
-            for z in [0.0, region.height_m] {
-                let (px, _) = camera.project(&region.room(e.x + dx, e.y + dy, z))?;
-                lo = Point2::new(lo.x.min(px.x), lo.y.min(px.y));
-                hi = Point2::new(hi.x.max(px.x), hi.y.max(px.y));
-            }
-        }
-    }
-    let (w, h) = (
-        f64::from(camera.intrinsics.width.min(depth_size.0)),
-        f64::from(camera.intrinsics.height.min(depth_size.1)),
-    );
-    let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
-    let (x1, y1) = (hi.x.ceil().min(w), hi.y.ceil().min(h));
-    (x1 > x0 && y1 > y0).then_some((x0 as u32, y0 as u32, x1 as u32, y1 as u32))
-}
-
 #[cfg(test)]
 mod tests {
     use std::sync::Arc;
 
-    use nalgebra::{Isometry3, Vector3};
+    use nalgebra::{Isometry3, Point2, Vector3};
 
     use super::*;
     use crate::geometry::camera::Intrinsics;

@@ -17,8 +17,9 @@
 //! forearm, and the mesh's target stands.
 
 use glam::DVec3;
-use nalgebra::{Point2, Point3};
+use nalgebra::Point3;
 
+use super::depth_samples;
 use crate::body::PosedBody;
 use crate::detect::PatientRegion;
 use crate::geometry::camera::Camera;
@@ -116,55 +117,32 @@ pub fn refine_radial_artery(
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), u| (a.min(*u), b.max(*u)));
     let mesh_mid = 0.5 * (mlo + mhi);
-    // The depth samples in the slice, around the mesh's forearm.
-    let a_range = [-opt.slice_half_m, opt.slice_half_m];
-    let mut near: Vec<[f64; 3]> = Vec::new();
+    // The depth samples in the slice, binned across the forearm around the mesh's.
+    let bins = (2.0 * opt.search_half_width_m / opt.bin_m).ceil() as usize;
+    let mut count = vec![0usize; bins];
     let z_max = (t.z + opt.max_above_m).min(region.height_m);
-    for view in views {
-        let Some(camera) = cameras.iter().find(|c| c.name == view.camera) else {
-            continue;
-        };
-        let depth = &view.depth;
-        let Some((x0, y0, x1, y1)) =
-            window(camera, region, &slice, a_range, mesh_mid, z_max, opt, depth)
-        else {
-            continue;
-        };
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let d = depth.get(x, y);
-                if d == 0 {
-                    continue;
-                }
-                let r = camera.unproject(
-                    &Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5),
-                    f64::from(d) * 1e-3,
-                );
-                let q = surf(DVec3::new(r.x, r.y, r.z));
-                let (a, u) = slice.coords(q);
-                if a >= a_range[0]
-                    && a <= a_range[1]
-                    && (u - mesh_mid).abs() < opt.search_half_width_m
-                    && q.z >= opt.min_height_m
-                    && q.z <= z_max
-                {
-                    near.push([a, u, q.z]);
-                }
+    let mut corners = Vec::with_capacity(8);
+    for du in [-opt.search_half_width_m, opt.search_half_width_m] {
+        for da in [-opt.slice_half_m, opt.slice_half_m] {
+            for z in [0.0, z_max] {
+                let c = slice.t + slice.across * (mesh_mid + du) + slice.along * da;
+                corners.push(Point3::new(c.x, c.y, z));
             }
         }
     }
-    // The slice, binned across the forearm around the mesh's.
-    let bins = (2.0 * opt.search_half_width_m / opt.bin_m).ceil() as usize;
-    let mut count = vec![0usize; bins];
-    for [a, u, _] in &near {
+    depth_samples::for_each(views, cameras, region, &corners, 1, |q| {
+        let (a, u) = slice.coords(DVec3::new(q.x, q.y, q.z));
         let u = u - mesh_mid + opt.search_half_width_m;
         if a.abs() <= opt.slice_half_m
             && u >= 0.0
+            && u < 2.0 * opt.search_half_width_m
+            && q.z >= opt.min_height_m
+            && q.z <= z_max
             && let Some(c) = count.get_mut((u / opt.bin_m) as usize)
         {
             *c += 1;
         }
-    }
+    });
     // The run of occupied bins under the mesh's forearm (or the nearest one to its middle).
     let occupied = |b: usize| count[b] >= opt.min_samples_per_bin;
     let centre = bins / 2;
@@ -216,38 +194,4 @@ impl Slice {
         let d = (q - self.t).with_z(0.0);
         (d.dot(self.along), d.dot(self.across))
     }
-}
-
-/// The pixel window that can see the box along the forearm over `a_range`, across it around
-/// `u_mid`, up to `z_max`; clipped to the image.
-#[allow(clippy::too_many_arguments)]
-fn window(
-    camera: &Camera,
-    region: &PatientRegion,
-    slice: &Slice,
-    a_range: [f64; 2],
-    u_mid: f64,
-    z_max: f64,
-    opt: &ForearmOptions,
-    depth: &crate::sensors::DepthImage,
-) -> Option<(u32, u32, u32, u32)> {
-    let (mut lo, mut hi) = (
-        Point2::new(f64::MAX, f64::MAX),
-        Point2::new(f64::MIN, f64::MIN),
-    );
-    for du in [-opt.search_half_width_m, opt.search_half_width_m] {
-        for da in a_range {
-            for z in [0.0, z_max] {
-                let c = slice.t + slice.across * (u_mid + du) + slice.along * da;
-                let (px, _) = camera.project(&region.room(c.x, c.y, z))?;
-                lo = Point2::new(lo.x.min(px.x), lo.y.min(px.y));
-                hi = Point2::new(hi.x.max(px.x), hi.y.max(px.y));
-            }
-        }
-    }
-    let w = f64::from(camera.intrinsics.width.min(depth.width));
-    let h = f64::from(camera.intrinsics.height.min(depth.height));
-    let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
-    let (x1, y1) = (hi.x.ceil().min(w), hi.y.ceil().min(h));
-    (x1 > x0 && y1 > y0).then_some((x0 as u32, y0 as u32, x1 as u32, y1 as u32))
 }

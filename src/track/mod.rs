@@ -6,6 +6,7 @@
 //! are the console's numbers.
 
 pub mod crown;
+pub mod depth_samples;
 pub mod forearm;
 pub mod output;
 

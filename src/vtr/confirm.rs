@@ -6,7 +6,9 @@
 //! points that fell into the region's voxels (the room cloud's, and the table model's sampled
 //! finely, since the table is known) are measured against the C-arm's link meshes with parry, at
 //! every step in which their voxel was within reach. Only the voxels whose centre is within the
-//! margin plus the half-diagonal can hold such a point, so only their points are measured.
+//! margin plus the half-diagonal can hold such a point, so only their points are measured. A
+//! region with a voxel centre already within the margin less the half-diagonal is settled on its
+//! centres ([`centre_distance`]) and needs no points.
 
 use glam::{Affine3A, Vec3};
 use rayon::prelude::*;
@@ -14,6 +16,43 @@ use rustc_hash::FxHashMap;
 
 use super::grid::GridSpec;
 use super::surface::LinkMeshes;
+
+/// The table model's sampling for the exact confirmation, metres (the table is known, so its
+/// surface is measured, not just its voxels).
+pub(super) const TABLE_FINE_M: f32 = 0.004;
+
+/// What a measured point may be nearer than it looks (the depth noise), metres: a point this far
+/// beyond the margin still confirms a region.
+pub(super) const POINT_TOLERANCE_M: f32 = 0.003;
+
+/// The smallest exact distance from the links' meshes, over up to 25 of the poses, to up to a
+/// hundred of the points (a region's voxel centres); it stops as soon as one is within `enough`.
+pub(super) fn centre_distance(
+    links: &[usize],
+    meshes: &[LinkMeshes],
+    poses: &[Vec<Affine3A>],
+    points: &[Vec3],
+    enough: f32,
+) -> f32 {
+    use parry3d::query::PointQuery as _;
+    let mut exact = f32::INFINITY;
+    let n_steps = poses.len().min(25);
+    for &link in links {
+        for (mesh, link_from_visual) in &meshes[link] {
+            for k in 0..n_steps {
+                let step = (poses.len() - 1) * k / (n_steps - 1).max(1);
+                let inv = (poses[step][link] * *link_from_visual).inverse();
+                for c in points.iter().step_by(1 + points.len() / 100) {
+                    exact = exact.min(mesh.distance_to_local_point(inv.transform_point3(*c), true));
+                    if exact <= enough {
+                        return exact;
+                    }
+                }
+            }
+        }
+    }
+    exact
+}
 
 /// The points of every candidate region, by region, with the cell each lies in.
 pub(super) type RegionPoints = Vec<Vec<(usize, Vec3)>>;

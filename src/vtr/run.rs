@@ -7,6 +7,7 @@ use glam::{Affine3A, IVec3, Vec3};
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
+use super::confirm;
 use super::grid::{Bits, GridSpec, despeckle, dilate, distance_field, occupancy};
 use super::surface::LinkSamples;
 use crate::carm::system::{Suite, SuiteState};
@@ -649,7 +650,7 @@ pub fn run(
                 .filter(|i| mask >> i & 1 == 1)
                 .collect();
             let link_ids: Vec<usize> = links.iter().map(|&li| samples[li].link).collect();
-            let centre_m = exact_distance(
+            let centre_m = confirm::centre_distance(
                 &link_ids,
                 &exact_meshes,
                 &poses[s0..=s1],
@@ -674,16 +675,14 @@ pub fn run(
     let mut region_points = vec![Vec::new(); comps.len()];
     if !undecided.is_empty() {
         let these: Vec<Vec<usize>> = undecided.iter().map(|&k| comps[k].clone()).collect();
-        let table_fine = super::surface::cached(&suite.table.robot, TABLE_FINE_M);
-        let table_points =
-            super::confirm::table_points_near(&table_fine, &table_poses, &spec, &these);
-        let gathered =
-            super::confirm::gather(&cloud.positions_m, &table_points, &spec, &these, |v| {
-                !config.floor_z_m.is_some_and(|f| v.z < f)
-                    && !subtract_spec
-                        .index(subtract_spec.cell(v))
-                        .is_some_and(|i| carm_zone.get(i))
-            });
+        let table_fine = super::surface::cached(&suite.table.robot, confirm::TABLE_FINE_M);
+        let table_points = confirm::table_points_near(&table_fine, &table_poses, &spec, &these);
+        let gathered = confirm::gather(&cloud.positions_m, &table_points, &spec, &these, |v| {
+            !config.floor_z_m.is_some_and(|f| v.z < f)
+                && !subtract_spec
+                    .index(subtract_spec.cell(v))
+                    .is_some_and(|i| carm_zone.get(i))
+        });
         for (k, pts) in undecided.iter().zip(gathered) {
             region_points[*k] = pts;
         }
@@ -722,7 +721,7 @@ pub fn run(
             // half a voxel's diagonal more.
             let measured = (config.confirm_on_points && *centre_m > sure_within)
                 .then(|| {
-                    super::confirm::distance(
+                    confirm::distance(
                         link_ids,
                         &exact_meshes,
                         &poses,
@@ -730,14 +729,14 @@ pub fn run(
                         &region_points[id],
                         &first_hit,
                         vmin,
-                        config.margin_m + half_diagonal + POINT_TOLERANCE_M,
-                        config.margin_m + POINT_TOLERANCE_M,
+                        config.margin_m + half_diagonal + confirm::POINT_TOLERANCE_M,
+                        config.margin_m + confirm::POINT_TOLERANCE_M,
                     )
                 })
                 .flatten();
             let (exact, confirmed) = match measured {
                 _ if *centre_m <= sure_within => (*centre_m, true),
-                Some(d) => (d, d <= config.margin_m + POINT_TOLERANCE_M),
+                Some(d) => (d, d <= config.margin_m + confirm::POINT_TOLERANCE_M),
                 None => (
                     *centre_m,
                     *centre_m <= config.margin_m + half_diagonal + 1e-4,
@@ -818,43 +817,6 @@ struct RegionMeta {
     /// The exact distance of its centres (stopping once within the margin less half a voxel's
     /// diagonal), metres.
     centre_m: f32,
-}
-
-/// The table model's sampling for the exact confirmation, metres (the table is known, so its
-/// surface is measured, not just its voxels).
-const TABLE_FINE_M: f32 = 0.004;
-
-/// What a measured point may be nearer than it looks (the depth noise), metres: a point this far
-/// beyond the margin still confirms a region.
-const POINT_TOLERANCE_M: f32 = 0.003;
-
-/// The smallest exact distance from the links' meshes, over up to 25 of the poses, to up to a
-/// hundred of the points; it stops as soon as one is within `enough`.
-fn exact_distance(
-    links: &[usize],
-    meshes: &[super::surface::LinkMeshes],
-    poses: &[Vec<Affine3A>],
-    points: &[Vec3],
-    enough: f32,
-) -> f32 {
-    use parry3d::query::PointQuery as _;
-    let mut exact = f32::INFINITY;
-    let n_steps = poses.len().min(25);
-    for &link in links {
-        for (mesh, link_from_visual) in &meshes[link] {
-            for k in 0..n_steps {
-                let step = (poses.len() - 1) * k / (n_steps - 1).max(1);
-                let inv = (poses[step][link] * *link_from_visual).inverse();
-                for c in points.iter().step_by(1 + points.len() / 100) {
-                    exact = exact.min(mesh.distance_to_local_point(inv.transform_point3(*c), true));
-                    if exact <= enough {
-                        return exact;
-                    }
-                }
-            }
-        }
-    }
-    exact
 }
 
 fn side(p: Vec3) -> String {
