@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use autocbct::detect::fusion::Fusion;
 use autocbct::detect::score::Scorecard;
 use autocbct::detect::{Branches, DetectError, MultiViewDetector, PatientRegion, Sidecar};
 use autocbct::ml::onnx_build::{Attr, DataType, ModelBuilder};
@@ -23,13 +24,35 @@ fn score(
     scenario: &str,
     seed: Option<u64>,
     frames: u64,
+    variant: (Branches, bool),
+    backend: &OrtBackend,
+) -> Scorecard {
+    score_fused_by(scenario, seed, frames, variant, backend, None)
+}
+
+/// As [`score`], with the fusion's parameters given instead of the shipped ones.
+fn score_fused_by(
+    scenario: &str,
+    seed: Option<u64>,
+    frames: u64,
     (branches, second_stage): (Branches, bool),
     backend: &OrtBackend,
+    fusion: Option<Fusion>,
 ) -> Scorecard {
     let s = Scenario::by_name_or_path(scenario).unwrap();
     let seed = seed.unwrap_or(s.seed);
     let sim = SimulatedSuite::new(s, seed).unwrap();
-    let mut det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
+    let mut det = match fusion {
+        None => MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap(),
+        Some(f) => MultiViewDetector::load(backend, &shipped(), sim.cameras.len())
+            .unwrap()
+            .with_depth(
+                backend,
+                &autocbct::detect::onnx::default_depth_sidecar(),
+                Some(f),
+            )
+            .unwrap(),
+    };
     assert!(det.has_depth(), "the shipped depth branch and fusion load");
     det.options.branches = branches;
     det.options.second_stage = second_stage;
@@ -156,6 +179,53 @@ fn under_drapes_the_fused_detector_beats_each_branch_and_the_paper() {
     assert!(fused.pck10() >= 88.9 && fused.pck15() >= 97.4);
     assert!(fused.pck10() > rgb.pck10() + 20.0);
     assert!(fused.pck10() >= depth.pck10() && fused.mpjpe_px() <= depth.mpjpe_px() + 0.05);
+}
+
+#[test]
+fn in_clutter_the_reliability_classifier_beats_each_branch_and_the_error_weights() {
+    let Some(backend) = backend() else { return };
+    let shipped = Fusion::read(&autocbct::detect::fusion::default_path()).unwrap();
+    assert!(
+        shipped.reliability.is_some(),
+        "the shipped fusion has a classifier"
+    );
+    let plain = Fusion {
+        reliability: None,
+        ..shipped.clone()
+    };
+    let pooled = |variant, fusion: Option<&Fusion>| {
+        let mut card = Scorecard::default();
+        // Seeds the fit never saw (it uses 300 and up).
+        for seed in [3, 11, 15] {
+            card.merge(&score_fused_by(
+                "cluttered",
+                Some(seed),
+                4,
+                variant,
+                &backend,
+                fusion.cloned(),
+            ));
+        }
+        card.total()
+    };
+    let rgb = pooled((Branches::Rgb, true), None);
+    let depth = pooled((Branches::Depth, true), None);
+    let by_errors = pooled((Branches::Fused, true), Some(&plain));
+    let classified = pooled((Branches::Fused, true), Some(&shipped));
+    eprintln!(
+        "cluttered seeds 3, 11, 15, PCK@0.1 / @0.15: RGB {:.1}/{:.1}, depth {:.1}/{:.1}, fused by typical errors {:.1}/{:.1}, by the classifier {:.1}/{:.1} (paper 88.9/97.4)",
+        rgb.pck10(),
+        rgb.pck15(),
+        depth.pck10(),
+        depth.pck15(),
+        by_errors.pck10(),
+        by_errors.pck15(),
+        classified.pck10(),
+        classified.pck15()
+    );
+    assert!(classified.pck10() >= 88.9 && classified.pck15() >= 97.0);
+    assert!(classified.pck10() > rgb.pck10().max(depth.pck10()) + 2.0);
+    assert!(classified.pck10() > by_errors.pck10() + 1.0);
 }
 
 #[test]

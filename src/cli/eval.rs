@@ -3,8 +3,7 @@
 //! `eval keypoints2d` renders scenarios, runs the 2D detector on every view, and prints the
 //! paper's Table S1 (PCK@0.1, PCK@0.15 torso-normalized, MPJPE in pixels) per joint for the
 //! colour branch, the depth branch and the fused detector, the colour branch without its second
-//! stage, the visibility figures and the latencies. `dev fusion-calibrate` (here too) measures
-//! the typical errors the fusion weighs the branches by.
+//! stage, the visibility figures and the latencies.
 
 use std::time::Instant;
 
@@ -196,67 +195,5 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
             times[0], times[1], times[2], times[3]
         );
     }
-    Ok(())
-}
-
-/// `autocbct dev fusion-calibrate`: each branch's typical pixel error per joint on seeds the
-/// evaluation does not use.
-pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyhow::Result<()> {
-    let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
-    let backend = OrtBackend::new(rt, 1);
-    let depth = autocbct::detect::onnx::default_depth_sidecar();
-    let names = [
-        "lab-head",
-        "lab-radial",
-        "draped",
-        "cluttered",
-        "staff-walkthrough",
-    ];
-    let (mut rgb, mut dep) = (Scorecard::default(), Scorecard::default());
-    // Both branches unfused (what is measured here is what the fusion will need); the sessions
-    // are loaded once, for the suite's three cameras.
-    let mut det =
-        MultiViewDetector::load(&backend, &autocbct::detect::onnx::default_rgb_sidecar(), 3)?
-            .with_depth(&backend, &depth, None)?;
-    for name in names {
-        for seed in 300..300 + seeds {
-            let sim = SimulatedSuite::new(Scenario::by_name_or_path(name)?, seed)?;
-            let (cards, _) = score_scenario(&mut det, &sim, frames, 7, &|_| {})?;
-            rgb.merge(&cards[1]);
-            dep.merge(&cards[2]);
-            eprint!("\r{name} seed {seed} ");
-        }
-    }
-    eprintln!();
-    let err =
-        |c: &Scorecard| -> Vec<f64> { c.joints.iter().map(|j| j.mpjpe_px().max(0.5)).collect() };
-    let f = autocbct::detect::fusion::Fusion {
-        rgb_err_px: err(&rgb),
-        depth_err_px: err(&dep),
-        gate: 3.0,
-        provenance: format!(
-            "autocbct dev fusion-calibrate --seeds {seeds} --frames {frames}: mean pixel error per joint of the colour branch (with its second stage) and the depth branch, scenarios {} with seeds 300..{}, every 7th frame",
-            names.join(", "),
-            300 + seeds
-        ),
-    };
-    let text = serde_json::to_string_pretty(&f)?;
-    autocbct::util::write_atomically(out, |w| std::io::Write::write_all(w, text.as_bytes()))
-        .with_context(|| format!("writing {}", out.display()))?;
-    println!(
-        "RGB px per joint: {:?}",
-        f.rgb_err_px
-            .iter()
-            .map(|v| (v * 10.0).round() / 10.0)
-            .collect::<Vec<_>>()
-    );
-    println!(
-        "depth px per joint: {:?}",
-        f.depth_err_px
-            .iter()
-            .map(|v| (v * 10.0).round() / 10.0)
-            .collect::<Vec<_>>()
-    );
-    println!("wrote {}", out.display());
     Ok(())
 }

@@ -8,6 +8,7 @@ mod doctor;
 mod eval;
 mod eval_report;
 mod eval_suite;
+mod fusion_fit;
 mod sim;
 mod track;
 mod triangulate;
@@ -107,7 +108,7 @@ enum DevCommand {
     /// the fusion's parameters (assets/models/fusion.json).
     FusionCalibrate {
         /// Seeds per scenario (from 300; the evaluation uses the scenarios' own).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 20)]
         seeds: u64,
         /// Framesets per seed.
         #[arg(long, default_value_t = 4)]
@@ -220,7 +221,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Some(Command::Dev(DevCommand::FusionCalibrate { seeds, frames, out })) => {
-            eval::fusion_calibrate(seeds, frames, &out)
+            fusion_fit::fusion_calibrate(seeds, frames, &out)
         }
         Some(Command::Dev(DevCommand::GenCad { out })) => {
             autocbct::carm::cadgen::generate_all(&out)

@@ -10,6 +10,7 @@
 //! - [`score`]: PCK and pixel errors against the simulated suite's truth.
 //!
 //! - [`fusion`]: the colour and depth branches weighted by their reliability per joint.
+//! - [`reliability`]: the classifier that says which branch to trust where they disagree.
 //!
 //! What ships: the colour branch (MoveNet Lightning, converted here) and the depth branch (a
 //! height-map heatmap network trained here on the simulated suite), each with its sidecar.
@@ -19,6 +20,7 @@ pub mod fusion;
 pub mod multiview;
 pub mod onnx;
 pub mod paper15;
+pub mod reliability;
 pub mod score;
 pub mod sidecar;
 pub mod training;

@@ -9,7 +9,7 @@ use glam::DVec2;
 use rayon::prelude::*;
 
 use super::crop::{PatientRegion, UprightCrop};
-use super::fusion::Fusion;
+use super::fusion::{Fusion, ViewContext};
 use super::onnx::OnnxDetector;
 use super::paper15::{Scored, to_paper15};
 use super::visibility::visibility;
@@ -290,15 +290,23 @@ fn detect_view(
         let names = d.joints().to_vec();
         let raw = d.detect(view, cam, region, &dcrop)?;
         let pd = to_paper15(&names, &raw);
+        let context = ViewContext {
+            camera: cam,
+            depth: &view.depth,
+            region,
+            crop_side_px: crop.scale * f64::from(crop.size),
+        };
         for (i, slot) in p15.iter_mut().enumerate() {
             *slot = match fusion.filter(|_| branches == Branches::Fused) {
                 None => pd[i],
-                Some(f) => f.fuse(i, *slot, pd[i]).map(|(p, s, share)| {
-                    if share < 0.5 {
-                        refined[i] = false;
-                    }
-                    (p, s)
-                }),
+                Some(f) => f
+                    .fuse(i, *slot, pd[i], refined[i], Some(&context))
+                    .map(|x| {
+                        if x.rgb_share < 0.5 {
+                            refined[i] = false;
+                        }
+                        (x.uv_px, x.score)
+                    }),
             };
         }
     }

@@ -34,6 +34,25 @@ impl JointScore {
     }
 }
 
+/// The torso's length in a view, pixels: the mean of the two shoulder-to-hip distances of the
+/// truth (`None` when a shoulder or hip is outside the image).
+pub fn torso_px(truth: &[Joint2d]) -> Option<f64> {
+    let at = |n: &str| PAPER15.iter().position(|c| *c == n).unwrap_or(0);
+    let torso_ends = [
+        ("left_shoulder", "left_hip"),
+        ("right_shoulder", "right_hip"),
+    ];
+    let mut torso = 0.0;
+    for (a, b) in torso_ends {
+        let (ta, tb) = (truth.get(at(a))?, truth.get(at(b))?);
+        if !(ta.in_frustum && tb.in_frustum) {
+            return None;
+        }
+        torso += 0.5 * ((ta.uv[0] - tb.uv[0]).hypot(ta.uv[1] - tb.uv[1]));
+    }
+    Some(torso)
+}
+
 /// The tallies of one detector variant over many views.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scorecard {
@@ -61,20 +80,10 @@ impl Default for Scorecard {
 impl Scorecard {
     /// Adds one view's detections against its truth (both in [`PAPER15`] order).
     pub fn add(&mut self, detected: &[Keypoint2d], truth: &[Joint2d]) {
-        let at = |n: &str| PAPER15.iter().position(|c| *c == n).unwrap_or(0);
-        let torso_ends = [
-            ("left_shoulder", "left_hip"),
-            ("right_shoulder", "right_hip"),
-        ];
-        let mut torso = 0.0;
-        for (a, b) in torso_ends {
-            let (ta, tb) = (&truth[at(a)], &truth[at(b)]);
-            if !(ta.in_frustum && tb.in_frustum) {
-                self.skipped_views += 1;
-                return;
-            }
-            torso += 0.5 * ((ta.uv[0] - tb.uv[0]).hypot(ta.uv[1] - tb.uv[1]));
-        }
+        let Some(torso) = torso_px(truth) else {
+            self.skipped_views += 1;
+            return;
+        };
         for (i, (d, t)) in detected.iter().zip(truth).enumerate() {
             if !t.in_frustum {
                 self.outside.0 += 1;
