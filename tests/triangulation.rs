@@ -1,16 +1,19 @@
 //! Triangulation against the simulated ground truth, with noisy and outlying detections.
 
 use autocbct::body::joints::KeypointSet;
+use autocbct::detect::PatientRegion;
 use autocbct::geometry::camera::Camera;
 use autocbct::sim::{Scenario, SimulatedSuite};
-use autocbct::triangulate::{Observation, Triangulator, TriangulatorOptions};
+use autocbct::triangulate::{JointBounds, Observation, Triangulator, TriangulatorOptions};
 use autocbct::util::rng::Rng;
 use nalgebra::{Point2, Point3};
 
-/// Truth joints (paper 15) of several patients in the suite, and the cameras.
-fn truth() -> (Vec<Camera>, Vec<Point3<f64>>) {
+/// Truth joints (paper 15) of several patients in the suite, the cameras, and where the
+/// patient region says joints can be (10 cm slack).
+fn truth() -> (Vec<Camera>, Vec<Point3<f64>>, JointBounds) {
     let mut points = Vec::new();
     let mut cams = Vec::new();
+    let mut bounds = None;
     for seed in 0..8 {
         let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-head").unwrap(), 100 + seed)
             .unwrap();
@@ -19,8 +22,20 @@ fn truth() -> (Vec<Camera>, Vec<Point3<f64>>) {
             points.push(Point3::new(p.x, p.y, p.z));
         }
         cams = sim.cameras.clone();
+        let region = PatientRegion::for_suite(
+            &sim.suite,
+            &sim.initial_state,
+            sim.patient.sample.head_first,
+        )
+        .unwrap();
+        bounds = Some(region.joint_bounds(0.1));
     }
-    (cams, points)
+    let bounds = bounds.unwrap();
+    assert!(
+        points.iter().all(|p| bounds.contains(p)),
+        "every true joint lies in the bounds"
+    );
+    (cams, points, bounds)
 }
 
 fn detections(
@@ -62,8 +77,10 @@ fn mean_error(
     opts: TriangulatorOptions,
     sigma: f64,
     outliers: f64,
+    bounds: Option<&JointBounds>,
 ) -> (f64, f64) {
     let mut t = Triangulator::new(cams.to_vec(), opts);
+    t.set_bounds(bounds.cloned());
     let mut rng = Rng::new(2024);
     let mut sum = 0.0;
     let mut n = 0;
@@ -81,7 +98,7 @@ fn mean_error(
 
 #[test]
 fn two_stage_cuts_the_error_under_outliers_threefold() {
-    let (cams, points) = truth();
+    let (cams, points, bounds) = truth();
     let baseline = TriangulatorOptions {
         weighted: false,
         subset_search: false,
@@ -95,15 +112,16 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
         require_consensus: false,
         ..Default::default()
     };
+    let ours = TriangulatorOptions::default();
     println!(
-        "| noise σ (px) | outliers | all-view DLT (mm) | paper's two-stage (mm) | ours (mm) | ours refused | ratio | ratio of the excess over no outliers |"
+        "| noise σ (px) | outliers | all-view DLT (mm) | paper's two-stage (mm) | ours, no bounds (mm) | refused | ours in the patient region (mm) | refused | ratio | ratio of the excess over no outliers |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for sigma in [2.0, 5.0] {
-        let (b0, _) = mean_error(&cams, &points, baseline.clone(), sigma, 0.0);
-        let (o0, _) = mean_error(&cams, &points, TriangulatorOptions::default(), sigma, 0.0);
+        let (b0, _) = mean_error(&cams, &points, baseline.clone(), sigma, 0.0, None);
+        let (o0, _) = mean_error(&cams, &points, ours.clone(), sigma, 0.0, Some(&bounds));
         println!(
-            "| {sigma} | 0 % | {:.1} | - | {:.1} | - | {:.1}x | - |",
+            "| {sigma} | 0 % | {:.1} | - | - | - | {:.1} | - | {:.1}x | - |",
             b0 * 1000.0,
             o0 * 1000.0,
             b0 / o0
@@ -113,30 +131,26 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
             "no outliers: two-stage {o0:.4} vs DLT {b0:.4}"
         );
         for outliers in [0.1, 0.3] {
-            let (b, _) = mean_error(&cams, &points, baseline.clone(), sigma, outliers);
-            let (p, _) = mean_error(&cams, &points, paper.clone(), sigma, outliers);
-            let (o, refused) = mean_error(
-                &cams,
-                &points,
-                TriangulatorOptions::default(),
-                sigma,
-                outliers,
-            );
+            let (b, _) = mean_error(&cams, &points, baseline.clone(), sigma, outliers, None);
+            let (p, _) = mean_error(&cams, &points, paper.clone(), sigma, outliers, None);
+            let (u, u_refused) = mean_error(&cams, &points, ours.clone(), sigma, outliers, None);
+            let (o, refused) =
+                mean_error(&cams, &points, ours.clone(), sigma, outliers, Some(&bounds));
             let excess = (b - b0) / (o - o0).max(1e-4);
             println!(
-                "| {sigma} | {:.0} % | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1}x | {excess:.1}x |",
+                "| {sigma} | {:.0} % | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1} | {:.1} % | {:.1}x | {excess:.1}x |",
                 outliers * 100.0,
                 b * 1000.0,
                 p * 1000.0,
+                u * 1000.0,
+                u_refused * 100.0,
                 o * 1000.0,
                 refused * 100.0,
                 b / o
             );
-            // The outliers' damage is cut at least threefold at 10 %. At 30 %, 22 % of joints have
-            // two or three outlying views of three, and no subset is clean: see the issue note.
-            let goal = if outliers < 0.2 { 3.0 } else { 2.0 };
+            assert!(o <= u, "the bounds only remove wrong candidates");
             assert!(
-                excess >= goal,
+                excess >= 3.0,
                 "σ {sigma}, {outliers}: excess ratio {excess:.2}"
             );
         }
@@ -145,7 +159,7 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
 
 #[test]
 fn fewer_than_two_views_never_triangulate_and_exclusions_are_counted() {
-    let (cams, points) = truth();
+    let (cams, points, _) = truth();
     let mut t = Triangulator::new(cams.clone(), TriangulatorOptions::default());
     let p = points[0];
     let mut obs = detections(&cams, &p, 0.0, 0.0, &mut Rng::new(1));

@@ -225,6 +225,14 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
         })
         .collect();
     let mut tri = Triangulator::new(sim.cameras.clone(), TriangulatorOptions::default());
+    let tracker_slack_m = autocbct::track::TrackerOptions::default().joint_bounds_slack_m;
+    if let Some(region) = autocbct::detect::PatientRegion::for_suite(
+        &sim.suite,
+        &sim.initial_state,
+        sim.patient.sample.head_first,
+    ) {
+        tri.set_bounds(tracker_slack_m.map(|s| region.joint_bounds(s)));
+    }
     let mut temporal = Consolidator::new(15, TemporalOptions::default());
     let regressor = BodyRegressor::load(&backend, &default_path())?;
     let mut est = BodyEstimator::new(sim.body.clone(), regressor);

@@ -14,6 +14,8 @@ use crate::geometry::camera::Camera;
 
 /// The head end of the patient surface, along its +Y, metres (the table's mattress frame).
 pub const SURFACE_HEAD_END_Y_M: f64 = 1.3;
+/// How far past the patient region's side an arm on an arm board may reach, metres.
+pub const ARM_BOARD_REACH_M: f64 = 0.5;
 /// The foot end of the patient surface, metres.
 pub const SURFACE_FOOT_END_Y_M: f64 = -1.08;
 
@@ -80,6 +82,29 @@ impl PatientRegion {
             *c = self.room(x, y, z);
         }
         out
+    }
+
+    /// Where the patient's joints can be: the region grown by `slack_m` along the table, above
+    /// and below the mattress, and across the table by [`ARM_BOARD_REACH_M`] more (an arm out on
+    /// an arm board for radial access reaches past the table's edge).
+    pub fn joint_bounds(&self, slack_m: f64) -> crate::triangulate::JointBounds {
+        let (lo, hi) = (
+            self.foot_end_y_m.min(self.head_end_y_m),
+            self.foot_end_y_m.max(self.head_end_y_m),
+        );
+        crate::triangulate::JointBounds {
+            room_from_box: self.room_from_surface,
+            min_m: nalgebra::Vector3::new(
+                -self.half_width_m - ARM_BOARD_REACH_M - slack_m,
+                lo - slack_m,
+                -slack_m,
+            ),
+            max_m: nalgebra::Vector3::new(
+                self.half_width_m + ARM_BOARD_REACH_M + slack_m,
+                hi + slack_m,
+                self.height_m + slack_m,
+            ),
+        }
     }
 
     /// The head end and the foot end on the midline, a little above the mattress.

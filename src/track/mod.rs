@@ -87,6 +87,9 @@ pub struct TrackerOptions {
     /// Refine the radial arteries sideways onto the forearm seen in depth (off: the mesh's, for
     /// the ablation).
     pub forearm: Option<ForearmOptions>,
+    /// Joints are triangulated only inside the patient region grown by this much, metres
+    /// (`None`: anywhere).
+    pub joint_bounds_slack_m: Option<f64>,
 }
 
 impl Default for TrackerOptions {
@@ -98,6 +101,7 @@ impl Default for TrackerOptions {
             auxiliary_scores: true,
             crown: Some(CrownOptions::default()),
             forearm: Some(ForearmOptions::default()),
+            joint_bounds_slack_m: Some(0.15),
         }
     }
 }
@@ -200,6 +204,11 @@ impl Tracker {
         let t0 = Instant::now();
         let views = self.detector.detect(fs, &self.cameras, region)?;
         let t1 = Instant::now();
+        self.triangulator.set_bounds(
+            self.options
+                .joint_bounds_slack_m
+                .map(|s| region.joint_bounds(s)),
+        );
         let raw = self.triangulate(&views);
         let t2 = Instant::now();
         let candidates: Vec<Option<Scored>> = raw

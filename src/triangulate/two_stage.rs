@@ -7,6 +7,7 @@
 //!    its detection confidence ρ, wins;
 //!    (our addition: each view's error is capped in that score, so one confident outlier cannot
 //!    outweigh the views that agree, and a winner that fewer than two views confirm is refused);
+//!    (and a candidate outside the [`JointBounds`], when they are set, is not a joint);
 //! 3. the winner is refined by Levenberg–Marquardt on the ρ-weighted reprojection error with a
 //!    Huber loss, over the winning subset's views plus any other view that agrees with it.
 //!
@@ -15,6 +16,7 @@
 
 use nalgebra::{Matrix3, Matrix3x4, Point2, Point3, Vector3};
 
+use super::bounds::JointBounds;
 use super::dlt;
 use crate::geometry::camera::Camera;
 
@@ -123,6 +125,7 @@ pub struct Triangulator {
     excluded: Vec<u64>,
     refused: u64,
     attempted: u64,
+    bounds: Option<JointBounds>,
 }
 
 impl Triangulator {
@@ -138,7 +141,18 @@ impl Triangulator {
             excluded: vec![0; n],
             refused: 0,
             attempted: 0,
+            bounds: None,
         }
+    }
+
+    /// Sets where joints can be (`None`: anywhere); the table moves, so the tracker sets it for
+    /// every frameset.
+    pub fn set_bounds(&mut self, bounds: Option<JointBounds>) {
+        self.bounds = bounds;
+    }
+
+    fn in_bounds(&self, x: &Point3<f64>) -> bool {
+        self.bounds.as_ref().is_none_or(|b| b.contains(x))
     }
 
     /// The cameras.
@@ -206,7 +220,9 @@ impl Triangulator {
         // Stage 2: the candidate with the lowest confidence-weighted error over all views.
         let mut best: Option<(Point3<f64>, ViewSubset, f64)> = None;
         for s in subsets {
-            let Some(x) = dlt_of(&s) else { continue };
+            let Some(x) = dlt_of(&s).filter(|x| self.in_bounds(x)) else {
+                continue;
+            };
             let cap = opts.truncate_px.unwrap_or(f64::INFINITY);
             let cost: f64 = valid
                 .iter()
@@ -221,7 +237,15 @@ impl Triangulator {
                 best = Some((x, s, cost));
             }
         }
-        let (mut x, subset, _) = best?;
+        let Some((mut x, subset, _)) = best else {
+            // Every candidate lies outside the bounds.
+            for &c in &valid {
+                self.seen[c] += 1;
+                self.excluded[c] += 1;
+            }
+            self.refused += 1;
+            return None;
+        };
         if opts.require_consensus {
             let agreeing = valid
                 .iter()
