@@ -102,6 +102,48 @@ impl Bits {
     pub fn get(&self, i: usize) -> bool {
         self.0[i >> 6] >> (i & 63) & 1 == 1
     }
+
+    /// Calls `f` with every set bit in `lo..=hi`, in order, reading a word at a time.
+    pub fn for_each_set_in(&self, lo: usize, hi: usize, mut f: impl FnMut(usize)) {
+        if lo > hi {
+            return;
+        }
+        let (w0, w1) = (lo >> 6, hi >> 6);
+        for w in w0..=w1 {
+            let mut word = self.0[w];
+            if w == w0 {
+                word &= u64::MAX << (lo & 63);
+            }
+            if w == w1 && (hi & 63) != 63 {
+                word &= (1u64 << ((hi & 63) + 1)) - 1;
+            }
+            while word != 0 {
+                let b = word.trailing_zeros() as usize;
+                f((w << 6) | b);
+                word &= word - 1;
+            }
+        }
+    }
+
+    /// The number of set bits before each 64-bit word, for [`Bits::rank`].
+    pub fn word_ranks(&self) -> Vec<u32> {
+        let mut total = 0u32;
+        self.0
+            .iter()
+            .map(|w| {
+                let before = total;
+                total += w.count_ones();
+                before
+            })
+            .collect()
+    }
+
+    /// The number of set bits before bit `i` (so a set bit's rank numbers it densely, in index
+    /// order); `word_ranks` from [`Bits::word_ranks`].
+    pub fn rank(&self, word_ranks: &[u32], i: usize) -> usize {
+        let below = self.0[i >> 6] & ((1u64 << (i & 63)) - 1);
+        word_ranks[i >> 6] as usize + below.count_ones() as usize
+    }
 }
 
 /// Occupied cells, from the cell index of every point: (linear index, number of points), in
@@ -240,4 +282,31 @@ pub fn distance_field(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> 
         }
     }
     d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranks_number_the_set_bits_and_ranges_find_them() {
+        let set = [3usize, 64, 65, 130, 190, 191, 255];
+        let mut b = Bits::new(256);
+        for &i in &set {
+            b.set(i);
+        }
+        let ranks = b.word_ranks();
+        for (k, &i) in set.iter().enumerate() {
+            assert_eq!(b.rank(&ranks, i), k);
+        }
+        let mut found = Vec::new();
+        b.for_each_set_in(4, 191, |i| found.push(i));
+        assert_eq!(found, [64, 65, 130, 190, 191]);
+        found.clear();
+        b.for_each_set_in(0, 255, |i| found.push(i));
+        assert_eq!(found, set);
+        found.clear();
+        b.for_each_set_in(66, 129, |i| found.push(i));
+        assert!(found.is_empty());
+    }
 }

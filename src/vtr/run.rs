@@ -271,17 +271,6 @@ pub fn run(
     if total == 0 {
         return Err(VtrError::EmptyCloud);
     }
-    let finite_count = cloud
-        .positions_m
-        .par_iter()
-        .filter(|p| p.iter().all(|v| v.is_finite()))
-        .count();
-    if finite_count * 2 < total {
-        return Err(VtrError::NonFinite {
-            bad: total - finite_count,
-            total,
-        });
-    }
     // Units: a room in metres has its points within metres of the origin; in millimetres, the
     // typical point is hundreds to thousands away. The median distance decides (a few stray
     // points far away do not).
@@ -350,15 +339,20 @@ pub fn run(
     carm_cells.dedup();
     let carm_zone = dilate(&subtract_spec, &carm_cells, config.subtract_margin_m);
     // Crop and subtract in parallel; each kept point becomes its cell index.
-    let parts: Vec<(Vec<u32>, usize)> = cloud
+    // (The non-finite points are counted here too: a cloud that is mostly NaN is refused.)
+    let parts: Vec<(Vec<u32>, usize, usize)> = cloud
         .positions_m
         .par_chunks(32 * 1024)
         .map(|chunk| {
             let mut cells = Vec::with_capacity(chunk.len() / 2);
-            let mut removed = 0usize;
+            let (mut removed, mut bad) = (0usize, 0usize);
             for p in chunk {
                 let v = Vec3::from(*p);
-                if !v.is_finite() || config.floor_z_m.is_some_and(|f| v.z < f) {
+                if !v.is_finite() {
+                    bad += 1;
+                    continue;
+                }
+                if config.floor_z_m.is_some_and(|f| v.z < f) {
                     continue;
                 }
                 let Some(i) = spec.index(spec.cell(v)) else {
@@ -373,12 +367,16 @@ pub fn run(
                     cells.push(i as u32);
                 }
             }
-            (cells, removed)
+            (cells, removed, bad)
         })
         .collect();
+    let bad: usize = parts.iter().map(|p| p.2).sum();
+    if bad * 2 > total {
+        return Err(VtrError::NonFinite { bad, total });
+    }
     let removed: usize = parts.iter().map(|p| p.1).sum();
     let mut kept: Vec<u32> = Vec::with_capacity(parts.iter().map(|p| p.0.len()).sum());
-    for (cells, _) in &parts {
+    for (cells, _, _) in &parts {
         kept.extend_from_slice(cells);
     }
     drop(parts);
@@ -539,43 +537,64 @@ pub fn run(
             }
         }
     }
-    // In parallel over the swept cells (two halves), merged after.
-    let swept: Vec<(u32, (usize, usize, u64))> = swept.into_iter().collect();
+    // In parallel over the swept cells (two halves), merged after. An obstacle cell's rank among
+    // the obstacle cells indexes its (first step, last step, links) directly: the scan meets
+    // hundreds of thousands of (swept cell, obstacle cell) pairs, too many to hash.
+    let mut swept: Vec<(u32, (usize, usize, u64))> = swept.into_iter().collect();
+    swept.sort_unstable_by_key(|s| s.0);
+    // The same neighbourhood as rows along x (each a run of consecutive cells), for the cells
+    // whose neighbourhood lies inside the grid: a row is read a word of bits at a time.
+    let mut rows: Vec<(isize, isize, isize)> = Vec::new();
+    for (o, delta) in &offsets {
+        let base = delta - o.x as isize;
+        match rows.last_mut() {
+            Some(row) if row.0 == base => row.2 = row.2.max(o.x as isize),
+            _ => rows.push((base, o.x as isize, o.x as isize)),
+        }
+    }
+    let word_ranks = is_obstacle.word_ranks();
+    let mut by_rank = obstacles.clone();
+    by_rank.sort_unstable();
+    by_rank.dedup();
     let scan = |part: &[(u32, (usize, usize, u64))]| {
-        let mut found: FxHashMap<usize, (usize, usize, u64)> = FxHashMap::default();
+        let mut found = vec![(usize::MAX, 0usize, 0u64); by_rank.len()];
         for &(cell, (s0, s1, links)) in part {
+            let mut hit = |j: usize| {
+                let e = &mut found[is_obstacle.rank(&word_ranks, j)];
+                e.0 = e.0.min(s0);
+                e.1 = e.1.max(s1);
+                e.2 |= links;
+            };
             let c = spec.cell_of(cell as usize);
-            let interior = (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all();
-            for (o, delta) in &offsets {
-                let j = if interior {
-                    (cell as isize + delta) as usize
-                } else {
-                    match spec.index(c + *o) {
-                        Some(j) => j,
-                        None => continue,
+            if (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all() {
+                let cell = cell as isize;
+                for &(base, x0, x1) in &rows {
+                    let at = cell + base;
+                    is_obstacle.for_each_set_in((at + x0) as usize, (at + x1) as usize, &mut hit);
+                }
+            } else {
+                for (o, _) in &offsets {
+                    if let Some(j) = spec.index(c + *o).filter(|&j| is_obstacle.get(j)) {
+                        hit(j);
                     }
-                };
-                if is_obstacle.get(j) {
-                    let e = found.entry(j).or_insert((s0, s1, 0));
-                    e.0 = e.0.min(s0);
-                    e.1 = e.1.max(s1);
-                    e.2 |= links;
                 }
             }
         }
         found
     };
-    let mut parts: Vec<FxHashMap<usize, (usize, usize, u64)>> = swept
+    let parts: Vec<Vec<(usize, usize, u64)>> = swept
         .par_chunks(swept.len().div_ceil(2).max(1))
         .map(scan)
         .collect();
-    let mut first_hit = parts.pop().unwrap_or_default();
-    for part in parts {
-        for (j, (s0, s1, links)) in part {
-            let e = first_hit.entry(j).or_insert((s0, s1, 0));
-            e.0 = e.0.min(s0);
-            e.1 = e.1.max(s1);
-            e.2 |= links;
+    let mut first_hit: FxHashMap<usize, (usize, usize, u64)> = FxHashMap::default();
+    for (k, &cell) in by_rank.iter().enumerate() {
+        let mut e = (usize::MAX, 0usize, 0u64);
+        for part in &parts {
+            let p = part[k];
+            e = (e.0.min(p.0), e.1.max(p.1), e.2 | p.2);
+        }
+        if e.0 != usize::MAX {
+            first_hit.insert(cell, e);
         }
     }
     let mut new_hits = vec![0usize; steps.len()];
