@@ -237,3 +237,96 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     results.extend_harness(&mut h);
     results.unwrap();
 }
+
+#[test]
+fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmation() {
+    use autocbct::calib::watch::Verdict;
+    if !common::gpu_available("workflow-camera-left-out") || !ort_available() {
+        return;
+    }
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
+    let scenario = "lab-radial";
+    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
+        .unwrap()
+        .seed;
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: scenario.into(),
+            seed,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    step_until(
+        &mut h,
+        "the patient model",
+        Duration::from_secs(120),
+        |app| app.workflow_states().0[0] == StepState::Done,
+    );
+    // cam1 is knocked, and caught.
+    h.get_by_label("Knock cam1").click();
+    step_until(&mut h, "the knock caught", Duration::from_secs(60), |app| {
+        app.live()
+            .and_then(|l| l.latest().cloned())
+            .is_some_and(|s| {
+                s.camera_checks
+                    .iter()
+                    .any(|c| c.camera == "cam1" && c.verdict == Verdict::Moved)
+            })
+    });
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    h.get_by_label("Move to target").click();
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(
+        &mut h,
+        "the virtual test run",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
+    );
+    {
+        let v = h.state_mut().vtr_panel();
+        let o = v.outcome.as_ref().unwrap();
+        assert_eq!(o.cameras_left_out, ["cam1"]);
+        assert!(v.clear(), "the room is clear from the two other cameras");
+    }
+    h.run_steps(2);
+    assert!(
+        h.query_by_label_contains("Checked without cam1").is_some(),
+        "the test-run panel says which camera it lacked"
+    );
+    assert!(
+        !start_scan_enabled(&h),
+        "a clear run without a camera does not enable Start scan by itself"
+    );
+    h.state_mut().frame_equipment();
+    h.run_steps(2);
+    h.snapshot_options("vtr-camera-left-out", &tolerant);
+    h.get_by_label("I have checked what the left-out camera sees: the scan may start")
+        .click();
+    h.run_steps(2);
+    assert!(start_scan_enabled(&h), "confirmed, Start scan is enabled");
+    h.get_by_label("Start scan").click();
+    h.run_steps(2);
+    let messages: Vec<String> = h
+        .state_mut()
+        .status()
+        .messages()
+        .iter()
+        .map(|m| m.text.clone())
+        .collect();
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("CONFIRMED") && m.contains("cam1")),
+        "the confirmation is logged: {messages:?}"
+    );
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("Scan wrist-dsa started")),
+        "the scan was sent: {messages:?}"
+    );
+}

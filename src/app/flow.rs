@@ -208,6 +208,11 @@ impl ConsoleApp {
                 StepState::Busy,
                 "sweeping the C-arm through the room cloud".into(),
             )
+        } else if v.clear() && v.partial() && !v.partial_confirmed {
+            (
+                StepState::Waiting,
+                "clear, but a camera was left out: confirm in the test-run panel".into(),
+            )
         } else if v.clear() {
             (StepState::Done, "no collision".into())
         } else if v.collision_stands() {
@@ -284,11 +289,18 @@ impl ConsoleApp {
             && let Some(protocol) = carm.protocol().cloned()
         {
             self.flow.vtr_pending = false;
+            let left_out = snap
+                .camera_checks
+                .iter()
+                .filter(|c| c.verdict == crate::calib::watch::Verdict::Moved)
+                .map(|c| c.camera.clone())
+                .collect();
             self.flow.vtr.start(
                 snap.obstacle_cloud.clone(),
                 carm.suite_arc(),
                 state,
                 protocol,
+                left_out,
             );
         }
         if self.flow.vtr.poll(&mut self.scene)
@@ -296,6 +308,14 @@ impl ConsoleApp {
         {
             let n = o.result.regions.iter().filter(|g| g.confirmed).count();
             match o.result.verdict {
+                Verdict::Clear if !o.cameras_left_out.is_empty() => self.status.push(
+                    Severity::Warning,
+                    format!(
+                        "Virtual test run clear without {} ({:.0} ms): confirm before the scan",
+                        o.cameras_left_out.join(", "),
+                        o.compute_ms
+                    ),
+                ),
                 Verdict::Clear => self.status.push(
                     Severity::Info,
                     format!("Virtual test run clear ({:.0} ms)", o.compute_ms),
@@ -350,8 +370,24 @@ impl ConsoleApp {
             );
             return;
         }
+        let left_out = o.cameras_left_out.join(", ");
+        if !left_out.is_empty() && !override_collision && !self.flow.vtr.partial_confirmed {
+            self.status.push(
+                Severity::Warning,
+                format!("Start scan is held: the test run lacked {left_out}; confirm it first"),
+            );
+            return;
+        }
         let Some(carm) = &mut self.carm else { return };
         self.flow.interactions += 1;
+        if !left_out.is_empty() && !override_collision {
+            self.status.push(
+                Severity::Warning,
+                format!(
+                    "CONFIRMED: the operator started the scan with {left_out} left out of the virtual test run"
+                ),
+            );
+        }
         if override_collision {
             self.status.push(
                 Severity::Warning,

@@ -2,7 +2,9 @@
 //! named background thread, animates it (timeline scrubber, play and pause), lists the
 //! collision regions with their angles, the link that hits and what to do, draws them red in
 //! the 3D view, and holds "Start scan" disabled while a collision stands. An override needs an
-//! explicit confirmation and is logged.
+//! explicit confirmation and is logged. A run made without a camera that moved since its
+//! calibration says so, and its "clear" needs the same explicit confirmation: what only that
+//! camera sees was not checked.
 
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
@@ -30,6 +32,8 @@ pub struct VtrOutcome {
     pub physical_s: f64,
     /// Wall time of the run, milliseconds.
     pub compute_ms: f64,
+    /// The cameras whose views the room cloud lacked (moved since calibration).
+    pub cameras_left_out: Vec<String>,
 }
 
 /// What the operator asked for this frame.
@@ -56,18 +60,22 @@ pub struct VtrPanel {
     /// The animation plays.
     pub playing: bool,
     confirm_override: bool,
+    /// The operator confirmed a clear run made with a camera left out.
+    pub partial_confirmed: bool,
     /// How many runs finished.
     pub runs: usize,
 }
 
 impl VtrPanel {
-    /// Starts a run on a background thread (a running one is superseded).
+    /// Starts a run on a background thread (a running one is superseded); `cameras_left_out`
+    /// are the cameras whose views the cloud lacks.
     pub fn start(
         &mut self,
         cloud: Arc<PointCloud>,
         suite: Arc<Suite>,
         start: SuiteState,
         protocol: Protocol,
+        cameras_left_out: Vec<String>,
     ) {
         let (tx, rx) = sync_channel(1);
         let spawned = std::thread::Builder::new()
@@ -82,6 +90,7 @@ impl VtrPanel {
                         trajectory,
                         protocol: protocol.name.clone(),
                         compute_ms: t0.elapsed().as_secs_f64() * 1e3,
+                        cameras_left_out,
                     })
                     .map_err(|e| e.to_string());
                 let _ = tx.send(r);
@@ -141,9 +150,17 @@ impl VtrPanel {
             .is_some_and(|o| o.result.verdict == Verdict::Clear)
     }
 
+    /// True when the last run lacked a camera's view.
+    pub fn partial(&self) -> bool {
+        self.outcome
+            .as_ref()
+            .is_some_and(|o| !o.cameras_left_out.is_empty())
+    }
+
     /// Forgets the result (the pose or the room changed).
     pub fn invalidate(&mut self, scene: &mut Scene) {
         self.outcome = None;
+        self.partial_confirmed = false;
         self.playing = false;
         scene.remove(COLLISION_LAYER);
     }
@@ -203,6 +220,15 @@ impl VtrPanel {
                     ),
                 };
                 ui.colored_label(color, text);
+                if !o.cameras_left_out.is_empty() {
+                    ui.colored_label(
+                        egui::Color32::from_rgb(240, 180, 60),
+                        format!(
+                            "Checked without {}: moved since calibration, left out. What only it sees was not checked.",
+                            o.cameras_left_out.join(", ")
+                        ),
+                    );
+                }
                 let what = if o.physical_s > 0.0 {
                     format!("a {:.0} s rotation", o.physical_s)
                 } else {
@@ -278,19 +304,28 @@ impl VtrPanel {
             }
         });
         let clear = self.clear();
+        let partial = self.partial();
         let scan = ui
             .add_enabled(
-                can_scan && clear && !self.running(),
+                can_scan && clear && (!partial || self.partial_confirmed) && !self.running(),
                 egui::Button::new(egui::RichText::new("Start scan").strong()),
             )
             .on_hover_text("Send the protocol's rotation to the C-arm")
             .on_disabled_hover_text(if !can_scan {
                 "The C-arm is not at the target"
+            } else if clear && partial {
+                "The test run lacked a camera: confirm below"
             } else {
                 "Disabled while a collision stands or the test run has not run"
             });
         if scan.clicked() {
             action = VtrAction::StartScan(false);
+        }
+        if can_scan && clear && partial {
+            ui.checkbox(
+                &mut self.partial_confirmed,
+                "I have checked what the left-out camera sees: the scan may start",
+            );
         }
         if can_scan && self.collision_stands() {
             ui.checkbox(
