@@ -163,7 +163,7 @@ fn a_sidecar_with_a_missing_field_names_it() {
 }
 
 #[test]
-fn under_drapes_the_fused_detector_beats_each_branch_and_the_paper() {
+fn under_drapes_the_fused_detector_matches_depth_and_beats_colour_and_the_paper() {
     let Some(backend) = backend() else { return };
     let [rgb, depth, fused] = [Branches::Rgb, Branches::Depth, Branches::Fused]
         .map(|b| score("draped", None, 6, (b, true), &backend).total());

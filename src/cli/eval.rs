@@ -47,6 +47,9 @@ pub struct Keypoints2dArgs {
     /// Seed (the scenario's own when absent).
     #[arg(long)]
     seed: Option<u64>,
+    /// Seeds pooled per scenario: `--seed` (or the scenario's own) and the ones after it.
+    #[arg(long, default_value_t = 1)]
+    seeds: u64,
     /// Framesets per scenario.
     #[arg(long, default_value_t = 12)]
     frames: u64,
@@ -125,18 +128,40 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
     for name in &args.scenario {
         let scenario = Scenario::by_name_or_path(name)?;
         let seed = args.seed.unwrap_or(scenario.seed);
-        let sim = SimulatedSuite::new(scenario, seed)
-            .with_context(|| format!("building scenario {name}"))?;
-        let mut det = load_detector(&backend, args.model.as_deref(), sim.cameras.len())?;
+        let n_seeds = args.seeds.max(1);
+        let mut cards = vec![Scorecard::default(); VARIANTS.len()];
+        let mut times = vec![0.0; VARIANTS.len()];
+        let mut det = None;
+        let mut views = 0;
         let t0 = Instant::now();
-        let (cards, times) = score_scenario(&mut det, &sim, args.frames, args.every, &|k| {
-            eprint!("\r{name}: frameset {k}/{} ", args.frames)
-        })?;
+        for s in seed..seed + n_seeds {
+            let sim = SimulatedSuite::new(scenario.clone(), s)
+                .with_context(|| format!("building scenario {name} seed {s}"))?;
+            views = sim.cameras.len();
+            let det = match &mut det {
+                Some(d) => d,
+                None => det.insert(load_detector(&backend, args.model.as_deref(), views)?),
+            };
+            let (c, t) = score_scenario(det, &sim, args.frames, args.every, &|k| {
+                eprint!("\r{name} seed {s}: frameset {k}/{} ", args.frames)
+            })?;
+            for (a, b) in cards.iter_mut().zip(&c) {
+                a.merge(b);
+            }
+            for (a, b) in times.iter_mut().zip(&t) {
+                *a += b / n_seeds as f64;
+            }
+        }
+        let Some(det) = det else { continue };
         eprintln!("({:.1} s)", t0.elapsed().as_secs_f64());
+        let seeds = if n_seeds == 1 {
+            format!("seed {seed}")
+        } else {
+            format!("seeds {seed}..{}", seed + n_seeds - 1)
+        };
         println!(
-            "\n## {name} (seed {seed}, {} framesets x {} views; {})\n",
+            "\n## {name} ({seeds}, {} framesets x {views} views each; {})\n",
             args.frames,
-            sim.cameras.len(),
             if det.has_depth() {
                 "colour and depth branches"
             } else {

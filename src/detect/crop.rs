@@ -205,6 +205,14 @@ impl UprightCrop {
         })
     }
 
+    /// The same crop moved by `(dx, dy)` of its own pixels.
+    pub fn shifted(&self, dx: f64, dy: f64) -> Self {
+        Self {
+            centre_px: self.centre_px + (self.x_axis * dx + self.y_axis() * dy) * self.scale,
+            ..*self
+        }
+    }
+
     /// The crop's +y direction in the image.
     pub fn y_axis(&self) -> DVec2 {
         DVec2::new(-self.x_axis.y, self.x_axis.x)

@@ -69,6 +69,10 @@ pub struct DetectOptions {
     pub second_stage: bool,
     /// The refined point replaces the first stage's when its score is at least this share of it.
     pub refine_score_ratio: f64,
+    /// The depth branch runs on this many crops shifted by a fraction of its heatmap cell (1, 2
+    /// or 4), and each joint is the score-weighted mean of the runs that agree: the heatmap's
+    /// coarse grid then costs less precision.
+    pub depth_shifts: usize,
 }
 
 impl Default for DetectOptions {
@@ -77,6 +81,7 @@ impl Default for DetectOptions {
             branches: Branches::Fused,
             second_stage: true,
             refine_score_ratio: 0.8,
+            depth_shifts: 4,
         }
     }
 }
@@ -288,8 +293,7 @@ fn detect_view(
         && let Some(dcrop) = UprightCrop::for_region(cam, region, d.input_size())
     {
         let names = d.joints().to_vec();
-        let raw = d.detect(view, cam, region, &dcrop)?;
-        let pd = to_paper15(&names, &raw);
+        let pd = depth_shifted(d, view, cam, region, &dcrop, options.depth_shifts, &names)?;
         let context = ViewContext {
             camera: cam,
             depth: &view.depth,
@@ -330,6 +334,62 @@ fn detect_view(
         zoom,
         latency_ms: t.elapsed().as_secs_f64() * 1e3,
     })
+}
+
+/// The depth branch on `shifts` crops offset by half of a heatmap cell (a quarter of the
+/// input per heatmap side of 32: 2 crop pixels at 128), each joint the score-weighted mean of
+/// the runs within a cell of their median, scored by their mean score.
+fn depth_shifted(
+    d: &mut dyn Detector,
+    view: &View,
+    cam: &Camera,
+    region: &PatientRegion,
+    crop: &UprightCrop,
+    shifts: usize,
+    names: &[String],
+) -> Result<[Scored; 15], DetectError> {
+    let half_cell = f64::from(crop.size) / 64.0;
+    let offsets: &[(f64, f64)] = match shifts {
+        0 | 1 => &[(0.0, 0.0)],
+        2 => &[(0.0, 0.0), (1.0, 1.0)],
+        _ => &[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)],
+    };
+    let mut runs: Vec<[Scored; 15]> = Vec::with_capacity(offsets.len());
+    for (dx, dy) in offsets {
+        let c = crop.shifted(dx * half_cell, dy * half_cell);
+        let raw = d.detect(view, cam, region, &c)?;
+        runs.push(to_paper15(names, &raw));
+    }
+    if runs.len() == 1 {
+        return Ok(runs[0]);
+    }
+    let cell_px = 2.0 * half_cell * crop.scale;
+    let mut out = runs[0];
+    for (j, slot) in out.iter_mut().enumerate() {
+        let found: Vec<(DVec2, f64)> = runs.iter().filter_map(|r| r[j]).collect();
+        if found.is_empty() {
+            continue;
+        }
+        let median = |f: fn(&DVec2) -> f64| {
+            let mut v: Vec<f64> = found.iter().map(|(p, _)| f(p)).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let m = DVec2::new(median(|p| p.x), median(|p| p.y));
+        let (mut sum, mut w, mut n) = (DVec2::ZERO, 0.0, 0usize);
+        for (p, s) in &found {
+            if (*p - m).length() <= cell_px {
+                sum += *p * s.max(1e-6);
+                w += s.max(1e-6);
+                n += 1;
+            }
+        }
+        if n > 0 {
+            // The score: the mean over the runs that agree.
+            *slot = Some((sum / w, w / n as f64));
+        }
+    }
+    Ok(out)
 }
 
 fn inside_crop(c: &UprightCrop, p: DVec2) -> bool {
