@@ -354,19 +354,11 @@ fn draw_regions(scene: &mut Scene, r: &VtrResult) {
         scene.remove(COLLISION_LAYER);
         return;
     }
-    let confirmed: Vec<usize> = r
-        .regions
-        .iter()
-        .filter(|g| g.confirmed)
-        .map(|g| g.id)
-        .collect();
+    // The hit voxels are those of the confirmed regions (each with the step it is first hit at).
     let half = glam::Vec3::from(r.voxel_m) * 0.5;
     let mut pos = Vec::new();
     let mut tris = Vec::new();
-    for (c, region) in r.hit_voxels.iter().take(40_000) {
-        if !confirmed.contains(region) {
-            continue;
-        }
+    for (c, _first_step) in r.hit_voxels.iter().take(40_000) {
         let c = glam::Vec3::from(*c);
         let (p, t) = primitives::box_triangles(c - half, c + half);
         let base = pos.len() as u32;

@@ -104,8 +104,8 @@ enum DevCommand {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Measure each keypoint branch's typical error per joint on the simulated suite and write
-    /// the fusion's parameters (assets/models/fusion.json).
+    /// Measure each keypoint branch's typical error per joint on the simulated suite, fit the
+    /// reliability classifier, and write the fusion's parameters (assets/models/fusion.json).
     FusionCalibrate {
         /// Seeds per scenario (from 300; the evaluation uses the scenarios' own).
         #[arg(long, default_value_t = 20)]
