@@ -9,7 +9,8 @@ use glam::{Affine3A, IVec3, Vec3};
 use parry3d::query::PointQuery as _;
 use parry3d::shape::TriMesh;
 
-use super::run::{VtrConfig, fine_steps, link_pose};
+use super::run::VtrConfig;
+use super::trajectory::{fine_steps, link_pose};
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 

@@ -99,7 +99,7 @@ pub fn ride_with_table(
     };
     let mut near = rustc_hash::FxHashSet::default();
     let samples = super::surface::cached(&suite.carm.robot, 0.02);
-    let pose = super::run::link_pose(suite, from);
+    let pose = super::trajectory::link_pose(suite, from);
     for s in samples.iter() {
         for p in &s.points {
             let (x, y, z) = key(pose[s.link].transform_point3(*p));

@@ -14,11 +14,15 @@
 //!    region is confirmed exactly with parry (link mesh against the voxel's box). Also: the first
 //!    collision and the minimum clearance at each step.
 
+mod advice;
 pub mod baseline;
 mod confirm;
 pub mod grid;
 pub mod hook;
+mod reach;
+pub mod result;
 pub mod run;
 pub mod surface;
+pub mod trajectory;
 
 pub use run::{Region, Verdict, VtrConfig, VtrError, VtrResult, protocol_trajectory, run};
