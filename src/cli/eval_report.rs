@@ -30,6 +30,8 @@ pub struct Target {
     pub motion_s: f64,
     /// Where the C-arm and table went.
     pub state: Option<SuiteState>,
+    /// The estimate was refined on depth (the crown, the forearm) rather than the fitted body's.
+    pub from_depth: bool,
 }
 
 /// The head protocol's test run against the truth.
@@ -343,6 +345,22 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
             weak.join(", ")
         )?;
     }
+    // Ablation variants that do better than the full pipeline: that stage costs more here than
+    // it gives.
+    let full = abl.first().map_or(f64::NAN, |a| a.1);
+    let better: Vec<String> = abl
+        .iter()
+        .skip(1)
+        .filter(|(_, m, _)| *m < full)
+        .map(|(name, m, _)| format!("{name} {m:.2} cm"))
+        .collect();
+    if !better.is_empty() {
+        writeln!(
+            md,
+            "- The ablation: the radial artery lands closer {} than with the full pipeline ({full:.2} cm). On this suite those stages do not help this target.",
+            better.join(", ")
+        )?;
+    }
     for (k, name) in names.iter().enumerate() {
         let t: Vec<&Target> = r
             .runs
@@ -362,9 +380,37 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
                     "the target is placed on the fitted body, whose joints are off by the figures of Table S2"
                 }
             };
+            // Where the estimate came from, for the targets refined on depth.
+            let source = if k == 0 {
+                String::new()
+            } else {
+                let refined: Vec<&&Target> = t.iter().filter(|x| x.from_depth).collect();
+                let m = |v: &[&&Target]| v.iter().filter(|x| x.error_xy_m >= 0.025).count();
+                let body: Vec<&&Target> = t.iter().filter(|x| !x.from_depth).collect();
+                let mean_cm = |v: &[&&Target]| {
+                    100.0 * mean(v.iter().map(|x| x.error_xy_m).filter(|e| e.is_finite()))
+                };
+                let part = |what: &str, v: &[&&Target]| {
+                    if v.is_empty() {
+                        format!("{what} in no run")
+                    } else {
+                        format!(
+                            "{what} in {} runs ({} misses, mean {:.2} cm)",
+                            v.len(),
+                            m(v),
+                            mean_cm(v)
+                        )
+                    }
+                };
+                format!(
+                    " Refined on depth {}; {}.",
+                    part("", &refined).trim_start(),
+                    part("the fitted body's", &body)
+                )
+            };
             writeln!(
                 md,
-                "- {name}: {miss} of {} runs land 25 mm or more from the true target. The planner puts the isocenter on the estimated target to under 1 mm (`tests/carm_kinematics.rs`), so the miss is the estimate's: {placed}.",
+                "- {name}: {miss} of {} runs land 25 mm or more from the true target. The planner puts the isocenter on the estimated target to under 1 mm (`tests/carm_kinematics.rs`), so the miss is the estimate's: {placed}.{source}",
                 t.len()
             )?;
         }

@@ -275,8 +275,14 @@ fn run_one(
         .into_iter()
         .enumerate()
         {
+            let from_depth = match id {
+                RoiId::HeadTop => f.crown.is_some(),
+                RoiId::RadialArteryRight => f.forearms[0].is_some(),
+                _ => false,
+            };
             result.targets[slot] = target(id)
-                .and_then(|t| position(sim, &start, t.location.position, &truth.rois, id, proto));
+                .and_then(|t| position(sim, &start, t.location.position, &truth.rois, id, proto))
+                .map(|p| Target { from_depth, ..p });
         }
         // The head protocol's virtual test run at the head position, against the truth.
         if let Some(Target {
@@ -325,6 +331,7 @@ fn position(
             error_xy_m: f64::INFINITY,
             motion_s: 0.0,
             state: None,
+            from_depth: false,
         });
     };
     // The true target rides with the table.
@@ -339,6 +346,7 @@ fn position(
         error_xy_m,
         motion_s: motion_time(suite, start, &p.state),
         state: Some(p.state),
+        from_depth: false,
     })
 }
 

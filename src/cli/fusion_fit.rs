@@ -6,8 +6,9 @@
 //! 1. measures each branch's typical pixel error per joint (the averaging weights);
 //! 2. fits the reliability classifier on every joint both branches found, labelled by which one
 //!    lies nearer the truth and weighted by the pixel error a wrong choice costs (capped at 50);
-//! 3. picks the gate beyond which the classifier chooses instead of averaging, as the one that
-//!    puts the most joints within 0.1 torso on these seeds.
+//! 3. picks the gate beyond which the classifier decides instead of the typical errors
+//!    averaging, and whether it then takes one branch or blends them by its probability: the
+//!    choice that puts the most joints within 0.1 torso on these seeds (then within 0.15).
 
 use anyhow::Context;
 

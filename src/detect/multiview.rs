@@ -435,3 +435,117 @@ fn upper_body_crop(
     let w = f64::from(cam.intrinsics.width.max(cam.intrinsics.height));
     (z.scale < first.scale * 0.8 && z.scale * f64::from(z.size) < w * 2.0).then_some(z)
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use nalgebra::{Isometry3, Point3};
+
+    use super::*;
+    use crate::detect::sidecar::Branch;
+    use crate::geometry::camera::Intrinsics;
+    use crate::sensors::{DepthImage, RgbImage};
+
+    /// A detector that finds every joint at fixed image points, but only to the centre of the
+    /// heatmap cell (a quarter of the input per 32 cells) it falls in, as a heatmap network does.
+    struct Quantized {
+        names: Vec<String>,
+        truth_px: Vec<DVec2>,
+    }
+
+    impl Detector for Quantized {
+        fn name(&self) -> &str {
+            "quantized"
+        }
+        fn branch(&self) -> Branch {
+            Branch::Depth
+        }
+        fn joints(&self) -> &[String] {
+            &self.names
+        }
+        fn input_size(&self) -> u32 {
+            128
+        }
+        fn detect(
+            &mut self,
+            _view: &View,
+            _camera: &Camera,
+            _region: &PatientRegion,
+            crop: &UprightCrop,
+        ) -> Result<Vec<RawKeypoint>, DetectError> {
+            let cell = f64::from(crop.size) / 32.0;
+            Ok(self
+                .truth_px
+                .iter()
+                .map(|p| {
+                    let q = crop.to_crop(*p);
+                    let snapped = ((q / cell).floor() + 0.5) * cell;
+                    RawKeypoint {
+                        uv_px: crop.to_image(snapped),
+                        score: 0.9,
+                    }
+                })
+                .collect())
+        }
+    }
+
+    #[test]
+    fn shifted_runs_recover_precision_a_coarse_heatmap_loses() {
+        let camera = Camera::looking_at(
+            "cam0",
+            Intrinsics::l515_640x480(),
+            Point3::new(0.0, -1.5, 2.5),
+            Point3::new(0.0, 0.0, 0.2),
+        );
+        let region = PatientRegion::on_surface(Isometry3::identity(), true);
+        let crop = UprightCrop::for_region(&camera, &region, 128).unwrap();
+        let view = View {
+            camera: "cam0".into(),
+            stamp_ns: 0,
+            rgb: Arc::new(RgbImage {
+                width: 0,
+                height: 0,
+                data: Vec::new(),
+            }),
+            depth: Arc::new(DepthImage {
+                width: 0,
+                height: 0,
+                depth_mm: Vec::new(),
+            }),
+        };
+        // The 15 joints spread over the crop, off the cell centres.
+        let truth_px: Vec<DVec2> = (0..15)
+            .map(|i| {
+                let q = DVec2::new(20.0 + 6.3 * i as f64, 30.0 + 4.7 * i as f64);
+                crop.to_image(q)
+            })
+            .collect();
+        let names: Vec<String> = PAPER15.iter().map(|s| (*s).to_owned()).collect();
+        let mut det = Quantized {
+            names: names.clone(),
+            truth_px: truth_px.clone(),
+        };
+        let mut mean_err = |shifts| {
+            let got =
+                depth_shifted(&mut det, &view, &camera, &region, &crop, shifts, &names).unwrap();
+            got.iter()
+                .zip(&truth_px)
+                .map(|(g, t)| (g.unwrap().0 - *t).length())
+                .sum::<f64>()
+                / 15.0
+        };
+        let one = mean_err(1);
+        let four = mean_err(4);
+        let cell_px = crop.scale * 4.0;
+        // One run is off by up to half a cell per axis; four shifted runs by about half that.
+        assert!(
+            one > 0.2 * cell_px,
+            "one run {one:.2} px, a cell is {cell_px:.2} px"
+        );
+        assert!(
+            four < 0.7 * one,
+            "four runs {four:.2} px against one {one:.2} px"
+        );
+    }
+}
