@@ -357,8 +357,13 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     if !better.is_empty() {
         writeln!(
             md,
-            "- The ablation: the radial artery lands closer {} than with the full pipeline ({full:.2} cm). On this suite those stages do not help this target.",
-            better.join(", ")
+            "- The ablation: the radial artery lands closer {} than with the full pipeline ({full:.2} cm). On this suite {} not help this target.",
+            better.join(", "),
+            if better.len() == 1 {
+                "that stage does"
+            } else {
+                "those stages do"
+            }
         )?;
     }
     for (k, name) in names.iter().enumerate() {
