@@ -58,16 +58,8 @@ fn start_scan_enabled(h: &Harness<'static, ConsoleApp>) -> bool {
     !h.get_by_label("Start scan").accesskit_node().is_disabled()
 }
 
-#[test]
-fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_scan() {
-    if !common::gpu_available("workflow") || !ort_available() {
-        return;
-    }
-    // The inline pipeline runs as many frames as the background test run takes, so the sensor
-    // noise and the cloud differ between runs: the screenshots are a record, the assertions are
-    // the test. A changed layout still differs in far more pixels than this.
-    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
-    let mut results = egui_kittest::SnapshotResults::new();
+/// The console on the default scenario (lab-radial, its own seed), the pipeline inline.
+fn lab_radial_console() -> Harness<'static, ConsoleApp> {
     let scenario = "lab-radial";
     let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
         .unwrap()
@@ -80,7 +72,20 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
         inline_pipeline: true,
         ..Default::default()
     };
-    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    common::console_harness([1400.0, 900.0], options, ScriptedPicker::default())
+}
+
+#[test]
+fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_scan() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    // The inline pipeline runs as many frames as the background test run takes, so the sensor
+    // noise and the cloud differ between runs: the screenshots are a record, the assertions are
+    // the test. A changed layout still differs in far more pixels than this.
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = lab_radial_console();
     // 1. The default scenario loads and the patient model appears.
     let t0 = Instant::now();
     step_until(
@@ -245,19 +250,7 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
         return;
     }
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
-    let scenario = "lab-radial";
-    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
-        .unwrap()
-        .seed;
-    let options = ConsoleOptions {
-        source: Some(SourceSpec::Sim {
-            scenario: scenario.into(),
-            seed,
-        }),
-        inline_pipeline: true,
-        ..Default::default()
-    };
-    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    let mut h = lab_radial_console();
     step_until(
         &mut h,
         "the patient model",
