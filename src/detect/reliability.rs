@@ -208,7 +208,9 @@ impl Reliability {
             let p = z.map(|z| 1.0 / (1.0 + (-z).exp()));
             let w = DVector::from_fn(n, |i, _| sw[i] * (p[i] * (1.0 - p[i])).max(1e-6));
             let g = x.transpose() * sw.component_mul(&(&y - &p)) - &beta * l2;
-            let mut h = x.transpose() * DMatrix::from_diagonal(&w) * &x;
+            // Xᵀ W X with W diagonal: the rows of X scaled by w, not an n × n matrix.
+            let xw = DMatrix::from_fn(n, N_FEATURES, |i, j| x[(i, j)] * w[i]);
+            let mut h = x.transpose() * xw;
             for d in 0..N_FEATURES {
                 h[(d, d)] += l2;
             }
