@@ -119,7 +119,9 @@ impl VtrPanel {
         };
         self.job = None;
         self.runs += 1;
+        // A confirmation holds for the run it was given for only.
         self.confirm_override = false;
+        self.partial_confirmed = false;
         match r {
             Ok(o) => {
                 draw_regions(scene, &o.result);

@@ -238,7 +238,7 @@ impl Triangulator {
             }
         }
         let Some((mut x, subset, _)) = best else {
-            // Every candidate lies outside the bounds.
+            // No candidate: every one lies outside the bounds (or no subset gave a point).
             for &c in &valid {
                 self.seen[c] += 1;
                 self.excluded[c] += 1;
