@@ -75,12 +75,7 @@ pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyho
                     let (Some(cam), Some(view)) = (cam, view) else {
                         continue;
                     };
-                    let context = ViewContext {
-                        camera: cam,
-                        depth: &view.depth,
-                        region: &region,
-                        crop_side_px: crop.scale * f64::from(crop.size),
-                    };
+                    let context = ViewContext::new(cam, &view.depth, &region, crop);
                     for (j, t) in tv.paper15.iter().enumerate() {
                         let (kr, kd) = (&r.joints[j], &d.joints[j]);
                         let (pr, pd) = (kr.uv_px.into(), kd.uv_px.into());

@@ -205,6 +205,11 @@ impl UprightCrop {
         })
     }
 
+    /// The crop's side in image pixels.
+    pub fn side_px(&self) -> f64 {
+        self.scale * f64::from(self.size)
+    }
+
     /// The same crop moved by `(dx, dy)` of its own pixels.
     pub fn shifted(&self, dx: f64, dy: f64) -> Self {
         Self {

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use glam::DVec2;
 
 use super::DetectError;
-use super::crop::PatientRegion;
+use super::crop::{PatientRegion, UprightCrop};
 use super::paper15::Scored;
 use super::reliability::{Pair, Reliability, Underfoot};
 use crate::geometry::camera::Camera;
@@ -59,6 +59,23 @@ pub struct ViewContext<'a> {
     pub region: &'a PatientRegion,
     /// The first-stage crop's side in image pixels.
     pub crop_side_px: f64,
+}
+
+impl<'a> ViewContext<'a> {
+    /// The context of a view whose first stage ran on `crop`.
+    pub fn new(
+        camera: &'a Camera,
+        depth: &'a DepthImage,
+        region: &'a PatientRegion,
+        crop: &UprightCrop,
+    ) -> Self {
+        Self {
+            camera,
+            depth,
+            region,
+            crop_side_px: crop.side_px(),
+        }
+    }
 }
 
 /// How one joint was fused.

@@ -272,7 +272,7 @@ fn detect_view(
     {
         let raw2 = det.detect(view, cam, region, &z)?;
         let p2 = to_paper15(&names, &raw2);
-        let gate_px = z.scale * f64::from(z.size) * 0.25;
+        let gate_px = z.side_px() * 0.25;
         for (i, name) in PAPER15.iter().enumerate() {
             if !REFINED.contains(name) {
                 continue;
@@ -294,12 +294,7 @@ fn detect_view(
     {
         let names = d.joints().to_vec();
         let pd = depth_shifted(d, view, cam, region, &dcrop, options.depth_shifts, &names)?;
-        let context = ViewContext {
-            camera: cam,
-            depth: &view.depth,
-            region,
-            crop_side_px: crop.scale * f64::from(crop.size),
-        };
+        let context = ViewContext::new(cam, &view.depth, region, &crop);
         for (i, slot) in p15.iter_mut().enumerate() {
             *slot = match fusion.filter(|_| branches == Branches::Fused) {
                 None => pd[i],
@@ -433,7 +428,7 @@ fn upper_body_crop(
     }
     let z = UprightCrop::around(&pts, first.up(), first.size, 1.35, 48.0)?;
     let w = f64::from(cam.intrinsics.width.max(cam.intrinsics.height));
-    (z.scale < first.scale * 0.8 && z.scale * f64::from(z.size) < w * 2.0).then_some(z)
+    (z.scale < first.scale * 0.8 && z.side_px() < w * 2.0).then_some(z)
 }
 
 #[cfg(test)]
