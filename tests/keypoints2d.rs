@@ -160,6 +160,16 @@ fn a_sidecar_with_a_missing_field_names_it() {
         msg.contains("[1, 1, 17, 3]") && msg.contains("[1, 1, 15, 3]"),
         "{msg}"
     );
+
+    // A heatmap finer than the input cannot be.
+    json = serde_json::from_str(&text).unwrap();
+    json["output"]["heatmap_side"] = serde_json::json!(400);
+    std::fs::write(&sidecar, json.to_string()).unwrap();
+    let msg = Sidecar::read(&sidecar).unwrap_err().to_string();
+    assert!(msg.contains("heatmap_side 400"), "{msg}");
+    // The shipped depth sidecar declares its 64-cell heatmap.
+    let depth = Sidecar::read(&autocbct::detect::onnx::default_depth_sidecar()).unwrap();
+    assert_eq!(depth.output.heatmap_side, Some(64));
 }
 
 #[test]

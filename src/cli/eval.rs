@@ -60,6 +60,10 @@ pub struct Keypoints2dArgs {
     /// absent).
     #[arg(long)]
     model: Option<std::path::PathBuf>,
+    /// Runs of the depth branch on shifted crops (1, 2 or 4; the detector's default when
+    /// absent).
+    #[arg(long)]
+    depth_shifts: Option<usize>,
 }
 
 /// Runs `autocbct eval`.
@@ -140,7 +144,13 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
             views = sim.cameras.len();
             let det = match &mut det {
                 Some(d) => d,
-                None => det.insert(load_detector(&backend, args.model.as_deref(), views)?),
+                None => {
+                    let d = det.insert(load_detector(&backend, args.model.as_deref(), views)?);
+                    if let Some(n) = args.depth_shifts {
+                        d.options.depth_shifts = n;
+                    }
+                    d
+                }
             };
             let (c, t) = score_scenario(det, &sim, args.frames, args.every, &|k| {
                 eprint!("\r{name} seed {s}: frameset {k}/{} ", args.frames)

@@ -103,6 +103,11 @@ pub trait Detector: Send {
     fn joints(&self) -> &[String];
     /// The side of the square input, pixels.
     fn input_size(&self) -> u32;
+    /// The side of the heatmap grid the keypoints are decoded from (a quarter of the input
+    /// unless the model says otherwise).
+    fn heatmap_side(&self) -> u32 {
+        (self.input_size() / 4).max(1)
+    }
     /// Runs on a crop of a view seen by `camera`; keypoints come back in image pixels.
     fn detect(
         &mut self,

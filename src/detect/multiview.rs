@@ -71,7 +71,9 @@ pub struct DetectOptions {
     pub refine_score_ratio: f64,
     /// The depth branch runs on this many crops shifted by a fraction of its heatmap cell (1, 2
     /// or 4), and each joint is the score-weighted mean of the runs that agree: the heatmap's
-    /// coarse grid then costs less precision.
+    /// coarse grid then costs less precision. With the shipped 64-cell depth network, 2 runs
+    /// gain a few tenths of a point of PCK@0.1 over 1 and lose as little to 4, at half the
+    /// latency of 4 (`autocbct eval keypoints2d --depth-shifts N`).
     pub depth_shifts: usize,
 }
 
@@ -81,7 +83,7 @@ impl Default for DetectOptions {
             branches: Branches::Fused,
             second_stage: true,
             refine_score_ratio: 0.8,
-            depth_shifts: 4,
+            depth_shifts: 2,
         }
     }
 }
@@ -331,9 +333,9 @@ fn detect_view(
     })
 }
 
-/// The depth branch on `shifts` crops offset by half of a heatmap cell (a quarter of the
-/// input per heatmap side of 32: 2 crop pixels at 128), each joint the score-weighted mean of
-/// the runs within a cell of their median, scored by their mean score.
+/// The depth branch on `shifts` crops offset by half of the detector's heatmap cell (1 crop
+/// pixel for a 64-cell heatmap of a 128-pixel input), each joint the score-weighted mean of the
+/// runs within a cell of their median, scored by their mean score.
 fn depth_shifted(
     d: &mut dyn Detector,
     view: &View,
@@ -343,7 +345,7 @@ fn depth_shifted(
     shifts: usize,
     names: &[String],
 ) -> Result<[Scored; 15], DetectError> {
-    let half_cell = f64::from(crop.size) / 64.0;
+    let half_cell = f64::from(crop.size) / (2.0 * f64::from(d.heatmap_side()));
     let offsets: &[(f64, f64)] = match shifts {
         0 | 1 => &[(0.0, 0.0)],
         2 => &[(0.0, 0.0), (1.0, 1.0)],

@@ -144,6 +144,13 @@ impl Detector for OnnxDetector {
         self.sidecar.input.shape[1].min(self.sidecar.input.shape[2]) as u32
     }
 
+    fn heatmap_side(&self) -> u32 {
+        match self.sidecar.output.heatmap_side {
+            Some(s) => s.max(1),
+            None => (self.input_size() / 4).max(1),
+        }
+    }
+
     fn detect(
         &mut self,
         view: &View,

@@ -51,6 +51,11 @@ pub struct OutputSpec {
     pub layout: String,
     /// `normalized`: coordinates in [0, 1] of the input image.
     pub coordinates: String,
+    /// The side of the network's heatmap grid, when it decodes a heatmap inside the graph: the
+    /// depth branch's shifted runs move the crop by half of its cell. A quarter of the input
+    /// when absent, as in HRNet-style networks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heatmap_side: Option<u32>,
 }
 
 /// Where a model comes from.
@@ -155,6 +160,14 @@ impl Sidecar {
         }
         if self.joints.is_empty() {
             return Err("joints: the list is empty".into());
+        }
+        if let Some(side) = o.heatmap_side
+            && (side == 0 || side as usize > i.shape[1])
+        {
+            return Err(format!(
+                "output: heatmap_side {side} must be between 1 and the input side {}",
+                i.shape[1]
+            ));
         }
         Ok(())
     }

@@ -1,22 +1,24 @@
 """Trains autocbct's depth (height-map) 2D keypoint network for a lying patient, exports it to ONNX
 and verifies the export with ONNX Runtime.
 
-Data: `autocbct dev depth-crops --seeds 120 --per-seed 5 --out depth_crops.npz`: `height_m`
-[N,128,128] (height above the patient surface in metres, clamped to [-0.1, 0.6], -0.1 = no return),
-`uv` [N,15,2] (x, y fractions of the crop side), `in_frustum`, `occluded` [N,15], `scenario` [N]
-(lab-head, lab-radial, draped, cluttered, staff-walkthrough). Samples come in consecutive groups per
-(scenario, seed); the split takes the last 12% of each scenario's samples (rounded up to whole
-15-crop groups, after a 15-crop gap) as validation, so validation patients are unseen.
+Data: `autocbct dev depth-crops --seeds 200 --per-seed 5 --out depth_crops.npz` (seeds 100-299,
+15000 crops): `height_m` [N,128,128] (height above the patient surface in metres, clamped to
+[-0.1, 0.6], -0.1 = no return), `uv` [N,15,2] (x, y fractions of the crop side), `in_frustum`,
+`occluded` [N,15], `scenario` [N] (lab-head, lab-radial, draped, cluttered, staff-walkthrough).
+Samples come in consecutive groups per (scenario, seed); the split takes the last 12% of each
+scenario's samples (rounded up to whole 15-crop groups, after a 15-crop gap) as validation, so
+validation patients are unseen.
 
 Model: a compact encoder-decoder (strided 3x3 conv + batch norm + ReLU down to 1/16, upsampling
-with skip connections back to 1/4 = 32x32 heatmaps, 15 channels). Loss: MSE against Gaussian
-heatmaps (sigma 1.5 cells), joints outside the crop masked out. Adam + cosine schedule, fixed
-seeds. Augmentation: horizontal flip with left/right joint swap, rotation (+-10 deg), scale
+with skip connections back to 1/2 = 64x64 heatmaps, 15 channels). The first model had 32x32
+heatmaps: a cell of 4 input pixels, against a PCK@0.1 threshold of about 2. Loss: MSE against
+Gaussian heatmaps (sigma 2 cells), joints outside the crop masked out. Adam + cosine schedule,
+fixed seeds. Augmentation: horizontal flip with left/right joint swap, rotation (+-10 deg), scale
 (+-10%), translation, pixel dropout / rectangular holes to -0.1, 3 mm Gaussian height noise.
 
 Export: input `height` float32 NHWC [1,128,128,1] (transposed inside the graph), output `keypoints`
 float32 [1,1,15,3] = (y, x, score), y and x normalized to [0,1] of the input (pixel centres at
-(i+0.5)/128). Decoding inside the graph, argmax-free: a 7x7 window around the heatmap peak
+(i+0.5)/128). Decoding inside the graph, argmax-free: a 9x9 window around the heatmap peak
 (peak mask dilated by max pooling) and, inside it, the centroid of the heatmap above 30% of the
 peak (a level set of a Gaussian is symmetric about its centre, so this is sub-cell accurate);
 score = the peak value clamped to [0,1].
@@ -48,8 +50,9 @@ FLIP_PERM = [5, 4, 3, 2, 1, 0, 11, 10, 9, 8, 7, 6, 12, 13, 14]
 SCENARIOS = ["lab-head", "lab-radial", "draped", "cluttered", "staff-walkthrough"]
 R_SHO, R_HIP, L_SHO, L_HIP = 8, 2, 9, 3
 S = 128  # input side
-H = 32  # heatmap side
-SIGMA = 1.5  # heatmap cells
+H = 64  # heatmap side
+SIGMA = 2.0  # heatmap cells
+WIN = 9  # decode window, cells
 FLOOR = -0.1
 CEIL = 0.6
 
@@ -158,7 +161,7 @@ class Res(nn.Module):
 
 
 class Net(nn.Module):
-    """Heights [B,1,128,128] (metres) -> heatmaps [B,15,32,32]."""
+    """Heights [B,1,128,128] (metres) -> heatmaps [B,15,64,64]."""
 
     def __init__(self, c=(16, 32, 80, 144)):
         super().__init__()
@@ -171,23 +174,27 @@ class Net(nn.Module):
         self.u3 = Res(c3)
         self.l3 = nn.Sequential(nn.Conv2d(c3, c2, 1, bias=False), nn.BatchNorm2d(c2))
         self.u2 = nn.Sequential(cbr(c2, c2), cbr(c2, c2))
-        self.head = nn.Conv2d(c2, 15, 1)
+        self.l2 = nn.Sequential(nn.Conv2d(c2, c1, 1, bias=False), nn.BatchNorm2d(c1))
+        self.u1 = nn.Sequential(cbr(c1, 24), cbr(24, 24))
+        self.head = nn.Conv2d(24, 15, 1)
         nn.init.constant_(self.head.bias, 0.0)
 
     def forward(self, h):
         x = (h - 0.1) * 5.0
-        x = self.stem(x)
-        s2 = self.d2(x)
+        s1 = self.stem(x)
+        s2 = self.d2(s1)
         s3 = self.d3(s2)
         s4 = self.d4(s3)
         y = F.relu(F.interpolate(self.l4(s4), scale_factor=2.0, mode="nearest") + s3)
         y = self.u3(y)
         y = F.relu(F.interpolate(self.l3(y), scale_factor=2.0, mode="nearest") + s2)
         y = self.u2(y)
+        y = F.relu(F.interpolate(self.l2(y), scale_factor=2.0, mode="nearest") + s1)
+        y = self.u1(y)
         return self.head(y)
 
 
-def decode(hm, win=7, frac=0.3):
+def decode(hm, win=WIN, frac=0.3):
     """hm [B,15,H,H] -> [B,15,3] (y, x, score); argmax-free, in normalized [0,1] coordinates."""
     b, k, hh, ww = hm.shape
     m = hm.amax(dim=(2, 3), keepdim=True)
@@ -426,15 +433,16 @@ def main():
         "input": {"name": "height", "shape": [1, 128, 128, 1], "dtype": "float32",
                   "layout": "NHWC", "channels": "height_m", "range": [-0.1, 0.6]},
         "output": {"name": "keypoints", "shape": [1, 1, 15, 3], "dtype": "float32",
-                   "layout": "keypoint_yx_score", "coordinates": "normalized"},
+                   "layout": "keypoint_yx_score", "coordinates": "normalized",
+                   "heatmap_side": H},
         "joints": JOINTS,
         "provenance": {"source": "trained by the autocbct authors on simulated height-map crops: "
-                                 "autocbct dev depth-crops --seeds 120 --per-seed 5",
+                                 "autocbct dev depth-crops --seeds 200 --per-seed 5",
                        "recipe": "train.py"},
         "licence": "Apache-2.0 (trained by the autocbct authors on synthetic data from the simulated suite)",
-        "architecture": {"type": "encoder-decoder heatmap net (1/16 bottleneck, skips, 32x32 heatmaps)",
+        "architecture": {"type": "encoder-decoder heatmap net (1/16 bottleneck, skips, 64x64 heatmaps)",
                          "parameters": int(nparam),
-                         "decode": "argmax-free: 7x7 window around the peak, centroid of heatmap above 30% of peak; score = peak clamped to [0,1]",
+                         "decode": "argmax-free: 9x9 window around the peak, centroid of heatmap above 30% of peak; score = peak clamped to [0,1]",
                          "opset": 17},
         "training": {"crops_train": int(len(tr)), "crops_val": int(len(va)),
                      "epochs": len(log["epochs"]), "wall_s": log["wall_s"]},
