@@ -47,7 +47,10 @@ pub struct CrownOptions {
     pub max_gap_m: f64,
     /// Where the walk starts, inside the head from the estimate, metres.
     pub start_inside_m: f64,
-    /// A crown farther than this from the estimate is not trusted, metres.
+    /// A crown farther than this from the estimate is not trusted, metres. The default, 5 cm:
+    /// the fitted body's head top is about 2 cm from the truth on the lab suite, and a crown
+    /// found much farther off is mostly a C-arm detector hanging over the head (lab suite head
+    /// top, mean X–Y error: 1.62 cm with 8 cm, 1.51 cm with 5 cm).
     pub max_shift_m: f64,
     /// Samples this far above the estimate are not the head (a detector over it), metres.
     pub max_above_estimate_m: f64,
@@ -69,7 +72,7 @@ impl Default for CrownOptions {
             min_samples_per_bin: 1,
             max_gap_m: 0.015,
             start_inside_m: 0.09,
-            max_shift_m: 0.08,
+            max_shift_m: 0.05,
             max_above_estimate_m: 0.10,
             across: true,
             stride_px: 1,
