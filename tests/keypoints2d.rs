@@ -169,7 +169,13 @@ fn a_sidecar_with_a_missing_field_names_it() {
     assert!(msg.contains("heatmap_side 400"), "{msg}");
     // The shipped depth sidecar declares its 64-cell heatmap.
     let depth = Sidecar::read(&autocbct::detect::onnx::default_depth_sidecar()).unwrap();
-    assert_eq!(depth.0.output.heatmap_side, Some(64));
+    assert_eq!(depth.0.heatmap_side(), 64);
+    let (rgb, _) = Sidecar::read(&shipped()).unwrap();
+    assert_eq!(
+        rgb.heatmap_side(),
+        192 / 4,
+        "a quarter of the input when absent"
+    );
 }
 
 #[test]

@@ -145,10 +145,7 @@ impl Detector for OnnxDetector {
     }
 
     fn heatmap_side(&self) -> u32 {
-        match self.sidecar.output.heatmap_side {
-            Some(s) => s.max(1),
-            None => (self.input_size() / 4).max(1),
-        }
+        self.sidecar.heatmap_side()
     }
 
     fn detect(

@@ -172,6 +172,13 @@ impl Sidecar {
         Ok(())
     }
 
+    /// The side of the heatmap the keypoints are decoded from: `output.heatmap_side`, or a
+    /// quarter of the input side when absent.
+    pub fn heatmap_side(&self) -> u32 {
+        let input = self.input.shape.get(1).copied().unwrap_or(4) as u32;
+        self.output.heatmap_side.unwrap_or(input / 4).max(1)
+    }
+
     /// The input's element type.
     pub fn input_elem(&self) -> ElemType {
         if self.input.dtype == "int32" {

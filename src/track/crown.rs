@@ -14,9 +14,9 @@
 //! the crown. When the head is not seen, or the crown lies implausibly far from the mesh, the
 //! mesh's point stands.
 //!
-//! On the simulated suite (10 seeds per set-up) it brings the head top's X–Y error from 1.6–3.2
-//! cm to 0.7–2.7 cm; what remains is mostly a C-arm detector hanging low over the head, which in
-//! depth looks like more head.
+//! On the lab suite (`autocbct eval --suite lab`) it brings the head top's mean X–Y error from
+//! the fitted body's 2.07 cm to 1.51 cm; what remains is mostly a C-arm detector hanging low over
+//! the head, which in depth looks like more head.
 
 use glam::DVec3;
 use nalgebra::Point3;
