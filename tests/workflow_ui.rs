@@ -84,6 +84,10 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     // noise and the cloud differ between runs: the screenshots are a record, the assertions are
     // the test. A changed layout still differs in far more pixels than this.
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
+    // The cluttered room's cloud (about 62 000 points, staff and equipment) changes in some
+    // 150 000 pixels from one frame to the next, and which frame is on screen depends on how
+    // long the background test run took (frame 14 or 15 here).
+    let cluttered = egui_kittest::SnapshotOptions::new().max_failed_pixels(250_000);
     let mut results = egui_kittest::SnapshotResults::new();
     let mut h = lab_radial_console();
     // 1. The default scenario loads and the patient model appears.
@@ -219,7 +223,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     assert!(red > 0, "the collision regions are drawn in red");
     h.state_mut().frame_equipment();
     h.run_steps(2);
-    h.snapshot_options("flow-6-collision-holds-the-scan", &tolerant);
+    h.snapshot_options("flow-6-collision-holds-the-scan", &cluttered);
     results.extend_harness(&mut h);
 
     // 7. The IV pole is taken out (a scenario control); 8. the test runs again, clear.
@@ -238,7 +242,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     );
     h.run_steps(2);
     assert!(start_scan_enabled(&h), "Start scan is enabled again");
-    h.snapshot_options("flow-7-obstacle-removed-clear", &tolerant);
+    h.snapshot_options("flow-7-obstacle-removed-clear", &cluttered);
     results.extend_harness(&mut h);
     results.unwrap();
 }
