@@ -38,6 +38,8 @@ fn truth() -> (Vec<Camera>, Vec<Point3<f64>>, JointBounds) {
     (cams, points, bounds)
 }
 
+/// Simulated detections of `p`: Gaussian noise of `sigma` px, and with probability `outliers`
+/// a gross outlier 30–150 px away.
 fn detections(
     cams: &[Camera],
     p: &Point3<f64>,
@@ -45,6 +47,20 @@ fn detections(
     outliers: f64,
     rng: &mut Rng,
 ) -> Vec<Option<Observation>> {
+    labelled_detections(cams, p, sigma, outliers, rng)
+        .into_iter()
+        .map(|d| d.map(|(o, _)| o))
+        .collect()
+}
+
+/// [`detections`], each with whether it is an outlier.
+fn labelled_detections(
+    cams: &[Camera],
+    p: &Point3<f64>,
+    sigma: f64,
+    outliers: f64,
+    rng: &mut Rng,
+) -> Vec<Option<(Observation, bool)>> {
     cams.iter()
         .map(|c| {
             let (uv, _) = c.project(p)?;
@@ -62,13 +78,45 @@ fn detections(
                     rng.range(0.6, 1.0),
                 )
             };
-            Some(Observation {
-                uv: Point2::new(uv.x + du, uv.y + dv),
-                confidence: rho,
-                visibility: 1.0,
-            })
+            Some((
+                Observation {
+                    uv: Point2::new(uv.x + du, uv.y + dv),
+                    confidence: rho,
+                    visibility: 1.0,
+                },
+                outlier,
+            ))
         })
         .collect()
+}
+
+/// The bound no method can beat: an oracle told which detections are outliers triangulates the
+/// rest (at least two views) by least squares, from the same detections as [`mean_error`].
+fn oracle_error(cams: &[Camera], points: &[Point3<f64>], sigma: f64, outliers: f64) -> f64 {
+    let opts = TriangulatorOptions {
+        weighted: false,
+        subset_search: false,
+        huber_px: 1e9,
+        truncate_px: None,
+        require_consensus: false,
+        ..Default::default()
+    };
+    let mut t = Triangulator::new(cams.to_vec(), opts);
+    let mut rng = Rng::new(2024);
+    let (mut sum, mut n) = (0.0, 0);
+    for _ in 0..4 {
+        for p in points {
+            let obs: Vec<_> = labelled_detections(cams, p, sigma, outliers, &mut rng)
+                .into_iter()
+                .map(|d| d.and_then(|(o, outlier)| (!outlier).then_some(o)))
+                .collect();
+            if let Some(x) = t.triangulate(&obs) {
+                sum += (x.point - p).norm();
+                n += 1;
+            }
+        }
+    }
+    sum / n as f64
 }
 
 fn mean_error(
@@ -114,14 +162,14 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
     };
     let ours = TriangulatorOptions::default();
     println!(
-        "| noise σ (px) | outliers | all-view DLT (mm) | paper's two-stage (mm) | ours, no bounds (mm) | refused | ours in the patient region (mm) | refused | ratio | ratio of the excess over no outliers |"
+        "| noise σ (px) | outliers | all-view DLT (mm) | paper's two-stage (mm) | ours, no bounds (mm) | refused | ours in the patient region (mm) | refused | ratio | ratio of the excess over no outliers | oracle (mm) | DLT / oracle |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for sigma in [2.0, 5.0] {
         let (b0, _) = mean_error(&cams, &points, baseline.clone(), sigma, 0.0, None);
         let (o0, _) = mean_error(&cams, &points, ours.clone(), sigma, 0.0, Some(&bounds));
         println!(
-            "| {sigma} | 0 % | {:.1} | - | - | - | {:.1} | - | {:.1}x | - |",
+            "| {sigma} | 0 % | {:.1} | - | - | - | {:.1} | - | {:.1}x | - | - | - |",
             b0 * 1000.0,
             o0 * 1000.0,
             b0 / o0
@@ -137,8 +185,9 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
             let (o, refused) =
                 mean_error(&cams, &points, ours.clone(), sigma, outliers, Some(&bounds));
             let excess = (b - b0) / (o - o0).max(1e-4);
+            let oracle = oracle_error(&cams, &points, sigma, outliers);
             println!(
-                "| {sigma} | {:.0} % | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1} | {:.1} % | {:.1}x | {excess:.1}x |",
+                "| {sigma} | {:.0} % | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1} | {:.1} % | {:.1}x | {excess:.1}x | {:.1} | {:.1}x |",
                 outliers * 100.0,
                 b * 1000.0,
                 p * 1000.0,
@@ -146,13 +195,23 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
                 u_refused * 100.0,
                 o * 1000.0,
                 refused * 100.0,
-                b / o
+                b / o,
+                oracle * 1000.0,
+                b / oracle
             );
             assert!(o <= u, "the bounds only remove wrong candidates");
             assert!(
                 excess >= 3.0,
                 "σ {sigma}, {outliers}: excess ratio {excess:.2}"
             );
+            // With one outlier in three views in a tenth of the detections, the two views left
+            // are what any method has: ours stays within a fifth of the oracle's error.
+            if outliers <= 0.1 {
+                assert!(
+                    o <= oracle * 1.2,
+                    "σ {sigma}, {outliers}: {o:.4} against the oracle's {oracle:.4}"
+                );
+            }
         }
     }
 }

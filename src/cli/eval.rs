@@ -64,6 +64,10 @@ pub struct Keypoints2dArgs {
     /// absent).
     #[arg(long)]
     depth_shifts: Option<usize>,
+    /// Whether the depth branch also runs on the mirrored crops (`true`/`false`; the
+    /// detector's default when absent).
+    #[arg(long)]
+    depth_flip: Option<bool>,
 }
 
 /// Runs `autocbct eval`.
@@ -75,10 +79,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
 }
 
 /// The variants scored, in table order.
-const VARIANTS: [(&str, Branches, bool); 4] = [
+const VARIANTS: [(&str, Branches, bool); 5] = [
     ("RGB stage 1", Branches::Rgb, false),
     ("RGB", Branches::Rgb, true),
-    ("depth", Branches::Depth, false),
+    ("depth stage 1", Branches::Depth, false),
+    ("depth", Branches::Depth, true),
     ("fused", Branches::Fused, true),
 ];
 
@@ -149,6 +154,9 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
                     if let Some(n) = args.depth_shifts {
                         d.options.depth_shifts = n;
                     }
+                    if let Some(f) = args.depth_flip {
+                        d.options.depth_flip = f;
+                    }
                     d
                 }
             };
@@ -194,26 +202,31 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
             println!(
                 "| {short} | {} | {} | {} |",
                 cell(&cards[1], Some(i)),
-                cell(&cards[2], Some(i)),
-                cell(&cards[3], Some(i))
+                cell(&cards[3], Some(i)),
+                cell(&cards[4], Some(i))
             );
         }
         println!(
             "| **all** | {} | {} | {} |",
             cell(&cards[1], None),
-            cell(&cards[2], None),
-            cell(&cards[3], None)
+            cell(&cards[3], None),
+            cell(&cards[4], None)
         );
         println!("| paper (fused RGB-D) | | | | | | | 88.9 | 97.4 | |");
-        let s1 = cards[0].total();
-        println!(
-            "\nRGB without the second stage: PCK@0.1 {:.1}, PCK@0.15 {:.1}, {:.1} px",
-            s1.pck10(),
-            s1.pck15(),
-            s1.mpjpe_px()
-        );
+        println!();
+        for (branch, card) in [("RGB", &cards[0]), ("depth", &cards[2])] {
+            let s1 = card.total();
+            if s1.n > 0 {
+                println!(
+                    "{branch} without the second stage: PCK@0.1 {:.1}, PCK@0.15 {:.1}, {:.1} px",
+                    s1.pck10(),
+                    s1.pck15(),
+                    s1.mpjpe_px()
+                );
+            }
+        }
         let fused = if det.supports(Branches::Fused) {
-            &cards[3]
+            &cards[4]
         } else {
             &cards[1]
         };
@@ -226,8 +239,8 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
             fused.occluded.0
         );
         println!(
-            "latency per frameset (all views in parallel): RGB stage 1 {:.1} ms, RGB {:.1} ms, depth {:.1} ms, fused {:.1} ms",
-            times[0], times[1], times[2], times[3]
+            "latency per frameset (all views in parallel): RGB stage 1 {:.1} ms, RGB {:.1} ms, depth stage 1 {:.1} ms, depth {:.1} ms, fused {:.1} ms",
+            times[0], times[1], times[2], times[3], times[4]
         );
     }
     Ok(())

@@ -48,6 +48,11 @@ pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyho
                 &autocbct::detect::onnx::default_depth_sidecar(),
                 None,
             )?;
+    // The depth branch as it runs: with its second stage, when it ships.
+    let zoom = autocbct::detect::onnx::default_depth_zoom_sidecar();
+    if zoom.is_file() {
+        det = det.with_depth_zoom(&backend, &zoom)?;
+    }
     let (mut rgb, mut dep) = (Scorecard::default(), Scorecard::default());
     let mut rows = Vec::new();
     for name in SCENARIOS {

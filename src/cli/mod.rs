@@ -100,6 +100,9 @@ enum DevCommand {
         /// Crop side, pixels.
         #[arg(long, default_value_t = 128)]
         size: u32,
+        /// Cut the second stage's upper-body zoom instead of the whole patient region.
+        #[arg(long)]
+        zoom: bool,
         /// The output npz.
         #[arg(long)]
         out: PathBuf,
@@ -172,6 +175,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             seeds,
             per_seed,
             size,
+            zoom,
             out,
         })) => {
             let scenarios = scenario
@@ -183,6 +187,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 100..100 + seeds,
                 per_seed,
                 size,
+                if zoom {
+                    autocbct::detect::training::CropKind::UpperBody
+                } else {
+                    autocbct::detect::training::CropKind::Patient
+                },
                 &|d, t| eprint!("\rscenario seeds {d}/{t} "),
             )?;
             eprintln!();

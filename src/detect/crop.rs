@@ -118,7 +118,8 @@ impl PatientRegion {
     }
 }
 
-/// A square crop: crop pixel → image pixel is `centre + rotation · scale · (q − size / 2)`.
+/// A square crop: crop pixel → image pixel is `centre + rotation · scale · (q − size / 2)`,
+/// or a reflection instead of the rotation when `mirrored` (the detector's flipped run).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UprightCrop {
     /// The crop's side, pixels of the network input.
@@ -129,6 +130,8 @@ pub struct UprightCrop {
     pub x_axis: DVec2,
     /// Image pixels per crop pixel.
     pub scale: f64,
+    /// The crop's +x runs against `x_axis` (a left–right mirror image; +y is unchanged).
+    pub mirrored: bool,
 }
 
 impl UprightCrop {
@@ -171,6 +174,7 @@ impl UprightCrop {
             centre_px: x_axis * mid.x + y_axis * mid.y,
             x_axis,
             scale: extent / f64::from(size),
+            mirrored: false,
         })
     }
 
@@ -202,6 +206,7 @@ impl UprightCrop {
             centre_px: x_axis * mid.x + y_axis * mid.y,
             x_axis,
             scale: extent / f64::from(size),
+            mirrored: false,
         })
     }
 
@@ -218,9 +223,23 @@ impl UprightCrop {
         }
     }
 
+    /// The same crop mirrored left–right about its vertical centre line: what it shows on its
+    /// left, the mirror shows on its right, and the head stays up.
+    pub fn mirror(&self) -> Self {
+        Self {
+            x_axis: -self.x_axis,
+            mirrored: !self.mirrored,
+            ..*self
+        }
+    }
+
     /// The crop's +y direction in the image.
     pub fn y_axis(&self) -> DVec2 {
-        DVec2::new(-self.x_axis.y, self.x_axis.x)
+        if self.mirrored {
+            DVec2::new(self.x_axis.y, -self.x_axis.x)
+        } else {
+            DVec2::new(-self.x_axis.y, self.x_axis.x)
+        }
     }
 
     /// The image direction of "up" in the crop (the patient's head).
@@ -348,6 +367,7 @@ mod tests {
             centre_px: DVec2::new(320.0, 240.0),
             x_axis: DVec2::new(0.0, 1.0),
             scale: 2.0,
+            mirrored: false,
         };
         let p = DVec2::new(100.0, 400.0);
         assert!((c.to_image(c.to_crop(p)) - p).length() < 1e-9);
@@ -356,6 +376,18 @@ mod tests {
         let mid = c.to_image(DVec2::new(96.0, 96.0));
         assert!(((top - mid).normalize() - c.up()).length() < 1e-9);
         assert!((c.up() - DVec2::new(1.0, 0.0)).length() < 1e-9);
+        // The mirror keeps the centre line and the head, and swaps the sides.
+        let m = c.mirror();
+        assert!((m.to_image(m.to_crop(p)) - p).length() < 1e-9);
+        assert!((m.up() - c.up()).length() < 1e-9);
+        assert!(
+            (m.to_image(DVec2::new(96.0, 10.0)) - c.to_image(DVec2::new(96.0, 10.0))).length()
+                < 1e-9
+        );
+        let q = c.to_crop(p);
+        let qm = m.to_crop(p);
+        assert!((qm.x - (192.0 - q.x)).abs() < 1e-9 && (qm.y - q.y).abs() < 1e-9);
+        assert_eq!(m.mirror(), c);
     }
 
     #[test]
@@ -367,6 +399,7 @@ mod tests {
             centre_px: DVec2::new(4.0, 4.0),
             x_axis: DVec2::new(1.0, 0.0),
             scale: 1.0,
+            mirrored: false,
         };
         let mut out = vec![0; 8 * 8 * 3];
         c.sample_rgb(w, h, &rgb, &mut out);

@@ -6,14 +6,16 @@
 //! - [`onnx`]: a sidecar-described network run through the inference backend ([`Detector`]).
 //! - [`paper15`]: COCO-17 (or any named set) to the paper's 15 joints (neck, head top).
 //! - [`visibility`]: inside the frustum, and not occluded, from the aligned depth.
-//! - [`multiview`]: all views in parallel, with the second stage on zoomed crops.
+//! - [`multiview`]: all views in parallel, both stages, both branches.
+//! - [`zoom`]: the second stage's upper-body crop and the rule by which it refines.
 //! - [`score`]: PCK and pixel errors against the simulated suite's truth.
 //!
 //! - [`fusion`]: the colour and depth branches weighted by their reliability per joint.
 //! - [`reliability`]: the classifier that says which branch to trust where they disagree.
 //!
 //! What ships: the colour branch (MoveNet Lightning, converted here) and the depth branch (a
-//! height-map heatmap network trained here on the simulated suite), each with its sidecar.
+//! height-map heatmap network trained here on the simulated suite, and its zoom for the second
+//! stage, fine-tuned from it), each with its sidecar.
 
 pub mod crop;
 pub mod fusion;
@@ -25,6 +27,7 @@ pub mod score;
 pub mod sidecar;
 pub mod training;
 pub mod visibility;
+pub mod zoom;
 
 use glam::DVec2;
 

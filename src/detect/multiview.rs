@@ -1,6 +1,8 @@
 //! All camera views at once: one network session per view, run in parallel, the first stage on
 //! the upright patient crop and the second on a zoomed crop of the upper body, which refines the
-//! arms (the radial artery lies at the wrist) and the head.
+//! arms (the radial artery lies at the wrist) and the head. Both branches have a second stage:
+//! the colour one runs its own network on the zoom, the depth one a network fine-tuned on
+//! zoomed height maps (it sees through the drapes, where the colour branch is blind).
 
 use std::path::Path;
 use std::time::Instant;
@@ -13,26 +15,12 @@ use super::fusion::{Fusion, ViewContext};
 use super::onnx::OnnxDetector;
 use super::paper15::{Scored, to_paper15};
 use super::visibility::visibility;
-use super::{DetectError, Detector, Keypoint2d, RawKeypoint};
+use super::zoom::{depth_zoom_crop, override_refined, upper_body_crop};
+use super::{DetectError, Detector, Keypoint2d};
 use crate::body::joints::PAPER15;
 use crate::geometry::camera::Camera;
 use crate::ml::InferenceBackend;
 use crate::sensors::{FrameSet, View};
-
-/// The joints the second stage may override.
-pub const REFINED: [&str; 11] = [
-    "right_hip",
-    "left_hip",
-    "right_wrist",
-    "left_wrist",
-    "right_elbow",
-    "left_elbow",
-    "right_shoulder",
-    "left_shoulder",
-    "neck",
-    "head_top",
-    "nose",
-];
 
 /// One view's detections.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,8 +31,10 @@ pub struct ViewDetections {
     pub joints: Vec<Keypoint2d>,
     /// The first-stage crop (`None` when the patient region is not in view).
     pub crop: Option<UprightCrop>,
-    /// The second-stage crop, when it ran.
+    /// The colour branch's second-stage crop, when it ran.
     pub zoom: Option<UprightCrop>,
+    /// The depth branch's second-stage crop, when it ran.
+    pub depth_zoom: Option<UprightCrop>,
     /// Wall time of this view, milliseconds.
     pub latency_ms: f64,
 }
@@ -75,6 +65,9 @@ pub struct DetectOptions {
     /// gain a few tenths of a point of PCK@0.1 over 1 and lose as little to 4, at half the
     /// latency of 4 (`autocbct eval keypoints2d --depth-shifts N`).
     pub depth_shifts: usize,
+    /// The depth branch also runs on the mirror image of each crop, with left and right
+    /// swapped back, and the runs are merged as the shifted ones are.
+    pub depth_flip: bool,
 }
 
 impl Default for DetectOptions {
@@ -84,6 +77,7 @@ impl Default for DetectOptions {
             second_stage: true,
             refine_score_ratio: 0.8,
             depth_shifts: 2,
+            depth_flip: false,
         }
     }
 }
@@ -92,6 +86,7 @@ impl Default for DetectOptions {
 pub struct MultiViewDetector {
     detectors: Vec<Box<dyn Detector>>,
     depth: Vec<Box<dyn Detector>>,
+    depth_zoom: Vec<Box<dyn Detector>>,
     fusion: Option<Fusion>,
     /// Options.
     pub options: DetectOptions,
@@ -124,6 +119,7 @@ impl MultiViewDetector {
         Self {
             detectors,
             depth: Vec::new(),
+            depth_zoom: Vec::new(),
             fusion: None,
             options: DetectOptions::default(),
         }
@@ -145,17 +141,43 @@ impl MultiViewDetector {
         Ok(self)
     }
 
-    /// Loads the shipped colour and depth models and the fusion (colour alone when the depth
-    /// model or the fusion file is absent).
+    /// Adds the depth branch's second stage: a depth network for the upper-body zoom (one
+    /// session per view). It runs only with the depth branch.
+    pub fn with_depth_zoom(
+        mut self,
+        backend: &dyn InferenceBackend,
+        sidecar: &Path,
+    ) -> Result<Self, DetectError> {
+        let views = self.detectors.len();
+        self.depth_zoom = (0..views)
+            .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(self)
+    }
+
+    /// Loads the shipped colour and depth models, the depth zoom and the fusion (colour alone
+    /// when the depth model or the fusion file is absent; no depth second stage when its model
+    /// is).
     pub fn load_default(backend: &dyn InferenceBackend, views: usize) -> Result<Self, DetectError> {
         let rgb = Self::load(backend, &super::onnx::default_rgb_sidecar(), views)?;
         let depth = super::onnx::default_depth_sidecar();
+        let zoom = super::onnx::default_depth_zoom_sidecar();
         let fusion = super::fusion::default_path();
         if depth.is_file() && fusion.is_file() {
-            rgb.with_depth(backend, &depth, Some(Fusion::read(&fusion)?))
+            let d = rgb.with_depth(backend, &depth, Some(Fusion::read(&fusion)?))?;
+            if zoom.is_file() {
+                d.with_depth_zoom(backend, &zoom)
+            } else {
+                Ok(d)
+            }
         } else {
             Ok(rgb)
         }
+    }
+
+    /// True when the depth branch has its second stage.
+    pub fn has_depth_zoom(&self) -> bool {
+        !self.depth_zoom.is_empty()
     }
 
     /// True when the depth branch is loaded.
@@ -215,21 +237,34 @@ impl MultiViewDetector {
         let mut depth: Vec<Option<&mut Box<dyn Detector>>> =
             self.depth.iter_mut().map(Some).collect();
         depth.resize_with(self.detectors.len(), || None);
+        let mut zoom: Vec<Option<&mut Box<dyn Detector>>> =
+            self.depth_zoom.iter_mut().map(Some).collect();
+        zoom.resize_with(self.detectors.len(), || None);
         self.detectors
             .par_iter_mut()
             .zip(depth)
+            .zip(zoom)
             .zip(jobs)
-            .map(|((det, depth), (view, cam))| {
-                let depth = depth.map(|d| d.as_mut());
+            .map(|(((det, depth), zoom), (view, cam))| {
+                let depth = DepthNets {
+                    first: depth.map(|d| d.as_mut()),
+                    zoom: zoom.map(|d| d.as_mut()),
+                };
                 detect_view(det.as_mut(), depth, fusion, view, cam, region, options)
             })
             .collect()
     }
 }
 
+/// One view's depth networks: the first stage's and the zoom's.
+struct DepthNets<'a> {
+    first: Option<&'a mut (dyn Detector + 'static)>,
+    zoom: Option<&'a mut (dyn Detector + 'static)>,
+}
+
 fn detect_view(
     det: &mut dyn Detector,
-    depth: Option<&mut (dyn Detector + 'static)>,
+    depth: DepthNets<'_>,
     fusion: Option<&Fusion>,
     view: &View,
     cam: &Camera,
@@ -250,11 +285,12 @@ fn detect_view(
             joints: vec![none; 15],
             crop: None,
             zoom: None,
+            depth_zoom: None,
             latency_ms: t.elapsed().as_secs_f64() * 1e3,
         });
     };
     // What runs: the branches asked for, as far as they are loaded.
-    let branches = match (depth.is_some(), fusion.is_some(), options.branches) {
+    let branches = match (depth.first.is_some(), fusion.is_some(), options.branches) {
         (false, _, _) | (true, false, Branches::Fused) => Branches::Rgb,
         (true, _, b) => b,
     };
@@ -274,37 +310,39 @@ fn detect_view(
     {
         let raw2 = det.detect(view, cam, region, &z)?;
         let p2 = to_paper15(&names, &raw2);
-        let gate_px = z.side_px() * 0.25;
-        for (i, name) in PAPER15.iter().enumerate() {
-            if !REFINED.contains(name) {
-                continue;
-            }
-            if let (Some((a, sa)), Some((b, sb))) = (p15[i], p2[i])
-                && sb >= sa * options.refine_score_ratio
-                && (a - b).length() < gate_px
-                && inside_crop(&z, b)
-            {
-                p15[i] = Some((b, sb));
-                refined[i] = true;
-            }
-        }
+        refined = override_refined(&mut p15, &p2, &z, options.refine_score_ratio);
         zoom = Some(z);
     }
+    let mut depth_zoom = None;
     if branches != Branches::Rgb
-        && let Some(d) = depth
+        && let Some(d) = depth.first
         && let Some(dcrop) = UprightCrop::for_region(cam, region, d.input_size())
     {
         let names = d.joints().to_vec();
-        let pd = depth_shifted(d, view, cam, region, &dcrop, options.depth_shifts, &names)?;
+        let shifts = (options.depth_shifts, options.depth_flip);
+        let mut pd = depth_shifted(d, view, cam, region, &dcrop, shifts, &names)?;
+        let mut depth_refined = [false; 15];
+        if options.second_stage
+            && let Some(z) = depth.zoom
+            && let Some(zc) = depth_zoom_crop(&pd, &dcrop, cam, z.input_size())
+        {
+            let names = z.joints().to_vec();
+            let pz = depth_shifted(z, view, cam, region, &zc, shifts, &names)?;
+            depth_refined = override_refined(&mut pd, &pz, &zc, options.refine_score_ratio);
+            depth_zoom = Some(zc);
+        }
         let context = ViewContext::new(cam, &view.depth, region, &crop);
         for (i, slot) in p15.iter_mut().enumerate() {
             *slot = match fusion.filter(|_| branches == Branches::Fused) {
-                None => pd[i],
+                None => {
+                    refined[i] = depth_refined[i];
+                    pd[i]
+                }
                 Some(f) => f
                     .fuse(i, *slot, pd[i], refined[i], Some(&context))
                     .map(|x| {
                         if x.rgb_share < 0.5 {
-                            refined[i] = false;
+                            refined[i] = depth_refined[i];
                         }
                         (x.uv_px, x.score)
                     }),
@@ -329,6 +367,7 @@ fn detect_view(
         joints,
         crop: Some(crop),
         zoom,
+        depth_zoom,
         latency_ms: t.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -342,7 +381,7 @@ fn depth_shifted(
     cam: &Camera,
     region: &PatientRegion,
     crop: &UprightCrop,
-    shifts: usize,
+    (shifts, flip): (usize, bool),
     names: &[String],
 ) -> Result<[Scored; 15], DetectError> {
     let half_cell = f64::from(crop.size) / (2.0 * f64::from(d.heatmap_side()));
@@ -356,6 +395,13 @@ fn depth_shifted(
         let c = crop.shifted(dx * half_cell, dy * half_cell);
         let raw = d.detect(view, cam, region, &c)?;
         runs.push(to_paper15(names, &raw));
+        if flip {
+            // The mirror image shows the patient's left where the right was: what the network
+            // calls a left joint there is the right one.
+            let raw = d.detect(view, cam, region, &c.mirror())?;
+            let m = to_paper15(names, &raw);
+            runs.push(std::array::from_fn(|j| m[mirror_joint(j)]));
+        }
     }
     if runs.len() == 1 {
         return Ok(runs[0]);
@@ -389,48 +435,17 @@ fn depth_shifted(
     Ok(out)
 }
 
-fn inside_crop(c: &UprightCrop, p: DVec2) -> bool {
-    let q = c.to_crop(p);
-    let s = f64::from(c.size);
-    q.x >= 0.0 && q.y >= 0.0 && q.x < s && q.y < s
-}
-
-/// The zoomed crop: the head, shoulders, arms and hips the first stage found (score ≥ 0.2),
-/// padded, upright like the first crop; `None` when too little was found or the zoom would not
-/// gain resolution.
-fn upper_body_crop(
-    names: &[String],
-    raw: &[RawKeypoint],
-    first: &UprightCrop,
-    cam: &Camera,
-) -> Option<UprightCrop> {
-    const PARTS: [&str; 13] = [
-        "nose",
-        "left_ear",
-        "right_ear",
-        "left_shoulder",
-        "right_shoulder",
-        "left_elbow",
-        "right_elbow",
-        "left_wrist",
-        "right_wrist",
-        "left_hip",
-        "right_hip",
-        "neck",
-        "head_top",
-    ];
-    let pts: Vec<DVec2> = names
-        .iter()
-        .zip(raw)
-        .filter(|(n, k)| PARTS.contains(&n.as_str()) && k.score >= 0.2 && k.uv_px.is_finite())
-        .map(|(_, k)| k.uv_px)
-        .collect();
-    if pts.len() < 5 {
-        return None;
-    }
-    let z = UprightCrop::around(&pts, first.up(), first.size, 1.35, 48.0)?;
-    let w = f64::from(cam.intrinsics.width.max(cam.intrinsics.height));
-    (z.scale < first.scale * 0.8 && z.side_px() < w * 2.0).then_some(z)
+/// The paper-15 index of the joint on the other side (itself for the midline joints).
+fn mirror_joint(j: usize) -> usize {
+    let name = PAPER15[j];
+    let other = if let Some(rest) = name.strip_prefix("left_") {
+        format!("right_{rest}")
+    } else if let Some(rest) = name.strip_prefix("right_") {
+        format!("left_{rest}")
+    } else {
+        return j;
+    };
+    PAPER15.iter().position(|n| *n == other).unwrap_or(j)
 }
 
 #[cfg(test)]
@@ -440,6 +455,7 @@ mod tests {
     use nalgebra::{Isometry3, Point3};
 
     use super::*;
+    use crate::detect::RawKeypoint;
     use crate::detect::sidecar::Branch;
     use crate::geometry::camera::Intrinsics;
     use crate::sensors::{DepthImage, RgbImage};
@@ -488,6 +504,19 @@ mod tests {
     }
 
     #[test]
+    fn the_mirror_swaps_sides_and_keeps_the_midline() {
+        for (j, name) in PAPER15.iter().enumerate() {
+            let m = PAPER15[mirror_joint(j)];
+            match name.split_once('_') {
+                Some(("left", rest)) => assert_eq!(m, format!("right_{rest}")),
+                Some(("right", rest)) => assert_eq!(m, format!("left_{rest}")),
+                _ => assert_eq!(m, *name),
+            }
+            assert_eq!(mirror_joint(mirror_joint(j)), j);
+        }
+    }
+
+    #[test]
     fn shifted_runs_recover_precision_a_coarse_heatmap_loses() {
         let camera = Camera::looking_at(
             "cam0",
@@ -524,8 +553,16 @@ mod tests {
             truth_px: truth_px.clone(),
         };
         let mut mean_err = |shifts| {
-            let got =
-                depth_shifted(&mut det, &view, &camera, &region, &crop, shifts, &names).unwrap();
+            let got = depth_shifted(
+                &mut det,
+                &view,
+                &camera,
+                &region,
+                &crop,
+                (shifts, false),
+                &names,
+            )
+            .unwrap();
             got.iter()
                 .zip(&truth_px)
                 .map(|(g, t)| (g.unwrap().0 - *t).length())

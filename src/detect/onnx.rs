@@ -29,6 +29,14 @@ pub fn default_depth_sidecar() -> std::path::PathBuf {
         .join("depth_keypoints.json")
 }
 
+/// The shipped depth zoom model's sidecar (the depth branch's second stage).
+pub fn default_depth_zoom_sidecar() -> std::path::PathBuf {
+    crate::doctor::assets_dir()
+        .join("models")
+        .join("depth_zoom")
+        .join("depth_zoom.json")
+}
+
 /// A sidecar-described network with its pre-allocated input tensor.
 pub struct OnnxDetector {
     sidecar: Sidecar,

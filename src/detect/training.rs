@@ -3,10 +3,17 @@
 //! crop coordinates.
 //!
 //! `autocbct dev depth-crops` writes them as npz; the recipe in `assets/models/depth_keypoints/`
-//! trains on that file.
+//! trains on that file. With `--zoom`, the crops are the second stage's instead: the upper body
+//! framed from the true joints with the scatter of a first-stage detection, for the depth zoom
+//! network in `assets/models/depth_zoom/`.
+
+use glam::DVec2;
 
 use super::crop::{PatientRegion, UprightCrop};
+use super::zoom::{ZOOM_FRAMES, upper_body_zoom};
+use crate::body::joints::PAPER15;
 use crate::sim::{Scenario, SimulatedSuite};
+use crate::util::rng::Rng;
 
 /// The height range the depth network reads, metres above the patient surface.
 pub const HEIGHT_RANGE_M: [f64; 2] = [-0.1, 0.6];
@@ -26,13 +33,48 @@ pub struct DepthSample {
     pub scenario: String,
 }
 
+/// Which crops [`depth_crops`] cuts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CropKind {
+    /// The first stage's crop of the whole patient region.
+    Patient,
+    /// The second stage's zoom on the upper body.
+    UpperBody,
+}
+
+/// The second stage's crop as it is cut at run time from first-stage detections, made from the
+/// true joints: each moved by Gaussian noise of 1 % of the first crop's side (the first stage's
+/// scatter), then the crop scaled by ±10 % and moved by up to 4 % of its side.
+fn zoom_from_truth(
+    first: &UprightCrop,
+    cam: &crate::geometry::camera::Camera,
+    truth: &[crate::sim::truth::Joint2d],
+    rng: &mut Rng,
+) -> Option<UprightCrop> {
+    let sd = first.side_px() * 0.01;
+    let pts: Vec<DVec2> = PAPER15
+        .iter()
+        .zip(truth)
+        .filter(|(n, j)| ZOOM_FRAMES.contains(n) && j.in_frustum)
+        .map(|(_, j)| DVec2::new(j.uv[0] + rng.normal() * sd, j.uv[1] + rng.normal() * sd))
+        .collect();
+    let z = upper_body_zoom(&pts, first, cam)?;
+    let s = f64::from(z.size);
+    let moved = z.shifted(rng.range(-0.04, 0.04) * s, rng.range(-0.04, 0.04) * s);
+    Some(UprightCrop {
+        scale: moved.scale * rng.range(0.9, 1.1),
+        ..moved
+    })
+}
+
 /// Renders `per_seed` framesets for each of `seeds` seeds of each scenario and cuts a crop of
-/// every view. `progress` gets (done, total).
+/// every view (of the `kind` asked for). `progress` gets (done, total).
 pub fn depth_crops(
     scenarios: &[Scenario],
     seeds: std::ops::Range<u64>,
     per_seed: u64,
     size: u32,
+    kind: CropKind,
     progress: &dyn Fn(usize, usize),
 ) -> Result<Vec<DepthSample>, crate::sim::suite::SimError> {
     let total = scenarios.len() * seeds.clone().count();
@@ -57,8 +99,18 @@ pub fn depth_crops(
                     let Some(cam) = sim.cameras.iter().find(|c| c.name == view.camera) else {
                         continue;
                     };
-                    let Some(crop) = UprightCrop::for_region(cam, &region, size) else {
+                    let Some(first) = UprightCrop::for_region(cam, &region, size) else {
                         continue;
+                    };
+                    let crop = match kind {
+                        CropKind::Patient => first,
+                        CropKind::UpperBody => {
+                            let mut rng = Rng::new(seed.wrapping_mul(1_000_003) ^ out.len() as u64);
+                            match zoom_from_truth(&first, cam, &vt.paper15, &mut rng) {
+                                Some(z) => z,
+                                None => continue,
+                            }
+                        }
                     };
                     let mut height_m = vec![0.0; (size * size) as usize];
                     crop.sample_height(cam, &region, &view.depth, HEIGHT_RANGE_M, &mut height_m);

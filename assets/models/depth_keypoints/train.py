@@ -24,6 +24,12 @@ peak (a level set of a Gaussian is symmetric about its centre, so this is sub-ce
 score = the peak value clamped to [0,1].
 
 Usage: python train.py depth_crops.npz out_dir [--epochs E] [--batch B] [--lr LR]
+
+The second stage's depth zoom network (`assets/models/depth_zoom/`) is the same network,
+fine-tuned from this one's weights on the upper-body zoom crops:
+`autocbct dev depth-crops --zoom --seeds 200 --per-seed 4 --out zoom_crops.npz`, then
+`python train.py zoom_crops.npz out_dir --init depth_keypoints/net.pt --group 12 --lr 1e-3
+--epochs 10 --time-limit 1500 --stem depth_zoom --name depth-zoom-heightmap`.
 """
 
 import argparse
@@ -299,16 +305,23 @@ def main():
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--time-limit", type=float, default=0.0,
                     help="seconds; if >0, the epoch count is cut so training ends in time")
+    ap.add_argument("--init", default=None, help="start from these weights (a net.pt)")
+    ap.add_argument("--group", type=int, default=15, help="crops per (scenario, seed)")
+    ap.add_argument("--stem", default="depth_keypoints", help="file stem of the .onnx/.json")
+    ap.add_argument("--name", default="depth-keypoints-heightmap", help="the sidecar's name")
     args = ap.parse_args()
     os.makedirs(args.out_dir, exist_ok=True)
     t0 = time.time()
 
     h, uv, scen, inf, occ = load(args.data)
-    tr, va = split(scen)
+    tr, va = split(scen, group=args.group)
     print(f"{len(h)} crops: train {len(tr)}, val {len(va)}", flush=True)
     htr, uvtr = torch.from_numpy(h[tr]), torch.from_numpy(uv[tr])
 
     net = Net()
+    if args.init:
+        net.load_state_dict(torch.load(args.init))
+        print(f"weights from {args.init}", flush=True)
     nparam = sum(p.numel() for p in net.parameters())
     print(f"parameters: {nparam}", flush=True)
     net = net.to(memory_format=torch.channels_last)
@@ -382,7 +395,7 @@ def main():
     # export
     net.eval()
     exp = Export(net).eval()
-    onnx_path = os.path.join(args.out_dir, "depth_keypoints.onnx")
+    onnx_path = os.path.join(args.out_dir, args.stem + ".onnx")
     dummy = torch.from_numpy(h[va[:1]])[..., None]
     torch.onnx.export(exp, (dummy,), onnx_path, input_names=["height"], output_names=["keypoints"],
                       opset_version=17, dynamo=False)
@@ -425,10 +438,11 @@ def main():
 
     sha = hashlib.sha256(open(onnx_path, "rb").read()).hexdigest()
     fv = log["final_validation"]
+    zoom = args.init is not None
     side = {
-        "name": "depth-keypoints-heightmap",
+        "name": args.name,
         "branch": "depth",
-        "file": "depth_keypoints.onnx",
+        "file": args.stem + ".onnx",
         "sha256": sha,
         "input": {"name": "height", "shape": [1, 128, 128, 1], "dtype": "float32",
                   "layout": "NHWC", "channels": "height_m", "range": [-0.1, 0.6]},
@@ -437,8 +451,10 @@ def main():
                    "heatmap_side": H},
         "joints": JOINTS,
         "provenance": {"source": "trained by the autocbct authors on simulated height-map crops: "
-                                 "autocbct dev depth-crops --seeds 200 --per-seed 5",
-                       "recipe": "train.py"},
+                                 + ("autocbct dev depth-crops --zoom --seeds 200 --per-seed 4, "
+                                    "fine-tuned from depth_keypoints" if zoom else
+                                    "autocbct dev depth-crops --seeds 200 --per-seed 5"),
+                       "recipe": "../depth_keypoints/train.py" if zoom else "train.py"},
         "licence": "Apache-2.0 (trained by the autocbct authors on synthetic data from the simulated suite)",
         "architecture": {"type": "encoder-decoder heatmap net (1/16 bottleneck, skips, 64x64 heatmaps)",
                          "parameters": int(nparam),
@@ -450,7 +466,7 @@ def main():
                        for k in ("overall", "draped") if k in fv and "mean_px" in fv[k]},
         "ort_latency_ms_1thread": round(lat, 3),
     }
-    with open(os.path.join(args.out_dir, "depth_keypoints.json"), "w") as f:
+    with open(os.path.join(args.out_dir, args.stem + ".json"), "w") as f:
         json.dump(side, f, indent=1)
         f.write("\n")
     print(json.dumps({"sha256": sha, "val": brief(log["final_validation"])}), flush=True)
