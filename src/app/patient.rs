@@ -146,8 +146,9 @@ impl PatientTracking {
     }
 }
 
-/// The tiles' overlays: blue detections shaded by ρ, green reprojections shaded by their error
-/// (bright green = on the detection, dark = 15 px or more off).
+/// The tiles' overlays: the second stage's zoom crops (amber: depth, violet: colour), blue
+/// detections shaded by ρ (ringed in white where the zoom refined them), green reprojections
+/// shaded by their error (bright green = on the detection, dark = 15 px or more off).
 pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
     cameras
         .iter()
@@ -156,23 +157,40 @@ pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
             let Some(i) = p.views.iter().position(|v| &v.camera == name) else {
                 return out;
             };
-            for d in &p.views[i].joints {
+            let v = &p.views[i];
+            let zooms = [
+                (v.depth_zoom, egui::Color32::from_rgb(240, 170, 40)),
+                (v.zoom, egui::Color32::from_rgb(170, 110, 240)),
+            ];
+            for (zoom, color) in zooms {
+                if let Some(z) = zoom {
+                    let s = f64::from(z.size);
+                    let corners = [(0.0, 0.0), (s, 0.0), (s, s), (0.0, s)].map(|(x, y)| {
+                        let q = z.to_image(glam::DVec2::new(x, y));
+                        [q.x as f32, q.y as f32]
+                    });
+                    out.push(Overlay::Outline { corners, color });
+                }
+            }
+            for d in &v.joints {
                 if d.rho > 0.0 && d.uv_px[0].is_finite() {
                     let a = (80.0 + 175.0 * d.rho.clamp(0.0, 1.0)) as u8;
-                    out.push(Overlay {
+                    out.push(Overlay::Dot {
                         uv: [d.uv_px[0] as f32, d.uv_px[1] as f32],
                         color: egui::Color32::from_rgba_unmultiplied(40, 110, 255, a),
                         radius: 3.0,
+                        ring: d.refined,
                     });
                 }
             }
             for (uv, err) in p.reprojected[i].iter().flatten() {
                 let q = 1.0 - (err.unwrap_or(15.0) / 15.0).clamp(0.0, 1.0);
                 let g = (90.0 + 165.0 * q) as u8;
-                out.push(Overlay {
+                out.push(Overlay::Dot {
                     uv: [uv[0] as f32, uv[1] as f32],
                     color: egui::Color32::from_rgb(30, g, 60),
                     radius: 2.0,
+                    ring: false,
                 });
             }
             out

@@ -14,15 +14,27 @@ pub enum TileMode {
     Depth,
 }
 
-/// A point drawn over a tile.
+/// Something drawn over a tile, in the camera image's pixels.
 #[derive(Clone, Debug)]
-pub struct Overlay {
-    /// Pixel position in the camera image.
-    pub uv: [f32; 2],
-    /// Fill colour.
-    pub color: egui::Color32,
-    /// Radius in screen points.
-    pub radius: f32,
+pub enum Overlay {
+    /// A dot.
+    Dot {
+        /// Pixel position in the camera image.
+        uv: [f32; 2],
+        /// Fill colour.
+        color: egui::Color32,
+        /// Radius in screen points.
+        radius: f32,
+        /// Drawn with a white ring (a joint the second stage refined).
+        ring: bool,
+    },
+    /// A closed outline through four image points (a crop a network saw).
+    Outline {
+        /// The corners in order, image pixels.
+        corners: [[f32; 2]; 4],
+        /// Line colour.
+        color: egui::Color32,
+    },
 }
 
 /// The tiles' textures.
@@ -92,13 +104,44 @@ impl Tiles {
                 let aspect = size[1] as f32 / size[0].max(1) as f32;
                 let tile = egui::vec2(tile_w, tile_w * aspect);
                 ui.vertical(|ui| {
-                    let r = ui.add(egui::Image::new((tex.id(), tile)).sense(egui::Sense::hover()));
+                    let r = ui
+                        .add(egui::Image::new((tex.id(), tile)).sense(egui::Sense::hover()))
+                        .on_hover_text(
+                            "Blue: the joints found in this view, brighter = more confident; \
+                             ringed: refined on the zoomed crop (amber box: depth, violet: \
+                             colour). Green: the fitted body's joints seen from this camera.",
+                        );
                     let painter = ui.painter_at(r.rect);
                     let scale = tile.x / size[0].max(1) as f32;
+                    let at = |uv: [f32; 2]| {
+                        (uv[0].is_finite() && uv[1].is_finite())
+                            .then(|| r.rect.min + egui::vec2(uv[0] * scale, uv[1] * scale))
+                    };
                     for o in overlays.get(i).into_iter().flatten() {
-                        if o.uv[0].is_finite() && o.uv[1].is_finite() {
-                            let p = r.rect.min + egui::vec2(o.uv[0] * scale, o.uv[1] * scale);
-                            painter.circle_filled(p, o.radius, o.color);
+                        match o {
+                            Overlay::Dot {
+                                uv,
+                                color,
+                                radius,
+                                ring,
+                            } => {
+                                let Some(p) = at(*uv) else { continue };
+                                painter.circle_filled(p, *radius, *color);
+                                if *ring {
+                                    let white = egui::Stroke::new(1.0, egui::Color32::WHITE);
+                                    painter.circle_stroke(p, radius + 1.5, white);
+                                }
+                            }
+                            Overlay::Outline { corners, color } => {
+                                let pts: Option<Vec<egui::Pos2>> =
+                                    corners.iter().map(|c| at(*c)).collect();
+                                if let Some(pts) = pts {
+                                    painter.add(egui::Shape::closed_line(
+                                        pts,
+                                        egui::Stroke::new(1.0, *color),
+                                    ));
+                                }
+                            }
                         }
                     }
                     let check = checks.iter().find(|c| &c.camera == name);

@@ -374,9 +374,13 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
             .collect();
         let miss = t.iter().filter(|x| x.error_xy_m >= 0.025).count();
         if miss > 0 {
+            let crown_used = t.iter().any(|x| x.from_depth);
             let placed = match k {
-                2 => {
+                2 if crown_used => {
                     "the head top is the crown found in the depth images where it is seen (a C-arm detector hanging low over the head can pass for more head), and the fitted body's otherwise"
+                }
+                2 => {
+                    "the head top is the fitted body's, whose head is off by the figures of Table S2"
                 }
                 1 => {
                     "the artery is placed on the fitted body and moved sideways onto the middle of the forearm seen in depth where it is seen; its place along the forearm stays the fitted body's, whose wrist is off by the figures of Table S2"
@@ -386,7 +390,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
                 }
             };
             // Where the estimate came from, for the targets refined on depth.
-            let source = if k == 0 {
+            let source = if k == 0 || (k == 2 && !crown_used) {
                 String::new()
             } else {
                 let refined: Vec<&&Target> = t.iter().filter(|x| x.from_depth).collect();

@@ -40,6 +40,10 @@ pub struct TrackArgs {
     /// Track at most this many framesets.
     #[arg(long)]
     frames: Option<usize>,
+    /// Move the head top onto the crown seen in depth (off: the fitted body's head top, which
+    /// is nearer the truth on the simulated suite; for a patient the body model fits poorly).
+    #[arg(long)]
+    head_on_crown: bool,
 }
 
 /// Runs the tracker over a recording.
@@ -84,7 +88,13 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     let regressor = BodyRegressor::load(&backend, &regressor::default_path())?;
     let estimator = BodyEstimator::new(body, regressor);
     let names: Vec<String> = cameras.iter().map(|c| c.name.clone()).collect();
-    let mut tracker = Tracker::new(detector, cameras, estimator, TrackerOptions::default());
+    let options = TrackerOptions {
+        crown: args
+            .head_on_crown
+            .then(autocbct::track::crown::CrownOptions::default),
+        ..TrackerOptions::default()
+    };
+    let mut tracker = Tracker::new(detector, cameras, estimator, options);
     let total = args.frames.unwrap_or(usize::MAX).min(rec.framesets.len());
     let terminal = std::io::stderr().is_terminal();
     let mut frames = Vec::with_capacity(total);

@@ -14,9 +14,13 @@
 //! the crown. When the head is not seen, or the crown lies implausibly far from the mesh, the
 //! mesh's point stands.
 //!
-//! On the lab suite (`autocbct eval --suite lab`) it brings the head top's mean X–Y error from
-//! the fitted body's 2.07 cm to 1.51 cm; what remains is mostly a C-arm detector hanging low over
-//! the head, which in depth looks like more head.
+//! It is off by default (`TrackerOptions::crown`). With the first depth network it brought the
+//! lab suite's head top (`autocbct eval --suite lab`) from the fitted body's 2.07 cm to 1.51 cm.
+//! Since the depth branch has its second stage, the fitted body's head top is 0.89 cm off, and
+//! the crown makes it worse: 1.24 cm, or 1.04 cm when it may move the point by 2 cm at most. A
+//! C-arm detector hanging low over the head looks like more head in depth, and the walk cannot
+//! tell. It stays for `autocbct track --head-on-crown`, where the body fit is poor (a patient
+//! unlike the body model).
 
 use glam::DVec3;
 use nalgebra::Point3;
@@ -47,10 +51,10 @@ pub struct CrownOptions {
     pub max_gap_m: f64,
     /// Where the walk starts, inside the head from the estimate, metres.
     pub start_inside_m: f64,
-    /// A crown farther than this from the estimate is not trusted, metres. The default, 5 cm:
-    /// the fitted body's head top is about 2 cm from the truth on the lab suite, and a crown
-    /// found much farther off is mostly a C-arm detector hanging over the head (lab suite head
-    /// top, mean X–Y error: 1.62 cm with 8 cm, 1.51 cm with 5 cm).
+    /// A crown farther than this from the estimate is not trusted, metres. The default, 5 cm,
+    /// was chosen when the fitted body's head top was about 2 cm off: a crown found much farther
+    /// is mostly a C-arm detector hanging over the head (lab suite head top, mean X–Y error at
+    /// the time: 1.62 cm with 8 cm, 1.51 cm with 5 cm).
     pub max_shift_m: f64,
     /// Samples this far above the estimate are not the head (a detector over it), metres.
     pub max_above_estimate_m: f64,

@@ -82,7 +82,10 @@ pub struct TrackerOptions {
     pub consolidate: bool,
     /// Use the detectors' ρ and v (off: every detection counts fully, for the ablation).
     pub auxiliary_scores: bool,
-    /// Refine the head top on depth (off: the mesh's head top, for the ablation).
+    /// Move the head top onto the crown seen in depth (`None`, the default: the fitted body's
+    /// head top). Off by default since the depth second stage: on the lab suite the fitted
+    /// body's head top is 0.89 cm off, and the crown moves it to 1.04 cm (crown within 2 cm) or
+    /// 1.24 cm (within 5 cm). `autocbct track --head-on-crown` turns it on.
     pub crown: Option<CrownOptions>,
     /// Refine the radial arteries sideways onto the forearm seen in depth (off: the mesh's, for
     /// the ablation).
@@ -99,7 +102,7 @@ impl Default for TrackerOptions {
             temporal: TemporalOptions::default(),
             consolidate: true,
             auxiliary_scores: true,
-            crown: Some(CrownOptions::default()),
+            crown: None,
             forearm: Some(ForearmOptions::default()),
             joint_bounds_slack_m: Some(0.15),
         }
