@@ -129,7 +129,7 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             names[1],
             Branches::Depth,
             &one,
-            "the height-map network, 1 view",
+            "the height-map network on the patient crop + its zoom, 1 view",
         ),
         (
             names[2],

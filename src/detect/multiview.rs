@@ -66,7 +66,10 @@ pub struct DetectOptions {
     /// latency of 4 (`autocbct eval keypoints2d --depth-shifts N`).
     pub depth_shifts: usize,
     /// The depth branch also runs on the mirror image of each crop, with left and right
-    /// swapped back, and the runs are merged as the shifted ones are.
+    /// swapped back, and the runs are merged as the shifted ones are. Off by default: measured
+    /// on the first stage alone, one run and its mirror gave 95.7 % PCK@0.1 in clutter against
+    /// 94.5 % for two shifted runs, but 91.3 % under drapes against 91.6 %, at the same cost
+    /// (`autocbct eval keypoints2d --depth-flip true`).
     pub depth_flip: bool,
 }
 
