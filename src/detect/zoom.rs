@@ -88,25 +88,12 @@ pub(super) fn upper_body_crop(
     first: &UprightCrop,
     cam: &Camera,
 ) -> Option<UprightCrop> {
-    const PARTS: [&str; 13] = [
-        "nose",
-        "left_ear",
-        "right_ear",
-        "left_shoulder",
-        "right_shoulder",
-        "left_elbow",
-        "right_elbow",
-        "left_wrist",
-        "right_wrist",
-        "left_hip",
-        "right_hip",
-        "neck",
-        "head_top",
-    ];
+    // The paper-15 names, and the ears of a COCO model.
+    let frames = |n: &str| ZOOM_FRAMES.contains(&n) || n == "left_ear" || n == "right_ear";
     let pts: Vec<DVec2> = names
         .iter()
         .zip(raw)
-        .filter(|(n, k)| PARTS.contains(&n.as_str()) && k.score >= 0.2 && k.uv_px.is_finite())
+        .filter(|(n, k)| frames(n) && k.score >= 0.2 && k.uv_px.is_finite())
         .map(|(_, k)| k.uv_px)
         .collect();
     upper_body_zoom(&pts, first, cam)
