@@ -14,13 +14,13 @@
 //! the crown. When the head is not seen, or the crown lies implausibly far from the mesh, the
 //! mesh's point stands.
 //!
-//! It is off by default (`TrackerOptions::crown`). With the first depth network it brought the
-//! lab suite's head top (`autocbct eval --suite lab`) from the fitted body's 2.07 cm to 1.51 cm.
-//! Since the depth branch has its second stage, the fitted body's head top is 0.89 cm off, and
-//! the crown makes it worse: 1.24 cm, or 1.04 cm when it may move the point by 2 cm at most. A
-//! C-arm detector hanging low over the head looks like more head in depth, and the walk cannot
-//! tell. It stays for `autocbct track --head-on-crown`, where the body fit is poor (a patient
-//! unlike the body model).
+//! It is off by default (`TrackerOptions::crown`). Before the depth branch had its second stage,
+//! it brought the lab suite's head top (`autocbct eval --suite lab`) from the fitted body's
+//! 2.07 cm to 1.51 cm. Since then the fitted body's head top is 0.89 cm off, and the crown makes
+//! it worse: 1.24 cm, or 1.04 cm when it may move the point by 2 cm at most. A C-arm detector
+//! hanging low over the head looks like more head in depth, and the walk cannot tell. It stays,
+//! behind `autocbct track --head-on-crown`, for patients the body model may fit worse than the
+//! simulated ones (not measured here).
 
 use glam::DVec3;
 use nalgebra::Point3;
