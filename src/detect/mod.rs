@@ -8,6 +8,7 @@
 //! - [`visibility`]: inside the frustum, and not occluded, from the aligned depth.
 //! - [`multiview`]: all views in parallel, both stages, both branches.
 //! - [`zoom`]: the second stage's upper-body crop and the rule by which it refines.
+//! - [`depth_runs`]: the depth network on shifted (and mirrored) copies of a crop, merged.
 //! - [`score`]: PCK and pixel errors against the simulated suite's truth.
 //!
 //! - [`fusion`]: the colour and depth branches weighted by their reliability per joint.
@@ -18,6 +19,7 @@
 //! stage, fine-tuned from it), each with its sidecar.
 
 pub mod crop;
+pub mod depth_runs;
 pub mod fusion;
 pub mod multiview;
 pub mod onnx;
