@@ -102,13 +102,26 @@ fn oracle_error(cams: &[Camera], points: &[Point3<f64>], sigma: f64, outliers: f
         ..Default::default()
     };
     let mut t = Triangulator::new(cams.to_vec(), opts);
+    error_over(&mut t, cams, points, sigma, outliers, true)
+}
+
+/// The mean error of `t` over four rounds of detections of `points` (the same detections for
+/// every caller: one seed), with the outliers left out when `drop_outliers`.
+fn error_over(
+    t: &mut Triangulator,
+    cams: &[Camera],
+    points: &[Point3<f64>],
+    sigma: f64,
+    outliers: f64,
+    drop_outliers: bool,
+) -> f64 {
     let mut rng = Rng::new(2024);
     let (mut sum, mut n) = (0.0, 0);
     for _ in 0..4 {
         for p in points {
             let obs: Vec<_> = labelled_detections(cams, p, sigma, outliers, &mut rng)
                 .into_iter()
-                .map(|d| d.and_then(|(o, outlier)| (!outlier).then_some(o)))
+                .map(|d| d.and_then(|(o, outlier)| (!(drop_outliers && outlier)).then_some(o)))
                 .collect();
             if let Some(x) = t.triangulate(&obs) {
                 sum += (x.point - p).norm();
@@ -129,19 +142,8 @@ fn mean_error(
 ) -> (f64, f64) {
     let mut t = Triangulator::new(cams.to_vec(), opts);
     t.set_bounds(bounds.cloned());
-    let mut rng = Rng::new(2024);
-    let mut sum = 0.0;
-    let mut n = 0;
-    for _ in 0..4 {
-        for p in points {
-            let obs = detections(cams, p, sigma, outliers, &mut rng);
-            if let Some(x) = t.triangulate(&obs) {
-                sum += (x.point - p).norm();
-                n += 1;
-            }
-        }
-    }
-    (sum / n as f64, t.refusal_rate())
+    let e = error_over(&mut t, cams, points, sigma, outliers, false);
+    (e, t.refusal_rate())
 }
 
 #[test]

@@ -41,18 +41,15 @@ struct Row {
 pub fn fusion_calibrate(seeds: u64, frames: u64, out: &std::path::Path) -> anyhow::Result<()> {
     let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
     let backend = OrtBackend::new(rt, 1);
+    // The depth branch as it runs: with its second stage, when it ships.
     let mut det =
         MultiViewDetector::load(&backend, &autocbct::detect::onnx::default_rgb_sidecar(), 3)?
             .with_depth(
                 &backend,
                 &autocbct::detect::onnx::default_depth_sidecar(),
                 None,
-            )?;
-    // The depth branch as it runs: with its second stage, when it ships.
-    let zoom = autocbct::detect::onnx::default_depth_zoom_sidecar();
-    if zoom.is_file() {
-        det = det.with_depth_zoom(&backend, &zoom)?;
-    }
+            )?
+            .with_shipped_depth_zoom(&backend)?;
     let (mut rgb, mut dep) = (Scorecard::default(), Scorecard::default());
     let mut rows = Vec::new();
     for name in SCENARIOS {

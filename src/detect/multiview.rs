@@ -110,10 +110,7 @@ impl MultiViewDetector {
         sidecar: &Path,
         views: usize,
     ) -> Result<Self, DetectError> {
-        let detectors = (0..views)
-            .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self::new(detectors))
+        Ok(Self::new(sessions(backend, sidecar, views)?))
     }
 
     /// From ready detectors, one per view.
@@ -135,10 +132,7 @@ impl MultiViewDetector {
         sidecar: &Path,
         fusion: Option<Fusion>,
     ) -> Result<Self, DetectError> {
-        let views = self.detectors.len();
-        self.depth = (0..views)
-            .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
-            .collect::<Result<Vec<_>, _>>()?;
+        self.depth = sessions(backend, sidecar, self.detectors.len())?;
         self.fusion = fusion;
         Ok(self)
     }
@@ -150,11 +144,21 @@ impl MultiViewDetector {
         backend: &dyn InferenceBackend,
         sidecar: &Path,
     ) -> Result<Self, DetectError> {
-        let views = self.detectors.len();
-        self.depth_zoom = (0..views)
-            .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
-            .collect::<Result<Vec<_>, _>>()?;
+        self.depth_zoom = sessions(backend, sidecar, self.detectors.len())?;
         Ok(self)
+    }
+
+    /// Adds the shipped depth zoom when it ships (unchanged when its model is absent).
+    pub fn with_shipped_depth_zoom(
+        self,
+        backend: &dyn InferenceBackend,
+    ) -> Result<Self, DetectError> {
+        let zoom = super::onnx::default_depth_zoom_sidecar();
+        if zoom.is_file() {
+            self.with_depth_zoom(backend, &zoom)
+        } else {
+            Ok(self)
+        }
     }
 
     /// Loads the shipped colour and depth models, the depth zoom and the fusion (colour alone
@@ -163,15 +167,10 @@ impl MultiViewDetector {
     pub fn load_default(backend: &dyn InferenceBackend, views: usize) -> Result<Self, DetectError> {
         let rgb = Self::load(backend, &super::onnx::default_rgb_sidecar(), views)?;
         let depth = super::onnx::default_depth_sidecar();
-        let zoom = super::onnx::default_depth_zoom_sidecar();
         let fusion = super::fusion::default_path();
         if depth.is_file() && fusion.is_file() {
-            let d = rgb.with_depth(backend, &depth, Some(Fusion::read(&fusion)?))?;
-            if zoom.is_file() {
-                d.with_depth_zoom(backend, &zoom)
-            } else {
-                Ok(d)
-            }
+            rgb.with_depth(backend, &depth, Some(Fusion::read(&fusion)?))?
+                .with_shipped_depth_zoom(backend)
         } else {
             Ok(rgb)
         }
@@ -256,6 +255,17 @@ impl MultiViewDetector {
             })
             .collect()
     }
+}
+
+/// `views` sessions of the model a sidecar describes.
+fn sessions(
+    backend: &dyn InferenceBackend,
+    sidecar: &Path,
+    views: usize,
+) -> Result<Vec<Box<dyn Detector>>, DetectError> {
+    (0..views)
+        .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
+        .collect()
 }
 
 /// One view's depth networks: the first stage's and the zoom's.
