@@ -119,14 +119,13 @@ fn bounds(spec: &GridSpec, cells: impl Iterator<Item = usize>) -> Option<(Vec3, 
     any.then_some((lo, hi))
 }
 
-/// Sorts `points` (room frame) into the regions whose cells they fall in; `keep` says which
-/// points count (inside the crop, not the C-arm itself).
+/// Sorts `points` (room frame: the crop's, so only points that count, none of the C-arm itself)
+/// and `extra` (the table model's) into the regions whose cells they fall in.
 pub(super) fn gather(
     points: &[[f32; 3]],
     extra: &[Vec3],
     spec: &GridSpec,
     comps: &[Vec<usize>],
-    keep: impl Fn(Vec3) -> bool + Sync,
 ) -> RegionPoints {
     let comp_of: FxHashMap<usize, usize> = comps
         .iter()
@@ -155,7 +154,6 @@ pub(super) fn gather(
                 .map(|p| Vec3::from(*p))
                 .filter(inside)
                 .filter_map(assign)
-                .filter(|(_, _, v)| keep(*v))
                 .collect::<Vec<_>>()
         })
         .chain(

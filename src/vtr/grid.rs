@@ -42,7 +42,8 @@ impl GridSpec {
 
     /// The cell of a point (may be outside the grid).
     pub fn cell(&self, p: Vec3) -> IVec3 {
-        ((p - self.origin) / self.voxel).floor().as_ivec3()
+        let f = (p - self.origin) / self.voxel;
+        IVec3::new(floor_i32(f.x), floor_i32(f.y), floor_i32(f.z))
     }
 
     /// The linear index of a cell inside the grid.
@@ -73,6 +74,18 @@ impl GridSpec {
     /// The centre of a cell.
     pub fn centre(&self, c: IVec3) -> Vec3 {
         self.origin + (c.as_vec3() + Vec3::splat(0.5)) * self.voxel
+    }
+}
+
+/// `x.floor() as i32` without the call into libm that x86-64's baseline instruction set (no
+/// SSE4.1 rounding) makes of `floor`: the sweep and the crop ask for millions of cells per run,
+/// and the call was a tenth of the test run's time. Saturates like `as` (NaN gives 0).
+fn floor_i32(x: f32) -> i32 {
+    let t = x as i32;
+    if (t as f32) > x {
+        t.saturating_sub(1)
+    } else {
+        t
     }
 }
 
@@ -122,6 +135,25 @@ impl Bits {
                 f((w << 6) | b);
                 word &= word - 1;
             }
+        }
+    }
+
+    /// [`Bits::for_each_set_in`] for a range of at most 64 bits (`start..start + len`): the range
+    /// is read as one word, at most two loads and no loop over words, which is what the reach
+    /// scan's short rows need.
+    pub fn for_each_set_in_short(&self, start: usize, len: usize, mut f: impl FnMut(usize)) {
+        debug_assert!((1..=64).contains(&len));
+        let (w, off) = (start >> 6, start & 63);
+        let mut word = self.0[w] >> off;
+        if off != 0 && off + len > 64 {
+            word |= self.0[w + 1] << (64 - off);
+        }
+        if len < 64 {
+            word &= (1u64 << len) - 1;
+        }
+        while word != 0 {
+            f(start + word.trailing_zeros() as usize);
+            word &= word - 1;
         }
     }
 
@@ -287,6 +319,52 @@ pub fn distance_field(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn short_ranges_find_the_same_bits_as_long_ones() {
+        let mut rng = crate::util::rng::Rng::new(11);
+        let mut b = Bits::new(640);
+        for _ in 0..200 {
+            b.set((rng.range(0.0, 640.0) as usize).min(639));
+        }
+        for start in 0..576 {
+            for len in [1, 2, 13, 63, 64] {
+                let (mut short, mut long) = (Vec::new(), Vec::new());
+                b.for_each_set_in_short(start, len, |i| short.push(i));
+                b.for_each_set_in(start, start + len - 1, |i| long.push(i));
+                assert_eq!(short, long, "{start}+{len}");
+            }
+        }
+    }
+
+    #[test]
+    fn floor_matches_the_library_floor_everywhere() {
+        let mut xs = vec![
+            0.0f32,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            -0.5,
+            -1e-7,
+            2.999_999_8,
+            -2.999_999_8,
+            1e12,
+            -1e12,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            i32::MAX as f32,
+            i32::MIN as f32,
+        ];
+        let mut rng = crate::util::rng::Rng::new(7);
+        xs.extend((0..10_000).map(|_| rng.range(-500.0, 500.0) as f32));
+        for x in xs {
+            assert_eq!(floor_i32(x), x.floor() as i32, "{x}");
+        }
+    }
 
     #[test]
     fn ranks_number_the_set_bits_and_ranges_find_them() {

@@ -70,8 +70,12 @@ pub(super) fn obstacles_within_reach(
             if (c - r).cmpge(IVec3::ZERO).all() && (c + r).cmplt(spec.dims).all() {
                 let cell = cell as isize;
                 for &(base, x0, x1) in &rows {
-                    let at = cell + base;
-                    is_obstacle.for_each_set_in((at + x0) as usize, (at + x1) as usize, &mut hit);
+                    let (from, len) = ((cell + base + x0) as usize, (x1 - x0 + 1) as usize);
+                    if len <= 64 {
+                        is_obstacle.for_each_set_in_short(from, len, &mut hit);
+                    } else {
+                        is_obstacle.for_each_set_in(from, from + len - 1, &mut hit);
+                    }
                 }
             } else {
                 for (o, _) in &offsets {

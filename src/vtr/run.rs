@@ -65,20 +65,28 @@ pub fn run(
     let steps = fine_steps(suite, samples, trajectory, vmin);
     // The workspace: everything the C-arm's samples cover over the sweep, plus the margin.
     let poses: Vec<Vec<Affine3A>> = steps.par_iter().map(|(_, s)| link_pose(suite, s)).collect();
-    let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
-    for pose in poses
+    let some_poses: Vec<&Vec<Affine3A>> = poses
         .iter()
         .step_by(1 + poses.len() / 64)
         .chain(poses.last())
-    {
-        for s in samples {
-            for p in s.points.iter().step_by(7) {
-                let q = pose[s.link].transform_point3(*p);
-                lo = lo.min(q);
-                hi = hi.max(q);
+        .collect();
+    let (lo, hi) = some_poses
+        .par_iter()
+        .map(|pose| {
+            let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
+            for s in samples {
+                for p in s.points.iter().step_by(7) {
+                    let q = pose[s.link].transform_point3(*p);
+                    lo = lo.min(q);
+                    hi = hi.max(q);
+                }
             }
-        }
-    }
+            (lo, hi)
+        })
+        .reduce(
+            || (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
     let pad = Vec3::splat(config.margin_m + 2.0 * voxel.max_element() + 0.05);
     let spec = GridSpec::covering(lo - pad, hi + pad, voxel);
     // Subtract the C-arm at its current pose.
@@ -87,26 +95,30 @@ pub fn run(
         hi + pad,
         Vec3::splat(config.subtract_margin_m.max(0.005) * 0.5),
     );
-    let mut carm_cells = Vec::new();
-    for s in samples {
-        for p in &s.points {
-            if let Some(i) =
-                subtract_spec.index(subtract_spec.cell(poses[0][s.link].transform_point3(*p)))
-            {
-                carm_cells.push(i);
-            }
-        }
-    }
-    carm_cells.sort_unstable();
+    let sub = &subtract_spec;
+    let mut carm_cells: Vec<usize> = samples
+        .par_iter()
+        .flat_map_iter(|s| {
+            let m = poses[0][s.link];
+            s.points
+                .iter()
+                .filter_map(move |p| sub.index(sub.cell(m.transform_point3(*p))))
+        })
+        .collect();
+    carm_cells.par_sort_unstable();
     carm_cells.dedup();
     let carm_zone = dilate(&subtract_spec, &carm_cells, config.subtract_margin_m);
-    // Crop and subtract in parallel; each kept point becomes its cell index.
-    // (The non-finite points are counted here too: a cloud that is mostly NaN is refused.)
-    let parts: Vec<(Vec<u32>, usize, usize)> = cloud
+    // Crop and subtract in parallel; each kept point becomes its cell index, and is kept for the
+    // exact check of the regions. Most of the room lies outside the workspace: two comparisons
+    // turn those points away. (The non-finite points are counted here too: a cloud that is
+    // mostly NaN is refused.)
+    let (crop_lo, crop_hi) = (spec.origin, spec.origin + spec.dims.as_vec3() * spec.voxel);
+    let parts: Vec<(Vec<u32>, Vec<[f32; 3]>, usize, usize)> = cloud
         .positions_m
         .par_chunks(32 * 1024)
         .map(|chunk| {
-            let mut cells = Vec::with_capacity(chunk.len() / 2);
+            let mut cells = Vec::new();
+            let mut points = Vec::new();
             let (mut removed, mut bad) = (0usize, 0usize);
             for p in chunk {
                 let v = Vec3::from(*p);
@@ -114,7 +126,9 @@ pub fn run(
                     bad += 1;
                     continue;
                 }
-                if config.floor_z_m.is_some_and(|f| v.z < f) {
+                if !(v.cmpge(crop_lo).all() && v.cmplt(crop_hi).all())
+                    || config.floor_z_m.is_some_and(|f| v.z < f)
+                {
                     continue;
                 }
                 let Some(i) = spec.index(spec.cell(v)) else {
@@ -127,19 +141,23 @@ pub fn run(
                     removed += 1;
                 } else {
                     cells.push(i as u32);
+                    points.push(*p);
                 }
             }
-            (cells, removed, bad)
+            (cells, points, removed, bad)
         })
         .collect();
-    let bad: usize = parts.iter().map(|p| p.2).sum();
+    let bad: usize = parts.iter().map(|p| p.3).sum();
     if bad * 2 > total {
         return Err(VtrError::NonFinite { bad, total });
     }
-    let removed: usize = parts.iter().map(|p| p.1).sum();
-    let mut kept: Vec<u32> = Vec::with_capacity(parts.iter().map(|p| p.0.len()).sum());
-    for (cells, _, _) in &parts {
+    let removed: usize = parts.iter().map(|p| p.2).sum();
+    let n_kept = parts.iter().map(|p| p.0.len()).sum();
+    let mut kept: Vec<u32> = Vec::with_capacity(n_kept);
+    let mut kept_points: Vec<[f32; 3]> = Vec::with_capacity(n_kept);
+    for (cells, points, _, _) in &parts {
         kept.extend_from_slice(cells);
+        kept_points.extend_from_slice(points);
     }
     drop(parts);
     // The table is known: its model at its reported state joins the obstacles, so even the parts
@@ -388,12 +406,8 @@ pub fn run(
         let these: Vec<Vec<usize>> = undecided.iter().map(|&k| comps[k].clone()).collect();
         let table_fine = super::surface::cached(&suite.table.robot, confirm::TABLE_FINE_M);
         let table_points = confirm::table_points_near(&table_fine, &table_poses, &spec, &these);
-        let gathered = confirm::gather(&cloud.positions_m, &table_points, &spec, &these, |v| {
-            !config.floor_z_m.is_some_and(|f| v.z < f)
-                && !subtract_spec
-                    .index(subtract_spec.cell(v))
-                    .is_some_and(|i| carm_zone.get(i))
-        });
+        // The crop kept exactly the points that count (inside, above the floor, not the C-arm).
+        let gathered = confirm::gather(&kept_points, &table_points, &spec, &these);
         for (k, pts) in undecided.iter().zip(gathered) {
             region_points[*k] = pts;
         }
