@@ -2,8 +2,6 @@
 //! "danger" bitset (obstacles grown by the safety margin) for O(1) sweep queries, and a coarse
 //! distance field for clearances.
 
-use std::collections::VecDeque;
-
 use glam::{IVec3, Vec3};
 
 /// Grid geometry: origin (min corner), voxel size (may differ per axis), dimensions.
@@ -280,15 +278,52 @@ pub fn dilate(spec: &GridSpec, cells: &[usize], margin: f32) -> Bits {
     out
 }
 
-/// A coarse distance field to the nearest obstacle (breadth-first over 26-neighbours with
-/// Euclidean step lengths), capped at `max_m`; `f32::INFINITY` beyond.
+/// A coarse distance field to the nearest obstacle: the shortest path over 26-neighbours with
+/// Euclidean step lengths, capped at `max_m`; `f32::INFINITY` beyond.
+///
+/// Dial's algorithm: cells wait in buckets one shortest step wide, so a cell is settled when its
+/// bucket comes up and is expanded once, where a first-in-first-out search expands it again
+/// every time a shorter diagonal route reaches it. Any order of relaxation ends at the same
+/// distances (the shortest path sums, bit for bit), so this is only faster.
 pub fn distance_field(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> {
     let mut d = vec![f32::INFINITY; spec.len()];
-    let mut queue = VecDeque::new();
+    let steps = neighbour_steps(spec);
+    let width = spec.voxel.min_element();
+    if !(width > 0.0 && max_m.is_finite()) {
+        return d;
+    }
+    let bucket_of = |x: f32| (x / width) as usize;
+    // Each entry holds the distance it was queued with: a later, shorter one makes it stale.
+    let mut buckets: Vec<Vec<(usize, f32)>> = vec![Vec::new(); bucket_of(max_m) + 2];
     for &i in cells {
         d[i] = 0.0;
-        queue.push_back(i);
+        buckets[0].push((i, 0.0));
     }
+    for b in 0..buckets.len() {
+        while let Some((i, queued)) = buckets[b].pop() {
+            if d[i] < queued {
+                continue;
+            }
+            let c = spec.cell_of(i);
+            for (o, len) in &steps {
+                let Some(j) = spec.index(c + *o) else {
+                    continue;
+                };
+                let nd = d[i] + len;
+                if nd < d[j] && nd <= max_m {
+                    d[j] = nd;
+                    // Rounding can keep a step of exactly one width in this bucket; it is then
+                    // expanded in this same loop.
+                    buckets[bucket_of(nd).max(b)].push((j, nd));
+                }
+            }
+        }
+    }
+    d
+}
+
+/// The 26 neighbour offsets with their lengths, metres.
+fn neighbour_steps(spec: &GridSpec) -> Vec<(IVec3, f32)> {
     let mut steps = Vec::new();
     for dz in -1..=1 {
         for dy in -1..=1 {
@@ -300,25 +335,67 @@ pub fn distance_field(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> 
             }
         }
     }
-    while let Some(i) = queue.pop_front() {
-        let c = spec.cell_of(i);
-        for (o, len) in &steps {
-            let Some(j) = spec.index(c + *o) else {
-                continue;
-            };
-            let nd = d[i] + len;
-            if nd < d[j] && nd <= max_m {
-                d[j] = nd;
-                queue.push_back(j);
-            }
-        }
-    }
-    d
+    steps
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use std::collections::VecDeque;
+
+    /// The first-in-first-out search [`distance_field`] replaced: the reference it must match.
+    fn distance_field_fifo(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> {
+        let mut d = vec![f32::INFINITY; spec.len()];
+        let mut queue = VecDeque::new();
+        for &i in cells {
+            d[i] = 0.0;
+            queue.push_back(i);
+        }
+        let steps = neighbour_steps(spec);
+        while let Some(i) = queue.pop_front() {
+            let c = spec.cell_of(i);
+            for (o, len) in &steps {
+                let Some(j) = spec.index(c + *o) else {
+                    continue;
+                };
+                let nd = d[i] + len;
+                if nd < d[j] && nd <= max_m {
+                    d[j] = nd;
+                    queue.push_back(j);
+                }
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn distance_field_matches_the_fifo_search_bit_for_bit() {
+        let mut rng = crate::util::rng::Rng::new(5);
+        for voxel in [
+            Vec3::splat(0.04),
+            Vec3::new(0.12, 0.08, 0.08),
+            Vec3::splat(0.01),
+        ] {
+            let spec = GridSpec {
+                origin: Vec3::new(-0.3, 0.2, -1.0),
+                voxel,
+                dims: IVec3::new(37, 29, 23),
+            };
+            let cells: Vec<usize> = (0..40)
+                .map(|_| (rng.range(0.0, spec.len() as f64) as usize).min(spec.len() - 1))
+                .collect();
+            for max_m in [0.3, 0.05, 10.0] {
+                let fast = distance_field(&spec, &cells, max_m);
+                let fifo = distance_field_fifo(&spec, &cells, max_m);
+                let reaches = max_m >= voxel.min_element();
+                assert_eq!(fast.iter().any(|d| d.is_finite() && *d > 0.0), reaches);
+                for (i, (a, b)) in fast.iter().zip(&fifo).enumerate() {
+                    assert_eq!(a.to_bits(), b.to_bits(), "cell {i}: {a} vs {b}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn short_ranges_find_the_same_bits_as_long_ones() {

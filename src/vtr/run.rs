@@ -19,6 +19,18 @@ use super::trajectory::{fine_steps, link_pose};
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 
+/// One chunk of the cloud after the crop and the C-arm's subtraction.
+struct CropPart {
+    /// The kept points' cell indices.
+    cells: Vec<u32>,
+    /// The kept points.
+    points: Vec<[f32; 3]>,
+    /// Points removed as the C-arm's own.
+    removed: usize,
+    /// Non-finite points.
+    bad: usize,
+}
+
 /// Runs the test run of a trajectory (times and joint states, first one = the C-arm's pose now)
 /// against a room cloud.
 pub fn run(
@@ -113,7 +125,7 @@ pub fn run(
     // turn those points away. (The non-finite points are counted here too: a cloud that is
     // mostly NaN is refused.)
     let (crop_lo, crop_hi) = (spec.origin, spec.origin + spec.dims.as_vec3() * spec.voxel);
-    let parts: Vec<(Vec<u32>, Vec<[f32; 3]>, usize, usize)> = cloud
+    let parts: Vec<CropPart> = cloud
         .positions_m
         .par_chunks(32 * 1024)
         .map(|chunk| {
@@ -144,20 +156,25 @@ pub fn run(
                     points.push(*p);
                 }
             }
-            (cells, points, removed, bad)
+            CropPart {
+                cells,
+                points,
+                removed,
+                bad,
+            }
         })
         .collect();
-    let bad: usize = parts.iter().map(|p| p.3).sum();
+    let bad: usize = parts.iter().map(|p| p.bad).sum();
     if bad * 2 > total {
         return Err(VtrError::NonFinite { bad, total });
     }
-    let removed: usize = parts.iter().map(|p| p.2).sum();
-    let n_kept = parts.iter().map(|p| p.0.len()).sum();
+    let removed: usize = parts.iter().map(|p| p.removed).sum();
+    let n_kept = parts.iter().map(|p| p.cells.len()).sum();
     let mut kept: Vec<u32> = Vec::with_capacity(n_kept);
     let mut kept_points: Vec<[f32; 3]> = Vec::with_capacity(n_kept);
-    for (cells, points, _, _) in &parts {
-        kept.extend_from_slice(cells);
-        kept_points.extend_from_slice(points);
+    for part in &parts {
+        kept.extend_from_slice(&part.cells);
+        kept_points.extend_from_slice(&part.points);
     }
     drop(parts);
     // The table is known: its model at its reported state joins the obstacles, so even the parts
