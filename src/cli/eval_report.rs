@@ -54,6 +54,10 @@ pub struct RunResult {
     pub scenario: String,
     /// Its seed.
     pub seed: u64,
+    /// The table's offset from the scenario's pose: height and longitudinal, metres.
+    pub table_offset_m: (f64, f64),
+    /// The C-arm's start: propeller angle added to the scenario's, degrees.
+    pub propeller_start_deg: f64,
     /// 2D keypoints of every view and frameset.
     pub s1: Scorecard,
     /// The fitted mesh's keypoints against the truth: |x|, |y|, ℓ2 (metres) per joint.

@@ -160,6 +160,7 @@ pub fn run(args: &SuiteArgs) -> anyhow::Result<()> {
         wall_s: t0.elapsed().as_secs_f64(),
     };
     eval_report::write(&report, &args.out)?;
+    super::eval_runs::write(&report, &args.out)?;
     println!(
         "wrote {} ({} runs in {:.0} s)",
         args.out.join("README.md").display(),
@@ -206,6 +207,8 @@ fn run_one(
     let mut result = RunResult {
         scenario: spec.scenario.clone(),
         seed: spec.seed,
+        table_offset_m: spec.table,
+        propeller_start_deg: spec.propeller_deg,
         ..RunResult::default()
     };
     // The ablation's variants, the full pipeline first.

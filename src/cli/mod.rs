@@ -7,6 +7,7 @@ mod console;
 mod doctor;
 mod eval;
 mod eval_report;
+mod eval_runs;
 mod eval_suite;
 mod fusion_fit;
 mod sim;
