@@ -288,13 +288,15 @@ pub fn dilate(spec: &GridSpec, cells: &[usize], margin: f32) -> Bits {
 pub fn distance_field(spec: &GridSpec, cells: &[usize], max_m: f32) -> Vec<f32> {
     let mut d = vec![f32::INFINITY; spec.len()];
     let steps = neighbour_steps(spec);
-    let width = spec.voxel.min_element();
-    if !(width > 0.0 && max_m.is_finite()) {
-        return d;
-    }
-    let bucket_of = |x: f32| (x / width) as usize;
+    // No shortest path in the grid is longer than going along each axis in turn, so there are
+    // never more buckets than that needs, whatever the cap (even an infinite one). Distances
+    // beyond the last bucket (only from rounding) wait in it, which stays correct.
+    let width = spec.voxel.min_element().max(f32::MIN_POSITIVE);
+    let longest = (spec.dims.as_vec3() * spec.voxel).element_sum() + spec.voxel.length();
+    let last = (max_m.min(longest) / width).min(1e7) as usize + 1;
+    let bucket_of = |x: f32| ((x / width) as usize).min(last);
     // Each entry holds the distance it was queued with: a later, shorter one makes it stale.
-    let mut buckets: Vec<Vec<(usize, f32)>> = vec![Vec::new(); bucket_of(max_m) + 2];
+    let mut buckets: Vec<Vec<(usize, f32)>> = vec![Vec::new(); last + 1];
     for &i in cells {
         d[i] = 0.0;
         buckets[0].push((i, 0.0));
@@ -385,7 +387,7 @@ mod tests {
             let cells: Vec<usize> = (0..40)
                 .map(|_| (rng.range(0.0, spec.len() as f64) as usize).min(spec.len() - 1))
                 .collect();
-            for max_m in [0.3, 0.05, 10.0] {
+            for max_m in [0.3, 0.05, 10.0, f32::INFINITY] {
                 let fast = distance_field(&spec, &cells, max_m);
                 let fifo = distance_field_fifo(&spec, &cells, max_m);
                 let reaches = max_m >= voxel.min_element();
