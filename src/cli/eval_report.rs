@@ -141,7 +141,11 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
         .iter()
         .map(|(s, (k, lo, hi))| format!("{s} × {k} (seeds {lo}–{hi})"))
         .collect();
-    writeln!(md, "Runs: {}.\n", list.join(", "))?;
+    writeln!(
+        md,
+        "Runs: {}. Each run's own figures, with its set-up, are in [`runs.csv`](runs.csv).\n",
+        list.join(", ")
+    )?;
     // Table S1.
     let mut s1 = Scorecard::default();
     for run in &r.runs {
