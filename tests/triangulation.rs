@@ -159,6 +159,7 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
     };
     let paper = TriangulatorOptions {
         truncate_px: None,
+        squared_cost: false,
         require_consensus: false,
         ..Default::default()
     };

@@ -5,8 +5,10 @@
 //!    those views (the minimum-views rule lives in one place: [`ViewSubset`]);
 //! 2. the candidate with the lowest reprojection error over *all* views, each view weighted by
 //!    its detection confidence ρ, wins;
-//!    (our addition: each view's error is capped in that score, so one confident outlier cannot
-//!    outweigh the views that agree, and a winner that fewer than two views confirm is refused);
+//!    (our addition: each view's error is squared and capped in that score, as MSAC scores a
+//!    hypothesis, so one confident outlier cannot outweigh the views that agree, and when all
+//!    views agree their joint point beats a two-view one, which the paper's plain sum of errors
+//!    favours; a winner that fewer than two views confirm is refused);
 //!    (and a candidate outside the [`JointBounds`], when they are set, is not a joint);
 //! 3. the winner is refined by Levenberg–Marquardt on the ρ-weighted reprojection error with a
 //!    Huber loss, over the winning subset's views plus any other view that agrees with it.
@@ -69,6 +71,11 @@ pub struct TriangulatorOptions {
     /// Caps each view's error in the stage-2 score at this many pixels, so one gross outlier
     /// cannot outweigh the views that agree (`None` = the paper's plain weighted sum).
     pub truncate_px: Option<f64>,
+    /// Scores stage 2 by squared errors (capped at `truncate_px`²), as MSAC does, rather than by
+    /// the paper's plain errors. A sum of plain errors favours a two-view candidate, which fits
+    /// two views exactly, over the all-view point even when every view agrees; squares favour the
+    /// least-squares point of the views that agree.
+    pub squared_cost: bool,
     /// Refuses a joint whose best candidate is confirmed by fewer than two views within
     /// `inlier_px` (with three cameras: two of them are wrong, and no point is trustworthy).
     pub require_consensus: bool,
@@ -84,6 +91,7 @@ impl Default for TriangulatorOptions {
             subset_search: true,
             refine: true,
             truncate_px: Some(15.0),
+            squared_cost: true,
             require_consensus: true,
         }
     }
@@ -227,10 +235,10 @@ impl Triangulator {
             let cost: f64 = valid
                 .iter()
                 .map(|&c| {
-                    weight(c)
-                        * self
-                            .error_px(c, &x, &obs[c].map_or(Point2::origin(), |o| o.uv))
-                            .min(cap)
+                    let e = self
+                        .error_px(c, &x, &obs[c].map_or(Point2::origin(), |o| o.uv))
+                        .min(cap);
+                    weight(c) * if opts.squared_cost { e * e } else { e }
                 })
                 .sum();
             if best.as_ref().is_none_or(|b| cost < b.2) {
