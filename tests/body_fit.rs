@@ -153,3 +153,62 @@ fn missing_hips_and_a_wrong_model_file_are_refused() {
         "{err}"
     );
 }
+
+/// One confidently wrong keypoint (a staff member's hand taken for the left wrist, 15 cm off,
+/// with the σ of a good point): the Huber loss keeps the rest of the body nearer where the other
+/// keypoints put it than least squares does (measured: 1.34 cm to 1.19 cm). The regressor still
+/// sees the wrong point, so its start is off either way.
+#[test]
+fn one_confidently_wrong_keypoint_does_not_drag_the_body() {
+    let Some(backend) = backend() else { return };
+    let body = Arc::new(Body::load_default().unwrap());
+    let regressor = BodyRegressor::load(&backend, &default_path()).unwrap();
+    let mut est = BodyEstimator::new(body.clone(), regressor);
+    let prior = LyingPrior::default();
+    let sigma_m = 0.008;
+    let wrong = PAPER15_SHORT.iter().position(|s| *s == "L.Wr.").unwrap();
+    let mut errors = Vec::new();
+    for huber in [None, Some(3.0)] {
+        est.options.huber_sigmas = huber;
+        let mut rng = Rng::new(77);
+        let mut posed = PosedBody::for_model(&body.model);
+        let (mut sum, mut n) = (0.0, 0);
+        for _ in 0..40 {
+            let mut truth = prior.sample(&body.model, &mut rng).params;
+            truth.translation = DVec3::new(rng.range(-0.05, 0.05), rng.range(-0.6, -0.2), -0.12);
+            body.model.forward(&truth, &mut posed);
+            let kp = body.keypoints.keypoints(KeypointSet::Paper15, &posed);
+            let mut obs = [None; 15];
+            for (o, p) in obs.iter_mut().zip(&kp) {
+                let noise = DVec3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
+                *o = Some(KeypointObs {
+                    position: *p + noise,
+                    sigma_m,
+                });
+            }
+            let a = rng.range(0.0, std::f64::consts::TAU);
+            if let Some(o) = obs[wrong].as_mut() {
+                o.position += DVec3::new(a.cos(), a.sin(), 0.0) * 0.15;
+            }
+            est.reset();
+            est.estimate(&obs).unwrap();
+            let fit_kp = body.keypoints.keypoints(KeypointSet::Paper15, est.posed());
+            for k in (0..15).filter(|&k| k != wrong) {
+                sum += (fit_kp[k] - kp[k]).length();
+                n += 1;
+            }
+        }
+        errors.push(sum / n as f64);
+    }
+    println!(
+        "the other keypoints' mean error with a 15 cm wrong left wrist: least squares {:.2} cm, Huber at 3 σ {:.2} cm",
+        errors[0] * 100.0,
+        errors[1] * 100.0
+    );
+    assert!(
+        errors[1] < 0.95 * errors[0],
+        "Huber {:.4} m against least squares {:.4} m",
+        errors[1],
+        errors[0]
+    );
+}

@@ -3,8 +3,10 @@
 //! fit's covariance for the uncertainty of the targets.
 //!
 //! Residuals: each observed keypoint's offset divided by its standard deviation (from the
-//! triangulation's scores), and a prior pulling θ and β toward the prediction (the regressor has
-//! seen the lying poses; the keypoints alone cannot fix 85 parameters). Keypoints come from the
+//! triangulation's scores), under a Huber loss past 3 standard deviations so that one confidently
+//! wrong keypoint (a staff member's hand taken for a wrist) pulls linearly rather than
+//! quadratically, and a prior pulling θ and β toward the prediction (the regressor has seen the
+//! lying poses; the keypoints alone cannot fix 85 parameters). Keypoints come from the
 //! reduced forward pass ([`PointForward`]), so numerical Jacobians cost under a millisecond.
 
 use glam::DVec3;
@@ -52,6 +54,11 @@ pub struct FitOptions {
     pub root_sigma_rad: f64,
     /// The same for β.
     pub beta_sigma: f64,
+    /// A keypoint further than this many of its standard deviations from the model counts
+    /// linearly, not quadratically (Huber), so one wrong keypoint cannot drag the body; `None`
+    /// fits plain least squares.
+    #[serde(default)]
+    pub huber_sigmas: Option<f64>,
 }
 
 impl Default for FitOptions {
@@ -61,6 +68,7 @@ impl Default for FitOptions {
             theta_sigma_rad: 0.35,
             root_sigma_rad: 0.5,
             beta_sigma: 1.0,
+            huber_sigmas: Some(3.0),
         }
     }
 }
@@ -126,6 +134,16 @@ struct Problem<'a> {
     prior: DVector<f64>,
     prior_sigma: DVector<f64>,
     n_kp: usize,
+    huber_sigmas: Option<f64>,
+}
+
+/// The factor that turns a residual of length `d` (in standard deviations) into one whose
+/// square is twice the Huber loss with threshold `k`: 1 within `k`, √(2k/d − k²/d²) beyond.
+fn huber_scale(d: f64, k: Option<f64>) -> f64 {
+    match k {
+        Some(k) if d > k => (2.0 * k / d - (k * k) / (d * d)).sqrt(),
+        _ => 1.0,
+    }
 }
 
 impl Problem<'_> {
@@ -136,6 +154,7 @@ impl Problem<'_> {
         for (k, o) in self.obs.iter().enumerate() {
             if let Some(o) = o {
                 let d = (kp[k] - o.position) / o.sigma_m;
+                let d = d * huber_scale(d.length(), self.huber_sigmas);
                 r[row] = d.x;
                 r[row + 1] = d.y;
                 r[row + 2] = d.z;
@@ -173,6 +192,7 @@ pub fn fit(
         prior: x0.clone(),
         prior_sigma,
         n_kp,
+        huber_sigmas: opts.huber_sigmas,
     };
     let mut kp = vec![DVec3::ZERO; fwd.len()];
     let mut x = x0;
@@ -292,4 +312,24 @@ pub fn radius95(fwd: &PointForward, fit: &Fit) -> Vec<f64> {
             (7.815 * lmax).sqrt()
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::huber_scale;
+
+    #[test]
+    fn a_scaled_residual_squares_to_twice_the_huber_loss() {
+        let k = 3.0;
+        for d in [0.0, 0.5, 2.9, 3.0, 3.1, 5.0, 40.0] {
+            let huber = if d <= k {
+                0.5 * d * d
+            } else {
+                k * (d - 0.5 * k)
+            };
+            let r = d * huber_scale(d, Some(k));
+            assert!((r * r - 2.0 * huber).abs() < 1e-9, "d {d}: {r}");
+            assert_eq!(huber_scale(d, None), 1.0);
+        }
+    }
 }
