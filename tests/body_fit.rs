@@ -17,12 +17,43 @@ mod common;
 
 use common::ort_backend as backend;
 
-#[test]
-fn regression_and_refinement_against_the_truth() {
-    let Some(backend) = backend() else { return };
+/// The shipped body model and regressor, or `None` when ONNX Runtime is not available here.
+fn estimator() -> Option<(Arc<Body>, BodyEstimator)> {
+    let backend = backend()?;
     let body = Arc::new(Body::load_default().unwrap());
     let regressor = BodyRegressor::load(&backend, &default_path()).unwrap();
-    let mut est = BodyEstimator::new(body.clone(), regressor);
+    Some((body.clone(), BodyEstimator::new(body, regressor)))
+}
+
+/// A patient from the lying prior on the table near the isocenter (posed into `posed`): its true
+/// keypoints, and those keypoints with Gaussian noise of `sigma_m` per axis as observations.
+fn noisy_patient(
+    body: &Body,
+    prior: &LyingPrior,
+    rng: &mut Rng,
+    posed: &mut PosedBody,
+    sigma_m: f64,
+) -> (Vec<DVec3>, [Option<KeypointObs>; 15]) {
+    let mut truth = prior.sample(&body.model, rng).params;
+    truth.translation = DVec3::new(rng.range(-0.05, 0.05), rng.range(-0.6, -0.2), -0.12);
+    body.model.forward(&truth, posed);
+    let kp = body.keypoints.keypoints(KeypointSet::Paper15, posed);
+    let mut obs = [None; 15];
+    for (o, p) in obs.iter_mut().zip(&kp) {
+        let noise = DVec3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
+        *o = Some(KeypointObs {
+            position: *p + noise,
+            sigma_m,
+        });
+    }
+    (kp, obs)
+}
+
+#[test]
+fn regression_and_refinement_against_the_truth() {
+    let Some((body, mut est)) = estimator() else {
+        return;
+    };
     // Patients the network has not seen (training used seed 1), on the table at the isocenter.
     let prior = LyingPrior::default();
     let mut rng = Rng::new(4242);
@@ -33,19 +64,8 @@ fn regression_and_refinement_against_the_truth() {
     let mut roi_err = std::collections::BTreeMap::<RoiId, (f64, f64, usize)>::new();
     let (mut within, mut total) = (0, 0);
     for _ in 0..n {
-        let mut truth = prior.sample(&body.model, &mut rng).params;
-        truth.translation = DVec3::new(rng.range(-0.05, 0.05), rng.range(-0.6, -0.2), -0.12);
-        body.model.forward(&truth, &mut posed);
-        let kp = body.keypoints.keypoints(KeypointSet::Paper15, &posed);
+        let (kp, obs) = noisy_patient(&body, &prior, &mut rng, &mut posed, sigma_m);
         let true_rois = body.rois.locate_all(&posed);
-        let mut obs = [None; 15];
-        for (o, p) in obs.iter_mut().zip(&kp) {
-            let noise = DVec3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
-            *o = Some(KeypointObs {
-                position: *p + noise,
-                sigma_m,
-            });
-        }
         est.reset();
         let e = est.estimate(&obs).unwrap();
         // Network alone.
@@ -160,10 +180,9 @@ fn missing_hips_and_a_wrong_model_file_are_refused() {
 /// sees the wrong point, so its start is off either way.
 #[test]
 fn one_confidently_wrong_keypoint_does_not_drag_the_body() {
-    let Some(backend) = backend() else { return };
-    let body = Arc::new(Body::load_default().unwrap());
-    let regressor = BodyRegressor::load(&backend, &default_path()).unwrap();
-    let mut est = BodyEstimator::new(body.clone(), regressor);
+    let Some((body, mut est)) = estimator() else {
+        return;
+    };
     let prior = LyingPrior::default();
     let sigma_m = 0.008;
     let wrong = PAPER15_SHORT.iter().position(|s| *s == "L.Wr.").unwrap();
@@ -174,18 +193,7 @@ fn one_confidently_wrong_keypoint_does_not_drag_the_body() {
         let mut posed = PosedBody::for_model(&body.model);
         let (mut sum, mut n) = (0.0, 0);
         for _ in 0..40 {
-            let mut truth = prior.sample(&body.model, &mut rng).params;
-            truth.translation = DVec3::new(rng.range(-0.05, 0.05), rng.range(-0.6, -0.2), -0.12);
-            body.model.forward(&truth, &mut posed);
-            let kp = body.keypoints.keypoints(KeypointSet::Paper15, &posed);
-            let mut obs = [None; 15];
-            for (o, p) in obs.iter_mut().zip(&kp) {
-                let noise = DVec3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_m;
-                *o = Some(KeypointObs {
-                    position: *p + noise,
-                    sigma_m,
-                });
-            }
+            let (kp, mut obs) = noisy_patient(&body, &prior, &mut rng, &mut posed, sigma_m);
             let a = rng.range(0.0, std::f64::consts::TAU);
             if let Some(o) = obs[wrong].as_mut() {
                 o.position += DVec3::new(a.cos(), a.sin(), 0.0) * 0.15;
