@@ -150,3 +150,61 @@ fn a_knocked_camera_is_caught_and_left_out() {
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(6000);
     h.snapshot_options("camera-moved", &tolerant);
 }
+
+/// A camera knocked by a 5° tilt after calibration (the marker watch, which would catch it
+/// within seconds, is not part of this picture): the patient model leaves its detections out,
+/// and its tile says so in amber (the green reprojections sit off the blue detections there).
+/// Real tracker output on rendered framesets.
+#[test]
+fn a_tile_warns_when_its_camera_is_left_out_of_the_triangulation() {
+    use autocbct::app::patient::{PatientTracking, overlays};
+    use autocbct::app::tiles::Tiles;
+    use egui_kittest::kittest::Queryable;
+    if !common::gpu_available("a_tile_warns_when_its_camera_is_left_out_of_the_triangulation") {
+        return;
+    }
+    if common::ort_backend().is_none() {
+        return;
+    }
+    let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-head").unwrap(), 1).unwrap();
+    let mut cameras = sim.cameras.clone();
+    let tilt =
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 5f64.to_radians());
+    cameras[2].room_from_cam.rotation *= tilt;
+    let names: Vec<String> = cameras.iter().map(|c| c.name.clone()).collect();
+    let mut tracking =
+        PatientTracking::open(cameras, sim.suite.clone(), sim.patient.sample.head_first).unwrap();
+    let state = sim.initial_state.clone();
+    let mut last = None;
+    for k in 0..4 {
+        let (fs, _) = sim.frame(k, &state);
+        last = Some((tracking.step(&fs, &state).unwrap(), fs));
+    }
+    let (snap, fs) = last.unwrap();
+    let left_out: Vec<f64> = snap
+        .camera_use
+        .iter()
+        .map(|(_, u)| f64::from(u.left_out) / f64::from(u.offered.max(1)))
+        .collect();
+    assert!(
+        left_out[2] > 0.5 && left_out[0] < 0.2 && left_out[1] < 0.2,
+        "{left_out:?}"
+    );
+    let overlays = overlays(&snap, &names);
+    let usage = snap.camera_use.clone();
+    let mut tiles = Tiles::default();
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(820.0, 272.0))
+        .wgpu()
+        .build_ui(move |ui| {
+            tiles.update(ui.ctx(), &fs);
+            tiles.ui(ui, &overlays, &[], &usage);
+        });
+    h.run_steps(2);
+    assert!(
+        h.query_by_label_contains("check its view and calibration")
+            .is_some(),
+        "the knocked camera's tile warns"
+    );
+    h.snapshot("tiles-camera-left-out");
+}

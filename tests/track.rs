@@ -109,3 +109,46 @@ fn the_pipeline_places_the_patient_and_the_targets() {
         );
     }
 }
+
+/// A camera whose calibration is off by a tilt of 5° (knocked after calibration) disagrees
+/// with the other two: the triangulation leaves it out of most of its joints (measured: 54 of
+/// 58), and the others almost never, which is what the console's tiles report per camera. (At
+/// 2.5° it was left out of 8 of 60: the three-view point absorbs a small error.)
+#[test]
+fn a_knocked_camera_is_the_one_left_out() {
+    let Some(backend) = backend() else { return };
+    let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-head").unwrap(), 1).unwrap();
+    let det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
+    let body = Arc::new(Body::load_default().unwrap());
+    let est = BodyEstimator::new(
+        body,
+        BodyRegressor::load(&backend, &default_path()).unwrap(),
+    );
+    let mut cameras = sim.cameras.clone();
+    // Tilted by 5° about its own x axis.
+    let tilt =
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 5f64.to_radians());
+    cameras[2].room_from_cam.rotation *= tilt;
+    let mut tracker = Tracker::new(det, cameras, est, TrackerOptions::default());
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let mut totals = vec![(0u32, 0u32); 3];
+    for k in 0..4 {
+        let (fs, _) = sim.frame(k, &state);
+        let f = tracker.step(&fs, &region).unwrap();
+        assert_eq!(f.camera_use.len(), 3);
+        for (t, u) in totals.iter_mut().zip(&f.camera_use) {
+            t.0 += u.offered;
+            t.1 += u.left_out;
+        }
+    }
+    let share: Vec<f64> = totals
+        .iter()
+        .map(|(o, l)| f64::from(*l) / f64::from((*o).max(1)))
+        .collect();
+    println!("left out per camera over 4 framesets: {totals:?} -> {share:.2?}");
+    assert!(totals.iter().all(|(o, _)| *o >= 30), "{totals:?}");
+    assert!(share[2] > 0.5, "the knocked camera: {share:?}");
+    assert!(share[0] < 0.2 && share[1] < 0.2, "the others: {share:?}");
+}

@@ -7,6 +7,7 @@
 
 pub mod body_map;
 pub mod body_panel;
+pub mod camera_use;
 pub mod camera_watch;
 pub mod carm_panel;
 pub mod files;
@@ -548,7 +549,12 @@ impl eframe::App for ConsoleApp {
                         .latest()
                         .map(|s| s.camera_checks.clone())
                         .unwrap_or_default();
-                    l.tiles.ui(ui, &l.overlays, &checks);
+                    let usage = l
+                        .latest()
+                        .and_then(|s| s.patient.as_ref())
+                        .map(|p| p.camera_use.clone())
+                        .unwrap_or_default();
+                    l.tiles.ui(ui, &l.overlays, &checks, &usage);
                 });
         }
         if self.live.is_some() {

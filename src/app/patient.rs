@@ -14,7 +14,9 @@ use crate::ml::ort_backend::OrtBackend;
 use crate::render3d::scene::LineVertex;
 use crate::render3d::{Geometry, Scene};
 use crate::sensors::FrameSet;
-use crate::track::{StageTimes, Tracker, TrackerOptions};
+use crate::track::{CameraUse, StageTimes, Tracker, TrackerOptions};
+
+use super::camera_use::UseWindow;
 
 use super::tiles::Overlay;
 
@@ -48,6 +50,9 @@ pub struct PatientSnapshot {
     pub crown: Option<crate::track::crown::Crown>,
     /// The radial arteries' refinements on depth (right, left), when they succeeded.
     pub forearms: [Option<crate::track::forearm::Forearm>; 2],
+    /// Per camera (name): how often its detections were left out of the triangulation over the
+    /// last [`super::camera_use::WINDOW_FRAMESETS`] framesets.
+    pub camera_use: Vec<(String, CameraUse)>,
     /// Stage times.
     pub times: StageTimes,
 }
@@ -65,6 +70,7 @@ pub struct PatientTracking {
     suite: Arc<Suite>,
     body: Arc<Body>,
     head_first: bool,
+    camera_use: UseWindow,
 }
 
 impl PatientTracking {
@@ -83,6 +89,7 @@ impl PatientTracking {
             suite,
             body,
             head_first,
+            camera_use: UseWindow::default(),
         })
     }
 
@@ -96,6 +103,14 @@ impl PatientTracking {
         let region = PatientRegion::for_suite(&self.suite, state, self.head_first)
             .ok_or("the table model has no patient surface")?;
         let f = self.tracker.step(fs, &region).map_err(|e| e.to_string())?;
+        self.camera_use.push(&f.camera_use);
+        let camera_use = self
+            .tracker
+            .cameras()
+            .iter()
+            .map(|c| c.name.clone())
+            .zip(self.camera_use.totals())
+            .collect();
         let joints: Vec<Option<[f64; 3]>> = f
             .joints
             .iter()
@@ -141,6 +156,7 @@ impl PatientTracking {
             body_error,
             crown: f.crown,
             forearms: f.forearms,
+            camera_use,
             times: f.times,
         })
     }

@@ -1,9 +1,11 @@
 //! The camera tiles: the views side by side, in colour or colour-mapped depth, with overlays drawn
 //! on top (2D detections and reprojected joints once the patient model runs).
 
+use super::camera_use::caption;
 use crate::calib::watch::{CameraCheck, Verdict};
 use crate::sensors::FrameSet;
 use crate::sensors::colormap::depth_to_rgb;
+use crate::track::CameraUse;
 
 /// Colour or depth.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -81,8 +83,16 @@ impl Tiles {
     }
 
     /// Draws the tiles in a row; `overlays[i]` are drawn on tile `i`, and each tile says what the
-    /// last calibration check found for its camera (a camera that moved is framed in red).
-    pub fn ui(&mut self, ui: &mut egui::Ui, overlays: &[Vec<Overlay>], checks: &[CameraCheck]) {
+    /// last calibration check found for its camera (a camera that moved is framed in red) and,
+    /// from `usage`, how often the triangulation left its detections out lately (amber past
+    /// [`super::camera_use::WARN_LEFT_OUT`]).
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        overlays: &[Vec<Overlay>],
+        checks: &[CameraCheck],
+        usage: &[(String, CameraUse)],
+    ) {
         ui.horizontal(|ui| {
             ui.label(egui::RichText::new("Cameras").strong());
             let mut mode = self.mode.unwrap_or(TileMode::Color);
@@ -165,6 +175,20 @@ impl Tiles {
                         || format!("{name}: calibration not checked yet"),
                         CameraCheck::message,
                     ));
+                    // A camera the watch left out has no part in the triangulation to report.
+                    let moved = check.is_some_and(|c| c.verdict == Verdict::Moved);
+                    let used = usage.iter().find(|(n, _)| n == name && !moved);
+                    if let Some((text, warn)) = used.and_then(|(_, u)| caption(u)) {
+                        let text = egui::RichText::new(text).small();
+                        let amber = egui::Color32::from_rgb(240, 170, 40);
+                        ui.label(if warn { text.color(amber) } else { text })
+                            .on_hover_text(
+                                "Over the last 150 framesets (10 s at 15 framesets/s): the share \
+                                 of this camera's joint detections that the triangulation left \
+                                 out because they disagreed with the other views. Often high: \
+                                 the camera may have moved, be dirty, or see the patient badly.",
+                            );
+                    }
                 });
             }
         });

@@ -47,6 +47,15 @@ pub struct StageTimes {
     pub depth_refine_ms: f64,
 }
 
+/// How one camera's detections fared in one frameset's triangulation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CameraUse {
+    /// Joints it detected that at least one other camera detected too.
+    pub offered: u32,
+    /// Of those, the joints triangulated without it (its detection disagreed) or refused.
+    pub left_out: u32,
+}
+
 /// One tracked frameset.
 #[derive(Clone, Debug)]
 pub struct TrackFrame {
@@ -60,6 +69,9 @@ pub struct TrackFrame {
     pub raw: Vec<Option<Triangulated>>,
     /// The consolidated joints.
     pub joints: Vec<Option<Scored>>,
+    /// Per camera (in [`Tracker::cameras`]'s order): how its detections fared in this
+    /// frameset's triangulation. A camera left out again and again has moved or sees badly.
+    pub camera_use: Vec<CameraUse>,
     /// The body and its targets, or why there is none.
     pub body: Result<BodyEstimate, String>,
     /// The head top's refinement on depth, when it succeeded (already applied to the target).
@@ -212,7 +224,18 @@ impl Tracker {
                 .joint_bounds_slack_m
                 .map(|s| region.joint_bounds(s)),
         );
+        let before = self.triangulator.exclusion_counts();
         let raw = self.triangulate(&views);
+        let camera_use = self
+            .triangulator
+            .exclusion_counts()
+            .iter()
+            .zip(&before)
+            .map(|((seen, excluded), (seen0, excluded0))| CameraUse {
+                offered: u32::try_from(seen - seen0).unwrap_or(u32::MAX),
+                left_out: u32::try_from(excluded - excluded0).unwrap_or(u32::MAX),
+            })
+            .collect();
         let t2 = Instant::now();
         let candidates: Vec<Option<Scored>> = raw
             .iter()
@@ -249,6 +272,7 @@ impl Tracker {
             views,
             raw,
             joints,
+            camera_use,
             body,
             crown,
             forearms,

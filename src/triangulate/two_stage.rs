@@ -416,6 +416,17 @@ impl Triangulator {
         }
     }
 
+    /// Per camera, since this triangulator was made: its detections offered (of joints that at
+    /// least two cameras detected) and how many of those were left out (an outlier, or a joint
+    /// refused).
+    pub fn exclusion_counts(&self) -> Vec<(u64, u64)> {
+        self.seen
+            .iter()
+            .copied()
+            .zip(self.excluded.iter().copied())
+            .collect()
+    }
+
     /// How often each camera's detection was left out, as a fraction of its detections.
     pub fn exclusion_rates(&self) -> Vec<(String, f64, u64)> {
         self.cameras

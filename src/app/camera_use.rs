@@ -1,0 +1,119 @@
+//! How often each camera's detections were left out of the triangulation over the last few
+//! seconds, for the camera tiles.
+//!
+//! The two-stage triangulation leaves a view out of a joint when its detection disagrees with
+//! the others. Now and then that is a person or the C-arm in the way; a camera left out of most
+//! of its joints for seconds on end has moved since calibration, is dirty, or sees the patient
+//! badly, and a service engineer wants to see that on the tile rather than in a log. Pose2Sim
+//! reports the same statistic per camera after a run; here it is live, over a sliding window.
+
+use std::collections::VecDeque;
+
+use crate::track::CameraUse;
+
+/// Framesets in the window (10 s at 15 framesets/s).
+pub const WINDOW_FRAMESETS: usize = 150;
+/// Detections offered in the window before a rate is shown (about two framesets' worth).
+pub const MIN_OFFERED: u32 = 30;
+/// A camera left out of more than this share of its detections is flagged on its tile.
+pub const WARN_LEFT_OUT: f64 = 0.3;
+
+/// The last [`WINDOW_FRAMESETS`] framesets' camera use.
+#[derive(Clone, Debug, Default)]
+pub struct UseWindow {
+    framesets: VecDeque<Vec<CameraUse>>,
+}
+
+impl UseWindow {
+    /// Adds a frameset (per camera); a different number of cameras starts the window afresh.
+    pub fn push(&mut self, frameset: &[CameraUse]) {
+        if self
+            .framesets
+            .front()
+            .is_some_and(|f| f.len() != frameset.len())
+        {
+            self.framesets.clear();
+        }
+        if self.framesets.len() == WINDOW_FRAMESETS {
+            self.framesets.pop_front();
+        }
+        self.framesets.push_back(frameset.to_vec());
+    }
+
+    /// Per camera: the window's totals.
+    pub fn totals(&self) -> Vec<CameraUse> {
+        let n = self.framesets.back().map_or(0, Vec::len);
+        let mut out = vec![CameraUse::default(); n];
+        for f in &self.framesets {
+            for (o, u) in out.iter_mut().zip(f) {
+                o.offered = o.offered.saturating_add(u.offered);
+                o.left_out = o.left_out.saturating_add(u.left_out);
+            }
+        }
+        out
+    }
+}
+
+/// What a tile says about its camera's use: the text, and whether it is a warning. `None` until
+/// the window holds [`MIN_OFFERED`] detections of that camera.
+pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
+    if total.offered < MIN_OFFERED {
+        return None;
+    }
+    let share = f64::from(total.left_out) / f64::from(total.offered);
+    let pct = (share * 100.0).round();
+    Some(if share > WARN_LEFT_OUT {
+        (
+            format!("left out of {pct:.0} % of its joints: check its view and calibration"),
+            true,
+        )
+    } else {
+        (format!("left out of {pct:.0} % of its joints"), false)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn use_of(offered: u32, left_out: u32) -> CameraUse {
+        CameraUse { offered, left_out }
+    }
+
+    #[test]
+    fn the_window_slides_and_restarts_with_other_cameras() {
+        let mut w = UseWindow::default();
+        for _ in 0..WINDOW_FRAMESETS {
+            w.push(&[use_of(15, 0), use_of(15, 15)]);
+        }
+        assert_eq!(
+            w.totals(),
+            vec![use_of(2250, 0), use_of(2250, 2250)],
+            "a full window"
+        );
+        w.push(&[use_of(15, 15), use_of(15, 0)]);
+        assert_eq!(
+            w.totals(),
+            vec![use_of(2250, 15), use_of(2250, 2235)],
+            "the oldest frameset fell out"
+        );
+        w.push(&[use_of(10, 1), use_of(10, 2), use_of(10, 3)]);
+        assert_eq!(
+            w.totals(),
+            vec![use_of(10, 1), use_of(10, 2), use_of(10, 3)],
+            "three cameras now: the window restarts"
+        );
+    }
+
+    #[test]
+    fn a_tile_speaks_once_it_has_seen_enough_and_warns_past_the_threshold() {
+        assert_eq!(caption(&use_of(MIN_OFFERED - 1, 20)), None);
+        assert_eq!(
+            caption(&use_of(100, 4)),
+            Some(("left out of 4 % of its joints".to_owned(), false))
+        );
+        let (text, warn) = caption(&use_of(100, 45)).unwrap();
+        assert!(warn && text.contains("45 %") && text.contains("calibration"));
+        assert!(!caption(&use_of(100, 30)).unwrap().1, "30 % is not above");
+    }
+}
