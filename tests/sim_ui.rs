@@ -206,5 +206,7 @@ fn a_tile_warns_when_its_camera_is_left_out_of_the_triangulation() {
             .is_some(),
         "the knocked camera's tile warns"
     );
-    h.snapshot("tiles-camera-left-out");
+    // The dots come from the networks: allow for another CPU's last bits moving a few pixels.
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(3000);
+    h.snapshot_options("tiles-camera-left-out", &tolerant);
 }
