@@ -17,7 +17,6 @@ use crate::sensors::FrameSet;
 use crate::track::{CameraUse, StageTimes, Tracker, TrackerOptions};
 
 use super::camera_use::UseWindow;
-
 use super::tiles::Overlay;
 
 /// The layer of the live patient mesh.
