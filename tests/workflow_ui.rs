@@ -327,3 +327,69 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
         "the scan was sent: {messages:?}"
     );
 }
+
+/// A clear test run made while the triangulation doubted a camera (its tile warned, the marker
+/// watch had not caught it): the panel names the camera and why, and Start scan waits for the
+/// operator's confirmation. A real run on the lab-radial room cloud.
+#[test]
+fn a_clear_run_with_a_camera_in_doubt_waits_for_a_confirmation() {
+    use autocbct::app::vtr_panel::VtrPanel;
+    use autocbct::cloud::fuse::{FuseOptions, fuse};
+    let scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
+    let seed = scenario.seed;
+    let sim = autocbct::sim::SimulatedSuite::new(scenario, seed).unwrap();
+    let (fs, _) = sim.frame(0, &sim.initial_state);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = fuse(&pairs, &FuseOptions::for_collision_checks());
+    let protocol = autocbct::carm::protocol::Protocol::by_name(
+        &autocbct::carm::protocol::builtin_dir(),
+        "wrist-dsa",
+    )
+    .unwrap();
+    let mut panel = VtrPanel::default();
+    panel.start(
+        std::sync::Arc::new(cloud),
+        sim.suite.clone(),
+        sim.initial_state.clone(),
+        protocol,
+        Vec::new(),
+        vec![("cam2".to_owned(), 0.93)],
+    );
+    let mut scene = autocbct::render3d::Scene::new();
+    let t0 = Instant::now();
+    while !panel.poll(&mut scene) {
+        assert!(t0.elapsed() < Duration::from_secs(120), "the run finishes");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        panel.clear(),
+        "{:?}",
+        panel.outcome.as_ref().map(|o| &o.result.verdict)
+    );
+    assert!(
+        panel.partial(),
+        "a camera in doubt makes the clear run partial"
+    );
+    // No rendering: the panel's widgets are read through accesskit.
+    let mut h = Harness::builder()
+        .with_size(egui::vec2(360.0, 320.0))
+        .build_ui_state(
+            |ui, panel: &mut VtrPanel| {
+                panel.ui(ui, true);
+            },
+            panel,
+        );
+    h.run_steps(2);
+    assert!(
+        h.query_by_label_contains("Checked with cam2 (left out of 93 % of its joints)")
+            .is_some(),
+        "the panel names the camera in doubt"
+    );
+    let enabled =
+        |h: &Harness<'_, VtrPanel>| !h.get_by_label("Start scan").accesskit_node().is_disabled();
+    assert!(!enabled(&h), "Start scan waits for the confirmation");
+    h.get_by_label("I have checked the camera in doubt: the scan may start")
+        .click();
+    h.run_steps(2);
+    assert!(enabled(&h), "confirmed, Start scan is enabled");
+}

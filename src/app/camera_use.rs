@@ -72,6 +72,26 @@ pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
     })
 }
 
+/// The cameras whose tiles warn, each with the share of its detections left out (0–1). The
+/// virtual test run started while one is doubted asks for a confirmation: its depth points may
+/// be misplaced too.
+pub fn doubted(usage: &[(String, CameraUse)]) -> Vec<(String, f64)> {
+    usage
+        .iter()
+        .filter(|(_, u)| caption(u).is_some_and(|(_, warn)| warn))
+        .map(|(name, u)| (name.clone(), f64::from(u.left_out) / f64::from(u.offered)))
+        .collect()
+}
+
+/// The doubted cameras for a sentence: "cam2 (left out of 93 % of its joints)".
+pub fn doubted_text(doubted: &[(String, f64)]) -> String {
+    doubted
+        .iter()
+        .map(|(name, share)| format!("{name} (left out of {:.0} % of its joints)", share * 100.0))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -115,5 +135,18 @@ mod tests {
         let (text, warn) = caption(&use_of(100, 45)).unwrap();
         assert!(warn && text.contains("45 %") && text.contains("calibration"));
         assert!(!caption(&use_of(100, 30)).unwrap().1, "30 % is not above");
+    }
+
+    #[test]
+    fn only_the_warned_cameras_are_doubted() {
+        let usage = [
+            ("cam0".to_owned(), use_of(100, 3)),
+            ("cam1".to_owned(), use_of(10, 10)),
+            ("cam2".to_owned(), use_of(58, 54)),
+        ];
+        let d = doubted(&usage);
+        assert_eq!(d.len(), 1, "cam1 has too few detections to judge: {d:?}");
+        assert_eq!(d[0].0, "cam2");
+        assert_eq!(doubted_text(&d), "cam2 (left out of 93 % of its joints)");
     }
 }

@@ -211,7 +211,8 @@ impl ConsoleApp {
         } else if v.clear() && v.partial() && !v.partial_confirmed {
             (
                 StepState::Waiting,
-                "clear, but a camera was left out: confirm in the test-run panel".into(),
+                "clear, but a camera was left out or in doubt: confirm in the test-run panel"
+                    .into(),
             )
         } else if v.clear() {
             (StepState::Done, "no collision".into())
@@ -289,11 +290,19 @@ impl ConsoleApp {
             && let Some(protocol) = carm.protocol().cloned()
         {
             self.flow.vtr_pending = false;
-            let left_out = snap
+            let left_out: Vec<String> = snap
                 .camera_checks
                 .iter()
                 .filter(|c| c.verdict == crate::calib::watch::Verdict::Moved)
                 .map(|c| c.camera.clone())
+                .collect();
+            let doubted = snap
+                .patient
+                .as_ref()
+                .map(|p| super::camera_use::doubted(&p.camera_use))
+                .unwrap_or_default()
+                .into_iter()
+                .filter(|(name, _)| !left_out.contains(name))
                 .collect();
             self.flow.vtr.start(
                 snap.obstacle_cloud.clone(),
@@ -301,6 +310,7 @@ impl ConsoleApp {
                 state,
                 protocol,
                 left_out,
+                doubted,
             );
         }
         if self.flow.vtr.poll(&mut self.scene)
@@ -308,6 +318,14 @@ impl ConsoleApp {
         {
             let n = o.result.regions.iter().filter(|g| g.confirmed).count();
             match o.result.verdict {
+                Verdict::Clear if !o.cameras_doubted.is_empty() => self.status.push(
+                    Severity::Warning,
+                    format!(
+                        "Virtual test run clear, but {} disagreed with the other cameras ({:.0} ms): confirm before the scan",
+                        super::camera_use::doubted_text(&o.cameras_doubted),
+                        o.compute_ms
+                    ),
+                ),
                 Verdict::Clear if !o.cameras_left_out.is_empty() => self.status.push(
                     Severity::Warning,
                     format!(
@@ -370,11 +388,22 @@ impl ConsoleApp {
             );
             return;
         }
-        let left_out = o.cameras_left_out.join(", ");
+        // The cameras the test run lacked or could not trust: "cam1 left out, cam2 in doubt".
+        let left_out = o
+            .cameras_left_out
+            .iter()
+            .map(|name| format!("{name} left out"))
+            .chain(
+                o.cameras_doubted
+                    .iter()
+                    .map(|(name, _)| format!("{name} in doubt")),
+            )
+            .collect::<Vec<_>>()
+            .join(", ");
         if !left_out.is_empty() && !override_collision && !self.flow.vtr.partial_confirmed {
             self.status.push(
                 Severity::Warning,
-                format!("Start scan is held: the test run lacked {left_out}; confirm it first"),
+                format!("Start scan is held: the test run ran with {left_out}; confirm it first"),
             );
             return;
         }
@@ -384,7 +413,7 @@ impl ConsoleApp {
             self.status.push(
                 Severity::Warning,
                 format!(
-                    "CONFIRMED: the operator started the scan with {left_out} left out of the virtual test run"
+                    "CONFIRMED: the operator started the scan although the virtual test run ran with {left_out}"
                 ),
             );
         }

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
 use std::time::Instant;
 
+use super::camera_use::doubted_text;
 use crate::carm::protocol::Protocol;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
@@ -34,6 +35,9 @@ pub struct VtrOutcome {
     pub compute_ms: f64,
     /// The cameras whose views the room cloud lacked (moved since calibration).
     pub cameras_left_out: Vec<String>,
+    /// The cameras in the cloud that disagreed with the others on the patient's joints when the
+    /// run started (each with its share left out): their points may be misplaced.
+    pub cameras_doubted: Vec<(String, f64)>,
 }
 
 /// What the operator asked for this frame.
@@ -68,7 +72,8 @@ pub struct VtrPanel {
 
 impl VtrPanel {
     /// Starts a run on a background thread (a running one is superseded); `cameras_left_out`
-    /// are the cameras whose views the cloud lacks.
+    /// are the cameras whose views the cloud lacks, `cameras_doubted` those in it that the
+    /// triangulation kept leaving out.
     pub fn start(
         &mut self,
         cloud: Arc<PointCloud>,
@@ -76,6 +81,7 @@ impl VtrPanel {
         start: SuiteState,
         protocol: Protocol,
         cameras_left_out: Vec<String>,
+        cameras_doubted: Vec<(String, f64)>,
     ) {
         let (tx, rx) = sync_channel(1);
         let spawned = std::thread::Builder::new()
@@ -91,6 +97,7 @@ impl VtrPanel {
                         protocol: protocol.name.clone(),
                         compute_ms: t0.elapsed().as_secs_f64() * 1e3,
                         cameras_left_out,
+                        cameras_doubted,
                     })
                     .map_err(|e| e.to_string());
                 let _ = tx.send(r);
@@ -152,11 +159,12 @@ impl VtrPanel {
             .is_some_and(|o| o.result.verdict == Verdict::Clear)
     }
 
-    /// True when the last run lacked a camera's view.
+    /// True when the last run lacked a camera's view or used one that was in doubt: a clear
+    /// verdict then needs the operator's confirmation.
     pub fn partial(&self) -> bool {
         self.outcome
             .as_ref()
-            .is_some_and(|o| !o.cameras_left_out.is_empty())
+            .is_some_and(|o| !o.cameras_left_out.is_empty() || !o.cameras_doubted.is_empty())
     }
 
     /// Forgets the result (the pose or the room changed).
@@ -228,6 +236,15 @@ impl VtrPanel {
                         format!(
                             "Checked without {}: moved since calibration, left out. What only it sees was not checked.",
                             o.cameras_left_out.join(", ")
+                        ),
+                    );
+                }
+                if !o.cameras_doubted.is_empty() {
+                    ui.colored_label(
+                        egui::Color32::from_rgb(240, 180, 60),
+                        format!(
+                            "Checked with {}: it disagreed with the other cameras on the patient, so its points may be misplaced. Check its view and calibration.",
+                            doubted_text(&o.cameras_doubted)
                         ),
                     );
                 }
@@ -316,7 +333,7 @@ impl VtrPanel {
             .on_disabled_hover_text(if !can_scan {
                 "The C-arm is not at the target"
             } else if clear && partial {
-                "The test run lacked a camera: confirm below"
+                "The test run lacked a camera or used one in doubt: confirm below"
             } else {
                 "Disabled while a collision stands or the test run has not run"
             });
@@ -324,9 +341,17 @@ impl VtrPanel {
             action = VtrAction::StartScan(false);
         }
         if can_scan && clear && partial {
+            let lacked = self
+                .outcome
+                .as_ref()
+                .is_some_and(|o| !o.cameras_left_out.is_empty());
             ui.checkbox(
                 &mut self.partial_confirmed,
-                "I have checked what the left-out camera sees: the scan may start",
+                if lacked {
+                    "I have checked what the left-out camera sees: the scan may start"
+                } else {
+                    "I have checked the camera in doubt: the scan may start"
+                },
             );
         }
         if can_scan && self.collision_stands() {
