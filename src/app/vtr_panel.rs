@@ -4,7 +4,9 @@
 //! the 3D view, and holds "Start scan" disabled while a collision stands. An override needs an
 //! explicit confirmation and is logged. A run made without a camera that moved since its
 //! calibration says so, and its "clear" needs the same explicit confirmation: what only that
-//! camera sees was not checked.
+//! camera sees was not checked. So does a run made while the triangulation kept leaving a camera
+//! out ([`super::camera_use`]): that camera disagrees with the others, and its depth points in
+//! the cloud may be misplaced.
 
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
