@@ -1,6 +1,6 @@
 //! A naive test run with parry alone, as a reference: the same inputs and steps, but every point
 //! and every voxel asks parry for its exact distance to every link mesh (behind a bounding-box
-//! test). The benchmark times it against [`super::run`], and the tests check that the fast run
+//! test). The benchmark times it against [`super::run()`], and the tests check that the fast run
 //! finds every voxel this one finds.
 
 use std::collections::{HashMap, HashSet};
