@@ -393,3 +393,117 @@ fn a_clear_run_with_a_camera_in_doubt_waits_for_a_confirmation() {
     h.run_steps(2);
     assert!(enabled(&h), "confirmed, Start scan is enabled");
 }
+
+/// A room without calibration markers and cam1 knocked by 5°: nothing checks its calibration
+/// but the triangulation, which keeps leaving it out. Its tile warns, the test run names it, and
+/// the scan waits for the operator's confirmation, which is logged.
+#[test]
+fn in_a_room_without_markers_a_knocked_camera_is_doubted_and_the_scan_waits() {
+    use autocbct::app::camera_use::doubted;
+    if !common::gpu_available("workflow-no-markers") || !ort_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let base =
+        std::fs::read_to_string(autocbct::doctor::assets_dir().join("scenarios/lab-radial.toml"))
+            .unwrap();
+    let path = dir.path().join("lab-radial-no-markers.toml");
+    std::fs::write(&path, format!("markers = false\n{base}")).unwrap();
+    let scenario = path.to_string_lossy().into_owned();
+    let seed = autocbct::sim::Scenario::by_name_or_path(&scenario)
+        .unwrap()
+        .seed;
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim { scenario, seed }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    step_until(
+        &mut h,
+        "the patient model",
+        Duration::from_secs(120),
+        |app| app.workflow_states().0[0] == StepState::Done,
+    );
+    // At the target first: with cam1 misplaced, its points would block the move itself.
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    h.get_by_label("Move to target").click();
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(
+        &mut h,
+        "the first virtual test run",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
+    );
+    assert!(
+        h.state_mut()
+            .vtr_panel()
+            .outcome
+            .as_ref()
+            .unwrap()
+            .cameras_doubted
+            .is_empty(),
+        "before the knock no camera is in doubt"
+    );
+    h.state_mut().live().unwrap().nudge_camera(1, 5.0);
+    let in_doubt = |app: &mut ConsoleApp| -> Vec<String> {
+        app.live()
+            .and_then(|l| l.latest().cloned())
+            .and_then(|s| s.patient.clone())
+            .map(|p| doubted(&p.camera_use).into_iter().map(|(n, _)| n).collect())
+            .unwrap_or_default()
+    };
+    step_until(&mut h, "cam1 in doubt", Duration::from_secs(120), |app| {
+        !in_doubt(app).is_empty()
+    });
+    assert_eq!(in_doubt(h.state_mut()), ["cam1"]);
+    let runs = h.state_mut().vtr_panel().runs;
+    h.get_by_label("Run test again").click();
+    step_until(
+        &mut h,
+        "the virtual test run after the knock",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().runs > runs && !app.vtr_panel().running(),
+    );
+    let clear = {
+        let v = h.state_mut().vtr_panel();
+        let o = v.outcome.as_ref().unwrap();
+        assert!(
+            o.cameras_left_out.is_empty(),
+            "no marker watch, nothing left out"
+        );
+        let names: Vec<&str> = o.cameras_doubted.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["cam1"]);
+        v.clear()
+    };
+    h.run_steps(2);
+    assert!(
+        h.query_by_label_contains("Checked with cam1").is_some(),
+        "the test-run panel names the camera in doubt"
+    );
+    assert!(!start_scan_enabled(&h), "Start scan waits");
+    println!("the run with cam1 knocked by 5° is clear: {clear}");
+    if clear {
+        h.get_by_label("I have checked the camera in doubt: the scan may start")
+            .click();
+        h.run_steps(2);
+        assert!(start_scan_enabled(&h), "confirmed, Start scan is enabled");
+        h.get_by_label("Start scan").click();
+        h.run_steps(2);
+        let messages: Vec<String> = h
+            .state_mut()
+            .status()
+            .messages()
+            .iter()
+            .map(|m| m.text.clone())
+            .collect();
+        assert!(
+            messages
+                .iter()
+                .any(|m| m.contains("CONFIRMED") && m.contains("cam1 in doubt")),
+            "the confirmation is logged: {messages:?}"
+        );
+    }
+}

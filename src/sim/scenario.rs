@@ -354,10 +354,19 @@ pub struct Scenario {
     /// The sensor model.
     #[serde(default)]
     pub sensor: SensorSpec,
+    /// Calibration markers in the room and on the table (the default). `false` gives a room
+    /// without them, like many real ones: the console's calibration watch then has nothing to
+    /// check, and only the triangulation's disagreement can reveal a knocked camera.
+    #[serde(default = "markers_on")]
+    pub markers: bool,
 }
 
 fn default_fps() -> f64 {
     10.0
+}
+
+fn markers_on() -> bool {
+    true
 }
 
 /// The three default cameras: one on the ceiling toward the foot end, two high on the walls.

@@ -161,7 +161,11 @@ impl SimulatedSuite {
 
         let mut fixed = World::default();
         world::room_objects(&mut fixed);
-        let markers = default_markers();
+        let markers = if scenario.markers {
+            default_markers()
+        } else {
+            Vec::new()
+        };
         let mut on_table = World::default();
         patient::patient_object(&mut on_table, &body, &patient_now);
         let arms_on_boards =
