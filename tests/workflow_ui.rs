@@ -58,6 +58,38 @@ fn start_scan_enabled(h: &Harness<'static, ConsoleApp>) -> bool {
     !h.get_by_label("Start scan").accesskit_node().is_disabled()
 }
 
+/// Picks the right radial artery, moves the C-arm there (at 10× the simulated speed) and waits
+/// for the virtual test run that the arrival starts.
+fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    h.get_by_label("Move to target").click();
+    step_until(h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(h, "the virtual test run", Duration::from_secs(180), |app| {
+        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
+    });
+}
+
+/// Ticks `confirmation`, checks that Start scan is then enabled, starts the scan, and returns
+/// the status log's messages.
+fn confirm_and_start_the_scan(
+    h: &mut Harness<'static, ConsoleApp>,
+    confirmation: &str,
+) -> Vec<String> {
+    h.get_by_label(confirmation).click();
+    h.run_steps(2);
+    assert!(start_scan_enabled(h), "confirmed, Start scan is enabled");
+    h.get_by_label("Start scan").click();
+    h.run_steps(2);
+    h.state_mut()
+        .status()
+        .messages()
+        .iter()
+        .map(|m| m.text.clone())
+        .collect()
+}
+
 /// The console on the default scenario (lab-radial, its own seed), the pipeline inline.
 fn lab_radial_console() -> Harness<'static, ConsoleApp> {
     let scenario = "lab-radial";
@@ -272,17 +304,7 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
                     .any(|c| c.camera == "cam1" && c.verdict == Verdict::Moved)
             })
     });
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    h.get_by_label("Move to target").click();
-    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(
-        &mut h,
-        "the virtual test run",
-        Duration::from_secs(180),
-        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
-    );
+    move_to_the_radial_artery(&mut h);
     {
         let v = h.state_mut().vtr_panel();
         let o = v.outcome.as_ref().unwrap();
@@ -301,19 +323,10 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
     h.state_mut().frame_equipment();
     h.run_steps(2);
     h.snapshot_options("vtr-camera-left-out", &tolerant);
-    h.get_by_label("I have checked what the left-out camera sees: the scan may start")
-        .click();
-    h.run_steps(2);
-    assert!(start_scan_enabled(&h), "confirmed, Start scan is enabled");
-    h.get_by_label("Start scan").click();
-    h.run_steps(2);
-    let messages: Vec<String> = h
-        .state_mut()
-        .status()
-        .messages()
-        .iter()
-        .map(|m| m.text.clone())
-        .collect();
+    let messages = confirm_and_start_the_scan(
+        &mut h,
+        "I have checked what the left-out camera sees: the scan may start",
+    );
     assert!(
         messages
             .iter()
@@ -426,17 +439,7 @@ fn in_a_room_without_markers_a_knocked_camera_is_doubted_and_the_scan_waits() {
         |app| app.workflow_states().0[0] == StepState::Done,
     );
     // At the target first: with cam1 misplaced, its points would block the move itself.
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    h.get_by_label("Move to target").click();
-    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(
-        &mut h,
-        "the first virtual test run",
-        Duration::from_secs(180),
-        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
-    );
+    move_to_the_radial_artery(&mut h);
     assert!(
         h.state_mut()
             .vtr_panel()
@@ -486,19 +489,10 @@ fn in_a_room_without_markers_a_knocked_camera_is_doubted_and_the_scan_waits() {
     assert!(!start_scan_enabled(&h), "Start scan waits");
     println!("the run with cam1 knocked by 5° is clear: {clear}");
     if clear {
-        h.get_by_label("I have checked the camera in doubt: the scan may start")
-            .click();
-        h.run_steps(2);
-        assert!(start_scan_enabled(&h), "confirmed, Start scan is enabled");
-        h.get_by_label("Start scan").click();
-        h.run_steps(2);
-        let messages: Vec<String> = h
-            .state_mut()
-            .status()
-            .messages()
-            .iter()
-            .map(|m| m.text.clone())
-            .collect();
+        let messages = confirm_and_start_the_scan(
+            &mut h,
+            "I have checked the camera in doubt: the scan may start",
+        );
         assert!(
             messages
                 .iter()
