@@ -54,13 +54,16 @@ impl UseWindow {
     }
 }
 
+/// The share of a camera's detections left out (0–1), once the window holds [`MIN_OFFERED`]
+/// of them.
+fn left_out_share(total: &CameraUse) -> Option<f64> {
+    (total.offered >= MIN_OFFERED).then(|| f64::from(total.left_out) / f64::from(total.offered))
+}
+
 /// What a tile says about its camera's use: the text, and whether it is a warning. `None` until
 /// the window holds [`MIN_OFFERED`] detections of that camera.
 pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
-    if total.offered < MIN_OFFERED {
-        return None;
-    }
-    let share = f64::from(total.left_out) / f64::from(total.offered);
+    let share = left_out_share(total)?;
     let pct = (share * 100.0).round();
     Some(if share > WARN_LEFT_OUT {
         (
@@ -78,8 +81,10 @@ pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
 pub fn doubted(usage: &[(String, CameraUse)]) -> Vec<(String, f64)> {
     usage
         .iter()
-        .filter(|(_, u)| caption(u).is_some_and(|(_, warn)| warn))
-        .map(|(name, u)| (name.clone(), f64::from(u.left_out) / f64::from(u.offered)))
+        .filter_map(|(name, u)| {
+            let share = left_out_share(u).filter(|s| *s > WARN_LEFT_OUT)?;
+            Some((name.clone(), share))
+        })
         .collect()
 }
 
