@@ -123,6 +123,15 @@ impl Triangulated {
     }
 }
 
+/// One joint's triangulation before it is counted in the exclusion statistics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Solution {
+    /// The point, or `None` when the joint was refused (or fewer than two views offered).
+    pub point: Option<Triangulated>,
+    /// The cameras whose observations were offered (confident enough and finite).
+    pub offered: Vec<usize>,
+}
+
 /// Triangulates joints for a fixed set of cameras and keeps exclusion statistics.
 pub struct Triangulator {
     cameras: Vec<Camera>,
@@ -175,9 +184,36 @@ impl Triangulator {
         }
     }
 
-    /// Triangulates one joint from one observation per camera (`None` = not detected).
+    /// Triangulates one joint from one observation per camera (`None` = not detected), and
+    /// counts which cameras were left out.
     pub fn triangulate(&mut self, obs: &[Option<Observation>]) -> Option<Triangulated> {
-        let opts = self.options.clone();
+        let solution = self.solve(obs);
+        self.record(&solution);
+        solution.point
+    }
+
+    /// Counts a solution in the exclusion statistics: each offered camera was seen, and left out
+    /// unless the point used it (all of them when the joint was refused).
+    pub fn record(&mut self, solution: &Solution) {
+        if solution.offered.len() < MIN_VIEWS {
+            return;
+        }
+        self.attempted += 1;
+        if solution.point.is_none() {
+            self.refused += 1;
+        }
+        let used = solution.point.as_ref().map_or(&[][..], |t| &t.cameras[..]);
+        for &c in &solution.offered {
+            self.seen[c] += 1;
+            if !used.contains(&c) {
+                self.excluded[c] += 1;
+            }
+        }
+    }
+
+    /// Triangulates one joint without counting it (see [`Self::record`]).
+    pub fn solve(&self, obs: &[Option<Observation>]) -> Solution {
+        let opts = &self.options;
         let valid: Vec<usize> = (0..obs.len().min(self.cameras.len()))
             .filter(|&c| {
                 obs[c].is_some_and(|o| {
@@ -185,8 +221,13 @@ impl Triangulator {
                 })
             })
             .collect();
-        let all = ViewSubset::new(valid.clone())?;
-        self.attempted += 1;
+        let refused = |valid: Vec<usize>| Solution {
+            point: None,
+            offered: valid,
+        };
+        let Some(all) = ViewSubset::new(valid.clone()) else {
+            return refused(valid);
+        };
         let weight = |c: usize| {
             if opts.weighted {
                 obs[c].map_or(0.0, |o| o.confidence)
@@ -247,12 +288,7 @@ impl Triangulator {
         }
         let Some((mut x, subset, _)) = best else {
             // No candidate: every one lies outside the bounds (or no subset gave a point).
-            for &c in &valid {
-                self.seen[c] += 1;
-                self.excluded[c] += 1;
-            }
-            self.refused += 1;
-            return None;
+            return refused(valid);
         };
         if opts.require_consensus {
             let agreeing = valid
@@ -263,12 +299,7 @@ impl Triangulator {
                 })
                 .count();
             if agreeing < MIN_VIEWS {
-                for &c in &valid {
-                    self.seen[c] += 1;
-                    self.excluded[c] += 1;
-                }
-                self.refused += 1;
-                return None;
+                return refused(valid);
             }
         }
         // The views that agree with the winner take part in the refinement.
@@ -288,19 +319,13 @@ impl Triangulator {
         } else {
             used = subset.cameras().to_vec();
         }
-        for &c in &valid {
-            self.seen[c] += 1;
-            if !used.contains(&c) {
-                self.excluded[c] += 1;
-            }
-        }
         let n = used.len() as f64;
         let err = used
             .iter()
             .map(|&c| self.error_px(c, &x, &obs[c].map_or(Point2::origin(), |o| o.uv)))
             .sum::<f64>()
             / n;
-        Some(Triangulated {
+        let point = Some(Triangulated {
             point: x,
             confidence: used
                 .iter()
@@ -314,7 +339,11 @@ impl Triangulator {
                 / n,
             reprojection_px: err,
             cameras: used,
-        })
+        });
+        Solution {
+            point,
+            offered: valid,
+        }
     }
 
     /// Levenberg–Marquardt on ρ-weighted reprojection residuals with a Huber loss (IRLS weights).
