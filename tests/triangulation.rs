@@ -246,3 +246,108 @@ fn fewer_than_two_views_never_triangulate_and_exclusions_are_counted() {
         "{rates:?}"
     );
 }
+
+/// The lab's set-ups where the C-arm hides the head in some views (table raised 5 cm and moved
+/// 10 cm, propeller at ±30°): per joint, the truth's pixels with 1 px noise, and where the C-arm
+/// hides the joint a confident guess 6 px off (what the detector does there: 5.7 px at ρ 0.90 in
+/// the lab suite's run 1406). Triangulated with and without the line-of-sight check on the
+/// rendered depth: the mean error (mm) over the joints with a hidden view, and over those every
+/// view sees, with how many of the latter the check changed.
+#[test]
+fn a_view_the_c_arm_hides_leaves_the_joint() {
+    use autocbct::track::line_of_sight::{LineOfSightOptions, triangulate_in_sight};
+    let mut rng = Rng::new(77);
+    let (mut hidden, mut seen) = ((0.0, 0.0, 0), (0.0, 0.0, 0));
+    let (mut seen_changed, mut hidden_changed) = (0, 0);
+    for (k, seed) in (1800..1806).enumerate() {
+        let sim =
+            SimulatedSuite::new(Scenario::by_name_or_path("lab-head").unwrap(), seed).unwrap();
+        let mut state = sim.initial_state.clone();
+        let propeller = if k % 2 == 0 { 30f64 } else { -30.0 };
+        for (name, d) in [
+            ("table_height", 0.05),
+            ("table_longitudinal", 0.10),
+            ("propeller", propeller.to_radians()),
+        ] {
+            let v = sim.suite.get(&state, name).unwrap();
+            sim.suite.set(&mut state, name, v + d);
+        }
+        assert!(sim.suite.limit_violation(&state).is_none());
+        let (fs, gt) = sim.frame(0, &state);
+        let depths: Vec<_> = fs.views.iter().map(|v| Some(&*v.depth)).collect();
+        let mut plain = Triangulator::new(sim.cameras.clone(), TriangulatorOptions::default());
+        let mut checked = Triangulator::new(sim.cameras.clone(), TriangulatorOptions::default());
+        for (j, truth) in gt.paper15.iter().enumerate() {
+            let truth = Point3::from(*truth);
+            let mut any_hidden = false;
+            let obs: Vec<Option<Observation>> = gt
+                .views
+                .iter()
+                .map(|v| {
+                    let t = &v.paper15[j];
+                    if !t.in_frustum {
+                        return None;
+                    }
+                    let by_c_arm = t
+                        .occluded_by
+                        .as_deref()
+                        .is_some_and(|b| b.starts_with("C-arm"));
+                    any_hidden |= by_c_arm;
+                    let a = rng.range(0.0, std::f64::consts::TAU);
+                    let off = if by_c_arm { 6.0 } else { 0.0 };
+                    Some(Observation {
+                        uv: Point2::new(
+                            t.uv[0] + rng.normal() + off * a.cos(),
+                            t.uv[1] + rng.normal() + off * a.sin(),
+                        ),
+                        confidence: 0.9,
+                        visibility: 1.0,
+                    })
+                })
+                .collect();
+            let all_visible = gt.views.iter().all(|v| v.paper15[j].visible());
+            let (Some(a), Some(b)) = (
+                plain.triangulate(&obs),
+                triangulate_in_sight(
+                    &mut checked,
+                    &obs,
+                    &depths,
+                    Some(&LineOfSightOptions::default()),
+                )
+                .point,
+            ) else {
+                continue;
+            };
+            let (ea, eb) = (
+                (a.point - truth).norm() * 1e3,
+                (b.point - truth).norm() * 1e3,
+            );
+            if any_hidden {
+                hidden_changed += usize::from(a.cameras != b.cameras);
+                hidden = (hidden.0 + ea, hidden.1 + eb, hidden.2 + 1);
+            } else if all_visible {
+                seen = (seen.0 + ea, seen.1 + eb, seen.2 + 1);
+                seen_changed += usize::from(a.cameras != b.cameras);
+            }
+        }
+    }
+    let mean = |(a, b, n): (f64, f64, usize)| (a / n as f64, b / n as f64, n);
+    let (h, s) = (mean(hidden), mean(seen));
+    println!(
+        "joints with a view the C-arm hides: {} (mean error {:.1} mm without the check, {:.1} mm with it; {} changed)",
+        h.2, h.0, h.1, hidden_changed
+    );
+    println!(
+        "joints every view sees: {} (mean error {:.1} mm without, {:.1} mm with; {} changed)",
+        s.2, s.0, s.1, seen_changed
+    );
+    assert!(h.2 >= 5, "the set-ups hide some joints: {h:?}");
+    assert!(
+        2 * hidden_changed > h.2 && h.1 < 0.75 * h.0,
+        "the check must catch most hidden views and cut their joints' error: {h:?}, {hidden_changed}"
+    );
+    assert!(
+        s.2 >= 30 && seen_changed == 0,
+        "visible joints untouched: {s:?}, {seen_changed}"
+    );
+}

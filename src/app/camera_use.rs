@@ -6,6 +6,8 @@
 //! of its joints for seconds on end has moved since calibration, is dirty, or sees the patient
 //! badly, and a service engineer wants to see that on the tile rather than in a log. Pose2Sim
 //! reports the same statistic per camera after a run; here it is live, over a sliding window.
+//! Joints that the camera's depth shows hidden behind something (the line-of-sight check) are
+//! counted apart: they are not the camera's fault.
 
 use std::collections::VecDeque;
 
@@ -17,6 +19,8 @@ pub const WINDOW_FRAMESETS: usize = 150;
 pub const MIN_OFFERED: u32 = 30;
 /// A camera left out of more than this share of its detections is flagged on its tile.
 pub const WARN_LEFT_OUT: f64 = 0.3;
+/// The share of a camera's joints hidden behind something from which its tile says so.
+pub const SHOW_HIDDEN: f64 = 0.05;
 
 /// The last [`WINDOW_FRAMESETS`] framesets' camera use.
 #[derive(Clone, Debug, Default)]
@@ -48,6 +52,7 @@ impl UseWindow {
             for (o, u) in out.iter_mut().zip(f) {
                 o.offered = o.offered.saturating_add(u.offered);
                 o.left_out = o.left_out.saturating_add(u.left_out);
+                o.hidden = o.hidden.saturating_add(u.hidden);
             }
         }
         out
@@ -60,19 +65,39 @@ fn left_out_share(total: &CameraUse) -> Option<f64> {
     (total.offered >= MIN_OFFERED).then(|| f64::from(total.left_out) / f64::from(total.offered))
 }
 
+/// The share of a camera's detected joints that something in front hid from it (0–1).
+fn hidden_share(total: &CameraUse) -> f64 {
+    let all = total.offered.saturating_add(total.hidden);
+    if all == 0 {
+        0.0
+    } else {
+        f64::from(total.hidden) / f64::from(all)
+    }
+}
+
 /// What a tile says about its camera's use: the text, and whether it is a warning. `None` until
-/// the window holds [`MIN_OFFERED`] detections of that camera.
+/// the window holds [`MIN_OFFERED`] detections of that camera. Joints hidden behind something
+/// (the C-arm, a person) are named when they are at least [`SHOW_HIDDEN`] of its joints: they
+/// explain a camera that counts for less without being its fault.
 pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
     let share = left_out_share(total)?;
     let pct = (share * 100.0).round();
-    Some(if share > WARN_LEFT_OUT {
+    let (mut text, warn) = if share > WARN_LEFT_OUT {
         (
             format!("left out of {pct:.0} % of its joints: check its view and calibration"),
             true,
         )
     } else {
         (format!("left out of {pct:.0} % of its joints"), false)
-    })
+    };
+    let hidden = hidden_share(total);
+    if hidden >= SHOW_HIDDEN {
+        text.push_str(&format!(
+            " · {:.0} % hidden behind something",
+            (hidden * 100.0).round()
+        ));
+    }
+    Some((text, warn))
 }
 
 /// The cameras whose tiles warn, each with the share of its detections left out (0–1). The
@@ -102,7 +127,11 @@ mod tests {
     use super::*;
 
     fn use_of(offered: u32, left_out: u32) -> CameraUse {
-        CameraUse { offered, left_out }
+        CameraUse {
+            offered,
+            left_out,
+            hidden: 0,
+        }
     }
 
     #[test]
@@ -140,6 +169,26 @@ mod tests {
         let (text, warn) = caption(&use_of(100, 45)).unwrap();
         assert!(warn && text.contains("45 %") && text.contains("calibration"));
         assert!(!caption(&use_of(100, 30)).unwrap().1, "30 % is not above");
+        let blocked = CameraUse {
+            hidden: 25,
+            ..use_of(75, 3)
+        };
+        assert_eq!(
+            caption(&blocked),
+            Some((
+                "left out of 4 % of its joints · 25 % hidden behind something".to_owned(),
+                false
+            )),
+            "hidden joints are named, and are not a fault of the camera"
+        );
+        let few = CameraUse {
+            hidden: 4,
+            ..use_of(96, 0)
+        };
+        assert!(
+            !caption(&few).unwrap().0.contains("hidden"),
+            "4 % is too few to name"
+        );
     }
 
     #[test]

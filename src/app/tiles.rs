@@ -186,7 +186,10 @@ impl Tiles {
                                 "Over the last 150 framesets (10 s at 15 framesets/s): the share \
                                  of this camera's joint detections that the triangulation left \
                                  out because they disagreed with the other views. Often high: \
-                                 the camera may have moved, be dirty, or see the patient badly.",
+                                 the camera may have moved, be dirty, or see the patient badly. \
+                                 Joints hidden behind something (the C-arm, a person), which its \
+                                 depth shows in front of them, are left out too but counted \
+                                 apart: that is not the camera's fault.",
                             );
                     }
                 });

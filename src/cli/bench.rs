@@ -178,6 +178,7 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
     use autocbct::body::joints::KeypointSet;
     use autocbct::body::regressor::{BodyRegressor, default_path};
     use autocbct::temporal::{Consolidator, Scored, TemporalOptions};
+    use autocbct::track::line_of_sight::{LineOfSightOptions, triangulate_in_sight};
     use autocbct::triangulate::{Observation, Triangulator, TriangulatorOptions};
     use nalgebra::{Point2, Point3};
     let rt = match autocbct::ml::runtime::runtime(&|l| eprintln!("{l}")) {
@@ -233,6 +234,10 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
     ) {
         tri.set_bounds(tracker_slack_m.map(|s| region.joint_bounds(s)));
     }
+    // The line-of-sight check reads a rendered frameset's depth, as the tracker does.
+    let (fs, _) = sim.frame(0, &sim.initial_state);
+    let depths: Vec<_> = fs.views.iter().map(|v| Some(&*v.depth)).collect();
+    let line_of_sight = LineOfSightOptions::default();
     let mut temporal = Consolidator::new(15, TemporalOptions::default());
     let regressor = BodyRegressor::load(&backend, &default_path())?;
     let mut est = BodyEstimator::new(sim.body.clone(), regressor);
@@ -240,7 +245,7 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
     let mut i = 0;
     let r = bench::measure(
         "patient-3d",
-        "triangulate 15 joints x 3 views, consolidate, regress + refine + targets (one core)",
+        "triangulate 15 joints x 3 views with the line-of-sight check, consolidate, regress + refine + targets (one core)",
         Some(Duration::from_millis(5)),
         Duration::from_secs(4),
         30,
@@ -250,10 +255,12 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
             let scored: Vec<Option<Scored>> = frame
                 .iter()
                 .map(|obs| {
-                    tri.triangulate(obs).map(|t| Scored {
-                        point: t.point,
-                        scores: t.scores(),
-                    })
+                    triangulate_in_sight(&mut tri, obs, &depths, Some(&line_of_sight))
+                        .point
+                        .map(|t| Scored {
+                            point: t.point,
+                            scores: t.scores(),
+                        })
                 })
                 .collect();
             let kept = temporal.push(&scored);

@@ -8,6 +8,7 @@
 pub mod crown;
 pub mod depth_samples;
 pub mod forearm;
+pub mod line_of_sight;
 pub mod output;
 
 use std::time::Instant;
@@ -25,6 +26,7 @@ use crate::sensors::FrameSet;
 use crate::temporal::{Consolidator, Scored, TemporalOptions};
 use crate::track::crown::{Crown, CrownOptions};
 use crate::track::forearm::{Forearm, ForearmOptions};
+use crate::track::line_of_sight::{LineOfSightOptions, triangulate_in_sight};
 use crate::triangulate::two_stage::{Observation, Triangulated, Triangulator, TriangulatorOptions};
 
 /// Below this confidence a 2D detection is not used.
@@ -54,6 +56,9 @@ pub struct CameraUse {
     pub offered: u32,
     /// Of those, the joints triangulated without it (its detection disagreed) or refused.
     pub left_out: u32,
+    /// Joints it detected but could not see: its depth showed something in front of the
+    /// triangulated joint ([`line_of_sight`]). Not counted in `offered`.
+    pub hidden: u32,
 }
 
 /// One tracked frameset.
@@ -105,6 +110,9 @@ pub struct TrackerOptions {
     /// Joints are triangulated only inside the patient region grown by this much, metres
     /// (`None`: anywhere).
     pub joint_bounds_slack_m: Option<f64>,
+    /// Triangulate a joint again without the views whose depth shows something in front of it
+    /// (`None`: no check).
+    pub line_of_sight: Option<LineOfSightOptions>,
 }
 
 impl Default for TrackerOptions {
@@ -117,6 +125,7 @@ impl Default for TrackerOptions {
             crown: None,
             forearm: Some(ForearmOptions::default()),
             joint_bounds_slack_m: Some(0.15),
+            line_of_sight: Some(LineOfSightOptions::default()),
         }
     }
 }
@@ -225,16 +234,20 @@ impl Tracker {
                 .map(|s| region.joint_bounds(s)),
         );
         let before = self.triangulator.exclusion_counts();
-        let raw = self.triangulate(&views);
+        let (raw, hidden) = self.triangulate(&views, fs);
         let camera_use = self
             .triangulator
             .exclusion_counts()
             .iter()
             .zip(&before)
-            .map(|((seen, excluded), (seen0, excluded0))| CameraUse {
-                offered: u32::try_from(seen - seen0).unwrap_or(u32::MAX),
-                left_out: u32::try_from(excluded - excluded0).unwrap_or(u32::MAX),
-            })
+            .zip(&hidden)
+            .map(
+                |(((seen, excluded), (seen0, excluded0)), hidden)| CameraUse {
+                    offered: u32::try_from(seen - seen0).unwrap_or(u32::MAX),
+                    left_out: u32::try_from(excluded - excluded0).unwrap_or(u32::MAX),
+                    hidden: *hidden,
+                },
+            )
             .collect();
         let t2 = Instant::now();
         let candidates: Vec<Option<Scored>> = raw
@@ -286,15 +299,32 @@ impl Tracker {
         })
     }
 
-    /// Triangulates the 15 joints from the views' detections (views matched to cameras by name).
-    pub fn triangulate(&mut self, views: &[ViewDetections]) -> Vec<Option<Triangulated>> {
+    /// Triangulates the 15 joints from the views' detections (views matched to cameras by name),
+    /// then again without the views that the frameset's depth shows could not see the joint.
+    /// Returns the joints and, per camera, how many joints it was hidden from.
+    pub fn triangulate(
+        &mut self,
+        views: &[ViewDetections],
+        fs: &FrameSet,
+    ) -> (Vec<Option<Triangulated>>, Vec<u32>) {
+        let mut hidden = vec![0u32; self.cameras.len()];
         let aux = self.options.auxiliary_scores;
         let order: Vec<Option<&ViewDetections>> = self
             .cameras
             .iter()
             .map(|c| views.iter().find(|v| v.camera == c.name))
             .collect();
-        (0..15)
+        let depths: Vec<Option<&crate::sensors::DepthImage>> = self
+            .cameras
+            .iter()
+            .map(|c| {
+                fs.views
+                    .iter()
+                    .find(|v| v.camera == c.name)
+                    .map(|v| &*v.depth)
+            })
+            .collect();
+        let joints = (0..15)
             .map(|j| {
                 let obs: Vec<Option<Observation>> = order
                     .iter()
@@ -316,9 +346,19 @@ impl Tracker {
                         })
                     })
                     .collect();
-                self.triangulator.triangulate(&obs)
+                let joint = triangulate_in_sight(
+                    &mut self.triangulator,
+                    &obs,
+                    &depths,
+                    self.options.line_of_sight.as_ref(),
+                );
+                for &c in &joint.hidden_from {
+                    hidden[c] += 1;
+                }
+                joint.point
             })
-            .collect()
+            .collect();
+        (joints, hidden)
     }
 
     /// Moves the estimate's head top onto the crown seen in depth, when it is seen.
