@@ -16,8 +16,9 @@
 //!
 //! It is off by default (`TrackerOptions::crown`). Before the depth branch had its second stage,
 //! it brought the lab suite's head top (`autocbct eval --suite lab`) from the fitted body's
-//! 2.07 cm to 1.51 cm. Since then the fitted body's head top is 0.89 cm off, and the crown makes
-//! it worse: 1.24 cm, or 1.04 cm when it may move the point by 2 cm at most. A C-arm detector
+//! 2.07 cm to 1.51 cm. After it, the fitted body's head top was 0.89 cm off (0.86 cm since the
+//! line-of-sight check), and the crown made it worse: 1.24 cm, or 1.04 cm when it may move the
+//! point by 2 cm at most. A C-arm detector
 //! hanging low over the head looks like more head in depth, and the walk cannot tell. It stays,
 //! behind `autocbct track --head-on-crown`, for patients the body model may fit worse than the
 //! simulated ones (not measured here).

@@ -9,10 +9,20 @@
 //! joint, something stands between the camera and the joint, and that view leaves the joint's
 //! triangulation.
 //!
-//! The margin is measured on the simulated suite (`cargo test --test track`): at the projections
-//! of visible joints the depth lies at most 0.20 m in front of the joint (joints lie inside the
-//! body, the head top behind the forehead), at 0.6 m (median) when the C-arm hides the joint. A
-//! 0.25 m margin flagged no visible joint and 83 % of those the C-arm hid.
+//! The margin comes from `cargo run --release --example depth_gap`, on 44 rendered framesets of
+//! the simulated suite (lab, draped, staff, cluttered): at the true projections of visible
+//! joints the depth lies at most 0.20 m in front of the joint (joints lie inside the body, the
+//! head top behind the forehead), and 0.6 m (median) in front when the C-arm hides the joint.
+//! A 0.25 m margin flags none of 1518 visible joints and 83 % of the 190 the C-arm hid; also
+//! 43 % of the joints the patient's own body hides, and 8 % of those under a drape tented high.
+//! `cargo test --test triangulation a_view_the_c_arm` shows the effect on the triangulation.
+//!
+//! Measured on the evaluation suites (`autocbct eval`), against the same code without the check:
+//! the lab suite's fitted mesh went 1.09 → 1.03 cm, its radial artery 1.00 → 0.92 cm and its
+//! head top 0.89 → 0.86 cm, the femoral artery 0.95 → 0.97 cm; the clinical suite's mesh went
+//! 1.14 → 1.12 cm. Sparing what lies inside the patient region (the body's own near side, a
+//! drape) was worse on the lab suite (mesh 1.07 cm, radial artery 0.97 cm) and no better on the
+//! clinical one; so was refusing a joint left with one view (head top 0.96 cm).
 
 use nalgebra::Point3;
 

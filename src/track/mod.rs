@@ -101,8 +101,8 @@ pub struct TrackerOptions {
     pub auxiliary_scores: bool,
     /// Move the head top onto the crown seen in depth (`None`, the default: the fitted body's
     /// head top). Off by default since the depth second stage: on the lab suite the fitted
-    /// body's head top is 0.89 cm off, and the crown moves it to 1.04 cm (crown within 2 cm) or
-    /// 1.24 cm (within 5 cm). `autocbct track --head-on-crown` turns it on.
+    /// body's head top was 0.89 cm off, and the crown moved it to 1.04 cm (crown within 2 cm)
+    /// or 1.24 cm (within 5 cm). `autocbct track --head-on-crown` turns it on.
     pub crown: Option<CrownOptions>,
     /// Refine the radial arteries sideways onto the forearm seen in depth (off: the mesh's, for
     /// the ablation).
