@@ -6,8 +6,8 @@
 //! of its joints for seconds on end has moved since calibration, is dirty, or sees the patient
 //! badly, and a service engineer wants to see that on the tile rather than in a log. Pose2Sim
 //! reports the same statistic per camera after a run; here it is live, over a sliding window.
-//! Joints that the camera's depth shows hidden behind something (the line-of-sight check) are
-//! counted apart: they are not the camera's fault.
+//! Joints hidden from the camera's view, its depth showing something in front of them (the
+//! line-of-sight check), are counted apart: they are not the camera's fault.
 
 use std::collections::VecDeque;
 
@@ -19,7 +19,7 @@ pub const WINDOW_FRAMESETS: usize = 150;
 pub const MIN_OFFERED: u32 = 30;
 /// A camera left out of more than this share of its detections is flagged on its tile.
 pub const WARN_LEFT_OUT: f64 = 0.3;
-/// The share of a camera's joints hidden behind something from which its tile says so.
+/// The share of a camera's joints hidden from its view from which its tile says so.
 pub const SHOW_HIDDEN: f64 = 0.05;
 
 /// The last [`WINDOW_FRAMESETS`] framesets' camera use.
@@ -76,9 +76,10 @@ fn hidden_share(total: &CameraUse) -> f64 {
 }
 
 /// What a tile says about its camera's use: the text, and whether it is a warning. `None` until
-/// the window holds [`MIN_OFFERED`] detections of that camera. Joints hidden behind something
-/// (the C-arm, a person) are named when they are at least [`SHOW_HIDDEN`] of its joints: they
-/// explain a camera that counts for less without being its fault.
+/// the window holds [`MIN_OFFERED`] detections of that camera. Joints hidden from its view (the
+/// C-arm, a person or the patient's own near side in front of them) are named when they are at
+/// least [`SHOW_HIDDEN`] of its joints: they explain a camera that counts for less without being
+/// its fault.
 pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
     let share = left_out_share(total)?;
     let pct = (share * 100.0).round();
@@ -93,7 +94,7 @@ pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
     let hidden = hidden_share(total);
     if hidden >= SHOW_HIDDEN {
         text.push_str(&format!(
-            " · {:.0} % hidden behind something",
+            " · {:.0} % hidden from its view",
             (hidden * 100.0).round()
         ));
     }
@@ -176,7 +177,7 @@ mod tests {
         assert_eq!(
             caption(&blocked),
             Some((
-                "left out of 4 % of its joints · 25 % hidden behind something".to_owned(),
+                "left out of 4 % of its joints · 25 % hidden from its view".to_owned(),
                 false
             )),
             "hidden joints are named, and are not a fault of the camera"

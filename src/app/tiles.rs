@@ -187,9 +187,9 @@ impl Tiles {
                                  of this camera's joint detections that the triangulation left \
                                  out because they disagreed with the other views. Often high: \
                                  the camera may have moved, be dirty, or see the patient badly. \
-                                 Joints hidden behind something (the C-arm, a person), which its \
-                                 depth shows in front of them, are left out too but counted \
-                                 apart: that is not the camera's fault.",
+                                 Joints hidden from its view (its depth shows something in front \
+                                 of them: the C-arm, a person, the patient's own near side) are \
+                                 left out too but counted apart: that is not the camera's fault.",
                             );
                     }
                 });
