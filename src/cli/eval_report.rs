@@ -353,13 +353,13 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
             weak.join(", ")
         )?;
     }
-    // Ablation variants that do better than the full pipeline: that stage costs more here than
-    // it gives.
+    // Ablation variants that do better than the full pipeline at the table's precision (0.01
+    // cm): that stage costs more here than it gives.
     let full = abl.first().map_or(f64::NAN, |a| a.1);
     let better: Vec<String> = abl
         .iter()
         .skip(1)
-        .filter(|(_, m, _)| *m < full)
+        .filter(|(_, m, _)| (m * 100.0).round() < (full * 100.0).round())
         .map(|(name, m, _)| format!("{name} {m:.2} cm"))
         .collect();
     if !better.is_empty() {
