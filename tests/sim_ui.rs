@@ -68,6 +68,20 @@ fn the_fused_room_cloud_in_the_3d_view() {
         app.frame_equipment();
     }
     h.run_steps(1);
+    {
+        // The equipment and the C-arm stand in front of some joints in some views: the
+        // line-of-sight check leaves those views out, and the tiles say so.
+        use egui_kittest::kittest::Queryable;
+        let app = h.state_mut();
+        let snap = app.live().unwrap().latest().cloned().expect("a snapshot");
+        let patient = snap.patient.as_ref().expect("the patient model runs");
+        assert!(
+            patient.camera_use.iter().any(|(_, u)| u.hidden > 0),
+            "{:?}",
+            patient.camera_use
+        );
+        assert!(h.query_all_by_label_contains("hidden from its view").next().is_some());
+    }
     // The simulated staff and the sensor noise move between frames, the inline pipeline renders
     // as many frames as the wall clock allows, and the source panel and the status bar print the
     // stage times the machine took: up to a few thousand pixels of text may differ. A changed
