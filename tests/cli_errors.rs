@@ -246,6 +246,17 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
     assert_eq!(last.theta.as_ref().map(Vec::len), Some(72));
     assert!(last.targets.contains_key("radial_artery_right"));
     assert!(last.joints.iter().all(Option::is_some));
+    // Per camera, the share left out and the share hidden from its view, each a fraction.
+    assert_eq!(t.camera_exclusion.len(), t.cameras.len());
+    assert_eq!(t.camera_hidden.len(), t.cameras.len());
+    assert!(
+        t.camera_hidden
+            .iter()
+            .zip(&t.cameras)
+            .all(|((n, s), c)| n == c && (0.0..=1.0).contains(s)),
+        "{:?}",
+        t.camera_hidden
+    );
 }
 
 #[test]

@@ -14,7 +14,7 @@ use autocbct::body::regressor::{self, BodyRegressor};
 use autocbct::carm::system::{Suite, builtin_table_path};
 use autocbct::detect::{MultiViewDetector, PatientRegion};
 use autocbct::ml::ort_backend::OrtBackend;
-use autocbct::track::output::{TrackJson, frame_json, joint_names, latency_summary};
+use autocbct::track::output::{TrackJson, frame_json, hidden_shares, joint_names, latency_summary};
 use autocbct::track::{Tracker, TrackerOptions};
 
 /// `autocbct track`.
@@ -99,6 +99,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     let terminal = std::io::stderr().is_terminal();
     let mut frames = Vec::with_capacity(total);
     let mut times = Vec::with_capacity(total);
+    let mut camera_use = Vec::with_capacity(total);
     let mut no_joints_warned = false;
     for (k, fs) in rec.framesets.iter().take(total).enumerate() {
         let mut state = suite.home();
@@ -123,6 +124,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
             .step(fs, &region)
             .with_context(|| format!("frameset {}", fs.index))?;
         times.push(f.times);
+        camera_use.push(f.camera_use.clone());
         frames.push(frame_json(&f, &names));
         if terminal {
             let done = (k + 1) * 30 / total;
@@ -150,7 +152,6 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     let out = TrackJson {
         source: args.input.display().to_string(),
         joints: joint_names(),
-        cameras: names,
         frames,
         latency_ms: latency.clone(),
         camera_exclusion: tracker
@@ -158,6 +159,8 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
             .into_iter()
             .map(|(n, r, _)| (n, r))
             .collect(),
+        camera_hidden: hidden_shares(&names, camera_use.iter().map(Vec::as_slice)),
+        cameras: names,
     };
     let text = serde_json::to_string(&out)?;
     autocbct::util::write_atomically(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))

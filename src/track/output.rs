@@ -10,7 +10,7 @@
 //!              "body_error": null or "why there is no body",
 //!              "times": {"detect_ms": ..., "triangulate_ms": ..., "temporal_ms": ..., "body_ms": ...}}],
 //!  "latency_ms": {"detect": {"median": m, "p95": p}, ...},
-//!  "camera_exclusion": [["cam0", 0.05], ...]}
+//!  "camera_exclusion": [["cam0", 0.05], ...], "camera_hidden": [["cam0", 0.07], ...]}
 //! ```
 //!
 //! Metres in the room (calibration) frame. The joints are the consolidated ones; `cameras` names
@@ -112,6 +112,37 @@ pub struct TrackJson {
     pub latency_ms: BTreeMap<String, Latency>,
     /// Per camera, the share of joints it was left out of.
     pub camera_exclusion: Vec<(String, f64)>,
+    /// Per camera, the share of the joints it detected that were hidden from its view
+    /// (something in front of them; those are not counted in `camera_exclusion`).
+    #[serde(default)]
+    pub camera_hidden: Vec<(String, f64)>,
+}
+
+/// Per camera, the share of its detected joints hidden from its view over `frames` (each
+/// frame's [`TrackFrame::camera_use`], in the order of `cameras`).
+pub fn hidden_shares<'a>(
+    cameras: &[String],
+    frames: impl IntoIterator<Item = &'a [super::CameraUse]>,
+) -> Vec<(String, f64)> {
+    let mut sums = vec![(0u64, 0u64); cameras.len()];
+    for f in frames {
+        for (s, u) in sums.iter_mut().zip(f) {
+            s.0 += u64::from(u.offered) + u64::from(u.hidden);
+            s.1 += u64::from(u.hidden);
+        }
+    }
+    cameras
+        .iter()
+        .zip(sums)
+        .map(|(n, (all, hidden))| {
+            let share = if all == 0 {
+                0.0
+            } else {
+                hidden as f64 / all as f64
+            };
+            (n.clone(), share)
+        })
+        .collect()
 }
 
 /// A tracked frame as JSON; `cameras` in triangulation order.
@@ -255,4 +286,30 @@ pub fn latency_summary(times: &[StageTimes]) -> BTreeMap<String, Latency> {
 /// The joint names, in output order.
 pub fn joint_names() -> Vec<String> {
     PAPER15.iter().map(|s| (*s).to_owned()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::track::CameraUse;
+
+    #[test]
+    fn hidden_shares_pool_the_frames_per_camera() {
+        let use_of = |offered, hidden| CameraUse {
+            offered,
+            left_out: 0,
+            hidden,
+        };
+        let frames = [
+            vec![use_of(15, 0), use_of(10, 5)],
+            vec![use_of(12, 3), use_of(15, 0)],
+        ];
+        let names = ["cam0".to_owned(), "cam1".to_owned()];
+        let shares = hidden_shares(&names, frames.iter().map(Vec::as_slice));
+        assert_eq!(shares[0], ("cam0".to_owned(), 0.1));
+        assert_eq!(shares[1].0, "cam1");
+        assert!((shares[1].1 - 5.0 / 30.0).abs() < 1e-12);
+        let none = hidden_shares(&names, std::iter::empty());
+        assert_eq!(none[0].1, 0.0, "no detections: nothing hidden");
+    }
 }
