@@ -13,12 +13,13 @@ use autocbct::detect::score::Scorecard;
 use super::eval_suite::FRAMES;
 
 /// The ablation's variants, in order (the first is the full pipeline).
-pub const ABLATION: [&str; 5] = [
+pub const ABLATION: [&str; 6] = [
     "full pipeline",
     "without the second stage",
     "without temporal consolidation",
     "without weighted triangulation",
     "without the auxiliary scores (ρ, v)",
+    "without the line-of-sight check",
 ];
 
 /// A positioning outcome.
@@ -65,7 +66,7 @@ pub struct RunResult {
     /// Right femoral artery, right radial artery, head top.
     pub targets: [Option<Target>; 3],
     /// The right radial artery's positioning error per ablation variant.
-    pub ablation_rw_m: [Option<f64>; 5],
+    pub ablation_rw_m: [Option<f64>; ABLATION.len()],
     /// The head protocol's test run.
     pub vtr: Option<VtrRun>,
 }

@@ -222,6 +222,7 @@ fn run_one(
             2 => opts.consolidate = false,
             3 => opts.triangulation.weighted = false,
             4 => opts.auxiliary_scores = false,
+            5 => opts.line_of_sight = None,
             _ => {}
         }
         tracker.set_options(opts);
