@@ -80,7 +80,11 @@ fn the_fused_room_cloud_in_the_3d_view() {
             "{:?}",
             patient.camera_use
         );
-        assert!(h.query_all_by_label_contains("hidden from its view").next().is_some());
+        assert!(
+            h.query_all_by_label_contains("hidden from its view")
+                .next()
+                .is_some()
+        );
     }
     // The simulated staff and the sensor noise move between frames, the inline pipeline renders
     // as many frames as the wall clock allows, and the source panel and the status bar print the
