@@ -85,6 +85,19 @@ fn the_fused_room_cloud_in_the_3d_view() {
                 .next()
                 .is_some()
         );
+        // Each hidden detection is drawn as a hollow ring on its tile.
+        use autocbct::app::tiles::Overlay;
+        let names: Vec<String> = patient.views.iter().map(|v| v.camera.clone()).collect();
+        let rings = autocbct::app::patient::overlays(patient, &names)
+            .iter()
+            .flatten()
+            .filter(|o| matches!(o, Overlay::Ring { .. }))
+            .count();
+        let flagged = patient.hidden.iter().flatten().filter(|h| **h).count();
+        assert!(
+            rings > 0 && rings == flagged,
+            "{rings} rings, {flagged} flagged"
+        );
     }
     // The simulated staff and the sensor noise move between frames, the inline pipeline renders
     // as many frames as the wall clock allows, and the source panel and the status bar print the

@@ -35,6 +35,9 @@ pub struct PatientSnapshot {
     /// Per view, the consolidated 3D joints projected into it, with their reprojection error
     /// against that view's detection (pixels; `None` when the view did not detect the joint).
     pub reprojected: Vec<Vec<Option<Reprojected>>>,
+    /// Per view, per joint: hidden from that view (its depth shows something in front of the
+    /// joint), so the triangulation did not use its detection.
+    pub hidden: Vec<[bool; 15]>,
     /// The consolidated 3D joints.
     pub joints: Vec<Option<[f64; 3]>>,
     /// The fitted body, when there is one.
@@ -134,6 +137,18 @@ impl PatientTracking {
                     .collect()
             })
             .collect();
+        let hidden = f
+            .views
+            .iter()
+            .map(|v| {
+                self.tracker
+                    .cameras()
+                    .iter()
+                    .position(|c| c.name == v.camera)
+                    .and_then(|i| f.hidden.get(i).copied())
+                    .unwrap_or([false; 15])
+            })
+            .collect();
         let (posed, targets, body_error) = match &f.body {
             Ok(b) => {
                 let mut posed = PosedBody::for_model(&self.body.model);
@@ -148,6 +163,7 @@ impl PatientTracking {
         Ok(PatientSnapshot {
             views: f.views,
             reprojected,
+            hidden,
             joints,
             posed,
             mesh,
@@ -162,8 +178,9 @@ impl PatientTracking {
 }
 
 /// The tiles' overlays: the second stage's zoom crops (amber: depth, violet: colour), blue
-/// detections shaded by ρ (ringed in white where the zoom refined them), green reprojections
-/// shaded by their error (bright green = on the detection, dark = 15 px or more off).
+/// detections shaded by ρ (ringed in white where the zoom refined them; hollow grey where the
+/// joint was hidden from the view, so not used), green reprojections shaded by their error
+/// (bright green = on the detection, dark = 15 px or more off).
 pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
     cameras
         .iter()
@@ -187,8 +204,15 @@ pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
                     out.push(Overlay::Outline { corners, color });
                 }
             }
-            for d in &v.joints {
-                if d.rho > 0.0 && d.uv_px[0].is_finite() {
+            let hidden = p.hidden.get(i).copied().unwrap_or([false; 15]);
+            for (d, hidden) in v.joints.iter().zip(hidden) {
+                if hidden && d.uv_px.iter().all(|x| x.is_finite()) {
+                    out.push(Overlay::Ring {
+                        uv: [d.uv_px[0] as f32, d.uv_px[1] as f32],
+                        color: egui::Color32::from_gray(200),
+                        radius: 3.5,
+                    });
+                } else if d.rho > 0.0 && d.uv_px[0].is_finite() {
                     let a = (80.0 + 175.0 * d.rho.clamp(0.0, 1.0)) as u8;
                     out.push(Overlay::Dot {
                         uv: [d.uv_px[0] as f32, d.uv_px[1] as f32],

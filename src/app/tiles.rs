@@ -30,6 +30,15 @@ pub enum Overlay {
         /// Drawn with a white ring (a joint the second stage refined).
         ring: bool,
     },
+    /// A hollow circle (a detection that was not used: its joint was hidden from the view).
+    Ring {
+        /// Pixel position in the camera image.
+        uv: [f32; 2],
+        /// Line colour.
+        color: egui::Color32,
+        /// Radius in screen points.
+        radius: f32,
+    },
     /// A closed outline through four image points (a crop a network saw).
     Outline {
         /// The corners in order, image pixels.
@@ -119,7 +128,9 @@ impl Tiles {
                         .on_hover_text(
                             "Blue: the joints found in this view, brighter = more confident; \
                              ringed: refined on the zoomed crop (amber box: depth, violet: \
-                             colour). Green: the fitted body's joints seen from this camera.",
+                             colour). Hollow grey: found, but hidden from this view (its depth \
+                             shows something in front of the joint), so not used. Green: the \
+                             fitted body's joints seen from this camera.",
                         );
                     let painter = ui.painter_at(r.rect);
                     let scale = tile.x / size[0].max(1) as f32;
@@ -141,6 +152,10 @@ impl Tiles {
                                     let white = egui::Stroke::new(1.0, egui::Color32::WHITE);
                                     painter.circle_stroke(p, radius + 1.5, white);
                                 }
+                            }
+                            Overlay::Ring { uv, color, radius } => {
+                                let Some(p) = at(*uv) else { continue };
+                                painter.circle_stroke(p, *radius, egui::Stroke::new(1.5, *color));
                             }
                             Overlay::Outline { corners, color } => {
                                 let pts: Option<Vec<egui::Pos2>> =

@@ -77,6 +77,9 @@ pub struct TrackFrame {
     /// Per camera (in [`Tracker::cameras`]'s order): how its detections fared in this
     /// frameset's triangulation. A camera left out again and again has moved or sees badly.
     pub camera_use: Vec<CameraUse>,
+    /// Per camera (in [`Tracker::cameras`]'s order) and joint: whether the line-of-sight check
+    /// left that view out of the joint, its depth showing something in front of the joint.
+    pub hidden: Vec<[bool; 15]>,
     /// The body and its targets, or why there is none.
     pub body: Result<BodyEstimate, String>,
     /// The head top's refinement on depth, when it succeeded (already applied to the target).
@@ -245,7 +248,7 @@ impl Tracker {
                 |(((seen, excluded), (seen0, excluded0)), hidden)| CameraUse {
                     offered: u32::try_from(seen - seen0).unwrap_or(u32::MAX),
                     left_out: u32::try_from(excluded - excluded0).unwrap_or(u32::MAX),
-                    hidden: *hidden,
+                    hidden: hidden.iter().map(|h| u32::from(*h)).sum(),
                 },
             )
             .collect();
@@ -286,6 +289,7 @@ impl Tracker {
             raw,
             joints,
             camera_use,
+            hidden,
             body,
             crown,
             forearms,
@@ -301,13 +305,13 @@ impl Tracker {
 
     /// Triangulates the 15 joints from the views' detections (views matched to cameras by name),
     /// then again without the views that the frameset's depth shows could not see the joint.
-    /// Returns the joints and, per camera, how many joints it was hidden from.
+    /// Returns the joints and, per camera and joint, whether it was hidden from that view.
     pub fn triangulate(
         &mut self,
         views: &[ViewDetections],
         fs: &FrameSet,
-    ) -> (Vec<Option<Triangulated>>, Vec<u32>) {
-        let mut hidden = vec![0u32; self.cameras.len()];
+    ) -> (Vec<Option<Triangulated>>, Vec<[bool; 15]>) {
+        let mut hidden = vec![[false; 15]; self.cameras.len()];
         let aux = self.options.auxiliary_scores;
         let order: Vec<Option<&ViewDetections>> = self
             .cameras
@@ -353,7 +357,7 @@ impl Tracker {
                     self.options.line_of_sight.as_ref(),
                 );
                 for &c in &joint.hidden_from {
-                    hidden[c] += 1;
+                    hidden[c][j] = true;
                 }
                 joint.point
             })
