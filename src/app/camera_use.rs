@@ -7,7 +7,9 @@
 //! badly, and a service engineer wants to see that on the tile rather than in a log. Pose2Sim
 //! reports the same statistic per camera after a run; here it is live, over a sliding window.
 //! Joints hidden from the camera's view, its depth showing something in front of them (the
-//! line-of-sight check), are counted apart: they are not the camera's fault.
+//! line-of-sight check), are counted apart: they are seldom the camera's fault (a camera that
+//! has moved shows some too, its depth no longer matching where the joints are: 20 % of them at
+//! a 2.5° tilt, when 17 % were left out).
 
 use std::collections::VecDeque;
 
@@ -78,8 +80,8 @@ fn hidden_share(total: &CameraUse) -> f64 {
 /// What a tile says about its camera's use: the text, and whether it is a warning. `None` until
 /// the window holds [`MIN_OFFERED`] detections of that camera. Joints hidden from its view (the
 /// C-arm, a person or the patient's own near side in front of them) are named when they are at
-/// least [`SHOW_HIDDEN`] of its joints: they explain a camera that counts for less without being
-/// its fault.
+/// least [`SHOW_HIDDEN`] of its joints: they explain a camera that counts for less, seldom by
+/// its own fault.
 pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
     let share = left_out_share(total)?;
     let pct = (share * 100.0).round();
@@ -180,7 +182,7 @@ mod tests {
                 "left out of 4 % of its joints · 25 % hidden from its view".to_owned(),
                 false
             )),
-            "hidden joints are named, and are not a fault of the camera"
+            "hidden joints are named, and do not make the camera warn"
         );
         let few = CameraUse {
             hidden: 4,

@@ -204,7 +204,10 @@ impl Tiles {
                                  the camera may have moved, be dirty, or see the patient badly. \
                                  Joints hidden from its view (its depth shows something in front \
                                  of them: the C-arm, a person, the patient's own near side) are \
-                                 left out too but counted apart: that is not the camera's fault.",
+                                 left out too but counted apart: that is seldom the camera's \
+                                 fault. A high share that nothing in the room explains can also \
+                                 mean the camera has moved: its depth no longer matches where \
+                                 the joints are.",
                             );
                     }
                 });

@@ -81,9 +81,10 @@ pub struct InSight {
 /// Triangulates one joint from one observation per camera, then, when the depth shows that some
 /// views used could not see the point, again without them; counts the result in the
 /// triangulator's exclusion statistics. A blocked view is not counted as offered: like a
-/// detection below the visibility threshold, it is not the camera's fault. When too few views
-/// are left the joint keeps its first point. `depths` are in the triangulator's camera order;
-/// `None` options (or a missing depth) skip the check.
+/// detection below the visibility threshold, it is seldom the camera's fault (see
+/// [`crate::app::camera_use`] for when it is). When too few views are left the joint keeps its
+/// first point. `depths` are in the triangulator's camera order; `None` options (or a missing
+/// depth) skip the check.
 pub fn triangulate_in_sight(
     triangulator: &mut Triangulator,
     obs: &[Option<Observation>],
