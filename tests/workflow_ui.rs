@@ -321,6 +321,11 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
         "a clear run without a camera does not enable Start scan by itself"
     );
     h.state_mut().frame_equipment();
+    // The room cloud's sensor noise changes some 150 000 pixels from one frameset to the next,
+    // and which frameset is on screen depends on the machine's speed: the cloud is hidden, so
+    // the snapshot compares the panels, the tiles and the models.
+    h.state_mut()
+        .set_layer_visible(autocbct::app::live::CLOUD_LAYER, false);
     h.run_steps(2);
     h.snapshot_options("vtr-camera-left-out", &tolerant);
     let messages = confirm_and_start_the_scan(

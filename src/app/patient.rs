@@ -209,8 +209,8 @@ pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
                 if hidden && d.uv_px.iter().all(|x| x.is_finite()) {
                     out.push(Overlay::Ring {
                         uv: [d.uv_px[0] as f32, d.uv_px[1] as f32],
-                        color: egui::Color32::from_gray(200),
-                        radius: 3.5,
+                        color: egui::Color32::from_gray(235),
+                        radius: 4.0,
                     });
                 } else if d.rho > 0.0 && d.uv_px[0].is_finite() {
                     let a = (80.0 + 175.0 * d.rho.clamp(0.0, 1.0)) as u8;

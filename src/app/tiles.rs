@@ -155,6 +155,10 @@ impl Tiles {
                             }
                             Overlay::Ring { uv, color, radius } => {
                                 let Some(p) = at(*uv) else { continue };
+                                // A dark halo under the ring keeps it visible on a light gown
+                                // or floor as on a dark table.
+                                let halo = egui::Color32::from_black_alpha(200);
+                                painter.circle_stroke(p, *radius, egui::Stroke::new(3.0, halo));
                                 painter.circle_stroke(p, *radius, egui::Stroke::new(1.5, *color));
                             }
                             Overlay::Outline { corners, color } => {
