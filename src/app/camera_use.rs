@@ -52,9 +52,7 @@ impl UseWindow {
         let mut out = vec![CameraUse::default(); n];
         for f in &self.framesets {
             for (o, u) in out.iter_mut().zip(f) {
-                o.offered = o.offered.saturating_add(u.offered);
-                o.left_out = o.left_out.saturating_add(u.left_out);
-                o.hidden = o.hidden.saturating_add(u.hidden);
+                o.add(u);
             }
         }
         out
@@ -65,16 +63,6 @@ impl UseWindow {
 /// of them.
 fn left_out_share(total: &CameraUse) -> Option<f64> {
     (total.offered >= MIN_OFFERED).then(|| f64::from(total.left_out) / f64::from(total.offered))
-}
-
-/// The share of a camera's detected joints that something in front hid from it (0–1).
-fn hidden_share(total: &CameraUse) -> f64 {
-    let all = total.offered.saturating_add(total.hidden);
-    if all == 0 {
-        0.0
-    } else {
-        f64::from(total.hidden) / f64::from(all)
-    }
 }
 
 /// What a tile says about its camera's use: the text, and whether it is a warning. `None` until
@@ -93,7 +81,7 @@ pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
     } else {
         (format!("left out of {pct:.0} % of its joints"), false)
     };
-    let hidden = hidden_share(total);
+    let hidden = total.hidden_share();
     if hidden >= SHOW_HIDDEN {
         text.push_str(&format!(
             " · {:.0} % hidden from its view",

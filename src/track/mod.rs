@@ -61,6 +61,25 @@ pub struct CameraUse {
     pub hidden: u32,
 }
 
+impl CameraUse {
+    /// Adds another frameset's (or window's) counts, saturating.
+    pub fn add(&mut self, other: &CameraUse) {
+        self.offered = self.offered.saturating_add(other.offered);
+        self.left_out = self.left_out.saturating_add(other.left_out);
+        self.hidden = self.hidden.saturating_add(other.hidden);
+    }
+
+    /// The share of its detected joints hidden from its view, 0–1 (0 with no detections).
+    pub fn hidden_share(&self) -> f64 {
+        let all = u64::from(self.offered) + u64::from(self.hidden);
+        if all == 0 {
+            0.0
+        } else {
+            f64::from(self.hidden) / all as f64
+        }
+    }
+}
+
 /// One tracked frameset.
 #[derive(Clone, Debug)]
 pub struct TrackFrame {

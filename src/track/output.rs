@@ -124,24 +124,16 @@ pub fn hidden_shares<'a>(
     cameras: &[String],
     frames: impl IntoIterator<Item = &'a [super::CameraUse]>,
 ) -> Vec<(String, f64)> {
-    let mut sums = vec![(0u64, 0u64); cameras.len()];
+    let mut totals = vec![super::CameraUse::default(); cameras.len()];
     for f in frames {
-        for (s, u) in sums.iter_mut().zip(f) {
-            s.0 += u64::from(u.offered) + u64::from(u.hidden);
-            s.1 += u64::from(u.hidden);
+        for (t, u) in totals.iter_mut().zip(f) {
+            t.add(u);
         }
     }
     cameras
         .iter()
-        .zip(sums)
-        .map(|(n, (all, hidden))| {
-            let share = if all == 0 {
-                0.0
-            } else {
-                hidden as f64 / all as f64
-            };
-            (n.clone(), share)
-        })
+        .zip(&totals)
+        .map(|(n, t)| (n.clone(), t.hidden_share()))
         .collect()
 }
 
