@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use autocbct::detect::fusion::Fusion;
+use autocbct::detect::multiview::DetectOptions;
 use autocbct::detect::score::Scorecard;
 use autocbct::detect::{Branches, DetectError, MultiViewDetector, PatientRegion, Sidecar};
 use autocbct::ml::onnx_build::{Attr, DataType, ModelBuilder};
@@ -27,7 +28,7 @@ fn score(
     variant: (Branches, bool),
     backend: &OrtBackend,
 ) -> Scorecard {
-    score_fused_by(scenario, seed, frames, variant, backend, None)
+    score_fused_by(scenario, seed, frames, variant, backend, None, &|_| {})
 }
 
 /// As [`score`], with the fusion's parameters given instead of the shipped ones.
@@ -38,6 +39,7 @@ fn score_fused_by(
     (branches, second_stage): (Branches, bool),
     backend: &OrtBackend,
     fusion: Option<Fusion>,
+    adjust: &dyn Fn(&mut DetectOptions),
 ) -> Scorecard {
     let s = Scenario::by_name_or_path(scenario).unwrap();
     let seed = seed.unwrap_or(s.seed);
@@ -56,12 +58,16 @@ fn score_fused_by(
                 backend,
                 &autocbct::detect::onnx::default_depth_zoom_sidecar(),
             )
+            .unwrap()
+            .with_shipped_depth_parts(backend)
             .unwrap(),
     };
     assert_eq!(det.has_depth_zoom(), det.has_depth());
+    assert_eq!(det.has_depth_parts(), det.has_depth());
     assert!(det.has_depth(), "the shipped depth branch and fusion load");
     det.options.branches = branches;
     det.options.second_stage = second_stage;
+    adjust(&mut det.options);
     let state = sim.initial_state.clone();
     let region =
         PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
@@ -204,6 +210,52 @@ fn under_drapes_the_fused_detector_matches_depth_and_beats_colour_and_the_paper(
 }
 
 #[test]
+fn the_part_crops_bring_the_wrists_elbows_head_top_and_nose_closer() {
+    let Some(backend) = backend() else { return };
+    let parts = autocbct::detect::parts::Part::ALL;
+    let refined: Vec<usize> = autocbct::body::joints::PAPER15
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| parts.iter().any(|p| p.refines().contains(n)))
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(refined.len(), 6);
+    // The depth branch alone, so the fusion cannot hide a change; the radial set-up (an arm out
+    // on its board) and the cluttered room.
+    let pooled = |on: bool| {
+        let mut card = Scorecard::default();
+        for (scenario, seed) in [("lab-radial", 2), ("cluttered", 3)] {
+            card.merge(&score_fused_by(
+                scenario,
+                Some(seed),
+                6,
+                (Branches::Depth, true),
+                &backend,
+                None,
+                &|o| o.part_crops = on,
+            ));
+        }
+        let (n, err) = refined.iter().fold((0, 0.0), |(n, e), &i| {
+            (n + card.joints[i].n, e + card.joints[i].err_sum_px)
+        });
+        (n, err / n.max(1) as f64, card.total())
+    };
+    let (n_off, off, all_off) = pooled(false);
+    let (n_on, on, all_on) = pooled(true);
+    eprintln!(
+        "wrists, elbows, head top and nose ({n_on} detections): {off:.2} px without the part crops, {on:.2} px with them; all joints {:.2} / {:.2} px, PCK@0.1 {:.1} / {:.1}",
+        all_off.mpjpe_px(),
+        all_on.mpjpe_px(),
+        all_off.pck10(),
+        all_on.pck10()
+    );
+    assert_eq!(n_on, n_off);
+    assert!(n_on > 100);
+    assert!(on < off * 0.95, "{on:.2} px against {off:.2} px");
+    assert!(all_on.pck10() >= all_off.pck10() - 0.5);
+}
+
+#[test]
 fn in_clutter_the_reliability_classifier_loses_nothing_to_either_branch_or_the_error_weights() {
     let Some(backend) = backend() else { return };
     let shipped = Fusion::read(&autocbct::detect::fusion::default_path()).unwrap();
@@ -226,6 +278,7 @@ fn in_clutter_the_reliability_classifier_loses_nothing_to_either_branch_or_the_e
                 variant,
                 &backend,
                 fusion.cloned(),
+                &|_| {},
             ));
         }
         card.total()

@@ -177,7 +177,8 @@ impl PatientTracking {
     }
 }
 
-/// The tiles' overlays: the second stage's zoom crops (amber: depth, violet: colour), blue
+/// The tiles' overlays: the second stage's zoom crops (amber: depth, violet: colour) and the
+/// depth branch's part crops of the forearms and the head (pale yellow), blue
 /// detections shaded by ρ (ringed in white where the zoom refined them; hollow grey where the
 /// joint was hidden from the view, so not used), green reprojections shaded by their error
 /// (bright green = on the detection, dark = 15 px or more off).
@@ -190,19 +191,21 @@ pub fn overlays(p: &PatientSnapshot, cameras: &[String]) -> Vec<Vec<Overlay>> {
                 return out;
             };
             let v = &p.views[i];
+            let part = egui::Color32::from_rgb(250, 225, 120);
             let zooms = [
                 (v.depth_zoom, egui::Color32::from_rgb(240, 170, 40)),
                 (v.zoom, egui::Color32::from_rgb(170, 110, 240)),
-            ];
-            for (zoom, color) in zooms {
-                if let Some(z) = zoom {
-                    let s = f64::from(z.size);
-                    let corners = [(0.0, 0.0), (s, 0.0), (s, s), (0.0, s)].map(|(x, y)| {
-                        let q = z.to_image(glam::DVec2::new(x, y));
-                        [q.x as f32, q.y as f32]
-                    });
-                    out.push(Overlay::Outline { corners, color });
-                }
+            ]
+            .into_iter()
+            .filter_map(|(z, color)| z.map(|z| (z, color)))
+            .chain(v.depth_parts.iter().map(|z| (*z, part)));
+            for (z, color) in zooms {
+                let s = f64::from(z.size);
+                let corners = [(0.0, 0.0), (s, 0.0), (s, s), (0.0, s)].map(|(x, y)| {
+                    let q = z.to_image(glam::DVec2::new(x, y));
+                    [q.x as f32, q.y as f32]
+                });
+                out.push(Overlay::Outline { corners, color });
             }
             let hidden = p.hidden.get(i).copied().unwrap_or([false; 15]);
             for (d, hidden) in v.joints.iter().zip(hidden) {

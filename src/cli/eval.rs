@@ -68,6 +68,18 @@ pub struct Keypoints2dArgs {
     /// detector's default when absent).
     #[arg(long)]
     depth_flip: Option<bool>,
+    /// Whether the depth branch's second stage also refines each forearm and the head on their
+    /// own tight crops (`true`/`false`; the detector's default when absent).
+    #[arg(long)]
+    part_crops: Option<bool>,
+    /// The share of the score so far a part crop's point needs to replace it (the detector's
+    /// default when absent).
+    #[arg(long)]
+    part_ratio: Option<f64>,
+    /// The share of its crop's side a part crop's point may move the one so far (the
+    /// detector's default when absent).
+    #[arg(long)]
+    part_gate: Option<f64>,
 }
 
 /// Runs `autocbct eval`.
@@ -156,6 +168,15 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
                     }
                     if let Some(f) = args.depth_flip {
                         d.options.depth_flip = f;
+                    }
+                    if let Some(p) = args.part_crops {
+                        d.options.part_crops = p;
+                    }
+                    if let Some(r) = args.part_ratio {
+                        d.options.part_score_ratio = r;
+                    }
+                    if let Some(g) = args.part_gate {
+                        d.options.part_gate = g;
                     }
                     d
                 }

@@ -13,13 +13,14 @@ use autocbct::detect::score::Scorecard;
 use super::eval_suite::FRAMES;
 
 /// The ablation's variants, in order (the first is the full pipeline).
-pub const ABLATION: [&str; 6] = [
+pub const ABLATION: [&str; 7] = [
     "full pipeline",
     "without the second stage",
     "without temporal consolidation",
     "without weighted triangulation",
     "without the auxiliary scores (ρ, v)",
     "without the line-of-sight check",
+    "without the part crops (forearms, head)",
 ];
 
 /// A positioning outcome.

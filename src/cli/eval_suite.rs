@@ -227,6 +227,7 @@ fn run_one(
         }
         tracker.set_options(opts);
         tracker.detector_mut().options.second_stage = variant != 1;
+        tracker.detector_mut().options.part_crops = variant != 6;
         let mut last = None;
         let mut s1 = Scorecard::default();
         for (fs, gt) in &frames {

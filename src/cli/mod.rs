@@ -102,8 +102,11 @@ enum DevCommand {
         #[arg(long, default_value_t = 128)]
         size: u32,
         /// Cut the second stage's upper-body zoom instead of the whole patient region.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "parts")]
         zoom: bool,
+        /// Cut the second stage's part crops (each forearm and the head) instead.
+        #[arg(long)]
+        parts: bool,
         /// The output npz.
         #[arg(long)]
         out: PathBuf,
@@ -177,6 +180,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             per_seed,
             size,
             zoom,
+            parts,
             out,
         })) => {
             let scenarios = scenario
@@ -188,10 +192,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 100..100 + seeds,
                 per_seed,
                 size,
-                if zoom {
-                    autocbct::detect::training::CropKind::UpperBody
-                } else {
-                    autocbct::detect::training::CropKind::Patient
+                match (zoom, parts) {
+                    (true, _) => autocbct::detect::training::CropKind::UpperBody,
+                    (_, true) => autocbct::detect::training::CropKind::Parts,
+                    _ => autocbct::detect::training::CropKind::Patient,
                 },
                 &|d, t| eprint!("\rscenario seeds {d}/{t} "),
             )?;

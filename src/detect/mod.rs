@@ -7,7 +7,9 @@
 //! - [`paper15`]: COCO-17 (or any named set) to the paper's 15 joints (neck, head top).
 //! - [`visibility`]: inside the frustum, and not occluded, from the aligned depth.
 //! - [`multiview`]: all views in parallel, both stages, both branches.
+//! - [`view`]: one view's two branches, side by side, and their fusion.
 //! - [`zoom`]: the second stage's upper-body crop and the rule by which it refines.
+//! - [`parts`]: the second stage's tight crops of each forearm and the head.
 //! - [`depth_runs`]: the depth network on shifted (and mirrored) copies of a crop, merged.
 //! - [`score`]: PCK and pixel errors against the simulated suite's truth.
 //!
@@ -15,8 +17,8 @@
 //! - [`reliability`]: the classifier that says which branch to trust where they disagree.
 //!
 //! What ships: the colour branch (MoveNet Lightning, converted here) and the depth branch (a
-//! height-map heatmap network trained here on the simulated suite, and its zoom for the second
-//! stage, fine-tuned from it), each with its sidecar.
+//! height-map heatmap network trained here on the simulated suite, with its zoom and part networks
+//! for the second stage, fine-tuned from it), each with its sidecar.
 
 pub mod crop;
 pub mod depth_runs;
@@ -24,10 +26,12 @@ pub mod fusion;
 pub mod multiview;
 pub mod onnx;
 pub mod paper15;
+pub mod parts;
 pub mod reliability;
 pub mod score;
 pub mod sidecar;
 pub mod training;
+pub mod view;
 pub mod visibility;
 pub mod zoom;
 

@@ -2,24 +2,22 @@
 //! the upright patient crop and the second on a zoomed crop of the upper body, which refines the
 //! arms (the radial artery lies at the wrist) and the head. Both branches have a second stage:
 //! the colour one runs its own network on the zoom, the depth one a network fine-tuned on
-//! zoomed height maps (it sees through the drapes, where the colour branch is blind).
+//! zoomed height maps (it sees through the drapes, where the colour branch is blind). The depth
+//! branch then crops each forearm and the head tightly, and a network fine-tuned on such crops
+//! refines the wrists, elbows, head top and nose there ([`super::parts`]).
 
 use std::path::Path;
-use std::time::Instant;
 
 use rayon::prelude::*;
 
 use super::crop::{PatientRegion, UprightCrop};
-use super::depth_runs::depth_shifted;
-use super::fusion::{Fusion, ViewContext};
+use super::fusion::Fusion;
 use super::onnx::OnnxDetector;
-use super::paper15::{Scored, to_paper15};
-use super::visibility::visibility;
-use super::zoom::{depth_zoom_crop, override_refined, upper_body_crop};
+use super::view::{DepthNets, detect_view};
 use super::{DetectError, Detector, Keypoint2d};
 use crate::geometry::camera::Camera;
 use crate::ml::InferenceBackend;
-use crate::sensors::{FrameSet, View};
+use crate::sensors::FrameSet;
 
 /// One view's detections.
 #[derive(Clone, Debug, PartialEq)]
@@ -34,6 +32,8 @@ pub struct ViewDetections {
     pub zoom: Option<UprightCrop>,
     /// The depth branch's second-stage crop, when it ran.
     pub depth_zoom: Option<UprightCrop>,
+    /// The depth branch's part crops (forearms, head), those it cut.
+    pub depth_parts: Vec<UprightCrop>,
     /// Wall time of this view, milliseconds.
     pub latency_ms: f64,
 }
@@ -70,6 +70,18 @@ pub struct DetectOptions {
     /// 94.5 % for two shifted runs, but 91.3 % under drapes against 91.6 %, at the same cost
     /// (`autocbct eval keypoints2d --depth-flip true`).
     pub depth_flip: bool,
+    /// The depth branch's second stage also refines the forearms and the head on their own
+    /// tight crops (when the part network is loaded).
+    pub part_crops: bool,
+    /// Runs of the part network per part crop, shifted as [`DetectOptions::depth_shifts`] are
+    /// (its crops are fine enough that one run loses little to the heatmap's grid).
+    pub part_shifts: usize,
+    /// A part crop's point replaces the one so far when its score is at least this share of
+    /// it.
+    pub part_score_ratio: f64,
+    /// A part crop's point replaces the one so far only within this share of the crop's side
+    /// of it: the part crop corrects, it does not relocate.
+    pub part_gate: f64,
 }
 
 impl Default for DetectOptions {
@@ -80,6 +92,10 @@ impl Default for DetectOptions {
             refine_score_ratio: 0.8,
             depth_shifts: 2,
             depth_flip: false,
+            part_crops: true,
+            part_shifts: 1,
+            part_score_ratio: 0.8,
+            part_gate: 0.25,
         }
     }
 }
@@ -89,6 +105,7 @@ pub struct MultiViewDetector {
     detectors: Vec<Box<dyn Detector>>,
     depth: Vec<Box<dyn Detector>>,
     depth_zoom: Vec<Box<dyn Detector>>,
+    depth_parts: Vec<Box<dyn Detector>>,
     fusion: Option<Fusion>,
     /// Options.
     pub options: DetectOptions,
@@ -119,6 +136,7 @@ impl MultiViewDetector {
             detectors,
             depth: Vec::new(),
             depth_zoom: Vec::new(),
+            depth_parts: Vec::new(),
             fusion: None,
             options: DetectOptions::default(),
         }
@@ -161,16 +179,41 @@ impl MultiViewDetector {
         }
     }
 
-    /// Loads the shipped colour and depth models, the depth zoom and the fusion (colour alone
-    /// when the depth model or the fusion file is absent; no depth second stage when its model
-    /// is).
+    /// Adds the depth branch's part network, for the tight crops of the forearms and the head
+    /// (one session per view). It runs only with the depth branch.
+    pub fn with_depth_parts(
+        mut self,
+        backend: &dyn InferenceBackend,
+        sidecar: &Path,
+    ) -> Result<Self, DetectError> {
+        self.depth_parts = sessions(backend, sidecar, self.detectors.len())?;
+        Ok(self)
+    }
+
+    /// Adds the shipped part network when it ships (unchanged when its model is absent).
+    pub fn with_shipped_depth_parts(
+        self,
+        backend: &dyn InferenceBackend,
+    ) -> Result<Self, DetectError> {
+        let parts = super::onnx::default_depth_parts_sidecar();
+        if parts.is_file() {
+            self.with_depth_parts(backend, &parts)
+        } else {
+            Ok(self)
+        }
+    }
+
+    /// Loads the shipped colour and depth models, the depth zoom and part networks and the
+    /// fusion (colour alone when the depth model or the fusion file is absent; no depth second
+    /// stage when its models are).
     pub fn load_default(backend: &dyn InferenceBackend, views: usize) -> Result<Self, DetectError> {
         let rgb = Self::load(backend, &super::onnx::default_rgb_sidecar(), views)?;
         let depth = super::onnx::default_depth_sidecar();
         let fusion = super::fusion::default_path();
         if depth.is_file() && fusion.is_file() {
             rgb.with_depth(backend, &depth, Some(Fusion::read(&fusion)?))?
-                .with_shipped_depth_zoom(backend)
+                .with_shipped_depth_zoom(backend)?
+                .with_shipped_depth_parts(backend)
         } else {
             Ok(rgb)
         }
@@ -179,6 +222,11 @@ impl MultiViewDetector {
     /// True when the depth branch has its second stage.
     pub fn has_depth_zoom(&self) -> bool {
         !self.depth_zoom.is_empty()
+    }
+
+    /// True when the depth branch has its part network.
+    pub fn has_depth_parts(&self) -> bool {
+        !self.depth_parts.is_empty()
     }
 
     /// True when the depth branch is loaded.
@@ -241,15 +289,20 @@ impl MultiViewDetector {
         let mut zoom: Vec<Option<&mut Box<dyn Detector>>> =
             self.depth_zoom.iter_mut().map(Some).collect();
         zoom.resize_with(self.detectors.len(), || None);
+        let mut parts: Vec<Option<&mut Box<dyn Detector>>> =
+            self.depth_parts.iter_mut().map(Some).collect();
+        parts.resize_with(self.detectors.len(), || None);
         self.detectors
             .par_iter_mut()
             .zip(depth)
             .zip(zoom)
+            .zip(parts)
             .zip(jobs)
-            .map(|(((det, depth), zoom), (view, cam))| {
+            .map(|((((det, depth), zoom), parts), (view, cam))| {
                 let depth = DepthNets {
                     first: depth.map(|d| d.as_mut()),
                     zoom: zoom.map(|d| d.as_mut()),
+                    parts: parts.map(|d| d.as_mut()),
                 };
                 detect_view(det.as_mut(), depth, fusion, view, cam, region, options)
             })
@@ -266,120 +319,4 @@ fn sessions(
     (0..views)
         .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
         .collect()
-}
-
-/// One view's depth networks: the first stage's and the zoom's.
-struct DepthNets<'a> {
-    first: Option<&'a mut (dyn Detector + 'static)>,
-    zoom: Option<&'a mut (dyn Detector + 'static)>,
-}
-
-fn detect_view(
-    det: &mut dyn Detector,
-    depth: DepthNets<'_>,
-    fusion: Option<&Fusion>,
-    view: &View,
-    cam: &Camera,
-    region: &PatientRegion,
-    options: DetectOptions,
-) -> Result<ViewDetections, DetectError> {
-    let t = Instant::now();
-    let size = det.input_size();
-    let none = Keypoint2d {
-        uv_px: [f64::NAN; 2],
-        rho: 0.0,
-        visibility: 0.0,
-        refined: false,
-    };
-    let Some(crop) = UprightCrop::for_region(cam, region, size) else {
-        return Ok(ViewDetections {
-            camera: view.camera.clone(),
-            joints: vec![none; 15],
-            crop: None,
-            zoom: None,
-            depth_zoom: None,
-            latency_ms: t.elapsed().as_secs_f64() * 1e3,
-        });
-    };
-    // What runs: the branches asked for, as far as they are loaded.
-    let branches = match (depth.first.is_some(), fusion.is_some(), options.branches) {
-        (false, _, _) | (true, false, Branches::Fused) => Branches::Rgb,
-        (true, _, b) => b,
-    };
-    let depth_alone = branches == Branches::Depth;
-    let names = det.joints().to_vec();
-    let raw = if depth_alone {
-        Vec::new()
-    } else {
-        det.detect(view, cam, region, &crop)?
-    };
-    let mut p15 = to_paper15(&names, &raw);
-    let mut refined = [false; 15];
-    let mut zoom = None;
-    if options.second_stage
-        && !depth_alone
-        && let Some(z) = upper_body_crop(&names, &raw, &crop, cam)
-    {
-        let raw2 = det.detect(view, cam, region, &z)?;
-        let p2 = to_paper15(&names, &raw2);
-        refined = override_refined(&mut p15, &p2, &z, options.refine_score_ratio);
-        zoom = Some(z);
-    }
-    let mut depth_zoom = None;
-    if branches != Branches::Rgb
-        && let Some(d) = depth.first
-        && let Some(dcrop) = UprightCrop::for_region(cam, region, d.input_size())
-    {
-        let names = d.joints().to_vec();
-        let shifts = (options.depth_shifts, options.depth_flip);
-        let mut pd = depth_shifted(d, view, cam, region, &dcrop, shifts, &names)?;
-        let mut depth_refined = [false; 15];
-        if options.second_stage
-            && let Some(z) = depth.zoom
-            && let Some(zc) = depth_zoom_crop(&pd, &dcrop, cam, z.input_size())
-        {
-            let names = z.joints().to_vec();
-            let pz = depth_shifted(z, view, cam, region, &zc, shifts, &names)?;
-            depth_refined = override_refined(&mut pd, &pz, &zc, options.refine_score_ratio);
-            depth_zoom = Some(zc);
-        }
-        let context = ViewContext::new(cam, &view.depth, region, &crop);
-        for (i, slot) in p15.iter_mut().enumerate() {
-            *slot = match fusion.filter(|_| branches == Branches::Fused) {
-                None => {
-                    refined[i] = depth_refined[i];
-                    pd[i]
-                }
-                Some(f) => f
-                    .fuse(i, *slot, pd[i], refined[i], Some(&context))
-                    .map(|x| {
-                        if x.rgb_share < 0.5 {
-                            refined[i] = depth_refined[i];
-                        }
-                        (x.uv_px, x.score)
-                    }),
-            };
-        }
-    }
-    let joints = p15
-        .iter()
-        .zip(refined)
-        .map(|(k, refined): (&Scored, bool)| match k {
-            Some((uv, s)) => Keypoint2d {
-                uv_px: [uv.x, uv.y],
-                rho: *s,
-                visibility: visibility(cam, &view.depth, region, *uv),
-                refined,
-            },
-            None => none,
-        })
-        .collect();
-    Ok(ViewDetections {
-        camera: view.camera.clone(),
-        joints,
-        crop: Some(crop),
-        zoom,
-        depth_zoom,
-        latency_ms: t.elapsed().as_secs_f64() * 1e3,
-    })
 }

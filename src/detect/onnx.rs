@@ -37,6 +37,14 @@ pub fn default_depth_zoom_sidecar() -> std::path::PathBuf {
         .join("depth_zoom.json")
 }
 
+/// The shipped depth part network's sidecar (the second stage's forearm and head crops).
+pub fn default_depth_parts_sidecar() -> std::path::PathBuf {
+    crate::doctor::assets_dir()
+        .join("models")
+        .join("depth_parts")
+        .join("depth_parts.json")
+}
+
 /// A sidecar-described network with its pre-allocated input tensor.
 pub struct OnnxDetector {
     sidecar: Sidecar,

@@ -5,11 +5,14 @@
 //! `autocbct dev depth-crops` writes them as npz; the recipe in `assets/models/depth_keypoints/`
 //! trains on that file. With `--zoom`, the crops are the second stage's instead: the upper body
 //! framed from the true joints with the scatter of a first-stage detection, for the depth zoom
-//! network in `assets/models/depth_zoom/`.
+//! network in `assets/models/depth_zoom/`. With `--parts`, they are the second stage's part crops
+//! (each forearm and the head, [`super::parts`]), framed the same way, for the part network in
+//! `assets/models/depth_parts/`.
 
 use glam::DVec2;
 
 use super::crop::{PatientRegion, UprightCrop};
+use super::parts::Part;
 use super::zoom::{ZOOM_FRAMES, upper_body_zoom};
 use crate::body::joints::PAPER15;
 use crate::sim::{Scenario, SimulatedSuite};
@@ -40,6 +43,8 @@ pub enum CropKind {
     Patient,
     /// The second stage's zoom on the upper body.
     UpperBody,
+    /// The second stage's part crops: each forearm and the head, one sample each.
+    Parts,
 }
 
 /// The second stage's crop as it is cut at run time from first-stage detections, made from the
@@ -65,6 +70,37 @@ fn zoom_from_truth(
         scale: moved.scale * rng.range(0.9, 1.1),
         ..moved
     })
+}
+
+/// The part crops as they are cut at run time from the depth branch's points, made from the
+/// true joints: each moved by Gaussian noise of 1 % of the first crop's side, then each crop
+/// scaled by ±10 % and moved by up to 5 % of its side. Parts whose framing joints lie outside
+/// the image are skipped.
+fn parts_from_truth(
+    first: &UprightCrop,
+    truth: &[crate::sim::truth::Joint2d],
+    rng: &mut Rng,
+) -> Vec<UprightCrop> {
+    let sd = first.side_px() * 0.01;
+    let pts: [super::paper15::Scored; 15] = std::array::from_fn(|i| {
+        let j = &truth[i];
+        j.in_frustum.then(|| {
+            let p = DVec2::new(j.uv[0] + rng.normal() * sd, j.uv[1] + rng.normal() * sd);
+            (p, 1.0)
+        })
+    });
+    Part::ALL
+        .iter()
+        .filter_map(|part| part.crop(&pts, first, first.size))
+        .map(|c| {
+            let s = f64::from(c.size);
+            let moved = c.shifted(rng.range(-0.05, 0.05) * s, rng.range(-0.05, 0.05) * s);
+            UprightCrop {
+                scale: moved.scale * rng.range(0.9, 1.1),
+                ..moved
+            }
+        })
+        .collect()
 }
 
 /// Renders `per_seed` framesets for each of `seeds` seeds of each scenario and cuts a crop of
@@ -102,32 +138,38 @@ pub fn depth_crops(
                     let Some(first) = UprightCrop::for_region(cam, &region, size) else {
                         continue;
                     };
-                    let crop = match kind {
-                        CropKind::Patient => first,
-                        CropKind::UpperBody => {
-                            let mut rng = Rng::new(seed.wrapping_mul(1_000_003) ^ out.len() as u64);
-                            match zoom_from_truth(&first, cam, &vt.paper15, &mut rng) {
-                                Some(z) => z,
-                                None => continue,
-                            }
+                    let mut rng = Rng::new(seed.wrapping_mul(1_000_003) ^ out.len() as u64);
+                    let crops = match kind {
+                        CropKind::Patient => vec![first],
+                        CropKind::UpperBody => zoom_from_truth(&first, cam, &vt.paper15, &mut rng)
+                            .into_iter()
+                            .collect(),
+                        CropKind::Parts => parts_from_truth(&first, &vt.paper15, &mut rng),
+                    };
+                    for crop in crops {
+                        let mut height_m = vec![0.0; (size * size) as usize];
+                        crop.sample_height(
+                            cam,
+                            &region,
+                            &view.depth,
+                            HEIGHT_RANGE_M,
+                            &mut height_m,
+                        );
+                        let mut s = DepthSample {
+                            height_m,
+                            uv: [[0.0; 2]; 15],
+                            in_frustum: [false; 15],
+                            occluded: [false; 15],
+                            scenario: sc.name.clone(),
+                        };
+                        for (i, j) in vt.paper15.iter().enumerate() {
+                            let q = crop.to_crop(glam::DVec2::new(j.uv[0], j.uv[1]));
+                            s.uv[i] = [q.x / f64::from(size), q.y / f64::from(size)];
+                            s.in_frustum[i] = j.in_frustum;
+                            s.occluded[i] = j.occluded_by.is_some();
                         }
-                    };
-                    let mut height_m = vec![0.0; (size * size) as usize];
-                    crop.sample_height(cam, &region, &view.depth, HEIGHT_RANGE_M, &mut height_m);
-                    let mut s = DepthSample {
-                        height_m,
-                        uv: [[0.0; 2]; 15],
-                        in_frustum: [false; 15],
-                        occluded: [false; 15],
-                        scenario: sc.name.clone(),
-                    };
-                    for (i, j) in vt.paper15.iter().enumerate() {
-                        let q = crop.to_crop(glam::DVec2::new(j.uv[0], j.uv[1]));
-                        s.uv[i] = [q.x / f64::from(size), q.y / f64::from(size)];
-                        s.in_frustum[i] = j.in_frustum;
-                        s.occluded[i] = j.occluded_by.is_some();
+                        out.push(s);
                     }
-                    out.push(s);
                 }
             }
             done += 1;

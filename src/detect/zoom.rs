@@ -55,10 +55,22 @@ pub(super) fn override_refined(
     zoom: &UprightCrop,
     ratio: f64,
 ) -> [bool; 15] {
-    let gate_px = zoom.side_px() * 0.25;
+    override_joints(first, zoomed, zoom, (ratio, 0.25), &REFINED)
+}
+
+/// [`override_refined`]'s rule for the named `joints` only (a part crop's), with its own
+/// `(ratio, gate)`: the gate is the share of the crop's side the point may move.
+pub(super) fn override_joints(
+    first: &mut [Scored; 15],
+    zoomed: &[Scored; 15],
+    zoom: &UprightCrop,
+    (ratio, gate): (f64, f64),
+    joints: &[&str],
+) -> [bool; 15] {
+    let gate_px = zoom.side_px() * gate;
     let mut refined = [false; 15];
     for (i, name) in PAPER15.iter().enumerate() {
-        if !REFINED.contains(name) {
+        if !joints.contains(name) {
             continue;
         }
         if let (Some((a, sa)), Some((b, sb))) = (first[i], zoomed[i])

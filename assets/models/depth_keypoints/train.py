@@ -228,6 +228,62 @@ class Export(nn.Module):
         return decode(hm)[:, None]
 
 
+def init_from_onnx(net, path, sample):
+    """Loads the weights of an exported model of this architecture. The export folded each batch
+    norm into the convolution before it, so each convolution takes the folded weight, its batch
+    norm becomes the identity carrying the folded bias, and the batch norms must stay in
+    inference mode while training (--freeze-bn). Checked against ONNX Runtime on `sample`."""
+    import onnx
+    from onnx import numpy_helper
+    mo = onnx.load(path)
+    init = {i.name: numpy_helper.to_array(i) for i in mo.graph.initializer}
+    convs_onnx = [n for n in mo.graph.node if n.op_type == "Conv"]
+    order = []
+    hooks = [m.register_forward_hook(lambda m, i, o: order.append(m))
+             for m in net.modules() if isinstance(m, nn.Conv2d)]
+    net.eval()
+    with torch.no_grad():
+        net(torch.zeros(1, 1, S, S))
+    for hk in hooks:
+        hk.remove()
+    assert len(order) == len(convs_onnx), (len(order), len(convs_onnx))
+    bn_after = {}
+    mods = list(net.modules())
+    for seq in mods:
+        if isinstance(seq, nn.Sequential):
+            ch = list(seq.children())
+            for a, b in zip(ch, ch[1:]):
+                if isinstance(a, nn.Conv2d) and isinstance(b, nn.BatchNorm2d):
+                    bn_after[id(a)] = b
+    with torch.no_grad():
+        for conv, node in zip(order, convs_onnx):
+            w = torch.from_numpy(init[node.input[1]].copy())
+            assert tuple(w.shape) == tuple(conv.weight.shape), (node.name, w.shape, conv.weight.shape)
+            conv.weight.copy_(w)
+            b = torch.from_numpy(init[node.input[2]].copy()) if len(node.input) > 2 else None
+            bn = bn_after.get(id(conv))
+            if bn is not None:
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0 - bn.eps)
+                bn.weight.fill_(1.0)
+                bn.bias.copy_(b if b is not None else torch.zeros_like(bn.bias))
+            else:
+                assert conv.bias is not None and b is not None, node.name
+                conv.bias.copy_(b)
+    import onnxruntime as ort
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    exp = Export(net).eval()
+    diff = 0.0
+    for x in sample:
+        x = x[None, :, :, None].astype(np.float32)
+        with torch.no_grad():
+            ref = exp(torch.from_numpy(x)).numpy()
+        got = sess.run(None, {sess.get_inputs()[0].name: x})[0]
+        diff = max(diff, float(np.abs(ref - got).max()))
+    print(f"weights from {path}: max |torch - onnx| = {diff:.2e}", flush=True)
+    assert diff < 1e-4, diff
+
+
 # ----------------------------------------------------------------------------------- evaluation
 
 @torch.no_grad()
@@ -309,6 +365,12 @@ def main():
     ap.add_argument("--group", type=int, default=15, help="crops per (scenario, seed)")
     ap.add_argument("--stem", default="depth_keypoints", help="file stem of the .onnx/.json")
     ap.add_argument("--name", default="depth-keypoints-heightmap", help="the sidecar's name")
+    ap.add_argument("--init-onnx", default=None,
+                    help="start from a shipped ONNX model of this architecture (batch norm folded "
+                         "into its convolutions); implies --freeze-bn")
+    ap.add_argument("--freeze-bn", action="store_true",
+                    help="keep batch norm in inference mode while training (fine-tuning)")
+    ap.add_argument("--source", default=None, help="the sidecar's provenance.source")
     args = ap.parse_args()
     os.makedirs(args.out_dir, exist_ok=True)
     t0 = time.time()
@@ -322,6 +384,9 @@ def main():
     if args.init:
         net.load_state_dict(torch.load(args.init))
         print(f"weights from {args.init}", flush=True)
+    if args.init_onnx:
+        init_from_onnx(net, args.init_onnx, h[va[:4]])
+        args.freeze_bn = True
     nparam = sum(p.numel() for p in net.parameters())
     print(f"parameters: {nparam}", flush=True)
     net = net.to(memory_format=torch.channels_last)
@@ -348,6 +413,10 @@ def main():
     while ep < plan["epochs"]:
         te = time.time()
         net.train()
+        if args.freeze_bn:
+            for m in net.modules():
+                if isinstance(m, nn.BatchNorm2d):
+                    m.eval()
         perm = torch.randperm(len(tr), generator=gen)
         tot, n = 0.0, 0
         for it in range(steps_per_epoch):
@@ -438,7 +507,7 @@ def main():
 
     sha = hashlib.sha256(open(onnx_path, "rb").read()).hexdigest()
     fv = log["final_validation"]
-    zoom = args.init is not None
+    zoom = args.init is not None or args.init_onnx is not None
     side = {
         "name": args.name,
         "branch": "depth",
@@ -450,10 +519,11 @@ def main():
                    "layout": "keypoint_yx_score", "coordinates": "normalized",
                    "heatmap_side": H},
         "joints": JOINTS,
-        "provenance": {"source": "trained by the autocbct authors on simulated height-map crops: "
-                                 + ("autocbct dev depth-crops --zoom --seeds 200 --per-seed 4, "
-                                    "fine-tuned from depth_keypoints" if zoom else
-                                    "autocbct dev depth-crops --seeds 200 --per-seed 5"),
+        "provenance": {"source": args.source or (
+                           "trained by the autocbct authors on simulated height-map crops: "
+                           + ("autocbct dev depth-crops --zoom --seeds 200 --per-seed 4, "
+                              "fine-tuned from depth_keypoints" if zoom else
+                              "autocbct dev depth-crops --seeds 200 --per-seed 5")),
                        "recipe": "../depth_keypoints/train.py" if zoom else "train.py"},
         "licence": "Apache-2.0 (trained by the autocbct authors on synthetic data from the simulated suite)",
         "architecture": {"type": "encoder-decoder heatmap net (1/16 bottleneck, skips, 64x64 heatmaps)",
