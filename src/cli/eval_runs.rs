@@ -157,7 +157,7 @@ mod tests {
             "{}",
             lines[0]
         );
-        assert!(lines[0].ends_with(",rw_error_xy_cm_without_the_line_of_sight_check"));
+        assert!(lines[0].ends_with(",rw_error_xy_cm_without_the_part_crops_forearms_head"));
         assert_eq!(lines.len(), 3);
         for l in &lines[1..] {
             assert_eq!(l.split(',').count(), columns, "{l}");
