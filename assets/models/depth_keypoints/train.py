@@ -30,6 +30,13 @@ fine-tuned from this one's weights on the upper-body zoom crops:
 `autocbct dev depth-crops --zoom --seeds 200 --per-seed 4 --out zoom_crops.npz`, then
 `python train.py zoom_crops.npz out_dir --init depth_keypoints/net.pt --group 12 --lr 1e-3
 --epochs 10 --time-limit 1500 --stem depth_zoom --name depth-zoom-heightmap`.
+
+The part network (`assets/models/depth_parts/`) is fine-tuned from the shipped depth zoom's ONNX
+file (its batch norms are folded into the convolutions, so they stay frozen) on the second
+stage's forearm and head crops: `autocbct dev depth-crops --parts --seeds 150 --per-seed 2 --out
+part_crops.npz`, then `python train.py part_crops.npz out_dir --init-onnx
+../depth_zoom/depth_zoom.onnx --group 18 --lr 1e-3 --epochs 8 --time-limit 1200 --stem
+depth_parts --name depth-parts-heightmap --source "..."`.
 """
 
 import argparse
