@@ -171,12 +171,8 @@ impl MultiViewDetector {
         self,
         backend: &dyn InferenceBackend,
     ) -> Result<Self, DetectError> {
-        let zoom = super::onnx::default_depth_zoom_sidecar();
-        if zoom.is_file() {
-            self.with_depth_zoom(backend, &zoom)
-        } else {
-            Ok(self)
-        }
+        let sidecar = super::onnx::default_depth_zoom_sidecar();
+        self.with_if_shipped(&sidecar, |d| d.with_depth_zoom(backend, &sidecar))
     }
 
     /// Adds the depth branch's part network, for the tight crops of the forearms and the head
@@ -195,9 +191,18 @@ impl MultiViewDetector {
         self,
         backend: &dyn InferenceBackend,
     ) -> Result<Self, DetectError> {
-        let parts = super::onnx::default_depth_parts_sidecar();
-        if parts.is_file() {
-            self.with_depth_parts(backend, &parts)
+        let sidecar = super::onnx::default_depth_parts_sidecar();
+        self.with_if_shipped(&sidecar, |d| d.with_depth_parts(backend, &sidecar))
+    }
+
+    /// `add` applied when the shipped `sidecar` exists; unchanged otherwise.
+    fn with_if_shipped(
+        self,
+        sidecar: &Path,
+        add: impl FnOnce(Self) -> Result<Self, DetectError>,
+    ) -> Result<Self, DetectError> {
+        if sidecar.is_file() {
+            add(self)
         } else {
             Ok(self)
         }
@@ -283,15 +288,10 @@ impl MultiViewDetector {
         }
         let options = self.options;
         let fusion = self.fusion.as_ref();
-        let mut depth: Vec<Option<&mut Box<dyn Detector>>> =
-            self.depth.iter_mut().map(Some).collect();
-        depth.resize_with(self.detectors.len(), || None);
-        let mut zoom: Vec<Option<&mut Box<dyn Detector>>> =
-            self.depth_zoom.iter_mut().map(Some).collect();
-        zoom.resize_with(self.detectors.len(), || None);
-        let mut parts: Vec<Option<&mut Box<dyn Detector>>> =
-            self.depth_parts.iter_mut().map(Some).collect();
-        parts.resize_with(self.detectors.len(), || None);
+        let views = self.detectors.len();
+        let depth = per_view(&mut self.depth, views);
+        let zoom = per_view(&mut self.depth_zoom, views);
+        let parts = per_view(&mut self.depth_parts, views);
         self.detectors
             .par_iter_mut()
             .zip(depth)
@@ -308,6 +308,16 @@ impl MultiViewDetector {
             })
             .collect()
     }
+}
+
+/// One optional session per view: those loaded, then `None` up to `views`.
+fn per_view(
+    sessions: &mut [Box<dyn Detector>],
+    views: usize,
+) -> Vec<Option<&mut Box<dyn Detector>>> {
+    let mut out: Vec<_> = sessions.iter_mut().map(Some).collect();
+    out.resize_with(views, || None);
+    out
 }
 
 /// `views` sessions of the model a sidecar describes.

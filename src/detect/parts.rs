@@ -15,7 +15,7 @@ use super::depth_runs::depth_shifted;
 use super::paper15::Scored;
 use super::zoom::override_joints;
 use super::{DetectError, Detector};
-use crate::body::joints::PAPER15;
+use crate::body::joints::KeypointSet;
 use crate::geometry::camera::Camera;
 use crate::sensors::View;
 
@@ -36,15 +36,6 @@ const FRAME_SCORE: f64 = 0.2;
 impl Part {
     /// Every part, in the order the second stage crops them.
     pub const ALL: [Part; 3] = [Part::RightForearm, Part::LeftForearm, Part::Head];
-
-    /// A short name, for logs and the training data.
-    pub fn name(self) -> &'static str {
-        match self {
-            Part::RightForearm => "right forearm",
-            Part::LeftForearm => "left forearm",
-            Part::Head => "head",
-        }
-    }
 
     /// The paper-15 joints whose points the part's crop refines; each lies inside the crop by
     /// its framing.
@@ -75,7 +66,7 @@ impl Part {
         size: u32,
     ) -> Option<UprightCrop> {
         let at = |name: &str| -> Option<DVec2> {
-            let i = PAPER15.iter().position(|n| *n == name)?;
+            let i = KeypointSet::Paper15.index(name)?;
             points[i]
                 .filter(|(p, s)| *s >= FRAME_SCORE && p.is_finite())
                 .map(|(p, _)| p)
@@ -160,7 +151,7 @@ mod tests {
     }
 
     fn index(name: &str) -> usize {
-        PAPER15.iter().position(|n| *n == name).unwrap()
+        KeypointSet::Paper15.index(name).unwrap()
     }
 
     fn points(found: &[(&str, DVec2)]) -> [Scored; 15] {

@@ -63,13 +63,18 @@ fn zoom_from_truth(
         .filter(|(n, j)| ZOOM_FRAMES.contains(n) && j.in_frustum)
         .map(|(_, j)| DVec2::new(j.uv[0] + rng.normal() * sd, j.uv[1] + rng.normal() * sd))
         .collect();
-    let z = upper_body_zoom(&pts, first, cam)?;
-    let s = f64::from(z.size);
-    let moved = z.shifted(rng.range(-0.04, 0.04) * s, rng.range(-0.04, 0.04) * s);
-    Some(UprightCrop {
+    Some(jittered(upper_body_zoom(&pts, first, cam)?, 0.04, rng))
+}
+
+/// A crop moved by up to `shift` of its side along each axis, then scaled by ±10 %: the spread of
+/// a run-time crop around the one framed from the truth.
+fn jittered(c: UprightCrop, shift: f64, rng: &mut Rng) -> UprightCrop {
+    let s = f64::from(c.size);
+    let moved = c.shifted(rng.range(-shift, shift) * s, rng.range(-shift, shift) * s);
+    UprightCrop {
         scale: moved.scale * rng.range(0.9, 1.1),
         ..moved
-    })
+    }
 }
 
 /// The part crops as they are cut at run time from the depth branch's points, made from the
@@ -92,14 +97,7 @@ fn parts_from_truth(
     Part::ALL
         .iter()
         .filter_map(|part| part.crop(&pts, first, first.size))
-        .map(|c| {
-            let s = f64::from(c.size);
-            let moved = c.shifted(rng.range(-0.05, 0.05) * s, rng.range(-0.05, 0.05) * s);
-            UprightCrop {
-                scale: moved.scale * rng.range(0.9, 1.1),
-                ..moved
-            }
-        })
+        .map(|c| jittered(c, 0.05, rng))
         .collect()
 }
 
