@@ -321,3 +321,56 @@ fn joints_outside_the_frustum_are_flagged_invisible() {
     );
     assert!(card.outside_flagged_pct() >= 95.0);
 }
+
+#[test]
+fn a_batch_of_crops_gives_what_the_crops_give_one_by_one() {
+    use autocbct::detect::onnx::{self, OnnxDetector};
+    use autocbct::detect::{Detector, UprightCrop};
+    let Some(backend) = backend() else { return };
+    let s = Scenario::by_name_or_path("lab-radial").unwrap();
+    let sim = SimulatedSuite::new(s, 2).unwrap();
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let (fs, _) = sim.frame(0, &state);
+    let (view, cam) = (&fs.views[1], &sim.cameras[1]);
+    for sidecar in [
+        onnx::default_depth_sidecar(),
+        onnx::default_depth_zoom_sidecar(),
+        onnx::default_depth_parts_sidecar(),
+    ] {
+        let mut det = OnnxDetector::load(&backend, &sidecar).unwrap();
+        assert!(
+            det.max_batch() > 1,
+            "{}: a dynamic batch",
+            sidecar.display()
+        );
+        let base = UprightCrop::for_region(cam, &region, det.input_size()).unwrap();
+        // Shifted and mirrored crops, one more than a call takes, so the batch is split.
+        let crops: Vec<UprightCrop> = (0..det.max_batch() + 1)
+            .map(|k| {
+                let c = base.shifted(3.0 * k as f64, -2.0 * k as f64);
+                if k % 2 == 1 { c.mirror() } else { c }
+            })
+            .collect();
+        let batched = det.detect_many(view, cam, &region, &crops).unwrap();
+        assert_eq!(batched.len(), crops.len());
+        for (c, b) in crops.iter().zip(&batched) {
+            let one = det.detect(view, cam, &region, c).unwrap();
+            assert_eq!(one.len(), 15);
+            for (x, y) in one.iter().zip(b) {
+                assert_eq!(x.uv_px, y.uv_px, "{}", sidecar.display());
+                assert_eq!(x.score, y.score);
+            }
+        }
+        // Different crops see different things: the comparison is not of copies.
+        let differs = batched[0]
+            .iter()
+            .zip(&batched[2])
+            .any(|(a, b)| a.uv_px.is_finite() && b.uv_px.is_finite() && a.uv_px != b.uv_px);
+        assert!(differs, "{}", sidecar.display());
+    }
+    // The colour model's batch is fixed at one.
+    let rgb = OnnxDetector::load(&backend, &shipped()).unwrap();
+    assert_eq!(rgb.max_batch(), 1);
+}

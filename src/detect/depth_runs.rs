@@ -20,33 +20,86 @@ pub(super) fn depth_shifted(
     cam: &Camera,
     region: &PatientRegion,
     crop: &UprightCrop,
-    (shifts, flip): (usize, bool),
+    shifts: (usize, bool),
     names: &[String],
 ) -> Result<[Scored; 15], DetectError> {
-    let half_cell = f64::from(crop.size) / (2.0 * f64::from(d.heatmap_side()));
+    let mut one = depth_shifted_many(
+        d,
+        view,
+        cam,
+        region,
+        std::slice::from_ref(crop),
+        shifts,
+        names,
+    )?;
+    Ok(one.pop().unwrap_or([None; 15]))
+}
+
+/// [`depth_shifted`] on several crops of one view, with every run of every crop handed to the
+/// detector at once (one call for a network with a dynamic batch).
+pub(super) fn depth_shifted_many(
+    d: &mut dyn Detector,
+    view: &View,
+    cam: &Camera,
+    region: &PatientRegion,
+    crops: &[UprightCrop],
+    (shifts, flip): (usize, bool),
+    names: &[String],
+) -> Result<Vec<[Scored; 15]>, DetectError> {
     let offsets: &[(f64, f64)] = match shifts {
         0 | 1 => &[(0.0, 0.0)],
         2 => &[(0.0, 0.0), (1.0, 1.0)],
         _ => &[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)],
     };
-    let mut runs: Vec<[Scored; 15]> = Vec::with_capacity(offsets.len());
-    for (dx, dy) in offsets {
-        let c = crop.shifted(dx * half_cell, dy * half_cell);
-        let raw = d.detect(view, cam, region, &c)?;
-        runs.push(to_paper15(names, &raw));
-        if flip {
-            // The mirror image shows the patient's left where the right was: what the network
-            // calls a left joint there is the right one.
-            let raw = d.detect(view, cam, region, &c.mirror())?;
-            let m = to_paper15(names, &raw);
-            runs.push(std::array::from_fn(|j| m[mirror_joint(j)]));
+    // Every crop's runs, in order: each offset, then (when flipping) its mirror image.
+    let heatmap_side = f64::from(d.heatmap_side());
+    let half_cell = |crop: &UprightCrop| f64::from(crop.size) / (2.0 * heatmap_side);
+    let mut runs_in: Vec<UprightCrop> = Vec::with_capacity(crops.len() * offsets.len() * 2);
+    for crop in crops {
+        let h = half_cell(crop);
+        for (dx, dy) in offsets {
+            let c = crop.shifted(dx * h, dy * h);
+            runs_in.push(c);
+            if flip {
+                runs_in.push(c.mirror());
+            }
         }
     }
+    let raw = d.detect_many(view, cam, region, &runs_in)?;
+    let per_crop = offsets.len() * if flip { 2 } else { 1 };
+    Ok(crops
+        .iter()
+        .zip(raw.chunks(per_crop))
+        .map(|(crop, raw)| {
+            let runs: Vec<[Scored; 15]> = raw
+                .iter()
+                .enumerate()
+                .map(|(k, r)| {
+                    let p = to_paper15(names, r);
+                    if flip && k % 2 == 1 {
+                        // The mirror image shows the patient's left where the right was: what
+                        // the network calls a left joint there is the right one.
+                        std::array::from_fn(|j| p[mirror_joint(j)])
+                    } else {
+                        p
+                    }
+                })
+                .collect();
+            merge_runs(&runs, 2.0 * half_cell(crop) * crop.scale)
+        })
+        .collect())
+}
+
+/// Per joint, the score-weighted mean of the runs within `cell_px` of their median, scored by
+/// their mean score.
+fn merge_runs(runs: &[[Scored; 15]], cell_px: f64) -> [Scored; 15] {
+    let Some(first) = runs.first() else {
+        return [None; 15];
+    };
     if runs.len() == 1 {
-        return Ok(runs[0]);
+        return *first;
     }
-    let cell_px = 2.0 * half_cell * crop.scale;
-    let mut out = runs[0];
+    let mut out = *first;
     for (j, slot) in out.iter_mut().enumerate() {
         let found: Vec<(DVec2, f64)> = runs.iter().filter_map(|r| r[j]).collect();
         if found.is_empty() {
@@ -71,7 +124,7 @@ pub(super) fn depth_shifted(
             *slot = Some((sum / w, w / n as f64));
         }
     }
-    Ok(out)
+    out
 }
 
 /// The paper-15 index of the joint on the other side (itself for the midline joints).

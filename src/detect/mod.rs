@@ -125,4 +125,19 @@ pub trait Detector: Send {
         region: &PatientRegion,
         crop: &UprightCrop,
     ) -> Result<Vec<RawKeypoint>, DetectError>;
+    /// Runs on several crops of one view, one keypoint list per crop in their order. The
+    /// default runs them one by one; a network with a dynamic batch takes them in one call,
+    /// with the same result.
+    fn detect_many(
+        &mut self,
+        view: &View,
+        camera: &Camera,
+        region: &PatientRegion,
+        crops: &[UprightCrop],
+    ) -> Result<Vec<Vec<RawKeypoint>>, DetectError> {
+        crops
+            .iter()
+            .map(|c| self.detect(view, camera, region, c))
+            .collect()
+    }
 }

@@ -11,7 +11,7 @@
 use glam::DVec2;
 
 use super::crop::{PatientRegion, UprightCrop};
-use super::depth_runs::depth_shifted;
+use super::depth_runs::depth_shifted_many;
 use super::paper15::Scored;
 use super::zoom::override_joints;
 use super::{DetectError, Detector};
@@ -121,17 +121,18 @@ pub(super) fn refine_parts(
 ) -> Result<([bool; 15], Vec<UprightCrop>), DetectError> {
     let names = net.joints().to_vec();
     let mut refined = [false; 15];
-    let mut crops = Vec::with_capacity(Part::ALL.len());
-    for part in Part::ALL {
-        let Some(crop) = part.crop(points, reference, net.input_size()) else {
-            continue;
-        };
-        let found = depth_shifted(net, view, cam, region, &crop, shifts, &names)?;
-        let took = override_joints(points, &found, &crop, rule, part.refines());
+    // Each part is framed on joints no other part refines, so all crops can be cut before any
+    // override, and the network takes them in one call.
+    let (parts, crops): (Vec<Part>, Vec<UprightCrop>) = Part::ALL
+        .into_iter()
+        .filter_map(|part| Some((part, part.crop(points, reference, net.input_size())?)))
+        .unzip();
+    let found = depth_shifted_many(net, view, cam, region, &crops, shifts, &names)?;
+    for ((part, crop), found) in parts.iter().zip(&crops).zip(&found) {
+        let took = override_joints(points, found, crop, rule, part.refines());
         for (r, t) in refined.iter_mut().zip(took) {
             *r |= t;
         }
-        crops.push(crop);
     }
     Ok((refined, crops))
 }

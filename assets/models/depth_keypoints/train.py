@@ -473,7 +473,9 @@ def main():
     exp = Export(net).eval()
     onnx_path = os.path.join(args.out_dir, args.stem + ".onnx")
     dummy = torch.from_numpy(h[va[:1]])[..., None]
+    # The batch dimension is dynamic: the program runs a view's shifted and part crops in one call.
     torch.onnx.export(exp, (dummy,), onnx_path, input_names=["height"], output_names=["keypoints"],
+                      dynamic_axes={"height": {0: "N"}, "keypoints": {0: "N"}},
                       opset_version=17, dynamo=False)
     import onnx
     mo = onnx.load(onnx_path)
@@ -486,8 +488,8 @@ def main():
     so.inter_op_num_threads = 1
     sess = ort.InferenceSession(onnx_path, so, providers=["CPUExecutionProvider"])
     ins, outs = sess.get_inputs(), sess.get_outputs()
-    assert [i.name for i in ins] == ["height"] and list(ins[0].shape) == [1, S, S, 1]
-    assert [o.name for o in outs] == ["keypoints"] and list(outs[0].shape) == [1, 1, 15, 3]
+    assert [i.name for i in ins] == ["height"] and list(ins[0].shape) == ["N", S, S, 1]
+    assert [o.name for o in outs] == ["keypoints"] and list(outs[0].shape) == ["N", 1, 15, 3]
     maxdiff = 0.0
     rng = np.random.default_rng(SEED)
     for i in rng.choice(va, size=8, replace=False):
