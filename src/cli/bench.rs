@@ -129,13 +129,13 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             names[1],
             Branches::Depth,
             &one,
-            "the height-map network on the patient crop + its zoom, 1 view",
+            "the height-map network on the patient crop + its zoom + the part crops, 1 view",
         ),
         (
             names[2],
             Branches::Fused,
             &fs,
-            "colour + depth + fusion + visibility, 3 views in parallel",
+            "colour (first stage) + depth (zoom, part crops) + fusion + visibility, 3 views in parallel",
         ),
     ] {
         if !wanted(name) {

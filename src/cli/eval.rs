@@ -64,6 +64,13 @@ pub struct Keypoints2dArgs {
     /// absent).
     #[arg(long)]
     depth_shifts: Option<usize>,
+    /// Runs of the depth zoom on shifted crops (1, 2 or 4; the detector's default when absent).
+    #[arg(long)]
+    zoom_shifts: Option<usize>,
+    /// Whether the colour branch also runs again on its upper-body zoom when fused
+    /// (`true`/`false`; the detector's default when absent).
+    #[arg(long)]
+    colour_zoom_fused: Option<bool>,
     /// Whether the depth branch also runs on the mirrored crops (`true`/`false`; the
     /// detector's default when absent).
     #[arg(long)]
@@ -165,6 +172,12 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
                     let d = det.insert(load_detector(&backend, args.model.as_deref(), views)?);
                     if let Some(n) = args.depth_shifts {
                         d.options.depth_shifts = n;
+                    }
+                    if let Some(n) = args.zoom_shifts {
+                        d.options.zoom_shifts = n;
+                    }
+                    if let Some(z) = args.colour_zoom_fused {
+                        d.options.colour_zoom_fused = z;
                     }
                     if let Some(f) = args.depth_flip {
                         d.options.depth_flip = f;

@@ -1,10 +1,11 @@
 //! All camera views at once: one network session per view, run in parallel, the first stage on
 //! the upright patient crop and the second on a zoomed crop of the upper body, which refines the
 //! arms (the radial artery lies at the wrist) and the head. Both branches have a second stage:
-//! the colour one runs its own network on the zoom, the depth one a network fine-tuned on
-//! zoomed height maps (it sees through the drapes, where the colour branch is blind). The depth
-//! branch then crops each forearm and the head tightly, and a network fine-tuned on such crops
-//! refines the wrists, elbows, head top and nose there ([`super::parts`]).
+//! the colour one runs its own network on the zoom (only when it runs alone: fused, the depth
+//! branch's refinements make it redundant), the depth one a network fine-tuned on zoomed height
+//! maps (it sees through the drapes, where the colour branch is blind). The depth branch then
+//! crops each forearm and the head tightly, and a network fine-tuned on such crops refines the
+//! wrists, elbows, head top and nose there ([`super::parts`]).
 
 use std::path::Path;
 
@@ -64,6 +65,18 @@ pub struct DetectOptions {
     /// gain a few tenths of a point of PCK@0.1 over 1 and lose as little to 4, at half the
     /// latency of 4 (`autocbct eval keypoints2d --depth-shifts N`).
     pub depth_shifts: usize,
+    /// The colour branch's second stage (MoveNet again on the upper-body zoom) also runs when
+    /// the branches are fused; alone, the colour branch always runs it (with
+    /// [`DetectOptions::second_stage`]). Off by default: fused, the depth branch's own zoom and
+    /// part crops refine the same joints, and the colour zoom cost a fifth of the three views'
+    /// time for the same PCK on four of five scenarios (one left-wrist miss more with staff in
+    /// the room; `autocbct eval keypoints2d --colour-zoom-fused true`).
+    pub colour_zoom_fused: bool,
+    /// Runs of the depth zoom network on its upper-body crop, shifted as
+    /// [`DetectOptions::depth_shifts`] are. One: over five scenarios, two gave the same fused
+    /// PCK (within 0.3 points) at one more network run per view
+    /// (`autocbct eval keypoints2d --zoom-shifts 2`).
+    pub zoom_shifts: usize,
     /// The depth branch also runs on the mirror image of each crop, with left and right
     /// swapped back, and the runs are merged as the shifted ones are. Off by default: measured
     /// on the first stage alone, one run and its mirror gave 95.7 % PCK@0.1 in clutter against
@@ -91,6 +104,8 @@ impl Default for DetectOptions {
             second_stage: true,
             refine_score_ratio: 0.8,
             depth_shifts: 2,
+            colour_zoom_fused: false,
+            zoom_shifts: 1,
             depth_flip: false,
             part_crops: true,
             part_shifts: 1,

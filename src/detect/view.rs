@@ -1,7 +1,7 @@
-//! One view's detection: the colour branch (its first stage and zoom) and the depth branch (its
-//! first stage, zoom and part crops) run side by side on the thread pool, since neither needs
-//! the other until the fusion; then each joint gets its visibility. With three views on two
-//! cores, six branch tasks balance better than three view tasks.
+//! One view's detection: the colour branch (its first stage, and its zoom when it runs alone)
+//! and the depth branch (its first stage, zoom and part crops) run side by side on the thread
+//! pool, since neither needs the other until the fusion; then each joint gets its visibility.
+//! With three views on two cores, six branch tasks balance better than three view tasks.
 
 use std::time::Instant;
 
@@ -34,14 +34,16 @@ struct BranchOut {
     parts: Vec<UprightCrop>,
 }
 
-/// The colour branch: the network on the upright crop, then on its upper-body zoom.
+/// The colour branch: the network on the upright crop, then (with `zoom`) on its upper-body
+/// zoom.
 fn colour_branch(
     det: &mut dyn Detector,
     view: &View,
     cam: &Camera,
     region: &PatientRegion,
     crop: &UprightCrop,
-    options: DetectOptions,
+    zoom: bool,
+    ratio: f64,
 ) -> Result<BranchOut, DetectError> {
     let names = det.joints().to_vec();
     let raw = det.detect(view, cam, region, crop)?;
@@ -49,12 +51,10 @@ fn colour_branch(
         points: to_paper15(&names, &raw),
         ..BranchOut::default()
     };
-    if options.second_stage
-        && let Some(z) = upper_body_crop(&names, &raw, crop, cam)
-    {
+    if zoom && let Some(z) = upper_body_crop(&names, &raw, crop, cam) {
         let raw2 = det.detect(view, cam, region, &z)?;
         let p2 = to_paper15(&names, &raw2);
-        out.refined = override_refined(&mut out.points, &p2, &z, options.refine_score_ratio);
+        out.refined = override_refined(&mut out.points, &p2, &z, ratio);
         out.zoom = Some(z);
     }
     Ok(out)
@@ -88,7 +88,8 @@ fn depth_branch(
         && let Some(zc) = depth_zoom_crop(&out.points, &dcrop, cam, z.input_size())
     {
         let names = z.joints().to_vec();
-        let pz = depth_shifted(z, view, cam, region, &zc, shifts, &names)?;
+        let zoom_shifts = (options.zoom_shifts, options.depth_flip);
+        let pz = depth_shifted(z, view, cam, region, &zc, zoom_shifts, &names)?;
         out.refined = override_refined(&mut out.points, &pz, &zc, ratio);
         out.zoom = Some(zc);
     }
@@ -149,10 +150,13 @@ pub(super) fn detect_view(
         (false, _, _) | (true, false, Branches::Fused) => Branches::Rgb,
         (true, _, b) => b,
     };
+    let colour_zoom =
+        options.second_stage && (branches == Branches::Rgb || options.colour_zoom_fused);
+    let ratio = options.refine_score_ratio;
     let (colour, depth) = rayon::join(
         || match branches {
             Branches::Depth => Ok(BranchOut::default()),
-            _ => colour_branch(det, view, cam, region, &crop, options),
+            _ => colour_branch(det, view, cam, region, &crop, colour_zoom, ratio),
         },
         || match branches {
             Branches::Rgb => Ok(None),
