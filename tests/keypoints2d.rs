@@ -374,3 +374,36 @@ fn a_batch_of_crops_gives_what_the_crops_give_one_by_one() {
     let rgb = OnnxDetector::load(&backend, &shipped()).unwrap();
     assert_eq!(rgb.max_batch(), 1);
 }
+
+#[test]
+fn fused_the_colour_zoom_runs_only_when_asked_and_alone_it_always_runs() {
+    let Some(backend) = backend() else { return };
+    let s = Scenario::by_name_or_path("lab-head").unwrap();
+    let sim = SimulatedSuite::new(s, 1).unwrap();
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let (fs, _) = sim.frame(0, &state);
+    let mut det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
+    let mut run = |branches, colour_zoom_fused| {
+        det.options.branches = branches;
+        det.options.colour_zoom_fused = colour_zoom_fused;
+        det.detect(&fs, &sim.cameras, &region).unwrap()
+    };
+    for v in run(Branches::Fused, false) {
+        assert!(v.zoom.is_none(), "{}: no colour zoom when fused", v.camera);
+        assert!(v.depth_zoom.is_some(), "{}: the depth zoom runs", v.camera);
+        assert!(
+            !v.depth_parts.is_empty(),
+            "{}: the part crops run",
+            v.camera
+        );
+    }
+    for v in run(Branches::Fused, true) {
+        assert!(v.zoom.is_some(), "{}: asked for", v.camera);
+    }
+    for v in run(Branches::Rgb, false) {
+        assert!(v.zoom.is_some(), "{}: colour alone zooms", v.camera);
+        assert!(v.depth_zoom.is_none());
+    }
+}

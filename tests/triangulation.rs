@@ -38,13 +38,41 @@ fn truth() -> (Vec<Camera>, Vec<Point3<f64>>, JointBounds) {
     (cams, points, bounds)
 }
 
-/// Simulated detections of `p`: Gaussian noise of `sigma` px, and with probability `outliers`
-/// a gross outlier 30–150 px away.
+/// How often a detection is a gross outlier, and where it lands.
+#[derive(Clone, Copy, Debug)]
+struct Outliers {
+    /// The probability of an outlier per detection.
+    rate: f64,
+    /// Anywhere in the image (another person, a reflection) instead of 30–150 px from the truth
+    /// (a neighbouring joint, a swapped side).
+    anywhere: bool,
+}
+
+impl Outliers {
+    const NONE: Self = Self::near(0.0);
+
+    const fn near(rate: f64) -> Self {
+        Self {
+            rate,
+            anywhere: false,
+        }
+    }
+
+    const fn anywhere(rate: f64) -> Self {
+        Self {
+            rate,
+            anywhere: true,
+        }
+    }
+}
+
+/// Simulated detections of `p`: Gaussian noise of `sigma` px, and with the probability
+/// `outliers` gives a gross outlier, where it says.
 fn detections(
     cams: &[Camera],
     p: &Point3<f64>,
     sigma: f64,
-    outliers: f64,
+    outliers: Outliers,
     rng: &mut Rng,
 ) -> Vec<Option<Observation>> {
     labelled_detections(cams, p, sigma, outliers, rng)
@@ -58,14 +86,24 @@ fn labelled_detections(
     cams: &[Camera],
     p: &Point3<f64>,
     sigma: f64,
-    outliers: f64,
+    outliers: Outliers,
     rng: &mut Rng,
 ) -> Vec<Option<(Observation, bool)>> {
     cams.iter()
         .map(|c| {
             let (uv, _) = c.project(p)?;
-            let outlier = rng.chance(outliers);
-            let (du, dv, rho) = if outlier {
+            let outlier = rng.chance(outliers.rate);
+            let (du, dv, rho) = if outlier && outliers.anywhere {
+                let (w, h) = (
+                    f64::from(c.intrinsics.width),
+                    f64::from(c.intrinsics.height),
+                );
+                (
+                    rng.range(0.0, w) - uv.x,
+                    rng.range(0.0, h) - uv.y,
+                    rng.range(0.2, 0.9),
+                )
+            } else if outlier {
                 let (r, a) = (
                     rng.range(30.0, 150.0),
                     rng.range(0.0, std::f64::consts::TAU),
@@ -92,7 +130,7 @@ fn labelled_detections(
 
 /// The bound no method can beat: an oracle told which detections are outliers triangulates the
 /// rest (at least two views) by least squares, from the same detections as [`mean_error`].
-fn oracle_error(cams: &[Camera], points: &[Point3<f64>], sigma: f64, outliers: f64) -> f64 {
+fn oracle_error(cams: &[Camera], points: &[Point3<f64>], sigma: f64, outliers: Outliers) -> f64 {
     let opts = TriangulatorOptions {
         weighted: false,
         subset_search: false,
@@ -112,7 +150,7 @@ fn error_over(
     cams: &[Camera],
     points: &[Point3<f64>],
     sigma: f64,
-    outliers: f64,
+    outliers: Outliers,
     drop_outliers: bool,
 ) -> f64 {
     let mut rng = Rng::new(2024);
@@ -137,7 +175,7 @@ fn mean_error(
     points: &[Point3<f64>],
     opts: TriangulatorOptions,
     sigma: f64,
-    outliers: f64,
+    outliers: Outliers,
     bounds: Option<&JointBounds>,
 ) -> (f64, f64) {
     let mut t = Triangulator::new(cams.to_vec(), opts);
@@ -169,8 +207,9 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for sigma in [2.0, 5.0] {
-        let (b0, _) = mean_error(&cams, &points, baseline.clone(), sigma, 0.0, None);
-        let (o0, _) = mean_error(&cams, &points, ours.clone(), sigma, 0.0, Some(&bounds));
+        let none = Outliers::NONE;
+        let (b0, _) = mean_error(&cams, &points, baseline.clone(), sigma, none, None);
+        let (o0, _) = mean_error(&cams, &points, ours.clone(), sigma, none, Some(&bounds));
         println!(
             "| {sigma} | 0 % | {:.1} | - | - | - | {:.1} | - | {:.1}x | - | - | - |",
             b0 * 1000.0,
@@ -181,7 +220,12 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
             o0 <= b0 * 1.2,
             "no outliers: two-stage {o0:.4} vs DLT {b0:.4}"
         );
-        for outliers in [0.1, 0.3] {
+        for outliers in [
+            Outliers::near(0.1),
+            Outliers::near(0.3),
+            Outliers::anywhere(0.1),
+            Outliers::anywhere(0.3),
+        ] {
             let (b, _) = mean_error(&cams, &points, baseline.clone(), sigma, outliers, None);
             let (p, _) = mean_error(&cams, &points, paper.clone(), sigma, outliers, None);
             let (u, u_refused) = mean_error(&cams, &points, ours.clone(), sigma, outliers, None);
@@ -189,9 +233,17 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
                 mean_error(&cams, &points, ours.clone(), sigma, outliers, Some(&bounds));
             let excess = (b - b0) / (o - o0).max(1e-4);
             let oracle = oracle_error(&cams, &points, sigma, outliers);
+            let (rate, model) = (
+                outliers.rate,
+                if outliers.anywhere {
+                    "anywhere in the image"
+                } else {
+                    "30–150 px off"
+                },
+            );
             println!(
-                "| {sigma} | {:.0} % | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1} | {:.1} % | {:.1}x | {excess:.1}x | {:.1} | {:.1}x |",
-                outliers * 100.0,
+                "| {sigma} | {:.0} %, {model} | {:.1} | {:.1} | {:.1} | {:.1} % | {:.1} | {:.1} % | {:.1}x | {excess:.1}x | {:.1} | {:.1}x |",
+                rate * 100.0,
                 b * 1000.0,
                 p * 1000.0,
                 u * 1000.0,
@@ -205,14 +257,23 @@ fn two_stage_cuts_the_error_under_outliers_threefold() {
             assert!(o <= u, "the bounds only remove wrong candidates");
             assert!(
                 excess >= 3.0,
-                "σ {sigma}, {outliers}: excess ratio {excess:.2}"
+                "σ {sigma}, {outliers:?}: excess ratio {excess:.2}"
             );
             // With one outlier in three views in a tenth of the detections, the two views left
             // are what any method has: ours stays within a fifth of the oracle's error.
-            if outliers <= 0.1 {
+            if rate <= 0.1 {
                 assert!(
                     o <= oracle * 1.2,
-                    "σ {sigma}, {outliers}: {o:.4} against the oracle's {oracle:.4}"
+                    "σ {sigma}, {outliers:?}: {o:.4} against the oracle's {oracle:.4}"
+                );
+            }
+            // Outliers anywhere in the image are cut threefold outright. Those 30-150 px off at
+            // σ 5 px are not: even the oracle cuts a tenth of them only 2.6-fold, since the
+            // noise it cannot remove is most of what is left.
+            if outliers.anywhere {
+                assert!(
+                    b >= 3.0 * o,
+                    "σ {sigma}, {outliers:?}: {b:.4} against {o:.4}"
                 );
             }
         }
@@ -224,7 +285,7 @@ fn fewer_than_two_views_never_triangulate_and_exclusions_are_counted() {
     let (cams, points, _) = truth();
     let mut t = Triangulator::new(cams.clone(), TriangulatorOptions::default());
     let p = points[0];
-    let mut obs = detections(&cams, &p, 0.0, 0.0, &mut Rng::new(1));
+    let mut obs = detections(&cams, &p, 0.0, Outliers::NONE, &mut Rng::new(1));
     obs[1] = None;
     obs[2] = None;
     assert!(
@@ -234,7 +295,7 @@ fn fewer_than_two_views_never_triangulate_and_exclusions_are_counted() {
     // A gross outlier in camera 2 every time: it is the excluded one.
     let mut rng = Rng::new(5);
     for p in &points {
-        let mut obs = detections(&cams, p, 1.0, 0.0, &mut rng);
+        let mut obs = detections(&cams, p, 1.0, Outliers::NONE, &mut rng);
         if let Some(o) = obs[2].as_mut() {
             o.uv.x += 120.0;
         }
