@@ -73,9 +73,10 @@ pub struct DetectOptions {
     /// the room; `autocbct eval keypoints2d --colour-zoom-fused true`).
     pub colour_zoom_fused: bool,
     /// Runs of the depth zoom network on its upper-body crop, shifted as
-    /// [`DetectOptions::depth_shifts`] are. One: over five scenarios, two gave the same fused
-    /// PCK (within 0.3 points) at one more network run per view
-    /// (`autocbct eval keypoints2d --zoom-shifts 2`).
+    /// [`DetectOptions::depth_shifts`] are. Two: one gave the same 2D PCK over five scenarios
+    /// (`autocbct eval keypoints2d --zoom-shifts 1`), but on the clinical suite the radial
+    /// artery landed 1.14 cm from the truth against 1.06 cm, and the fitted mesh 1.10 against
+    /// 1.08 cm, for one network run less per view.
     pub zoom_shifts: usize,
     /// The depth branch also runs on the mirror image of each crop, with left and right
     /// swapped back, and the runs are merged as the shifted ones are. Off by default: measured
@@ -105,7 +106,7 @@ impl Default for DetectOptions {
             refine_score_ratio: 0.8,
             depth_shifts: 2,
             colour_zoom_fused: false,
-            zoom_shifts: 1,
+            zoom_shifts: 2,
             depth_flip: false,
             part_crops: true,
             part_shifts: 1,
