@@ -127,9 +127,9 @@ impl Tiles {
                         .add(egui::Image::new((tex.id(), tile)).sense(egui::Sense::hover()))
                         .on_hover_text(
                             "Blue: the joints found in this view, brighter = more confident; \
-                             ringed: refined on a zoomed crop (amber box: depth; violet: colour, \
-                             when it runs alone; pale yellow: the depth crops of each forearm and \
-                             the head). Hollow grey: found, but hidden from this view (its depth \
+                             ringed: refined on a zoomed crop (amber box: depth, violet: \
+                             colour, pale yellow: the depth crops of each forearm and the \
+                             head). Hollow grey: found, but hidden from this view (its depth \
                              shows something in front of the joint), so not used. Green: the \
                              fitted body's joints seen from this camera.",
                         );

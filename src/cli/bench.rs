@@ -135,7 +135,7 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             names[2],
             Branches::Fused,
             &fs,
-            "colour (first stage) + depth (zoom, part crops) + fusion + visibility, 3 views in parallel",
+            "colour (+ zoom) + depth (+ zoom, part crops) + fusion + visibility, 3 views in parallel",
         ),
     ] {
         if !wanted(name) {
