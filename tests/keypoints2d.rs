@@ -322,17 +322,25 @@ fn joints_outside_the_frustum_are_flagged_invisible() {
     assert!(card.outside_flagged_pct() >= 95.0);
 }
 
+/// A scenario's suite, its patient region and its first frameset.
+fn first_frameset(
+    scenario: &str,
+    seed: u64,
+) -> (SimulatedSuite, PatientRegion, autocbct::sensors::FrameSet) {
+    let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), seed).unwrap();
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let (fs, _) = sim.frame(0, &state);
+    (sim, region, fs)
+}
+
 #[test]
 fn a_batch_of_crops_gives_what_the_crops_give_one_by_one() {
     use autocbct::detect::onnx::{self, OnnxDetector};
     use autocbct::detect::{Detector, UprightCrop};
     let Some(backend) = backend() else { return };
-    let s = Scenario::by_name_or_path("lab-radial").unwrap();
-    let sim = SimulatedSuite::new(s, 2).unwrap();
-    let state = sim.initial_state.clone();
-    let region =
-        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
-    let (fs, _) = sim.frame(0, &state);
+    let (sim, region, fs) = first_frameset("lab-radial", 2);
     let (view, cam) = (&fs.views[1], &sim.cameras[1]);
     for sidecar in [
         onnx::default_depth_sidecar(),
@@ -378,12 +386,7 @@ fn a_batch_of_crops_gives_what_the_crops_give_one_by_one() {
 #[test]
 fn fused_the_colour_zoom_runs_only_when_asked_and_alone_it_always_runs() {
     let Some(backend) = backend() else { return };
-    let s = Scenario::by_name_or_path("lab-head").unwrap();
-    let sim = SimulatedSuite::new(s, 1).unwrap();
-    let state = sim.initial_state.clone();
-    let region =
-        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
-    let (fs, _) = sim.frame(0, &state);
+    let (sim, region, fs) = first_frameset("lab-head", 1);
     let mut det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
     let mut run = |branches, colour_zoom_fused| {
         det.options.branches = branches;

@@ -75,9 +75,9 @@ pub struct DetectOptions {
     pub colour_zoom_fused: bool,
     /// Runs of the depth zoom network on its upper-body crop, shifted as
     /// [`DetectOptions::depth_shifts`] are. Two: one gave the same 2D PCK over five scenarios
-    /// (`autocbct eval keypoints2d --zoom-shifts 1`), but on the clinical suite the radial
-    /// artery landed 1.14 cm from the truth against 1.06 cm, and the fitted mesh 1.10 against
-    /// 1.08 cm, for one network run less per view.
+    /// (`autocbct eval keypoints2d --zoom-shifts 1`), but on the clinical suite (both with the
+    /// colour zoom off when fused) the radial artery landed 1.14 cm from the truth against
+    /// 1.06 cm, and the fitted mesh 1.10 against 1.08 cm, for one network run less per view.
     pub zoom_shifts: usize,
     /// The depth branch also runs on the mirror image of each crop, with left and right
     /// swapped back, and the runs are merged as the shifted ones are. Off by default: measured
