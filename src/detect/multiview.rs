@@ -2,9 +2,9 @@
 //! the upright patient crop and the second on a zoomed crop of the upper body, which refines the
 //! arms (the radial artery lies at the wrist) and the head. Both branches have a second stage:
 //! the colour one runs its own network on the zoom, the depth one a network fine-tuned on
-//! zoomed height maps (it sees through the drapes, where the colour branch is blind). The depth branch then
-//! crops each forearm and the head tightly, and a network fine-tuned on such crops refines the
-//! wrists, elbows, head top and nose there ([`super::parts`]).
+//! zoomed height maps (it sees through the drapes, where the colour branch is blind). The depth
+//! branch then crops each forearm and the head tightly, and a network fine-tuned on such crops
+//! refines the wrists, elbows, head top and nose there ([`super::parts`]).
 
 use std::path::Path;
 
@@ -66,12 +66,12 @@ pub struct DetectOptions {
     pub depth_shifts: usize,
     /// The colour branch's second stage (MoveNet again on the upper-body zoom) also runs when
     /// the branches are fused; alone, the colour branch always runs it (with
-    /// [`DetectOptions::second_stage`]). On by default. Off, the three views take about a
-    /// sixth less time and the 2D PCK over five scenarios stays the same
-    /// (`autocbct eval keypoints2d --colour-zoom-fused false`), and the clinical suite repeats
-    /// its figures; but in one lab run of 90 (seed 1806: the C-arm at the head, the table
-    /// moved), the head top landed 15 cm from the truth instead of 4 cm: where depth cannot
-    /// see the head, the colour zoom is what places it.
+    /// [`DetectOptions::second_stage`]). On by default. Off, the three views took 90–99 ms
+    /// instead of about 100 ms on a 2-core machine, the 2D PCK over five scenarios stayed the
+    /// same (`autocbct eval keypoints2d --colour-zoom-fused false`) and the clinical suite
+    /// repeated its figures; but in one lab run of 90 (seed 1806: the C-arm at the head, the
+    /// table moved), the head top landed 15 cm from the truth instead of 4 cm: where depth
+    /// cannot see the head, the colour zoom is what places it.
     pub colour_zoom_fused: bool,
     /// Runs of the depth zoom network on its upper-body crop, shifted as
     /// [`DetectOptions::depth_shifts`] are. Two: one gave the same 2D PCK over five scenarios

@@ -1,7 +1,8 @@
 //! One view's detection: the colour branch (its first stage and, unless turned off when fused,
-//! its zoom) and the depth branch (its first stage, zoom and part crops) run side by side on the thread
-//! pool, since neither needs the other until the fusion; then each joint gets its visibility.
-//! With three views on two cores, six branch tasks balance better than three view tasks.
+//! its zoom) and the depth branch (its first stage, zoom and part crops) run side by side on
+//! the thread pool, since neither needs the other until the fusion; then each joint gets its
+//! visibility. With three views on two cores, six branch tasks balance better than three view
+//! tasks.
 
 use std::time::Instant;
 
