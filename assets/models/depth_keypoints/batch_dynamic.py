@@ -41,16 +41,17 @@ def main():
         model = onnx.load_from_string(before)
         dims = [model.graph.input[0].type.tensor_type.shape.dim[0]]
         dims += [o.type.tensor_type.shape.dim[0] for o in model.graph.output]
-        if all(d.dim_param == "N" for d in dims):
-            print(f"{path}: already dynamic")
-        else:
+        already = all(d.dim_param == "N" for d in dims)
+        if not already:
             for d in dims:
                 if d.dim_value not in (0, 1):
                     sys.exit(f"{path}: batch dimension {d.dim_value}, expected 1")
                 d.Clear()
                 d.dim_param = "N"
             onnx.checker.check_model(model)
-        after = model.SerializeToString()
+        # A file already made dynamic is checked again but not rewritten, so a second run
+        # leaves it (and its checksum) as it is.
+        after = before if already else model.SerializeToString()
         # A batch must give what the crops give one by one, to the bit.
         name = model.graph.input[0].name
         shape = [d.dim_value for d in model.graph.input[0].type.tensor_type.shape.dim[1:]]
@@ -62,8 +63,9 @@ def main():
         diff = float(np.abs(single - batched).max())
         if diff > 0.0:
             sys.exit(f"{path}: a batch differs from single runs by {diff}")
-        with open(path, "wb") as f:
-            f.write(after)
+        if not already:
+            with open(path, "wb") as f:
+                f.write(after)
         sidecar["sha256"] = hashlib.sha256(after).hexdigest()
         with open(sidecar_path, "w") as f:
             json.dump(sidecar, f, indent=1)
