@@ -336,8 +336,9 @@ fn first_frameset(
 }
 
 #[test]
-fn a_batch_of_crops_gives_what_the_crops_give_one_by_one() {
+fn a_batch_of_crops_gives_what_the_crops_give_one_by_one_or_split_over_two_sessions() {
     use autocbct::detect::onnx::{self, OnnxDetector};
+    use autocbct::detect::twin::TwinDetector;
     use autocbct::detect::{Detector, UprightCrop};
     let Some(backend) = backend() else { return };
     let (sim, region, fs) = first_frameset("lab-radial", 2);
@@ -369,6 +370,24 @@ fn a_batch_of_crops_gives_what_the_crops_give_one_by_one() {
             for (x, y) in one.iter().zip(b) {
                 assert_eq!(x.uv_px, y.uv_px, "{}", sidecar.display());
                 assert_eq!(x.score, y.score);
+            }
+        }
+        // Two sessions, each given half of the crops (on two threads when one is free), give
+        // the same again.
+        let mut twin = TwinDetector::new(
+            Box::new(OnnxDetector::load(&backend, &sidecar).unwrap()),
+            Box::new(OnnxDetector::load(&backend, &sidecar).unwrap()),
+        );
+        let split = twin.detect_many(view, cam, &region, &crops).unwrap();
+        assert_eq!(split.len(), crops.len());
+        for (s, b) in split.iter().zip(&batched) {
+            for (x, y) in s.iter().zip(b) {
+                assert_eq!(
+                    (x.uv_px, x.score),
+                    (y.uv_px, y.score),
+                    "{}",
+                    sidecar.display()
+                );
             }
         }
         // Different crops see different things: the comparison is not of copies.

@@ -279,11 +279,12 @@ impl UprightCrop {
                 let (x0, y0) = (fx as usize, fy as usize);
                 let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
                 let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
+                let at = |x: usize, y: usize| &rgb[(y * w + x) * 3..(y * w + x) * 3 + 3];
+                let (p00, p10, p01, p11) = (at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1));
                 for (c, v) in px.iter_mut().enumerate() {
-                    let at = |x: usize, y: usize| f64::from(rgb[(y * w + x) * 3 + c]);
-                    let top = at(x0, y0) * (1.0 - ax) + at(x1, y0) * ax;
-                    let bot = at(x0, y1) * (1.0 - ax) + at(x1, y1) * ax;
-                    *v = (top * (1.0 - ay) + bot * ay).round() as i32;
+                    let top = f64::from(p00[c]) * (1.0 - ax) + f64::from(p10[c]) * ax;
+                    let bot = f64::from(p01[c]) * (1.0 - ax) + f64::from(p11[c]) * ax;
+                    *v = round_non_negative(top * (1.0 - ay) + bot * ay);
                 }
             }
         }
@@ -320,6 +321,14 @@ impl UprightCrop {
     }
 }
 
+/// `x.round() as i32` for `0 <= x < 2^31`, without the library call `f64::round` costs where
+/// the target has no rounding instruction (the colour sampling made one per channel). Exact:
+/// `x` minus its integer part is computed without error, so halves round up as `round` does.
+fn round_non_negative(x: f64) -> i32 {
+    let i = x as i32;
+    if x - f64::from(i) >= 0.5 { i + 1 } else { i }
+}
+
 impl UprightCrop {
     /// Fills a `size × size` buffer with the height above the patient surface, metres, seen by
     /// the camera (nearest depth sample, back-projected); clamped to `range_m`, and `range_m[0]`
@@ -336,6 +345,18 @@ impl UprightCrop {
         let n = self.size as usize;
         debug_assert_eq!(out.len(), n * n);
         let (w, h) = (f64::from(depth.width), f64::from(depth.height));
+        // The height is the surface frame's z of the back-projected sample. With the camera's
+        // pose folded into the surface frame once per crop, a sample costs its ray and one dot
+        // product instead of two rigid transforms (this sampling was a fifth of the depth
+        // branch's time outside the network).
+        let surface_from_cam = region.room_from_surface.inverse() * camera.room_from_cam;
+        let z_row = surface_from_cam
+            .rotation
+            .to_rotation_matrix()
+            .matrix()
+            .row(2)
+            .transpose();
+        let z0_m = surface_from_cam.translation.vector.z;
         for (row, line) in out.chunks_exact_mut(n).enumerate() {
             for (col, v) in line.iter_mut().enumerate() {
                 let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
@@ -348,8 +369,9 @@ impl UprightCrop {
                 *v = if d == 0 {
                     range_m[0] as f32
                 } else {
-                    let q = camera.unproject(&Point2::new(x + 0.5, y + 0.5), f64::from(d) * 1e-3);
-                    region.surface(&q).z.clamp(range_m[0], range_m[1]) as f32
+                    let ray = camera.intrinsics.ray(&Point2::new(x + 0.5, y + 0.5));
+                    let height_m = f64::from(d) * 1e-3 * z_row.dot(&ray) + z0_m;
+                    height_m.clamp(range_m[0], range_m[1]) as f32
                 };
             }
         }
@@ -412,5 +434,88 @@ mod tests {
         };
         shifted.sample_rgb(w, h, &rgb, &mut out);
         assert!(out.iter().all(|v| *v == 0));
+    }
+
+    #[test]
+    fn rounding_non_negative_values_matches_the_library_round() {
+        let mut x = 0.0f64;
+        let cases = [
+            0.5,
+            1.5,
+            2.5,
+            254.5,
+            0.49999999999999994,
+            1.4999999999999998,
+            255.0,
+        ];
+        for c in cases {
+            assert_eq!(round_non_negative(c), c.round() as i32, "{c}");
+        }
+        while x < 256.0 {
+            assert_eq!(round_non_negative(x), x.round() as i32, "{x}");
+            x += 0.0078125 * 0.999;
+        }
+    }
+
+    #[test]
+    fn heights_are_those_of_the_back_projected_depth_above_a_tilted_table() {
+        use crate::geometry::camera::Intrinsics;
+        use nalgebra::{Translation3, UnitQuaternion, Vector3};
+        // A table raised, turned and tilted; a slab 0.2 m above its surface fills the view.
+        let room_from_surface = Isometry3::from_parts(
+            Translation3::new(0.1, -0.2, 0.9),
+            UnitQuaternion::from_euler_angles(0.05, -0.03, 0.4),
+        );
+        let region = PatientRegion::on_surface(room_from_surface, true);
+        let camera = Camera::looking_at(
+            "c",
+            Intrinsics::l515_640x480(),
+            Point3::new(1.2, -0.8, 2.6),
+            room_from_surface * Point3::new(0.0, 0.1, 0.0),
+        );
+        let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
+        let surface_from_cam = room_from_surface.inverse() * camera.room_from_cam;
+        let mut depth_mm = vec![0u16; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                // Where the pixel's ray meets the plane z = 0.2 of the surface frame.
+                let ray = camera
+                    .intrinsics
+                    .ray(&Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5));
+                let o = surface_from_cam.translation.vector;
+                let dir: Vector3<f64> = surface_from_cam.rotation * ray;
+                let t = (0.2 - o.z) / dir.z;
+                if t > 0.0 {
+                    depth_mm[(y * w + x) as usize] = (t * 1e3).round() as u16;
+                }
+            }
+        }
+        let depth = crate::sensors::DepthImage {
+            width: w,
+            height: h,
+            depth_mm,
+        };
+        let crop = UprightCrop::for_region(&camera, &region, 64).unwrap();
+        let mut out = vec![0.0f32; 64 * 64];
+        crop.sample_height(&camera, &region, &depth, [-0.5, 1.0], &mut out);
+        let mut checked = 0;
+        for (i, v) in out.iter().enumerate() {
+            let q = DVec2::new((i % 64) as f64 + 0.5, (i / 64) as f64 + 0.5);
+            let p = crop.to_image(q);
+            let (x, y) = (p.x.floor(), p.y.floor());
+            if x < 0.0 || y < 0.0 || x >= f64::from(w) || y >= f64::from(h) {
+                assert_eq!(*v, -0.5);
+                continue;
+            }
+            let d = depth.get(x as u32, y as u32);
+            // The same sample through the camera's and the region's own transforms.
+            let room = camera.unproject(&Point2::new(x + 0.5, y + 0.5), f64::from(d) * 1e-3);
+            let want = region.surface(&room).z;
+            assert!((f64::from(*v) - want).abs() < 1e-6, "{v} against {want}");
+            // And the slab's height, to the depth's millimetre.
+            assert!((f64::from(*v) - 0.2).abs() < 2e-3, "{v}");
+            checked += 1;
+        }
+        assert!(checked > 64 * 64 / 2, "{checked} samples inside the image");
     }
 }

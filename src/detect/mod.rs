@@ -11,6 +11,7 @@
 //! - [`zoom`]: the second stage's upper-body crop and the rule by which it refines.
 //! - [`parts`]: the second stage's tight crops of each forearm and the head.
 //! - [`depth_runs`]: the depth network on shifted (and mirrored) copies of a crop, merged.
+//! - [`twin`]: two sessions of one network, so a batch of crops can use both cores.
 //! - [`score`]: PCK and pixel errors against the simulated suite's truth.
 //!
 //! - [`fusion`]: the colour and depth branches weighted by their reliability per joint.
@@ -31,6 +32,7 @@ pub mod reliability;
 pub mod score;
 pub mod sidecar;
 pub mod training;
+pub mod twin;
 pub mod view;
 pub mod visibility;
 pub mod zoom;

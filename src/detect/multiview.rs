@@ -1,10 +1,11 @@
-//! All camera views at once: one network session per view, run in parallel, the first stage on
-//! the upright patient crop and the second on a zoomed crop of the upper body, which refines the
-//! arms (the radial artery lies at the wrist) and the head. Both branches have a second stage:
-//! the colour one runs its own network on the zoom, the depth one a network fine-tuned on
-//! zoomed height maps (it sees through the drapes, where the colour branch is blind). The depth
-//! branch then crops each forearm and the head tightly, and a network fine-tuned on such crops
-//! refines the wrists, elbows, head top and nose there ([`super::parts`]).
+//! All camera views at once, each with network sessions of its own (two per depth network, see
+//! [`super::twin`]), run in parallel: the first stage on the upright patient crop and the second
+//! on a zoomed crop of the upper body, which refines the arms (the radial artery lies at the
+//! wrist) and the head. Both branches have a second stage: the colour one runs its own network
+//! on the zoom, the depth one a network fine-tuned on zoomed height maps (it sees through the
+//! drapes, where the colour branch is blind). The depth branch then crops each forearm and the
+//! head tightly, and a network fine-tuned on such crops refines the wrists, elbows, head top and
+//! nose there ([`super::parts`]).
 
 use std::path::Path;
 
@@ -13,6 +14,7 @@ use rayon::prelude::*;
 use super::crop::{PatientRegion, UprightCrop};
 use super::fusion::Fusion;
 use super::onnx::OnnxDetector;
+use super::twin::TwinDetector;
 use super::view::{DepthNets, detect_view};
 use super::{DetectError, Detector, Keypoint2d};
 use crate::geometry::camera::Camera;
@@ -159,27 +161,28 @@ impl MultiViewDetector {
         }
     }
 
-    /// Adds the depth branch (one session per view) and, to fuse it with the colour branch, the
-    /// fusion's parameters (without them, [`Branches::Fused`] runs the colour branch alone).
+    /// Adds the depth branch (a pair of sessions per view, see [`super::twin`]) and, to fuse it
+    /// with the colour branch, the fusion's parameters (without them, [`Branches::Fused`] runs
+    /// the colour branch alone).
     pub fn with_depth(
         mut self,
         backend: &dyn InferenceBackend,
         sidecar: &Path,
         fusion: Option<Fusion>,
     ) -> Result<Self, DetectError> {
-        self.depth = sessions(backend, sidecar, self.detectors.len())?;
+        self.depth = twin_sessions(backend, sidecar, self.detectors.len())?;
         self.fusion = fusion;
         Ok(self)
     }
 
-    /// Adds the depth branch's second stage: a depth network for the upper-body zoom (one
-    /// session per view). It runs only with the depth branch.
+    /// Adds the depth branch's second stage: a depth network for the upper-body zoom (a pair
+    /// of sessions per view). It runs only with the depth branch.
     pub fn with_depth_zoom(
         mut self,
         backend: &dyn InferenceBackend,
         sidecar: &Path,
     ) -> Result<Self, DetectError> {
-        self.depth_zoom = sessions(backend, sidecar, self.detectors.len())?;
+        self.depth_zoom = twin_sessions(backend, sidecar, self.detectors.len())?;
         Ok(self)
     }
 
@@ -193,13 +196,13 @@ impl MultiViewDetector {
     }
 
     /// Adds the depth branch's part network, for the tight crops of the forearms and the head
-    /// (one session per view). It runs only with the depth branch.
+    /// (a pair of sessions per view). It runs only with the depth branch.
     pub fn with_depth_parts(
         mut self,
         backend: &dyn InferenceBackend,
         sidecar: &Path,
     ) -> Result<Self, DetectError> {
-        self.depth_parts = sessions(backend, sidecar, self.detectors.len())?;
+        self.depth_parts = twin_sessions(backend, sidecar, self.detectors.len())?;
         Ok(self)
     }
 
@@ -345,5 +348,25 @@ fn sessions(
 ) -> Result<Vec<Box<dyn Detector>>, DetectError> {
     (0..views)
         .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
+        .collect()
+}
+
+/// `views` detectors of the model a sidecar describes, each a [`TwinDetector`] of two sessions
+/// when the network takes a batch (so a view's crops can be split across the cores), a single
+/// session otherwise.
+fn twin_sessions(
+    backend: &dyn InferenceBackend,
+    sidecar: &Path,
+    views: usize,
+) -> Result<Vec<Box<dyn Detector>>, DetectError> {
+    (0..views)
+        .map(|_| {
+            let first = OnnxDetector::load(backend, sidecar)?;
+            if first.max_batch() < 2 {
+                return Ok(Box::new(first) as Box<dyn Detector>);
+            }
+            let second = OnnxDetector::load(backend, sidecar)?;
+            Ok(Box::new(TwinDetector::new(Box::new(first), Box::new(second))) as Box<dyn Detector>)
+        })
         .collect()
 }
