@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 
 use autocbct::body::joints::PAPER15_SHORT;
-use autocbct::detect::score::Scorecard;
+use autocbct::detect::score::{Scorecard, nearer_of};
 use autocbct::detect::{Branches, MultiViewDetector, PatientRegion};
 use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
@@ -128,10 +128,12 @@ fn score_scenario(
     let state = sim.initial_state.clone();
     let region = PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first)
         .context("the scenario's table has no patient surface")?;
-    let mut cards = vec![Scorecard::default(); VARIANTS.len()];
+    // One card per variant, then the oracle's pick of the nearer branch per joint.
+    let mut cards = vec![Scorecard::default(); VARIANTS.len() + 1];
     let mut times = vec![0.0; VARIANTS.len()];
     for k in 0..frames {
         let (fs, truth) = sim.frame(k * every, &state);
+        let mut found = vec![Vec::new(); VARIANTS.len()];
         for (v, (_, branches, stage2)) in VARIANTS.iter().enumerate() {
             if !det.supports(*branches) {
                 continue;
@@ -144,6 +146,12 @@ fn score_scenario(
             for (d, tv) in views.iter().zip(&truth.views) {
                 cards[v].add(&d.joints, &tv.paper15);
             }
+            found[v] = views;
+        }
+        // The full colour and depth branches (variants 1 and 3), when both ran.
+        for ((r, d), tv) in found[1].iter().zip(&found[3]).zip(&truth.views) {
+            let best = nearer_of(&r.joints, &d.joints, &tv.paper15);
+            cards[VARIANTS.len()].add(&best, &tv.paper15);
         }
         progress(k + 1);
     }
@@ -157,7 +165,7 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
         let scenario = Scenario::by_name_or_path(name)?;
         let seed = args.seed.unwrap_or(scenario.seed);
         let n_seeds = args.seeds.max(1);
-        let mut cards = vec![Scorecard::default(); VARIANTS.len()];
+        let mut cards = vec![Scorecard::default(); VARIANTS.len() + 1];
         let mut times = vec![0.0; VARIANTS.len()];
         let mut det = None;
         let mut views = 0;
@@ -258,6 +266,15 @@ fn keypoints2d(args: Keypoints2dArgs) -> anyhow::Result<()> {
                     s1.mpjpe_px()
                 );
             }
+        }
+        let oracle = cards[VARIANTS.len()].total();
+        if oracle.n > 0 {
+            println!(
+                "the nearer branch per joint, picked by an oracle that knows the truth (what picking can reach): PCK@0.1 {:.1}, PCK@0.15 {:.1}, {:.1} px",
+                oracle.pck10(),
+                oracle.pck15(),
+                oracle.mpjpe_px()
+            );
         }
         let fused = if det.supports(Branches::Fused) {
             &cards[4]

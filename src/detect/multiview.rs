@@ -69,11 +69,12 @@ pub struct DetectOptions {
     /// The colour branch's second stage (MoveNet again on the upper-body zoom) also runs when
     /// the branches are fused; alone, the colour branch always runs it (with
     /// [`DetectOptions::second_stage`]). On by default. Off, the three views took 90–99 ms
-    /// instead of about 100 ms on a 2-core machine, the 2D PCK over five scenarios stayed the
-    /// same (`autocbct eval keypoints2d --colour-zoom-fused false`) and the clinical suite
-    /// repeated its figures; but in one lab run of 90 (seed 1806: the C-arm at the head, the
-    /// table moved), the head top landed 15 cm from the truth instead of 4 cm: where depth
-    /// cannot see the head, the colour zoom is what places it.
+    /// instead of about 100 ms on a 2-core machine (before the depth networks had two sessions
+    /// each, [`super::twin`]), the 2D PCK over five scenarios stayed the same (`autocbct eval
+    /// keypoints2d --colour-zoom-fused false`) and the clinical suite repeated its figures; but
+    /// in one lab run of 90 (seed 1806: the C-arm at the head, the table moved), the head top
+    /// landed 15 cm from the truth instead of 4 cm: where depth cannot see the head, the colour
+    /// zoom is what places it.
     pub colour_zoom_fused: bool,
     /// Runs of the depth zoom network on its upper-body crop, shifted as
     /// [`DetectOptions::depth_shifts`] are. Two: one gave the same 2D PCK over five scenarios

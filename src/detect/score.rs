@@ -77,6 +77,21 @@ impl Default for Scorecard {
     }
 }
 
+/// Per joint, whichever of two detections of one view lies nearer the truth (a missing one is
+/// the farther): what a fusion that picks one branch per joint could reach at best, had it an
+/// oracle. Scoring it bounds how much the branches' disagreements leave to win.
+pub fn nearer_of(a: &[Keypoint2d], b: &[Keypoint2d], truth: &[Joint2d]) -> Vec<Keypoint2d> {
+    let err = |d: &Keypoint2d, t: &Joint2d| {
+        let e = (d.uv_px[0] - t.uv[0]).hypot(d.uv_px[1] - t.uv[1]);
+        if e.is_finite() { e } else { f64::INFINITY }
+    };
+    a.iter()
+        .zip(b)
+        .zip(truth)
+        .map(|((x, y), t)| if err(y, t) < err(x, t) { *y } else { *x })
+        .collect()
+}
+
 impl Scorecard {
     /// Adds one view's detections against its truth (both in [`PAPER15`] order).
     pub fn add(&mut self, detected: &[Keypoint2d], truth: &[Joint2d]) {
