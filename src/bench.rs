@@ -73,6 +73,57 @@ pub fn measure(
         f();
         samples.push(t.elapsed());
     }
+    from_samples(name, what, target, samples)
+}
+
+/// What to call and how to report it, for [`measure_interleaved`].
+pub struct Contender<'a> {
+    /// The benchmark's name.
+    pub name: &'a str,
+    /// What one iteration does.
+    pub what: &'a str,
+    /// The goal, if the issue sets one.
+    pub target: Option<Duration>,
+}
+
+/// Times `a` and `b` in turn, iteration by iteration, for about `budget` together and at least
+/// `min_iters` times each: on a machine whose speed drifts from minute to minute, both see the
+/// same minutes, so their ratio can be trusted where two separate runs' cannot.
+pub fn measure_interleaved(
+    contenders: [Contender<'_>; 2],
+    budget: Duration,
+    min_iters: usize,
+    mut a: impl FnMut(),
+    mut b: impl FnMut(),
+) -> [BenchResult; 2] {
+    for _ in 0..2 {
+        a();
+        b();
+    }
+    let (mut sa, mut sb) = (Vec::new(), Vec::new());
+    let start = Instant::now();
+    while sa.len() < min_iters || (start.elapsed() < budget && sa.len() < 100_000) {
+        let t = Instant::now();
+        a();
+        sa.push(t.elapsed());
+        let t = Instant::now();
+        b();
+        sb.push(t.elapsed());
+    }
+    let [ca, cb] = contenders;
+    [
+        from_samples(ca.name, ca.what, ca.target, sa),
+        from_samples(cb.name, cb.what, cb.target, sb),
+    ]
+}
+
+/// The median and 95th percentile of some timings (at least one).
+fn from_samples(
+    name: &str,
+    what: &str,
+    target: Option<Duration>,
+    mut samples: Vec<Duration>,
+) -> BenchResult {
     samples.sort();
     BenchResult {
         name: name.to_owned(),

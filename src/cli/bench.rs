@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use anyhow::Context as _;
-use autocbct::bench::{self, BenchResult};
+use autocbct::bench::{self, BenchResult, Contender};
 use autocbct::body::{Body, BodyParams, PosedBody};
 
 /// Runs the benchmarks matching `filter` (all when empty).
@@ -94,6 +94,7 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
         "keypoints-rgb-1view",
         "keypoints-depth-1view",
         "keypoints-fused-3views",
+        "keypoints-fused-3views-one-session",
     ];
     if !names.iter().any(|n| wanted(n)) {
         return Ok(Vec::new());
@@ -138,10 +139,39 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             "colour (+ zoom) + depth (+ zoom, part crops) + fusion + visibility, 3 views in parallel",
         ),
     ] {
-        if !wanted(name) {
+        let paired = name == names[2] && wanted(names[3]);
+        if !wanted(name) && !paired {
             continue;
         }
         let mut det = MultiViewDetector::load_default(&backend, 3)?;
+        if paired {
+            // The same with one session per depth network and view, in turn with it.
+            let mut single = MultiViewDetector::load_default_single_sessions(&backend, 3)?;
+            let target = Some(Duration::from_millis(100));
+            let contenders = [
+                Contender { name, what, target },
+                Contender {
+                    name: names[3],
+                    what: "the same with one session per depth network and view (not two), timed in turn with it",
+                    target: None,
+                },
+            ];
+            for r in bench::measure_interleaved(
+                contenders,
+                Duration::from_secs(8),
+                30,
+                || {
+                    let _ = det.detect(frames, &sim.cameras, &region);
+                },
+                || {
+                    let _ = single.detect(frames, &sim.cameras, &region);
+                },
+            ) {
+                println!("{}", r.row());
+                out.push(r);
+            }
+            continue;
+        }
         det.options.branches = branches;
         let r = bench::measure(
             name,

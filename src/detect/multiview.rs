@@ -127,6 +127,8 @@ pub struct MultiViewDetector {
     depth_zoom: Vec<Box<dyn Detector>>,
     depth_parts: Vec<Box<dyn Detector>>,
     fusion: Option<Fusion>,
+    /// Whether the depth networks get two sessions per view ([`super::twin`]).
+    twin: bool,
     /// Options.
     pub options: DetectOptions,
 }
@@ -158,6 +160,7 @@ impl MultiViewDetector {
             depth_zoom: Vec::new(),
             depth_parts: Vec::new(),
             fusion: None,
+            twin: true,
             options: DetectOptions::default(),
         }
     }
@@ -171,7 +174,7 @@ impl MultiViewDetector {
         sidecar: &Path,
         fusion: Option<Fusion>,
     ) -> Result<Self, DetectError> {
-        self.depth = twin_sessions(backend, sidecar, self.detectors.len())?;
+        self.depth = self.depth_sessions(backend, sidecar)?;
         self.fusion = fusion;
         Ok(self)
     }
@@ -183,7 +186,7 @@ impl MultiViewDetector {
         backend: &dyn InferenceBackend,
         sidecar: &Path,
     ) -> Result<Self, DetectError> {
-        self.depth_zoom = twin_sessions(backend, sidecar, self.detectors.len())?;
+        self.depth_zoom = self.depth_sessions(backend, sidecar)?;
         Ok(self)
     }
 
@@ -203,7 +206,7 @@ impl MultiViewDetector {
         backend: &dyn InferenceBackend,
         sidecar: &Path,
     ) -> Result<Self, DetectError> {
-        self.depth_parts = twin_sessions(backend, sidecar, self.detectors.len())?;
+        self.depth_parts = self.depth_sessions(backend, sidecar)?;
         Ok(self)
     }
 
@@ -233,7 +236,25 @@ impl MultiViewDetector {
     /// fusion (colour alone when the depth model or the fusion file is absent; no depth second
     /// stage when its models are).
     pub fn load_default(backend: &dyn InferenceBackend, views: usize) -> Result<Self, DetectError> {
-        let rgb = Self::load(backend, &super::onnx::default_rgb_sidecar(), views)?;
+        Self::load_default_with(backend, views, true)
+    }
+
+    /// [`Self::load_default`] with one session per depth network and view instead of two: the
+    /// set-up the benchmark compares the shipped one with. The keypoints are the same.
+    pub fn load_default_single_sessions(
+        backend: &dyn InferenceBackend,
+        views: usize,
+    ) -> Result<Self, DetectError> {
+        Self::load_default_with(backend, views, false)
+    }
+
+    fn load_default_with(
+        backend: &dyn InferenceBackend,
+        views: usize,
+        twin: bool,
+    ) -> Result<Self, DetectError> {
+        let mut rgb = Self::load(backend, &super::onnx::default_rgb_sidecar(), views)?;
+        rgb.twin = twin;
         let depth = super::onnx::default_depth_sidecar();
         let fusion = super::fusion::default_path();
         if depth.is_file() && fusion.is_file() {
@@ -242,6 +263,19 @@ impl MultiViewDetector {
                 .with_shipped_depth_parts(backend)
         } else {
             Ok(rgb)
+        }
+    }
+
+    /// A depth network's sessions, one detector per view: a pair each unless turned off.
+    fn depth_sessions(
+        &self,
+        backend: &dyn InferenceBackend,
+        sidecar: &Path,
+    ) -> Result<Vec<Box<dyn Detector>>, DetectError> {
+        if self.twin {
+            twin_sessions(backend, sidecar, self.detectors.len())
+        } else {
+            sessions(backend, sidecar, self.detectors.len())
         }
     }
 
