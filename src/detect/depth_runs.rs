@@ -142,15 +142,12 @@ fn mirror_joint(j: usize) -> usize {
 
 #[cfg(test)]
 mod tests {
-    use std::sync::Arc;
-
     use nalgebra::{Isometry3, Point3};
 
     use super::*;
     use crate::detect::RawKeypoint;
     use crate::detect::sidecar::Branch;
     use crate::geometry::camera::Intrinsics;
-    use crate::sensors::{DepthImage, RgbImage};
 
     /// A detector that finds every joint at fixed image points, but only to the centre of the
     /// heatmap cell (a quarter of the input per 32 cells) it falls in, as a heatmap network does.
@@ -218,20 +215,7 @@ mod tests {
         );
         let region = PatientRegion::on_surface(Isometry3::identity(), true);
         let crop = UprightCrop::for_region(&camera, &region, 128).unwrap();
-        let view = View {
-            camera: "cam0".into(),
-            stamp_ns: 0,
-            rgb: Arc::new(RgbImage {
-                width: 0,
-                height: 0,
-                data: Vec::new(),
-            }),
-            depth: Arc::new(DepthImage {
-                width: 0,
-                height: 0,
-                depth_mm: Vec::new(),
-            }),
-        };
+        let view = crate::detect::testing::empty_view("cam0");
         // The 15 joints spread over the crop, off the cell centres.
         let truth_px: Vec<DVec2> = (0..15)
             .map(|i| {

@@ -37,6 +37,33 @@ pub mod view;
 pub mod visibility;
 pub mod zoom;
 
+#[cfg(test)]
+pub(crate) mod testing {
+    //! What the detector modules' tests share.
+
+    use std::sync::Arc;
+
+    use crate::sensors::{DepthImage, RgbImage, View};
+
+    /// A view of `camera` with empty images, for fake networks that do not read them.
+    pub fn empty_view(camera: &str) -> View {
+        View {
+            camera: camera.into(),
+            stamp_ns: 0,
+            rgb: Arc::new(RgbImage {
+                width: 0,
+                height: 0,
+                data: Vec::new(),
+            }),
+            depth: Arc::new(DepthImage {
+                width: 0,
+                height: 0,
+                depth_mm: Vec::new(),
+            }),
+        }
+    }
+}
+
 use glam::DVec2;
 
 pub use crop::{PatientRegion, UprightCrop};

@@ -103,7 +103,6 @@ mod tests {
 
     use super::*;
     use crate::geometry::camera::Intrinsics;
-    use crate::sensors::{DepthImage, RgbImage};
 
     /// Answers each crop with its centre, and counts the crops it was given.
     struct Echo {
@@ -149,20 +148,7 @@ mod tests {
             }) as Box<dyn Detector>
         };
         let mut twin = TwinDetector::new(echo(&a), echo(&b));
-        let view = View {
-            camera: "c".into(),
-            stamp_ns: 0,
-            rgb: Arc::new(RgbImage {
-                width: 4,
-                height: 4,
-                data: vec![0; 48],
-            }),
-            depth: Arc::new(DepthImage {
-                width: 4,
-                height: 4,
-                depth_mm: vec![0; 16],
-            }),
-        };
+        let view = crate::detect::testing::empty_view("c");
         let camera = Camera::looking_at(
             "c",
             Intrinsics::l515_640x480(),
