@@ -144,9 +144,11 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             continue;
         }
         let mut det = MultiViewDetector::load_default(&backend, 3)?;
+        det.options.branches = branches;
         if paired {
             // The same with one session per depth network and view, in turn with it.
             let mut single = MultiViewDetector::load_default_single_sessions(&backend, 3)?;
+            single.options.branches = branches;
             let target = Some(Duration::from_millis(100));
             let contenders = [
                 Contender { name, what, target },
@@ -172,7 +174,6 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             }
             continue;
         }
-        det.options.branches = branches;
         let r = bench::measure(
             name,
             what,

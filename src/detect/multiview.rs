@@ -149,7 +149,7 @@ impl MultiViewDetector {
         sidecar: &Path,
         views: usize,
     ) -> Result<Self, DetectError> {
-        Ok(Self::new(sessions(backend, sidecar, views)?))
+        Ok(Self::new(sessions(backend, sidecar, views, false)?))
     }
 
     /// From ready detectors, one per view.
@@ -272,11 +272,7 @@ impl MultiViewDetector {
         backend: &dyn InferenceBackend,
         sidecar: &Path,
     ) -> Result<Vec<Box<dyn Detector>>, DetectError> {
-        if self.twin {
-            twin_sessions(backend, sidecar, self.detectors.len())
-        } else {
-            sessions(backend, sidecar, self.detectors.len())
-        }
+        sessions(backend, sidecar, self.detectors.len(), self.twin)
     }
 
     /// True when the depth branch has its second stage.
@@ -375,29 +371,19 @@ fn per_view(
     out
 }
 
-/// `views` sessions of the model a sidecar describes.
+/// `views` detectors of the model a sidecar describes. With `twin`, each is a [`TwinDetector`]
+/// of two sessions when the network takes a batch (so a view's crops can be split across the
+/// cores); otherwise, and for a network whose batch is fixed, a single session.
 fn sessions(
     backend: &dyn InferenceBackend,
     sidecar: &Path,
     views: usize,
-) -> Result<Vec<Box<dyn Detector>>, DetectError> {
-    (0..views)
-        .map(|_| OnnxDetector::load(backend, sidecar).map(|d| Box::new(d) as Box<dyn Detector>))
-        .collect()
-}
-
-/// `views` detectors of the model a sidecar describes, each a [`TwinDetector`] of two sessions
-/// when the network takes a batch (so a view's crops can be split across the cores), a single
-/// session otherwise.
-fn twin_sessions(
-    backend: &dyn InferenceBackend,
-    sidecar: &Path,
-    views: usize,
+    twin: bool,
 ) -> Result<Vec<Box<dyn Detector>>, DetectError> {
     (0..views)
         .map(|_| {
             let first = OnnxDetector::load(backend, sidecar)?;
-            if first.max_batch() < 2 {
+            if !twin || first.max_batch() < 2 {
                 return Ok(Box::new(first) as Box<dyn Detector>);
             }
             let second = OnnxDetector::load(backend, sidecar)?;

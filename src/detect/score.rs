@@ -77,14 +77,17 @@ impl Default for Scorecard {
     }
 }
 
+/// A detection's distance from the truth, pixels; `None` when it was not detected.
+fn error_px(d: &Keypoint2d, t: &Joint2d) -> Option<f64> {
+    (d.uv_px[0].is_finite() && d.uv_px[1].is_finite())
+        .then(|| (d.uv_px[0] - t.uv[0]).hypot(d.uv_px[1] - t.uv[1]))
+}
+
 /// Per joint, whichever of two detections of one view lies nearer the truth (a missing one is
 /// the farther): what a fusion that picks one branch per joint could reach at best, had it an
 /// oracle. Scoring it bounds how much the branches' disagreements leave to win.
 pub fn nearer_of(a: &[Keypoint2d], b: &[Keypoint2d], truth: &[Joint2d]) -> Vec<Keypoint2d> {
-    let err = |d: &Keypoint2d, t: &Joint2d| {
-        let e = (d.uv_px[0] - t.uv[0]).hypot(d.uv_px[1] - t.uv[1]);
-        if e.is_finite() { e } else { f64::INFINITY }
-    };
+    let err = |d: &Keypoint2d, t: &Joint2d| error_px(d, t).unwrap_or(f64::INFINITY);
     a.iter()
         .zip(b)
         .zip(truth)
@@ -117,12 +120,8 @@ impl Scorecard {
             }
             let s = &mut self.joints[i];
             s.n += 1;
-            let e = if d.uv_px[0].is_finite() && d.uv_px[1].is_finite() {
-                (d.uv_px[0] - t.uv[0]).hypot(d.uv_px[1] - t.uv[1])
-            } else {
-                // Not detected: counts as a miss at the torso's length.
-                torso
-            };
+            // Not detected: counts as a miss at the torso's length.
+            let e = error_px(d, t).unwrap_or(torso);
             s.err_sum_px += e;
             if e < 0.1 * torso {
                 s.within_10 += 1;
