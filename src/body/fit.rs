@@ -16,6 +16,9 @@ use super::N_BETAS;
 use super::kpforward::PointForward;
 use super::model::BodyParams;
 
+/// The forward-difference step of the Jacobians.
+const H: f64 = 1e-6;
+
 /// The number of fitted parameters: translation, θ, β.
 pub const N_PARAMS: usize = 3 + 72 + N_BETAS;
 
@@ -153,8 +156,7 @@ impl Problem<'_> {
         let mut row = 0;
         for (k, o) in self.obs.iter().enumerate() {
             if let Some(o) = o {
-                let d = (kp[k] - o.position) / o.sigma_m;
-                let d = d * huber_scale(d.length(), self.huber_sigmas);
+                let d = self.keypoint_residual(kp[k], o);
                 r[row] = d.x;
                 r[row + 1] = d.y;
                 r[row + 2] = d.z;
@@ -162,10 +164,35 @@ impl Problem<'_> {
             }
         }
         for i in 3..N_PARAMS {
-            r[row] = (x[i] - self.prior[i]) / self.prior_sigma[i];
+            r[row] = self.prior_residual(i, x[i]);
             row += 1;
         }
         r
+    }
+
+    /// A keypoint's offset from its observation in standard deviations, Huber-scaled.
+    fn keypoint_residual(&self, point: DVec3, o: &KeypointObs) -> DVec3 {
+        let d = (point - o.position) / o.sigma_m;
+        d * huber_scale(d.length(), self.huber_sigmas)
+    }
+
+    /// Parameter `i`'s (at least 3) pull toward the prediction at the value `value`.
+    fn prior_residual(&self, i: usize, value: f64) -> f64 {
+        (value - self.prior[i]) / self.prior_sigma[i]
+    }
+
+    /// The first residual row of each observed keypoint.
+    fn keypoint_rows(&self) -> Vec<Option<usize>> {
+        let mut row = 0;
+        self.obs
+            .iter()
+            .map(|o| {
+                o.map(|_| {
+                    row += 3;
+                    row - 3
+                })
+            })
+            .collect()
     }
 }
 
@@ -262,6 +289,11 @@ pub fn fit(
     }
 }
 
+/// The residuals' Jacobian by forward differences. Translation and β move every keypoint, so
+/// their columns take a full evaluation each; a joint's rotation moves only the keypoints below
+/// it, so the 72 pose columns re-sum only those ([`PointForward::with_joint_rotation`]). Every
+/// entry is the one a full evaluation per column gives, to the bit: the rows a column leaves
+/// unchanged difference to exactly zero either way.
 fn jacobian(
     problem: &Problem<'_>,
     x: &DVector<f64>,
@@ -269,13 +301,36 @@ fn jacobian(
     kp: &mut [DVec3],
 ) -> DMatrix<f64> {
     let mut jac = DMatrix::zeros(r.len(), N_PARAMS);
-    let h = 1e-6;
+    let h = H;
     let mut xp = x.clone();
-    for i in 0..N_PARAMS {
+    for i in (0..3).chain(75..N_PARAMS) {
         xp[i] += h;
         let rp = problem.residuals(&xp, kp);
         jac.set_column(i, &((rp - r) / h));
         xp[i] = x[i];
+    }
+    let params = from_vec(x);
+    let base = problem.fwd.linearize(&params);
+    let rows = problem.keypoint_rows();
+    let mut moved = Vec::new();
+    for i in 3..75 {
+        let (joint, axis) = ((i - 3) / 3, (i - 3) % 3);
+        let value = x[i] + h;
+        let mut axis_angle = params.pose[joint];
+        axis_angle[axis] = value;
+        problem
+            .fwd
+            .with_joint_rotation(&base, joint, axis_angle, &mut moved);
+        for &(k, point) in &moved {
+            if let (Some(row), Some(Some(o))) = (rows[k], problem.obs.get(k)) {
+                let d = problem.keypoint_residual(point, o);
+                for (a, da) in d.to_array().into_iter().enumerate() {
+                    jac[(row + a, i)] = (da - r[row + a]) / h;
+                }
+            }
+        }
+        let row = problem.n_kp * 3 + i - 3;
+        jac[(row, i)] = (problem.prior_residual(i, value) - r[row]) / h;
     }
     jac
 }
@@ -285,22 +340,35 @@ fn jacobian(
 pub fn radius95(fwd: &PointForward, fit: &Fit) -> Vec<f64> {
     let x = to_vec(&fit.params);
     let n = fwd.len();
-    let mut base = vec![DVec3::ZERO; n];
-    fwd.evaluate(&fit.params, &mut base);
+    let base = fwd.linearize(&fit.params);
     let mut jac = vec![DMatrix::<f64>::zeros(3, N_PARAMS); n];
+    let mut column = |i: usize, k: usize, point: DVec3| {
+        let d = (point - base.points[k]) / H;
+        jac[k][(0, i)] = d.x;
+        jac[k][(1, i)] = d.y;
+        jac[k][(2, i)] = d.z;
+    };
+    // Translation and β move every point; a joint's rotation only those below it (the others'
+    // columns stay zero, as their differences would be).
     let mut out = vec![DVec3::ZERO; n];
-    let h = 1e-6;
     let mut xp = x.clone();
-    for i in 0..N_PARAMS {
-        xp[i] += h;
+    for i in (0..3).chain(75..N_PARAMS) {
+        xp[i] += H;
         fwd.evaluate(&from_vec(&xp), &mut out);
-        for k in 0..n {
-            let d = (out[k] - base[k]) / h;
-            jac[k][(0, i)] = d.x;
-            jac[k][(1, i)] = d.y;
-            jac[k][(2, i)] = d.z;
+        for (k, p) in out.iter().enumerate() {
+            column(i, k, *p);
         }
         xp[i] = x[i];
+    }
+    let mut moved = Vec::new();
+    for i in 3..75 {
+        let (joint, axis) = ((i - 3) / 3, (i - 3) % 3);
+        let mut axis_angle = fit.params.pose[joint];
+        axis_angle[axis] = x[i] + H;
+        fwd.with_joint_rotation(&base, joint, axis_angle, &mut moved);
+        for &(k, p) in &moved {
+            column(i, k, p);
+        }
     }
     jac.iter()
         .map(|j| {
@@ -316,7 +384,11 @@ pub fn radius95(fwd: &PointForward, fit: &Fit) -> Vec<f64> {
 
 #[cfg(test)]
 mod tests {
-    use super::huber_scale;
+    use super::*;
+    use crate::body::Body;
+    use crate::body::joints::KeypointSet;
+    use crate::body::prior::LyingPrior;
+    use crate::util::rng::Rng;
 
     #[test]
     fn a_scaled_residual_squares_to_twice_the_huber_loss() {
@@ -331,5 +403,120 @@ mod tests {
             assert!((r * r - 2.0 * huber).abs() < 1e-9, "d {d}: {r}");
             assert_eq!(huber_scale(d, None), 1.0);
         }
+    }
+
+    /// The Jacobian with a full evaluation per column, as it was computed before
+    /// [`PointForward::with_joint_rotation`].
+    fn brute_force_jacobian(
+        problem: &Problem<'_>,
+        x: &DVector<f64>,
+        r: &DVector<f64>,
+    ) -> DMatrix<f64> {
+        let mut kp = vec![DVec3::ZERO; problem.fwd.len()];
+        let mut jac = DMatrix::zeros(r.len(), N_PARAMS);
+        let mut xp = x.clone();
+        for i in 0..N_PARAMS {
+            xp[i] += H;
+            let rp = problem.residuals(&xp, &mut kp);
+            jac.set_column(i, &((rp - r) / H));
+            xp[i] = x[i];
+        }
+        jac
+    }
+
+    #[test]
+    fn the_jacobian_is_the_one_a_full_evaluation_per_column_gives_to_the_bit() {
+        let body = Body::load_default().unwrap();
+        let fwd = PointForward::new(&body.model, body.keypoints.of(KeypointSet::Paper15));
+        let mut rng = Rng::new(21);
+        for round in 0..3 {
+            let truth = LyingPrior::default().sample(&body.model, &mut rng).params;
+            let mut kp = vec![DVec3::ZERO; fwd.len()];
+            fwd.evaluate(&truth, &mut kp);
+            // Noisy observations, one of them far off (beyond the Huber threshold), and one
+            // keypoint missing, so that every kind of row is there.
+            let obs: Vec<Option<KeypointObs>> = kp
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    (k != 4 + round).then(|| KeypointObs {
+                        position: *p
+                            + DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.01
+                            + if k == 7 { DVec3::X * 0.2 } else { DVec3::ZERO },
+                        sigma_m: 0.01,
+                    })
+                })
+                .collect();
+            let mut start = truth.clone();
+            for r in &mut start.pose {
+                *r += DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.05;
+            }
+            let x = to_vec(&start);
+            let mut prior = x.clone();
+            prior[10] += 0.1;
+            let problem = Problem {
+                fwd: &fwd,
+                obs: &obs,
+                prior,
+                prior_sigma: DVector::from_element(N_PARAMS, 0.35),
+                n_kp: obs.iter().flatten().count(),
+                huber_sigmas: Some(3.0),
+            };
+            let r = problem.residuals(&x, &mut kp);
+            let fast = jacobian(&problem, &x, &r, &mut kp);
+            let slow = brute_force_jacobian(&problem, &x, &r);
+            assert_eq!(fast, slow, "round {round}");
+            assert!(fast.iter().filter(|v| **v != 0.0).count() > 1000);
+        }
+    }
+
+    #[test]
+    fn the_targets_radii_are_those_of_a_full_evaluation_per_parameter() {
+        let body = Body::load_default().unwrap();
+        let fwd = PointForward::new(&body.model, body.keypoints.of(KeypointSet::Paper15));
+        let mut rng = Rng::new(4);
+        let params = LyingPrior::default().sample(&body.model, &mut rng).params;
+        let mut covariance = DMatrix::<f64>::identity(N_PARAMS, N_PARAMS) * 1e-4;
+        covariance[(3, 4)] = 2e-5;
+        covariance[(4, 3)] = 2e-5;
+        let fit = Fit {
+            params: params.clone(),
+            covariance: covariance.clone(),
+            residuals_m: Vec::new(),
+            keypoint_rms_m: 0.0,
+            reduced_chi2: 1.0,
+        };
+        // Each point's Jacobian with a full evaluation per parameter.
+        let x = to_vec(&params);
+        let mut base = vec![DVec3::ZERO; fwd.len()];
+        fwd.evaluate(&params, &mut base);
+        let mut out = base.clone();
+        let mut xp = x.clone();
+        let mut slow = vec![DMatrix::<f64>::zeros(3, N_PARAMS); fwd.len()];
+        for i in 0..N_PARAMS {
+            xp[i] += H;
+            fwd.evaluate(&from_vec(&xp), &mut out);
+            for (k, j) in slow.iter_mut().enumerate() {
+                let d = (out[k] - base[k]) / H;
+                j[(0, i)] = d.x;
+                j[(1, i)] = d.y;
+                j[(2, i)] = d.z;
+            }
+            xp[i] = x[i];
+        }
+        let expected: Vec<f64> = slow
+            .iter()
+            .map(|j| {
+                let c = j * &covariance * j.transpose();
+                let lmax = nalgebra::SymmetricEigen::new(c)
+                    .eigenvalues
+                    .iter()
+                    .fold(0.0f64, |a, b| a.max(*b));
+                (7.815 * lmax).sqrt()
+            })
+            .collect();
+        let radii = radius95(&fwd, &fit);
+        assert_eq!(radii, expected);
+        assert!(radii.iter().all(|r| *r > 0.0));
     }
 }
