@@ -81,8 +81,12 @@ impl Default for FitOptions {
 pub struct Fit {
     /// The fitted parameters.
     pub params: BodyParams,
-    /// The parameters' covariance (translation, θ, β), scaled by the residual.
-    pub covariance: DMatrix<f64>,
+    /// The parameters' covariance (translation, θ, β), scaled by the residual, kept as the
+    /// Cholesky factor of the information matrix JᵀJ it inverts (`None` when JᵀJ is singular:
+    /// the covariance is then the identity): see [`Fit::propagate`].
+    pub information: Option<nalgebra::Cholesky<f64, nalgebra::Dyn>>,
+    /// The residual's scale on the covariance: the reduced χ², at least 1.
+    pub covariance_scale: f64,
     /// Per keypoint: its distance to the fitted model, metres (`None` when not observed).
     pub residuals_m: Vec<Option<f64>>,
     /// RMS of those distances, metres.
@@ -196,6 +200,22 @@ impl Problem<'_> {
     }
 }
 
+impl Fit {
+    /// The covariance J C Jᵀ of quantities whose Jacobian in the parameters is `jac` (one row
+    /// each): with JᵀJ = LLᵀ and Y = L⁻¹Jᵀ, it is s YᵀY. No inverse is formed: a few
+    /// triangular solves cost a fraction of inverting the 85 × 85 matrix.
+    pub fn propagate(&self, jac: &DMatrix<f64>) -> DMatrix<f64> {
+        let y = self
+            .information
+            .as_ref()
+            .and_then(|c| c.l_dirty().solve_lower_triangular(&jac.transpose()));
+        match y {
+            Some(y) => y.tr_mul(&y) * self.covariance_scale,
+            None => jac * jac.transpose() * self.covariance_scale,
+        }
+    }
+}
+
 /// Refines `init` against the observed keypoints (in the order of `fwd`'s points).
 pub fn fit(
     fwd: &PointForward,
@@ -228,8 +248,7 @@ pub fn fit(
     let mut lambda = 1e-3;
     let mut jac = jacobian(&problem, &x, &r, &mut kp);
     for _ in 0..opts.iterations {
-        let jtj = jac.transpose() * &jac;
-        let jtr = jac.transpose() * &r;
+        let (jtj, jtr) = normal_equations(&jac, &r, n_kp * 3);
         let mut improved = false;
         for _ in 0..6 {
             let mut a = jtj.clone();
@@ -274,19 +293,37 @@ pub fn fit(
     }
     let dof = (n_kp * 3).saturating_sub(6).max(1) as f64;
     let reduced_chi2 = chi2 / dof;
-    let jtj = jac.transpose() * &jac;
-    let covariance = jtj
-        .clone()
-        .try_inverse()
-        .unwrap_or_else(|| DMatrix::from_diagonal_element(N_PARAMS, N_PARAMS, 1.0))
-        * reduced_chi2.max(1.0);
+    let (jtj, _) = normal_equations(&jac, &r, n_kp * 3);
+    let information = jtj.cholesky();
     Fit {
         params,
-        covariance,
+        information,
+        covariance_scale: reduced_chi2.max(1.0),
         residuals_m,
         keypoint_rms_m: (sum_sq / n_kp.max(1) as f64).sqrt(),
         reduced_chi2,
     }
+}
+
+/// JᵀJ and Jᵀr. The first `keypoint_rows` rows are multiplied out; each prior row below them
+/// has a single entry, on its parameter's column, so it only adds to the diagonal and to Jᵀr
+/// (multiplying out its zeros would triple the work).
+fn normal_equations(
+    jac: &DMatrix<f64>,
+    r: &DVector<f64>,
+    keypoint_rows: usize,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let jk = jac.rows(0, keypoint_rows);
+    let jkt = jk.transpose();
+    let mut jtj = &jkt * jk;
+    let mut jtr = &jkt * r.rows(0, keypoint_rows);
+    for i in 3..N_PARAMS {
+        let row = keypoint_rows + i - 3;
+        let d = jac[(row, i)];
+        jtj[(i, i)] += d * d;
+        jtr[i] += d * r[row];
+    }
+    (jtj, jtr)
 }
 
 /// The residuals' Jacobian by forward differences. Translation and β move every keypoint, so
@@ -372,7 +409,7 @@ pub fn radius95(fwd: &PointForward, fit: &Fit) -> Vec<f64> {
     }
     jac.iter()
         .map(|j| {
-            let c = j * &fit.covariance * j.transpose();
+            let c = fit.propagate(j);
             let lmax = nalgebra::SymmetricEigen::new(c)
                 .eigenvalues
                 .iter()
@@ -471,7 +508,7 @@ mod tests {
     }
 
     #[test]
-    fn the_targets_radii_are_those_of_a_full_evaluation_per_parameter() {
+    fn the_targets_radii_are_those_of_the_full_covariance_and_a_full_evaluation_per_parameter() {
         let body = Body::load_default().unwrap();
         let fwd = PointForward::new(&body.model, body.keypoints.of(KeypointSet::Paper15));
         let mut rng = Rng::new(4);
@@ -479,9 +516,13 @@ mod tests {
         let mut covariance = DMatrix::<f64>::identity(N_PARAMS, N_PARAMS) * 1e-4;
         covariance[(3, 4)] = 2e-5;
         covariance[(4, 3)] = 2e-5;
+        covariance[(80, 80)] = 3e-3;
+        let information = covariance.clone().try_inverse().unwrap().cholesky();
+        assert!(information.is_some());
         let fit = Fit {
             params: params.clone(),
-            covariance: covariance.clone(),
+            information,
+            covariance_scale: 1.5,
             residuals_m: Vec::new(),
             keypoint_rms_m: 0.0,
             reduced_chi2: 1.0,
@@ -507,7 +548,7 @@ mod tests {
         let expected: Vec<f64> = slow
             .iter()
             .map(|j| {
-                let c = j * &covariance * j.transpose();
+                let c = j * &covariance * j.transpose() * 1.5;
                 let lmax = nalgebra::SymmetricEigen::new(c)
                     .eigenvalues
                     .iter()
@@ -516,7 +557,30 @@ mod tests {
             })
             .collect();
         let radii = radius95(&fwd, &fit);
-        assert_eq!(radii, expected);
+        for (r, e) in radii.iter().zip(&expected) {
+            assert!((r - e).abs() < 1e-9 * e, "{r} against {e}");
+        }
         assert!(radii.iter().all(|r| *r > 0.0));
+    }
+
+    #[test]
+    fn the_normal_equations_are_those_of_the_whole_jacobian() {
+        let mut rng = Rng::new(2);
+        let n_kp3 = 12 * 3;
+        let rows = n_kp3 + N_PARAMS - 3;
+        let mut jac = DMatrix::<f64>::zeros(rows, N_PARAMS);
+        for k in 0..n_kp3 {
+            for i in 0..N_PARAMS {
+                jac[(k, i)] = rng.normal();
+            }
+        }
+        for i in 3..N_PARAMS {
+            jac[(n_kp3 + i - 3, i)] = 1.0 / 0.35 + rng.normal() * 1e-3;
+        }
+        let r = DVector::from_fn(rows, |_, _| rng.normal());
+        let (jtj, jtr) = normal_equations(&jac, &r, n_kp3);
+        let (dense_jtj, dense_jtr) = (jac.transpose() * &jac, jac.transpose() * &r);
+        assert!((&jtj - &dense_jtj).amax() < 1e-12 * dense_jtj.amax());
+        assert!((&jtr - &dense_jtr).amax() < 1e-12 * dense_jtr.amax());
     }
 }
