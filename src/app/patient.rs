@@ -82,7 +82,7 @@ impl PatientTracking {
         let backend = OrtBackend::new(rt, 1);
         let detector =
             MultiViewDetector::load_default(&backend, cameras.len()).map_err(|e| e.to_string())?;
-        let body = Arc::new(Body::load_default().map_err(|e| e.to_string())?);
+        let body = Body::shared_default().map_err(|e| e.to_string())?;
         let regressor =
             BodyRegressor::load(&backend, &regressor::default_path()).map_err(|e| e.to_string())?;
         let estimator = BodyEstimator::new(body.clone(), regressor);

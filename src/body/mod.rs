@@ -30,6 +30,7 @@ pub use model::{BodyModel, BodyModelError, BodyParams, N_BETAS, PosedBody};
 pub use roi::{RoiId, RoiSet};
 
 use std::path::PathBuf;
+use std::sync::{Arc, OnceLock};
 
 /// The shipped default model.
 pub fn default_model_path() -> PathBuf {
@@ -70,5 +71,18 @@ impl Body {
     /// Loads the shipped default model.
     pub fn load_default() -> Result<Self, BodyModelError> {
         Self::load(&default_model_path())
+    }
+
+    /// The shipped default model, loaded once per process and shared after: it is read-only,
+    /// and parsing and checking its 2 MB file (13,742 vertices with 207 pose correctives each)
+    /// is most of what building a simulated suite costs. A failed load is not kept, so the
+    /// next call tries again.
+    pub fn shared_default() -> Result<Arc<Self>, BodyModelError> {
+        static SHARED: OnceLock<Arc<Body>> = OnceLock::new();
+        if let Some(body) = SHARED.get() {
+            return Ok(Arc::clone(body));
+        }
+        let body = Arc::new(Self::load_default()?);
+        Ok(Arc::clone(SHARED.get_or_init(|| body)))
     }
 }

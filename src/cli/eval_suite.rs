@@ -10,7 +10,6 @@
 //! apart from the simulated ones, so two runs with the same seed give the same figures.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context as _;
@@ -110,7 +109,7 @@ pub fn run(args: &SuiteArgs) -> anyhow::Result<()> {
     let specs = runs(args, &suite)?;
     let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
     let backend = OrtBackend::new(rt, 1);
-    let body = Arc::new(Body::load_default()?);
+    let body = Body::shared_default()?;
     let protocols = protocol::builtin_dir();
     let head = Protocol::by_name(&protocols, "head-cbct-200")?;
     let wrist = Protocol::by_name(&protocols, "wrist-dsa")?;

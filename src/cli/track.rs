@@ -4,7 +4,6 @@
 
 use std::io::IsTerminal as _;
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use anyhow::{Context as _, bail};
 
@@ -84,7 +83,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         Some(sidecar) => MultiViewDetector::load(&backend, sidecar, cameras.len())?,
         None => MultiViewDetector::load_default(&backend, cameras.len())?,
     };
-    let body = Arc::new(Body::load_default()?);
+    let body = Body::shared_default()?;
     let regressor = BodyRegressor::load(&backend, &regressor::default_path())?;
     let estimator = BodyEstimator::new(body, regressor);
     let names: Vec<String> = cameras.iter().map(|c| c.name.clone()).collect();

@@ -114,10 +114,8 @@ pub fn depth_crops(
     let total = scenarios.len() * seeds.clone().count();
     let mut out = Vec::new();
     let mut done = 0;
-    let body = std::sync::Arc::new(
-        crate::body::Body::load_default()
-            .map_err(|e| crate::sim::suite::SimError::Model(e.to_string()))?,
-    );
+    let body = crate::body::Body::shared_default()
+        .map_err(|e| crate::sim::suite::SimError::Model(e.to_string()))?;
     for sc in scenarios {
         for seed in seeds.clone() {
             let sim = SimulatedSuite::with_body(sc.clone(), seed, body.clone())?;

@@ -70,7 +70,7 @@ pub struct SimulatedSuite {
 impl SimulatedSuite {
     /// Builds the suite: draws everything the scenario leaves open from the seed.
     pub fn new(scenario: Scenario, seed: u64) -> Result<Self, SimError> {
-        let body = Arc::new(Body::load_default().map_err(|e| SimError::Model(e.to_string()))?);
+        let body = Body::shared_default().map_err(|e| SimError::Model(e.to_string()))?;
         Self::with_body(scenario, seed, body)
     }
 
