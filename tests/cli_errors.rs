@@ -267,7 +267,9 @@ fn eval_lab_writes_the_report_with_the_papers_tables() {
     }
     let dir = tempfile::tempdir().unwrap();
     let out = autocbct()
-        .args(["eval", "--suite", "lab", "--reps", "1", "--out"])
+        .args([
+            "eval", "--suite", "lab", "--reps", "1", "--runs", "3", "--out",
+        ])
         .arg(dir.path())
         .output()
         .unwrap();
@@ -286,7 +288,11 @@ fn eval_lab_writes_the_report_with_the_papers_tables() {
     ] {
         assert!(md.contains(section), "{section} missing:\n{md}");
     }
-    assert!(md.contains("9 runs"), "{md}");
+    assert!(md.contains("3 runs"), "{md}");
+    assert!(
+        md.contains("The first 3 of the suite's 9 runs only"),
+        "{md}"
+    );
     // The mean ℓ2 error of the fitted mesh's joints is a real figure, and a sane one.
     let mean_l2 = md
         .lines()

@@ -79,6 +79,8 @@ pub struct Report {
     pub suite: String,
     /// The runs.
     pub runs: Vec<RunResult>,
+    /// How many runs the whole suite has (more than `runs` holds when `--runs` cut it short).
+    pub suite_runs: usize,
     /// The first seed.
     pub seed: u64,
     /// Wall time of the evaluation, seconds.
@@ -125,6 +127,13 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     let n = r.runs.len();
     let mut md = String::new();
     writeln!(md, "# Evaluation: `autocbct eval --suite {}`\n", r.suite)?;
+    if n < r.suite_runs {
+        writeln!(
+            md,
+            "**The first {n} of the suite's {} runs only (`--runs {n}`): a quick look, not the suite's figures.**\n",
+            r.suite_runs
+        )?;
+    }
     writeln!(
         md,
         "{n} runs on the simulated suite (first seed {}), {FRAMES} framesets of 3 views tracked per run; {:.0} s on this machine. Every figure is against the simulator's ground truth. Compute times depend on the machine; everything else repeats exactly with the same seed.\n",

@@ -143,6 +143,7 @@ mod tests {
         let r = Report {
             suite: "lab".into(),
             runs: vec![run, RunResult::default()],
+            suite_runs: 2,
             seed: 1000,
             wall_s: 1.0,
         };

@@ -52,6 +52,10 @@ pub struct SuiteArgs {
     /// The first seed.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
+    /// Only the first this many runs of the suite, for a quick look (the report says how many
+    /// of the suite's runs it holds).
+    #[arg(long)]
+    pub runs: Option<usize>,
 }
 
 /// One run's set-up.
@@ -106,7 +110,12 @@ fn runs(args: &SuiteArgs, suite: &str) -> anyhow::Result<Vec<RunSpec>> {
 /// Runs the suite and writes the report.
 pub fn run(args: &SuiteArgs) -> anyhow::Result<()> {
     let suite = args.suite.clone().unwrap_or_else(|| "lab".into());
-    let specs = runs(args, &suite)?;
+    let mut specs = runs(args, &suite)?;
+    let suite_runs = specs.len();
+    if let Some(n) = args.runs {
+        anyhow::ensure!(n > 0, "--runs 0: at least one run is needed for a report");
+        specs.truncate(n);
+    }
     let rt = autocbct::ml::runtime::runtime(&|l| eprintln!("{l}"))?;
     let backend = OrtBackend::new(rt, 1);
     let body = Body::shared_default()?;
@@ -155,6 +164,7 @@ pub fn run(args: &SuiteArgs) -> anyhow::Result<()> {
     let report = Report {
         suite: suite.clone(),
         runs: results,
+        suite_runs,
         seed: args.seed,
         wall_s: t0.elapsed().as_secs_f64(),
     };
