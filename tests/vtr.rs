@@ -116,118 +116,143 @@ fn world_meshes(c: &Case) -> Vec<(String, parry3d::shape::TriMesh, Vec3, Vec3)> 
         .collect()
 }
 
+/// One random cluttered scenario's recall and precision.
+struct SeedScore {
+    /// Obstacles that truly come within the margin.
+    truly_hit: usize,
+    /// Of those, the ones a region touches.
+    found: usize,
+    /// The regions the test run reported.
+    regions: usize,
+    /// Of those, the ones on a real obstacle near the true swept volume.
+    precise: usize,
+    /// The table row.
+    row: String,
+}
+
+fn score_cluttered_seed(seed: u64, cfg: &VtrConfig) -> SeedScore {
+    let voxel = cfg.voxel_m[0];
+    let (sim, start) = random_cluttered(seed, f64::from(cfg.margin_m));
+    let c = render(sim, start);
+    let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
+    let r = run(&c.cloud, &c.sim.suite, &traj, cfg).unwrap();
+    let truth = collisions(&c.sim, &c.start, f64::from(cfg.margin_m));
+    let meshes = world_meshes(&c);
+    // Recall: every obstacle that truly comes within the margin is touched by a region.
+    let mut scenario_found = 0;
+    let hits: Vec<_> = truth.obstacles.iter().filter(|o| o.hit).collect();
+    for o in &hits {
+        let near = meshes
+            .iter()
+            .filter(|(n, ..)| *n == o.name)
+            .any(|(_, m, _, _)| {
+                r.regions.iter().any(|g| {
+                    use parry3d::query::PointQuery as _;
+                    let pts = [
+                        Vec3::from(g.centroid_m),
+                        Vec3::from(g.min_m),
+                        Vec3::from(g.max_m),
+                    ];
+                    r.hit_voxels
+                        .iter()
+                        .filter(|(p, _)| {
+                            let p = Vec3::from(*p);
+                            p.cmpge(pts[1] - Vec3::splat(0.001)).all()
+                                && p.cmple(pts[2] + Vec3::splat(0.001)).all()
+                        })
+                        .any(|(p, _)| {
+                            m.distance_to_local_point(Vec3::from(*p), true)
+                                <= voxel * 2.0 + cfg.margin_m
+                        })
+                })
+            });
+        scenario_found += usize::from(near);
+        if !near {
+            use parry3d::query::PointQuery as _;
+            let seen = meshes
+                .iter()
+                .filter(|(n, ..)| *n == o.name)
+                .map(|(_, m, _, _)| {
+                    c.cloud
+                        .positions_m
+                        .iter()
+                        .filter(|p| m.distance_to_local_point(Vec3::from(**p), true) < 0.02)
+                        .count()
+                })
+                .sum::<usize>();
+            println!(
+                "seed {seed}: missed {} (truth min distance {:?}, links {:?}, {seen} cloud points on it)",
+                o.name, o.min_distance_m, o.links
+            );
+        }
+    }
+    // Precision: every region lies on a real obstacle and near the true swept volume.
+    let mut scenario_precise = 0;
+    for g in &r.regions {
+        use parry3d::query::PointQuery as _;
+        let on_obstacle = r
+            .hit_voxels
+            .iter()
+            .filter(|(p, _)| {
+                Vec3::from(*p).cmpge(Vec3::from(g.min_m) - 0.001).all()
+                    && Vec3::from(*p).cmple(Vec3::from(g.max_m) + 0.001).all()
+            })
+            .any(|(p, _)| {
+                meshes.iter().any(|(_, m, _, _)| {
+                    m.distance_to_local_point(Vec3::from(*p), true) <= voxel + cfg.margin_m
+                })
+            });
+        let near_sweep = g.exact_distance_m <= voxel + cfg.margin_m;
+        if !(on_obstacle && near_sweep) {
+            println!(
+                "seed {seed}: region {g:?} (on an obstacle: {on_obstacle}, near the sweep: {near_sweep})"
+            );
+        }
+        scenario_precise += usize::from(on_obstacle && near_sweep);
+    }
+    let row = format!(
+        "| {seed} | {} | {} | {} | {} | {:?} | {:.0} |",
+        hits.iter()
+            .map(|o| o.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        scenario_found,
+        r.regions.len(),
+        scenario_precise,
+        r.verdict,
+        r.timings.total_ms
+    );
+    SeedScore {
+        truly_hit: hits.len(),
+        found: scenario_found,
+        regions: r.regions.len(),
+        precise: scenario_precise,
+        row,
+    }
+}
+
 #[test]
 fn twenty_random_cluttered_scenarios_recall_and_precision() {
     let cfg = VtrConfig::default();
-    let voxel = cfg.voxel_m[0];
-    let mut rows = Vec::new();
-    let (mut true_hits, mut found, mut regions, mut precise) = (0, 0, 0, 0);
     let n_seeds: u64 = std::env::var("VTR_SEEDS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
-    for seed in 0..n_seeds {
-        let (sim, start) = random_cluttered(seed, f64::from(cfg.margin_m));
-        let c = render(sim, start);
-        let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
-        let r = run(&c.cloud, &c.sim.suite, &traj, &cfg).unwrap();
-        let truth = collisions(&c.sim, &c.start, f64::from(cfg.margin_m));
-        let meshes = world_meshes(&c);
-        // Recall: every obstacle that truly comes within the margin is touched by a region.
-        let mut scenario_found = 0;
-        let hits: Vec<_> = truth.obstacles.iter().filter(|o| o.hit).collect();
-        for o in &hits {
-            let near = meshes
-                .iter()
-                .filter(|(n, ..)| *n == o.name)
-                .any(|(_, m, _, _)| {
-                    r.regions.iter().any(|g| {
-                        use parry3d::query::PointQuery as _;
-                        let pts = [
-                            Vec3::from(g.centroid_m),
-                            Vec3::from(g.min_m),
-                            Vec3::from(g.max_m),
-                        ];
-                        r.hit_voxels
-                            .iter()
-                            .filter(|(p, _)| {
-                                let p = Vec3::from(*p);
-                                p.cmpge(pts[1] - Vec3::splat(0.001)).all()
-                                    && p.cmple(pts[2] + Vec3::splat(0.001)).all()
-                            })
-                            .any(|(p, _)| {
-                                m.distance_to_local_point(Vec3::from(*p), true)
-                                    <= voxel * 2.0 + cfg.margin_m
-                            })
-                    })
-                });
-            scenario_found += usize::from(near);
-            if !near {
-                use parry3d::query::PointQuery as _;
-                let seen = meshes
-                    .iter()
-                    .filter(|(n, ..)| *n == o.name)
-                    .map(|(_, m, _, _)| {
-                        c.cloud
-                            .positions_m
-                            .iter()
-                            .filter(|p| m.distance_to_local_point(Vec3::from(**p), true) < 0.02)
-                            .count()
-                    })
-                    .sum::<usize>();
-                println!(
-                    "seed {seed}: missed {} (truth min distance {:?}, links {:?}, {seen} cloud points on it)",
-                    o.name, o.min_distance_m, o.links
-                );
-            }
-        }
-        // Precision: every region lies on a real obstacle and near the true swept volume.
-        let mut scenario_precise = 0;
-        for g in &r.regions {
-            use parry3d::query::PointQuery as _;
-            let on_obstacle = r
-                .hit_voxels
-                .iter()
-                .filter(|(p, _)| {
-                    Vec3::from(*p).cmpge(Vec3::from(g.min_m) - 0.001).all()
-                        && Vec3::from(*p).cmple(Vec3::from(g.max_m) + 0.001).all()
-                })
-                .any(|(p, _)| {
-                    meshes.iter().any(|(_, m, _, _)| {
-                        m.distance_to_local_point(Vec3::from(*p), true) <= voxel + cfg.margin_m
-                    })
-                });
-            let near_sweep = g.exact_distance_m <= voxel + cfg.margin_m;
-            if !(on_obstacle && near_sweep) {
-                println!(
-                    "seed {seed}: region {g:?} (on an obstacle: {on_obstacle}, near the sweep: {near_sweep})"
-                );
-            }
-            scenario_precise += usize::from(on_obstacle && near_sweep);
-        }
-        true_hits += hits.len();
-        found += scenario_found;
-        regions += r.regions.len();
-        precise += scenario_precise;
-        rows.push(format!(
-            "| {seed} | {} | {} | {} | {} | {:?} | {:.0} |",
-            hits.iter()
-                .map(|o| o.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", "),
-            scenario_found,
-            r.regions.len(),
-            scenario_precise,
-            r.verdict,
-            r.timings.total_ms
-        ));
-    }
+    // The seeds are independent: both cores take them.
+    use rayon::prelude::*;
+    let per_seed: Vec<SeedScore> = (0..n_seeds)
+        .into_par_iter()
+        .map(|seed| score_cluttered_seed(seed, &cfg))
+        .collect();
+    let total = |field: fn(&SeedScore) -> usize| per_seed.iter().map(field).sum::<usize>();
+    let (true_hits, found) = (total(|s| s.truly_hit), total(|s| s.found));
+    let (regions, precise) = (total(|s| s.regions), total(|s| s.precise));
     println!(
         "| seed | truly hit | found | regions | regions on a real obstacle near the sweep | verdict | time (ms, debug) |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for row in &rows {
-        println!("{row}");
+    for s in &per_seed {
+        println!("{}", s.row);
     }
     println!("recall {found}/{true_hits}, precision {precise}/{regions}");
     assert!(

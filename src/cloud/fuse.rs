@@ -2,9 +2,8 @@
 //! the views, downsample on a voxel grid (one averaged point per occupied voxel, its colour
 //! averaged too), and crop to a box.
 
-use std::collections::HashMap;
-
 use nalgebra::{Point2, Point3};
+use rustc_hash::FxHashMap;
 
 use super::{Aabb, PointCloud};
 use crate::geometry::camera::Camera;
@@ -174,7 +173,9 @@ type VoxelSum = ([f64; 3], [u32; 3], u32);
 pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
     let inv = 1.0 / voxel_m;
     let colored = cloud.has_colors();
-    let mut cells: HashMap<(i32, i32, i32), VoxelSum> = HashMap::with_capacity(cloud.len() / 4);
+    // FxHash: the keys are our own integer cells, which need no DoS-resistant hash.
+    let mut cells: FxHashMap<(i32, i32, i32), VoxelSum> =
+        FxHashMap::with_capacity_and_hasher(cloud.len() / 4, Default::default());
     let mut order = Vec::new();
     for (i, p) in cloud.positions_m.iter().enumerate() {
         let key = (
