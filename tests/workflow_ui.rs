@@ -71,6 +71,22 @@ fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
     });
 }
 
+/// Holds the source on frame `index` and waits for it on screen. How many frames the inline
+/// pipeline has run by the end of a background test run depends on the machine's speed, and
+/// each frame's sensor noise changes every pixel of the camera tiles: held, the tiles are the
+/// same on every machine.
+fn hold_frame(h: &mut Harness<'static, ConsoleApp>, index: u64) {
+    h.state_mut()
+        .live()
+        .expect("a live source")
+        .hold_frame(index);
+    step_until(h, "the held frame", Duration::from_secs(60), |app| {
+        app.live()
+            .and_then(|l| l.latest().cloned())
+            .is_some_and(|s| s.frameset.index == index)
+    });
+}
+
 /// Ticks `confirmation`, checks that Start scan is then enabled, starts the scan, and returns
 /// the status log's messages.
 fn confirm_and_start_the_scan(
@@ -181,6 +197,8 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
         "Start scan is enabled after a clear run"
     );
     assert_eq!(h.state_mut().workflow_states().0[4], StepState::Done);
+    hold_frame(&mut h, 40);
+    h.run_steps(2);
     h.snapshot_options("flow-4-test-run-clear", &tolerant);
     results.extend_harness(&mut h);
     h.get_by_label("Start scan").click();
@@ -321,11 +339,12 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
         "a clear run without a camera does not enable Start scan by itself"
     );
     h.state_mut().frame_equipment();
-    // The room cloud's sensor noise changes some 150 000 pixels from one frameset to the next,
-    // and which frameset is on screen depends on the machine's speed: the cloud is hidden, so
-    // the snapshot compares the panels, the tiles and the models.
+    // The room cloud's sensor noise changes some 150 000 pixels from one frameset to the next:
+    // the cloud is hidden and the source held on one frame, so the snapshot compares the
+    // panels, the tiles and the models.
     h.state_mut()
         .set_layer_visible(autocbct::app::live::CLOUD_LAYER, false);
+    hold_frame(&mut h, 40);
     h.run_steps(2);
     h.snapshot_options("vtr-camera-left-out", &tolerant);
     let messages = confirm_and_start_the_scan(

@@ -140,6 +140,16 @@ impl LiveInput {
         self.worker.send(Command::Pause(self.paused));
     }
 
+    /// Holds the source on frame `index`: it jumps there and stays paused, the pipeline running
+    /// on that frame again each tick (Play resumes from it). A review of one moment, and what
+    /// the screenshot tests use so that the tiles' sensor noise does not depend on how many
+    /// frames a background test run took.
+    pub fn hold_frame(&mut self, index: u64) {
+        self.paused = true;
+        self.worker.send(Command::Pause(true));
+        self.worker.send(Command::Seek(index));
+    }
+
     /// The status bar's view of the source: stage times, and a warning when the newest snapshot
     /// is older than two seconds (a stale source), a camera has moved since calibration, or
     /// there is no patient model.
