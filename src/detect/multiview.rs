@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use super::crop::{PatientRegion, UprightCrop};
 use super::fusion::Fusion;
-use super::onnx::OnnxDetector;
+use super::onnx::VerifiedModel;
 use super::twin::TwinDetector;
 use super::view::{DepthNets, detect_view};
 use super::{DetectError, Detector, Keypoint2d};
@@ -380,13 +380,14 @@ fn sessions(
     views: usize,
     twin: bool,
 ) -> Result<Vec<Box<dyn Detector>>, DetectError> {
+    let model = VerifiedModel::read(sidecar)?;
     (0..views)
         .map(|_| {
-            let first = OnnxDetector::load(backend, sidecar)?;
+            let first = model.session(backend)?;
             if !twin || first.max_batch() < 2 {
                 return Ok(Box::new(first) as Box<dyn Detector>);
             }
-            let second = OnnxDetector::load(backend, sidecar)?;
+            let second = model.session(backend)?;
             Ok(Box::new(TwinDetector::new(Box::new(first), Box::new(second))) as Box<dyn Detector>)
         })
         .collect()

@@ -70,16 +70,34 @@ impl std::fmt::Debug for OnnxDetector {
     }
 }
 
-impl OnnxDetector {
-    /// Loads the model a sidecar names, checks its checksum (when the sidecar gives one) and its
-    /// tensors against the sidecar.
-    pub fn load(backend: &dyn InferenceBackend, sidecar_path: &Path) -> Result<Self, DetectError> {
+/// A model file read once and checked against its sidecar (its SHA-256, when the sidecar gives
+/// one), from which any number of sessions are made: the views' sessions of one network then
+/// cost one read and one checksum, and the bytes a session runs are the bytes that were checked.
+pub struct VerifiedModel {
+    sidecar: Sidecar,
+    model_path: std::path::PathBuf,
+    bytes: Vec<u8>,
+}
+
+impl std::fmt::Debug for VerifiedModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VerifiedModel")
+            .field("model", &self.model_path)
+            .field("bytes", &self.bytes.len())
+            .finish()
+    }
+}
+
+impl VerifiedModel {
+    /// Reads the sidecar and the model it names, and checks the model's checksum.
+    pub fn read(sidecar_path: &Path) -> Result<Self, DetectError> {
         let (sidecar, model_path) = Sidecar::read(sidecar_path)?;
+        let bytes = std::fs::read(&model_path).map_err(|e| DetectError::Model {
+            model: model_path.display().to_string(),
+            reason: e.to_string(),
+        })?;
         if let Some(want) = &sidecar.sha256 {
-            let found = crate::util::sha256_file(&model_path).map_err(|e| DetectError::Model {
-                model: model_path.display().to_string(),
-                reason: e.to_string(),
-            })?;
+            let found = crate::util::sha256_bytes(&bytes);
             if !found.eq_ignore_ascii_case(want) {
                 return Err(DetectError::Model {
                     model: model_path.display().to_string(),
@@ -90,7 +108,38 @@ impl OnnxDetector {
                 });
             }
         }
-        let model = backend.load(&model_path)?;
+        Ok(Self {
+            sidecar,
+            model_path,
+            bytes,
+        })
+    }
+
+    /// A session of the model, its tensors checked against the sidecar.
+    pub fn session(&self, backend: &dyn InferenceBackend) -> Result<OnnxDetector, DetectError> {
+        OnnxDetector::from_bytes(
+            backend,
+            self.sidecar.clone(),
+            &self.model_path.display().to_string(),
+            &self.bytes,
+        )
+    }
+}
+
+impl OnnxDetector {
+    /// Loads the model a sidecar names, checks its checksum (when the sidecar gives one) and its
+    /// tensors against the sidecar.
+    pub fn load(backend: &dyn InferenceBackend, sidecar_path: &Path) -> Result<Self, DetectError> {
+        VerifiedModel::read(sidecar_path)?.session(backend)
+    }
+
+    fn from_bytes(
+        backend: &dyn InferenceBackend,
+        sidecar: Sidecar,
+        name: &str,
+        bytes: &[u8],
+    ) -> Result<Self, DetectError> {
+        let model = backend.load_bytes(name, bytes)?;
         sidecar.check_model(model.as_ref())?;
         // The sidecar gives one crop's shape; a model whose first dimension is free takes many.
         let dynamic_batch = model
