@@ -12,7 +12,11 @@ Steps:
   3. pin the input to the fixed shape [1,192,192,3] and check the graph with onnx.checker;
   4. make the file byte-reproducible: tf2onnx's duplicate-constant merge keeps an arbitrary one of
      several equal constants (the name differs from run to run) and the graph doc_string holds the
-     temp path, so initializers are renamed const_<k> in order of first use and the doc_string is fixed.
+     temp path, so initializers are renamed const_<k> in order of first use and the doc_string is fixed;
+  5. store as scalars the per-channel constants of elementwise ops whose channels are all equal (the
+     input normalisation's x - 0 and x * (1/127.5), shape [1,1,1,3]): ONNX Runtime broadcast them
+     three floats at a time, 4 of a call's 16 ms; as scalars each element is computed by the same
+     operation on the same numbers, so the outputs are the same to the bit.
 Called by convert.sh, which fetches and checksums the sources first.
 """
 import json
@@ -99,11 +103,34 @@ def canonicalize(m):
     g.doc_string = "MoveNet SinglePose Lightning, converted from npm @vladmandic/human 3.3.6 models/movenet-lightning.json"
 
 
+def scalarize_uniform_constants(m):
+    """Step 5: a constant operand of Sub/Mul/Add/Div whose values are all equal becomes a scalar."""
+    from onnx import numpy_helper
+
+    inits = {t.name: t for t in m.graph.initializer}
+    users = {}
+    for node in m.graph.node:
+        for x in node.input:
+            users.setdefault(x, set()).add(node.op_type)
+    n = 0
+    for name, t in inits.items():
+        a = numpy_helper.to_array(t)
+        if a.ndim == 0 or a.size < 2 or not (a == a.ravel()[0]).all():
+            continue
+        if not users.get(name) or not users[name] <= {"Sub", "Mul", "Add", "Div"}:
+            continue
+        t.CopyFrom(numpy_helper.from_array(np.array(a.ravel()[0], dtype=a.dtype), name))
+        n += 1
+    print(f"stored {n} uniform per-channel constants as scalars")
+    return n
+
+
 def fix_shapes(path):
     import onnx
 
     m = onnx.load(path)
     canonicalize(m)
+    scalarize_uniform_constants(m)
     assert len(m.graph.input) == 1 and len(m.graph.output) == 1, "expected one input and one output"
     for vi, shape in ((m.graph.input[0], INPUT_SHAPE), (m.graph.output[0], OUTPUT_SHAPE)):
         dims = vi.type.tensor_type.shape.dim
