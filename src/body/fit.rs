@@ -338,12 +338,11 @@ fn jacobian(
     kp: &mut [DVec3],
 ) -> DMatrix<f64> {
     let mut jac = DMatrix::zeros(r.len(), N_PARAMS);
-    let h = H;
     let mut xp = x.clone();
     for i in (0..3).chain(75..N_PARAMS) {
-        xp[i] += h;
+        xp[i] += H;
         let rp = problem.residuals(&xp, kp);
-        jac.set_column(i, &((rp - r) / h));
+        jac.set_column(i, &((rp - r) / H));
         xp[i] = x[i];
     }
     let params = from_vec(x);
@@ -352,22 +351,22 @@ fn jacobian(
     let mut moved = Vec::new();
     for i in 3..75 {
         let (joint, axis) = ((i - 3) / 3, (i - 3) % 3);
-        let value = x[i] + h;
+        let value = x[i] + H;
         let mut axis_angle = params.pose[joint];
         axis_angle[axis] = value;
         problem
             .fwd
             .with_joint_rotation(&base, joint, axis_angle, &mut moved);
         for &(k, point) in &moved {
-            if let (Some(row), Some(Some(o))) = (rows[k], problem.obs.get(k)) {
+            if let (Some(Some(row)), Some(Some(o))) = (rows.get(k), problem.obs.get(k)) {
                 let d = problem.keypoint_residual(point, o);
                 for (a, da) in d.to_array().into_iter().enumerate() {
-                    jac[(row + a, i)] = (da - r[row + a]) / h;
+                    jac[(*row + a, i)] = (da - r[*row + a]) / H;
                 }
             }
         }
         let row = problem.n_kp * 3 + i - 3;
-        jac[(row, i)] = (problem.prior_residual(i, value) - r[row]) / h;
+        jac[(row, i)] = (problem.prior_residual(i, value) - r[row]) / H;
     }
     jac
 }

@@ -133,6 +133,8 @@ impl OnnxDetector {
         VerifiedModel::read(sidecar_path)?.session(backend)
     }
 
+    /// A session of a checked model's bytes (`name` for messages), its tensors checked against
+    /// the sidecar.
     fn from_bytes(
         backend: &dyn InferenceBackend,
         sidecar: Sidecar,
