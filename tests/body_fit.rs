@@ -72,7 +72,9 @@ fn regression_and_refinement_against_the_truth() {
         let mut net_posed = PosedBody::for_model(&body.model);
         body.model.forward(&e.network, &mut net_posed);
         let net_kp = body.keypoints.keypoints(KeypointSet::Paper15, &net_posed);
-        let fit_kp = body.keypoints.keypoints(KeypointSet::Paper15, est.posed());
+        let mut fit_posed = PosedBody::for_model(&body.model);
+        body.model.forward(&e.fit.params, &mut fit_posed);
+        let fit_kp = body.keypoints.keypoints(KeypointSet::Paper15, &fit_posed);
         for k in 0..15 {
             net_err[k] += (net_kp[k] - kp[k]).length() / n as f64;
             fit_err[k] += (fit_kp[k] - kp[k]).length() / n as f64;
@@ -191,6 +193,7 @@ fn one_confidently_wrong_keypoint_does_not_drag_the_body() {
         est.options.huber_sigmas = huber;
         let mut rng = Rng::new(77);
         let mut posed = PosedBody::for_model(&body.model);
+        let mut fit_posed = PosedBody::for_model(&body.model);
         let (mut sum, mut n) = (0.0, 0);
         for _ in 0..40 {
             let (kp, mut obs) = noisy_patient(&body, &prior, &mut rng, &mut posed, sigma_m);
@@ -199,8 +202,9 @@ fn one_confidently_wrong_keypoint_does_not_drag_the_body() {
                 o.position += DVec3::new(a.cos(), a.sin(), 0.0) * 0.15;
             }
             est.reset();
-            est.estimate(&obs).unwrap();
-            let fit_kp = body.keypoints.keypoints(KeypointSet::Paper15, est.posed());
+            let e = est.estimate(&obs).unwrap();
+            body.model.forward(&e.fit.params, &mut fit_posed);
+            let fit_kp = body.keypoints.keypoints(KeypointSet::Paper15, &fit_posed);
             for k in (0..15).filter(|&k| k != wrong) {
                 sum += (fit_kp[k] - kp[k]).length();
                 n += 1;

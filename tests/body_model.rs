@@ -4,6 +4,7 @@ use autocbct::body::joints::{KeypointSet, SMPL24};
 use autocbct::body::model::BodyModel;
 use autocbct::body::npz::{Npz, write_npz_f64};
 use autocbct::body::prior::{ArmPlacement, LyingPrior, PoseChoice};
+use autocbct::body::subset::VertexSubset;
 use autocbct::body::{Body, BodyParams, PosedBody, RoiId, default_model_path};
 use autocbct::util::rng::Rng;
 use glam::DVec3;
@@ -143,6 +144,12 @@ fn a_file_with_official_smpl_dimensions_loads_and_poses() {
     assert!(out.vertices.iter().all(|p| p.is_finite()));
     let kp = body.keypoints.keypoints(KeypointSet::Paper15, &out);
     assert!(kp.iter().all(|p| p.is_finite()));
+    // With pose correctives, part of the mesh posed on its own is the full pass's, exactly.
+    let mut subset = VertexSubset::new(&body.model, [10u32, 5000]);
+    let got = subset.pose(&body.model, &params);
+    assert_eq!(got.vertex(10), Some(out.vertices[10]));
+    assert_eq!(got.vertex(5000), Some(out.vertices[5000]));
+    assert_eq!(got.joint(18), Some(out.joints[18]));
 }
 
 #[test]

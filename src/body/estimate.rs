@@ -1,5 +1,7 @@
-//! The patient model from triangulated keypoints: the regressor's (θ, β), the refinement, the
-//! mesh, and every target with its 95 % radius.
+//! The patient model from triangulated keypoints: the regressor's (θ, β), the refinement, and
+//! every target with its 95 % radius. The targets are posed on their own ([`MeshPoints`]:
+//! their surface points and the faces around them), not with the whole mesh; whoever shows the
+//! mesh poses it from the fit's parameters.
 //!
 //! Missing keypoints (fewer than two views) are filled for the network from the previous
 //! estimate, or from a lying body at rest oriented by what is seen, and left out of the fit. Both
@@ -9,13 +11,14 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
+use super::Body;
 use super::fit::{Fit, FitOptions, KeypointObs, fit, place, radius95};
 use super::joints::{KeypointSet, PAPER15};
 use super::kpforward::PointForward;
-use super::model::{BodyParams, SparseRows};
+use super::model::BodyParams;
 use super::regressor::BodyRegressor;
 use super::roi::{RoiId, RoiLocation};
-use super::{Body, PosedBody};
+use super::subset::{MeshPoints, VertexSubset};
 use crate::ml::MlError;
 
 /// What can stop an estimate.
@@ -58,11 +61,13 @@ pub struct BodyEstimator {
     body: Arc<Body>,
     regressor: BodyRegressor,
     keypoints: PointForward,
-    targets: PointForward,
+    /// The targets' surface points (one per target, in `target_ids` order).
+    targets: MeshPoints,
     target_ids: Vec<RoiId>,
     /// The refinement's settings.
     pub options: FitOptions,
-    posed: PosedBody,
+    /// The vertices of the faces the targets' normals come from.
+    target_faces: VertexSubset,
     previous: Option<Vec<DVec3>>,
 }
 
@@ -76,9 +81,9 @@ impl BodyEstimator {
         let keypoints = PointForward::new(&body.model, body.keypoints.of(KeypointSet::Paper15));
         let defs = body.rois.defs();
         let rows: Vec<Vec<(u32, f64)>> = defs.iter().map(|d| d.vertices.clone()).collect();
-        let targets = PointForward::new(&body.model, &SparseRows::from_rows(&rows));
+        let targets = MeshPoints::new(&body.model, &rows);
         let target_ids = defs.iter().map(|d| d.id).collect();
-        let posed = PosedBody::for_model(&body.model);
+        let target_faces = VertexSubset::new(&body.model, body.rois.face_vertices());
         Self {
             body,
             regressor,
@@ -86,7 +91,7 @@ impl BodyEstimator {
             targets,
             target_ids,
             options: FitOptions::default(),
-            posed,
+            target_faces,
             previous: None,
         }
     }
@@ -94,11 +99,6 @@ impl BodyEstimator {
     /// The model.
     pub fn body(&self) -> &Arc<Body> {
         &self.body
-    }
-
-    /// The mesh of the last estimate.
-    pub fn posed(&self) -> &PosedBody {
-        &self.posed
     }
 
     /// Forgets the previous frame (a new patient).
@@ -143,15 +143,20 @@ impl BodyEstimator {
             / observed as f64)
             .sqrt();
         let fitted = fit(&self.keypoints, obs, &network, &self.options);
-        self.body.model.forward(&fitted.params, &mut self.posed);
-        let radii = radius95(&self.targets, &fitted);
+        let radii = radius95(self.targets.forward(), &fitted);
+        let surfaces = self.targets.pose(&self.body.model, &fitted.params);
+        let faces = self.target_faces.pose(&self.body.model, &fitted.params);
         let targets = self
             .target_ids
             .iter()
+            .zip(&surfaces.points)
             .zip(&radii)
-            .filter_map(|(id, r)| {
+            .filter_map(|((id, surface), r)| {
                 Some(Target {
-                    location: self.body.rois.locate(*id, &self.posed)?,
+                    location: self
+                        .body
+                        .rois
+                        .locate_at(*id, *surface, |v| faces.vertex(v))?,
                     radius95_m: *r,
                 })
             })

@@ -123,6 +123,15 @@ impl PointForward {
         }
     }
 
+    /// [`PointForward::evaluate`], which also gives the 24 joints (room frame) it chained.
+    pub fn evaluate_with_joints(&self, params: &BodyParams, out: &mut [DVec3]) -> [DVec3; 24] {
+        let (_, world, skin) = self.skinning(params);
+        for (k, slot) in out.iter_mut().enumerate().take(self.len()) {
+            *slot = self.point(k, &skin, |j| self.local(k, j, &params.betas));
+        }
+        world.map(|w| w.translation)
+    }
+
     /// One evaluation with what it was made of, for [`PointForward::with_joint_rotation`].
     /// Its points are those [`PointForward::evaluate`] gives, to the bit.
     pub fn linearize(&self, params: &BodyParams) -> Linearization {

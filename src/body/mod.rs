@@ -24,6 +24,7 @@ pub mod pairs;
 pub mod prior;
 pub mod regressor;
 pub mod roi;
+pub mod subset;
 
 pub use keypoints::KeypointRegressors;
 pub use model::{BodyModel, BodyModelError, BodyParams, N_BETAS, PosedBody};

@@ -189,14 +189,38 @@ impl RoiSet {
     /// Locates one target on a posed body.
     pub fn locate(&self, id: RoiId, posed: &PosedBody) -> Option<RoiLocation> {
         let def = self.defs.iter().find(|d| d.id == id)?;
-        let surface: DVec3 = def
-            .vertices
+        let mut surface = DVec3::ZERO;
+        for (i, w) in &def.vertices {
+            surface += *posed.vertices.get(*i as usize)? * *w;
+        }
+        self.locate_at(id, surface, |i| posed.vertices.get(i as usize).copied())
+    }
+
+    /// The vertices of the faces the targets' normals are taken from.
+    pub fn face_vertices(&self) -> Vec<u32> {
+        let mut out: Vec<u32> = self
+            .defs
             .iter()
-            .map(|(i, w)| posed.vertices[*i as usize] * *w)
-            .sum();
+            .flat_map(|d| d.faces.iter().flatten().copied())
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Locates one target from its posed surface point (its weighted vertices, posed) and the
+    /// posed positions of [`RoiSet::face_vertices`] that `vertex` gives, without the rest of
+    /// the mesh. `None` when the model has no such target or a vertex it reads is missing.
+    pub fn locate_at(
+        &self,
+        id: RoiId,
+        surface: DVec3,
+        vertex: impl Fn(u32) -> Option<DVec3>,
+    ) -> Option<RoiLocation> {
+        let def = self.defs.iter().find(|d| d.id == id)?;
         let mut normal = DVec3::ZERO;
         for [a, b, c] in &def.faces {
-            let [pa, pb, pc] = [*a, *b, *c].map(|i| posed.vertices[i as usize]);
+            let (pa, pb, pc) = (vertex(*a)?, vertex(*b)?, vertex(*c)?);
             normal += (pb - pa).cross(pc - pa);
         }
         let normal = normal.normalize_or_zero();

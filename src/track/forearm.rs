@@ -20,7 +20,6 @@ use glam::DVec3;
 use nalgebra::Point3;
 
 use super::depth_samples;
-use crate::body::PosedBody;
 use crate::detect::PatientRegion;
 use crate::geometry::camera::Camera;
 use crate::sensors::View;
@@ -72,17 +71,16 @@ pub struct Forearm {
     pub width_m: f64,
 }
 
-/// Finds the forearm under the mesh's target `target_room`; `arm_vertices` are the mesh's
-/// forearm vertices (indices into `posed`), `elbow_wrist` the SMPL indices of its elbow and
-/// wrist joints. `None` when the slice does not show one forearm clearly.
+/// Finds the forearm under the mesh's target `target_room`; `arm_room` are the posed mesh's
+/// forearm vertices, `elbow_wrist_room` its elbow and wrist joints (room frame). `None` when the
+/// slice does not show one forearm clearly.
 #[allow(clippy::too_many_arguments)]
 pub fn refine_radial_artery(
     views: &[View],
     cameras: &[Camera],
     region: &PatientRegion,
-    posed: &PosedBody,
-    arm_vertices: &[usize],
-    elbow_wrist: [usize; 2],
+    arm_room: &[DVec3],
+    elbow_wrist_room: [DVec3; 2],
     target_room: DVec3,
     opt: &ForearmOptions,
 ) -> Option<Forearm> {
@@ -95,7 +93,7 @@ pub fn refine_radial_artery(
         return None;
     }
     // The forearm's direction on the mattress (the mesh's elbow to wrist), and across it.
-    let [elbow, wrist] = elbow_wrist.map(|j| surf(posed.joints[j]));
+    let [elbow, wrist] = elbow_wrist_room.map(surf);
     let along = (wrist - elbow).with_z(0.0).try_normalize()?;
     let slice = Slice {
         t,
@@ -103,9 +101,8 @@ pub fn refine_radial_artery(
         across: DVec3::new(-along.y, along.x, 0.0),
     };
     // The mesh's forearm in the slice: its extent across the forearm.
-    let mesh_u: Vec<f64> = arm_vertices
+    let mesh_u: Vec<f64> = arm_room
         .iter()
-        .filter_map(|&i| posed.vertices.get(i))
         .map(|v| slice.coords(surf(*v)))
         .filter(|(a, _)| a.abs() <= opt.slice_half_m)
         .map(|(_, u)| u)

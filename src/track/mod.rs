@@ -11,6 +11,7 @@ pub mod forearm;
 pub mod line_of_sight;
 pub mod output;
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use glam::DVec3;
@@ -20,6 +21,8 @@ use crate::body::RoiId;
 use crate::body::estimate::{BodyEstimate, BodyEstimator};
 use crate::body::fit::KeypointObs;
 use crate::body::joints::smpl_index;
+use crate::body::model::BodyParams;
+use crate::body::subset::VertexSubset;
 use crate::detect::{DetectError, MultiViewDetector, PatientRegion, ViewDetections};
 use crate::geometry::camera::Camera;
 use crate::sensors::FrameSet;
@@ -163,7 +166,15 @@ pub struct Tracker {
     options: TrackerOptions,
     /// The model's forearm vertices and its elbow and wrist joints (right, left), for the
     /// radial arteries' refinement.
-    arm_vertices: [(Vec<usize>, [usize; 2]); 2],
+    arm_vertices: [(Vec<u32>, [usize; 2]); 2],
+    /// Both forearms' vertices, posed per frame (not the whole mesh).
+    arms: VertexSubset,
+}
+
+/// One forearm of the fitted mesh, room frame.
+struct PosedArm {
+    vertices_room: Vec<DVec3>,
+    elbow_wrist_room: [DVec3; 2],
 }
 
 impl std::fmt::Debug for Tracker {
@@ -187,13 +198,19 @@ impl Tracker {
         let arm_vertices =
             [["right_elbow", "right_wrist"], ["left_elbow", "left_wrist"]].map(|names| {
                 let joints = names.map(|n| smpl_index(n).unwrap_or(0));
-                let vertices = (0..model.surface_vertex_count())
+                let vertices: Vec<u32> = (0..model.surface_vertex_count())
                     .filter(|i| joints.contains(&model.dominant_joint(*i)))
+                    .filter_map(|i| u32::try_from(i).ok())
                     .collect();
                 (vertices, joints)
             });
+        let arms = VertexSubset::new(
+            model,
+            arm_vertices.iter().flat_map(|(v, _)| v.iter().copied()),
+        );
         Self {
             arm_vertices,
+            arms,
             triangulator: Triangulator::new(cameras.clone(), options.triangulation.clone()),
             consolidator: Consolidator::new(15, options.temporal.clone()),
             temporal: options.temporal.clone(),
@@ -293,9 +310,11 @@ impl Tracker {
             (Ok(est), Some(opt)) => self.refine_head_top(est, fs, region, opt),
             _ => None,
         };
-        let forearms = match (&mut body, &self.options.forearm) {
+        let forearm_options = self.options.forearm.clone();
+        let forearms = match (&mut body, &forearm_options) {
             (Ok(est), Some(opt)) => {
-                [0, 1].map(|side| self.refine_forearm(est, fs, region, opt, side))
+                let arms = self.pose_arms(&est.fit.params);
+                [0, 1].map(|side| self.refine_forearm(est, fs, region, opt, side, &arms[side]))
             }
             _ => [None, None],
         };
@@ -407,6 +426,18 @@ impl Tracker {
         Some(crown)
     }
 
+    /// Each forearm's vertices and its elbow and wrist (right, left), posed for `params`.
+    fn pose_arms(&mut self, params: &BodyParams) -> [PosedArm; 2] {
+        let body = Arc::clone(self.estimator.body());
+        let posed = self.arms.pose(&body.model, params);
+        self.arm_vertices
+            .each_ref()
+            .map(|(vertices, joints)| PosedArm {
+                vertices_room: vertices.iter().filter_map(|v| posed.vertex(*v)).collect(),
+                elbow_wrist_room: joints.map(|j| posed.joint(j).unwrap_or(DVec3::NAN)),
+            })
+    }
+
     /// Moves a radial artery target sideways onto the forearm seen in depth (`side` 0:
     /// right, 1: left), when it is seen clearly.
     fn refine_forearm(
@@ -416,6 +447,7 @@ impl Tracker {
         region: &PatientRegion,
         opt: &ForearmOptions,
         side: usize,
+        arm: &PosedArm,
     ) -> Option<Forearm> {
         let id = [RoiId::RadialArteryRight, RoiId::RadialArteryLeft][side];
         let target = est.targets.iter_mut().find(|t| t.location.id == id)?;
@@ -423,9 +455,8 @@ impl Tracker {
             &fs.views,
             &self.cameras,
             region,
-            self.estimator.posed(),
-            &self.arm_vertices[side].0,
-            self.arm_vertices[side].1,
+            &arm.vertices_room,
+            arm.elbow_wrist_room,
             target.location.position,
             opt,
         )?;
