@@ -62,6 +62,15 @@ pub struct FitOptions {
     /// fits plain least squares.
     #[serde(default)]
     pub huber_sigmas: Option<f64>,
+    /// The iterations stop once an accepted step lowers the cost by less than this share of
+    /// it: the fit has converged, and the iterations left would each try and reject up to six
+    /// steps.
+    #[serde(default = "default_converged_share")]
+    pub converged_share: f64,
+}
+
+fn default_converged_share() -> f64 {
+    1e-4
 }
 
 impl Default for FitOptions {
@@ -72,6 +81,7 @@ impl Default for FitOptions {
             root_sigma_rad: 0.5,
             beta_sigma: 1.0,
             huber_sigmas: Some(3.0),
+            converged_share: default_converged_share(),
         }
     }
 }
@@ -93,6 +103,8 @@ pub struct Fit {
     pub keypoint_rms_m: f64,
     /// Reduced χ² of the keypoint residuals (1 when the errors are as the sigmas say).
     pub reduced_chi2: f64,
+    /// The Levenberg–Marquardt steps taken (accepted ones).
+    pub steps: usize,
 }
 
 fn to_vec(p: &BodyParams) -> DVector<f64> {
@@ -247,9 +259,10 @@ pub fn fit(
     let mut cost = r.norm_squared();
     let mut lambda = 1e-3;
     let mut jac = jacobian(&problem, &x, &r, &mut kp);
+    let mut steps = 0;
     for _ in 0..opts.iterations {
         let (jtj, jtr) = normal_equations(&jac, &r, n_kp * 3);
-        let mut improved = false;
+        let (mut improved, mut converged) = (false, false);
         for _ in 0..6 {
             let mut a = jtj.clone();
             for i in 0..N_PARAMS {
@@ -264,6 +277,7 @@ pub fn fit(
             let r_new = problem.residuals(&x_new, &mut kp);
             let c_new = r_new.norm_squared();
             if c_new < cost {
+                converged = cost - c_new < opts.converged_share * cost;
                 x = x_new;
                 r = r_new;
                 cost = c_new;
@@ -276,7 +290,11 @@ pub fn fit(
         if !improved {
             break;
         }
+        steps += 1;
         jac = jacobian(&problem, &x, &r, &mut kp);
+        if converged {
+            break;
+        }
     }
     // Keypoint residuals at the solution.
     let params = from_vec(&x);
@@ -302,6 +320,7 @@ pub fn fit(
         residuals_m,
         keypoint_rms_m: (sum_sq / n_kp.max(1) as f64).sqrt(),
         reduced_chi2,
+        steps,
     }
 }
 
@@ -441,6 +460,63 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_converged_fit_stops_early_where_the_full_iterations_land() {
+        let body = Body::load_default().unwrap();
+        let fwd = PointForward::new(&body.model, body.keypoints.of(KeypointSet::Paper15));
+        let mut rng = Rng::new(21);
+        let mut kp = vec![DVec3::ZERO; fwd.len()];
+        let (mut saved, mut worst_mm): (usize, f64) = (0, 0.0);
+        for _ in 0..6 {
+            let truth = LyingPrior::default().sample(&body.model, &mut rng).params;
+            fwd.evaluate(&truth, &mut kp);
+            let obs: Vec<Option<KeypointObs>> = kp
+                .iter()
+                .map(|p| {
+                    let noise = DVec3::new(rng.normal(), rng.normal(), rng.normal()) * 0.008;
+                    Some(KeypointObs {
+                        position: *p + noise,
+                        sigma_m: 0.008,
+                    })
+                })
+                .collect();
+            let init = BodyParams {
+                translation: truth.translation + DVec3::new(0.03, -0.02, 0.01),
+                ..BodyParams::default()
+            };
+            let all = FitOptions {
+                iterations: 30,
+                converged_share: 0.0,
+                ..FitOptions::default()
+            };
+            let converged = FitOptions {
+                iterations: 30,
+                ..FitOptions::default()
+            };
+            let (a, b) = (
+                fit(&fwd, &obs, &init, &all),
+                fit(&fwd, &obs, &init, &converged),
+            );
+            assert!(b.steps <= a.steps);
+            saved += a.steps - b.steps;
+            let (mut pa, mut pb) = (vec![DVec3::ZERO; 15], vec![DVec3::ZERO; 15]);
+            fwd.evaluate(&a.params, &mut pa);
+            fwd.evaluate(&b.params, &mut pb);
+            for (x, y) in pa.iter().zip(&pb) {
+                worst_mm = worst_mm.max((*x - *y).length() * 1e3);
+            }
+            assert!(b.keypoint_rms_m <= a.keypoint_rms_m * 1.001 + 1e-6);
+        }
+        println!(
+            "the early stop saved {saved} steps over 6 fits; keypoints moved {worst_mm:.4} mm at most"
+        );
+        assert!(saved > 0, "the convergence test saved no step");
+        assert!(
+            worst_mm < 0.5,
+            "the early stop moved a keypoint {worst_mm:.3} mm"
+        );
+    }
+
     /// The Jacobian with a full evaluation per column, as it was computed before
     /// [`PointForward::with_joint_rotation`].
     fn brute_force_jacobian(
@@ -525,6 +601,7 @@ mod tests {
             residuals_m: Vec::new(),
             keypoint_rms_m: 0.0,
             reduced_chi2: 1.0,
+            steps: 0,
         };
         // Each point's Jacobian with a full evaluation per parameter.
         let x = to_vec(&params);
