@@ -249,6 +249,11 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
     // Per camera, the share left out and the share hidden from its view, each a fraction.
     assert_eq!(t.camera_exclusion.len(), t.cameras.len());
     assert_eq!(t.camera_hidden.len(), t.cameras.len());
+    // The simulated detectors' noise: a pixel or two, not zero and not tens.
+    let noise = t
+        .detection_noise_px
+        .expect("a noise estimate after 6 framesets");
+    assert!((0.2..6.0).contains(&noise), "{noise} px");
     assert!(
         t.camera_hidden
             .iter()

@@ -412,3 +412,25 @@ fn a_view_the_c_arm_hides_leaves_the_joint() {
         "visible joints untouched: {s:?}, {seen_changed}"
     );
 }
+
+#[test]
+fn the_noise_estimate_follows_the_detections_noise() {
+    let (cams, points, bounds) = truth();
+    for sigma in [1.0, 2.0, 5.0] {
+        for outliers in [Outliers::NONE, Outliers::near(0.1)] {
+            let mut t = Triangulator::new(cams.clone(), TriangulatorOptions::default());
+            t.set_bounds(Some(bounds.clone()));
+            assert_eq!(t.noise_px(), None, "no estimate before any joint");
+            error_over(&mut t, &cams, &points, sigma, outliers, false);
+            let n = t.noise_px().expect("an estimate after 480 joints");
+            println!(
+                "σ {sigma} px, {:.0} % outliers: estimated {n:.2} px",
+                outliers.rate * 100.0
+            );
+            assert!(
+                (n / sigma - 1.0).abs() < 0.1,
+                "σ {sigma}, {outliers:?}: estimated {n:.3} px"
+            );
+        }
+    }
+}

@@ -457,7 +457,16 @@ fn live_patient_ui(ui: &mut egui::Ui, l: &live::LiveInput) {
     }
     let Some(p) = &s.patient else { return };
     let seen = p.joints.iter().filter(|j| j.is_some()).count();
-    ui.label(format!("{seen} of 15 joints tracked"));
+    let tracked = ui.label(match p.noise_px {
+        Some(n) => format!("{seen} of 15 joints tracked (±{n:.1} px)"),
+        None => format!("{seen} of 15 joints tracked"),
+    });
+    if p.noise_px.is_some() {
+        tracked.on_hover_text(
+            "± the cameras' keypoint noise per axis, estimated from the joints three cameras \
+             see; the triangulation's outlier threshold follows it",
+        );
+    }
     match &p.body_error {
         Some(e) => {
             ui.colored_label(egui::Color32::from_rgb(240, 200, 80), e);

@@ -57,6 +57,8 @@ pub struct PatientSnapshot {
     pub camera_use: Vec<(String, CameraUse)>,
     /// Stage times.
     pub times: StageTimes,
+    /// The detections' noise per axis, pixels, as the triangulation estimates it.
+    pub noise_px: Option<f64>,
 }
 
 impl PatientSnapshot {
@@ -160,7 +162,9 @@ impl PatientTracking {
         let mesh = posed
             .as_ref()
             .map(|p| super::body_panel::body_geometry(&self.body, p, [235, 190, 160, 150]));
+        let noise_px = self.tracker.noise_px();
         Ok(PatientSnapshot {
+            noise_px,
             views: f.views,
             reprojected,
             hidden,

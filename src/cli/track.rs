@@ -160,6 +160,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
             .collect(),
         camera_hidden: hidden_shares(&names, camera_use.iter().map(Vec::as_slice)),
         cameras: names,
+        detection_noise_px: tracker.noise_px(),
     };
     let text = serde_json::to_string(&out)?;
     autocbct::util::write_atomically(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))
@@ -173,6 +174,11 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     println!("stage          median ms   p95 ms");
     for (stage, l) in &latency {
         println!("{stage:<14} {:>9.2} {:>8.2}", l.median, l.p95);
+    }
+    if let Some(n) = out.detection_noise_px {
+        println!(
+            "the detections' noise, estimated from the joints three cameras saw: {n:.2} px per axis"
+        );
     }
     Ok(())
 }

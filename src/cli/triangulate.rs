@@ -87,10 +87,16 @@ pub fn run(args: TriangulateArgs) -> anyhow::Result<()> {
     for (n, r) in &exclusion {
         println!("camera {n} was excluded {:.1} % of the time", r * 100.0);
     }
+    if let Some(n) = t.noise_px() {
+        println!(
+            "the detections' noise, estimated from the joints three cameras saw: {n:.2} px per axis"
+        );
+    }
     let out = TriangulationOut {
         joints: det.joints.clone(),
         frames,
         camera_exclusion: exclusion,
+        detection_noise_px: t.noise_px(),
     };
     let text = serde_json::to_string_pretty(&out)?;
     autocbct::util::write_atomically(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))

@@ -231,6 +231,12 @@ impl Tracker {
         self.triangulator.exclusion_rates()
     }
 
+    /// The running estimate of the detections' noise per axis, pixels
+    /// ([`Triangulator::noise_px`]).
+    pub fn noise_px(&self) -> Option<f64> {
+        self.triangulator.noise_px()
+    }
+
     /// The detector, to change its options.
     pub fn detector_mut(&mut self) -> &mut MultiViewDetector {
         &mut self.detector

@@ -116,6 +116,10 @@ pub struct TrackJson {
     /// (something in front of them; those are not counted in `camera_exclusion`).
     #[serde(default)]
     pub camera_hidden: Vec<(String, f64)>,
+    /// The detections' noise per axis at the end, pixels, estimated from the joints three or
+    /// more cameras saw (null before 45 of them); the triangulation's Huber threshold follows it.
+    #[serde(default)]
+    pub detection_noise_px: Option<f64>,
 }
 
 /// Per camera, the share of its detected joints hidden from its view over `frames` (each

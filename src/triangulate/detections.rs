@@ -121,4 +121,8 @@ pub struct TriangulationOut {
     pub frames: Vec<Vec<JointOut>>,
     /// Per camera: the share of its detections left out.
     pub camera_exclusion: Vec<(String, f64)>,
+    /// The detections' noise per axis at the end, pixels, estimated from the joints three or
+    /// more cameras saw (null before 45 of them); the refinement's Huber threshold follows it.
+    #[serde(default)]
+    pub detection_noise_px: Option<f64>,
 }

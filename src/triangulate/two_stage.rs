@@ -20,7 +20,14 @@ use nalgebra::{Matrix3, Matrix3x4, Point2, Point3, Vector3};
 
 use super::bounds::JointBounds;
 use super::dlt;
+use super::noise::NoiseEstimate;
 use crate::geometry::camera::Camera;
+
+/// The Huber threshold over the estimated per-axis noise σ, with
+/// [`TriangulatorOptions::adaptive_huber`]: the residual of a view is a 2D norm, whose RMS is
+/// σ√2, and 1.345 of a standard deviation is the classic threshold at which Huber's estimator
+/// keeps 95 % of least squares' efficiency on clean data.
+pub const HUBER_NOISE_FACTOR: f64 = 1.345 * std::f64::consts::SQRT_2;
 
 /// The fewest views a 3D point may come from.
 pub const MIN_VIEWS: usize = 2;
@@ -58,8 +65,14 @@ impl ViewSubset {
 pub struct TriangulatorOptions {
     /// Detections below this confidence are ignored.
     pub min_confidence: f64,
-    /// The Huber threshold of the refinement, pixels.
+    /// The Huber threshold of the refinement, pixels (the least one, with `adaptive_huber`).
     pub huber_px: f64,
+    /// The Huber threshold follows the detections' noise: it is [`HUBER_NOISE_FACTOR`] times
+    /// the triangulator's running estimate of it ([`Triangulator::noise_px`]) when that is
+    /// above `huber_px`. A fixed threshold tuned to a precise detector throws away much of a
+    /// noisier one's information: with σ = 5 px and a 4 px threshold, the refined points were
+    /// further from the truth than a plain DLT's.
+    pub adaptive_huber: bool,
     /// A view joins the refinement when its error at the stage-2 winner is below this, pixels.
     pub inlier_px: f64,
     /// Use the confidences as weights (the paper's method); false gives plain reprojection error.
@@ -86,6 +99,7 @@ impl Default for TriangulatorOptions {
         Self {
             min_confidence: 0.05,
             huber_px: 4.0,
+            adaptive_huber: true,
             inlier_px: 15.0,
             weighted: true,
             subset_search: true,
@@ -143,6 +157,7 @@ pub struct Triangulator {
     refused: u64,
     attempted: u64,
     bounds: Option<JointBounds>,
+    noise: NoiseEstimate,
 }
 
 impl Triangulator {
@@ -159,6 +174,7 @@ impl Triangulator {
             refused: 0,
             attempted: 0,
             bounds: None,
+            noise: NoiseEstimate::default(),
         }
     }
 
@@ -201,6 +217,9 @@ impl Triangulator {
         self.attempted += 1;
         if solution.point.is_none() {
             self.refused += 1;
+        }
+        if let Some(t) = &solution.point {
+            self.noise.push(t);
         }
         let used = solution.point.as_ref().map_or(&[][..], |t| &t.cameras[..]);
         for &c in &solution.offered {
@@ -314,7 +333,11 @@ impl Triangulator {
             .collect();
         if let Some(s) = ViewSubset::new(used.clone()) {
             if opts.refine {
-                x = self.refine(x, &s, obs, &weight);
+                let huber_px = match self.noise.sigma_px {
+                    Some(n) if opts.adaptive_huber => opts.huber_px.max(HUBER_NOISE_FACTOR * n),
+                    _ => opts.huber_px,
+                };
+                x = self.refine(x, &s, obs, &weight, huber_px);
             }
         } else {
             used = subset.cameras().to_vec();
@@ -353,6 +376,7 @@ impl Triangulator {
         s: &ViewSubset,
         obs: &[Option<Observation>],
         weight: &dyn Fn(usize) -> f64,
+        huber_px: f64,
     ) -> Point3<f64> {
         let mut x = start;
         let mut lambda = 1e-3;
@@ -365,19 +389,13 @@ impl Triangulator {
                 })
                 .collect()
         };
-        let huber = |r: f64| {
-            if r <= self.options.huber_px {
-                1.0
-            } else {
-                self.options.huber_px / r
-            }
-        };
+        let huber = |r: f64| if r <= huber_px { 1.0 } else { huber_px / r };
         let cost = |x: &Point3<f64>| -> f64 {
             residuals(x)
                 .iter()
                 .map(|(c, r)| {
                     let e = r.norm();
-                    let h = self.options.huber_px;
+                    let h = huber_px;
                     weight(*c)
                         * if e <= h {
                             0.5 * e * e
@@ -434,6 +452,12 @@ impl Triangulator {
             }
         }
         x
+    }
+
+    /// The running estimate of the detections' noise per axis, pixels (`None` until enough
+    /// joints were seen by three views): see [`super::noise`].
+    pub fn noise_px(&self) -> Option<f64> {
+        self.noise.sigma_px
     }
 
     /// The share of joints (with at least two detections) refused for lack of consensus.
