@@ -6,8 +6,9 @@
 //! nearly fits both views whatever their errors. A least-squares point of three views leaves
 //! residuals smaller than the noise (it absorbs 3 of their 6 degrees of freedom), so the median
 //! of their mean reprojection errors is scaled by [`RESIDUAL_TO_SIGMA`], measured on simulated
-//! detections with known noise (`triangulate::noise` test in `tests/triangulation.rs`). The
-//! median keeps the outliers the refinement still met from inflating it.
+//! detections with known noise (the test `the_noise_estimate_follows_the_detections_noise` in
+//! `tests/triangulation.rs`: 1.00, 1.99 and 4.84 px for σ = 1, 2 and 5 px). The median keeps
+//! the outliers the refinement still met from inflating it.
 
 use super::two_stage::Triangulated;
 
