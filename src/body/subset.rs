@@ -34,9 +34,20 @@ pub struct PosedPoints {
 }
 
 impl MeshPoints {
-    /// The points of `model` the rows define (vertex indices must be the model's).
+    /// The points of `model` the rows define (entries with an index past the mesh are left
+    /// out).
     pub fn new(model: &BodyModel, rows: &[Vec<(u32, f64)>]) -> Self {
-        let rows = SparseRows::from_rows(rows);
+        let n = model.vertex_count();
+        let rows: Vec<Vec<(u32, f64)>> = rows
+            .iter()
+            .map(|r| {
+                r.iter()
+                    .copied()
+                    .filter(|(v, _)| (*v as usize) < n)
+                    .collect()
+            })
+            .collect();
+        let rows = SparseRows::from_rows(&rows);
         let fwd = PointForward::new(model, &rows);
         let full = model
             .has_pose_correctives()
@@ -154,7 +165,10 @@ mod tests {
             5,
             "repeats and indices past the mesh are dropped"
         );
-        let rows = vec![vec![(3u32, 0.25), (4000, 0.75)], vec![(12u32, 1.0)]];
+        let rows = vec![
+            vec![(3u32, 0.25), (4000, 0.75)],
+            vec![(12u32, 1.0), (u32::MAX, 1.0)],
+        ];
         let mut points = MeshPoints::new(model, &rows);
         let mut posed = PosedBody::for_model(model);
         let mut rng = Rng::new(11);
