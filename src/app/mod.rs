@@ -457,15 +457,17 @@ fn live_patient_ui(ui: &mut egui::Ui, l: &live::LiveInput) {
     }
     let Some(p) = &s.patient else { return };
     let seen = p.joints.iter().filter(|j| j.is_some()).count();
-    let tracked = ui.label(match p.noise_px {
-        Some(n) => format!("{seen} of 15 joints tracked (±{n:.1} px)"),
-        None => format!("{seen} of 15 joints tracked"),
-    });
-    if p.noise_px.is_some() {
-        tracked.on_hover_text(
-            "± the cameras' keypoint noise per axis, estimated from the joints three cameras \
-             see; the triangulation's outlier threshold follows it",
-        );
+    let tracked = format!("{seen} of 15 joints tracked");
+    match p.noise_px {
+        Some(n) => {
+            ui.label(format!("{tracked} (±{n:.1} px)")).on_hover_text(
+                "± the cameras' keypoint noise per axis, estimated from the joints three \
+                 cameras see; the triangulation's outlier threshold follows it",
+            );
+        }
+        None => {
+            ui.label(tracked);
+        }
     }
     match &p.body_error {
         Some(e) => {

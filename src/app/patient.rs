@@ -162,9 +162,8 @@ impl PatientTracking {
         let mesh = posed
             .as_ref()
             .map(|p| super::body_panel::body_geometry(&self.body, p, [235, 190, 160, 150]));
-        let noise_px = self.tracker.noise_px();
         Ok(PatientSnapshot {
-            noise_px,
+            noise_px: self.tracker.noise_px(),
             views: f.views,
             reprojected,
             hidden,

@@ -117,10 +117,7 @@ impl PointForward {
 
     /// The points for the parameters, room frame.
     pub fn evaluate(&self, params: &BodyParams, out: &mut [DVec3]) {
-        let (_, _, skin) = self.skinning(params);
-        for (k, slot) in out.iter_mut().enumerate().take(self.len()) {
-            *slot = self.point(k, &skin, |j| self.local(k, j, &params.betas));
-        }
+        self.evaluate_with_joints(params, out);
     }
 
     /// [`PointForward::evaluate`], which also gives the 24 joints (room frame) it chained.

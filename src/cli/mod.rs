@@ -141,6 +141,16 @@ enum DevCommand {
     },
 }
 
+/// Prints the triangulation's estimate of the detections' noise, when it has one (`track` and
+/// `triangulate` end with it).
+fn print_detection_noise(noise_px: Option<f64>) {
+    if let Some(n) = noise_px {
+        println!(
+            "the detections' noise, estimated from the joints three cameras saw: {n:.2} px per axis"
+        );
+    }
+}
+
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {

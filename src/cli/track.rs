@@ -175,10 +175,6 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     for (stage, l) in &latency {
         println!("{stage:<14} {:>9.2} {:>8.2}", l.median, l.p95);
     }
-    if let Some(n) = out.detection_noise_px {
-        println!(
-            "the detections' noise, estimated from the joints three cameras saw: {n:.2} px per axis"
-        );
-    }
+    super::print_detection_noise(out.detection_noise_px);
     Ok(())
 }

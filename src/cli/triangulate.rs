@@ -87,11 +87,7 @@ pub fn run(args: TriangulateArgs) -> anyhow::Result<()> {
     for (n, r) in &exclusion {
         println!("camera {n} was excluded {:.1} % of the time", r * 100.0);
     }
-    if let Some(n) = t.noise_px() {
-        println!(
-            "the detections' noise, estimated from the joints three cameras saw: {n:.2} px per axis"
-        );
-    }
+    super::print_detection_noise(t.noise_px());
     let out = TriangulationOut {
         joints: det.joints.clone(),
         frames,

@@ -316,10 +316,12 @@ impl Tracker {
             (Ok(est), Some(opt)) => self.refine_head_top(est, fs, region, opt),
             _ => None,
         };
-        let forearm_options = self.options.forearm.clone();
-        let forearms = match (&mut body, &forearm_options) {
-            (Ok(est), Some(opt)) => {
-                let arms = self.pose_arms(&est.fit.params);
+        let arms = match &body {
+            Ok(est) if self.options.forearm.is_some() => Some(self.pose_arms(&est.fit.params)),
+            _ => None,
+        };
+        let forearms = match (&mut body, &self.options.forearm, &arms) {
+            (Ok(est), Some(opt), Some(arms)) => {
                 [0, 1].map(|side| self.refine_forearm(est, fs, region, opt, side, &arms[side]))
             }
             _ => [None, None],
