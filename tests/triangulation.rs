@@ -434,3 +434,62 @@ fn the_noise_estimate_follows_the_detections_noise() {
         }
     }
 }
+
+/// Lenses with distortion (a wide-angle barrel, as on many RGB-D colour cameras; it moves the
+/// joints, near the image centre, by 1.2 px on average): the
+/// triangulator works in the undistorted image, so raw pixels undistorted first give back the
+/// truth, whatever the lens; the raw pixels themselves would not.
+#[test]
+fn a_distorted_lens_triangulates_from_undistorted_pixels() {
+    let (mut cams, points, _) = truth();
+    for c in &mut cams {
+        c.intrinsics.distortion = [-0.25, 0.08, 0.001, -0.001, 0.0];
+    }
+    let mut t = Triangulator::new(cams.clone(), TriangulatorOptions::default());
+    let (mut worst_m, mut raw_sum_m, mut shift_sum_px, mut n) = (0.0_f64, 0.0, 0.0, 0);
+    for p in &points {
+        let raw: Vec<Point2<f64>> = cams.iter().map(|c| c.project(p).unwrap().0).collect();
+        let obs = |undistort: bool| -> Vec<Option<Observation>> {
+            cams.iter()
+                .zip(&raw)
+                .map(|(c, uv)| {
+                    Some(Observation {
+                        uv: if undistort {
+                            c.intrinsics.undistort_px(uv)
+                        } else {
+                            *uv
+                        },
+                        confidence: 1.0,
+                        visibility: 1.0,
+                    })
+                })
+                .collect()
+        };
+        let x = t.triangulate(&obs(true)).unwrap();
+        worst_m = worst_m.max((x.point - p).norm());
+        if let Some(x) = t.triangulate(&obs(false)) {
+            raw_sum_m += (x.point - p).norm();
+            n += 1;
+        }
+        shift_sum_px += cams
+            .iter()
+            .zip(&raw)
+            .map(|(c, uv)| (c.intrinsics.undistort_px(uv) - uv).norm())
+            .sum::<f64>()
+            / cams.len() as f64;
+    }
+    let (raw_mean_m, shift_px) = (raw_sum_m / n as f64, shift_sum_px / points.len() as f64);
+    eprintln!(
+        "distorted lenses: worst error {:.2e} m from undistorted pixels; {:.1} mm mean from raw \
+         pixels ({n} of {} points); the lens moves a joint by {shift_px:.1} px on average",
+        worst_m,
+        raw_mean_m * 1e3,
+        points.len()
+    );
+    assert!(worst_m < 1e-6, "{worst_m} m");
+    assert!(
+        shift_px > 0.5,
+        "the lens must matter for the test to mean anything"
+    );
+    assert!(raw_mean_m > 5e-3, "{raw_mean_m} m");
+}

@@ -79,6 +79,23 @@ impl Intrinsics {
         (x, y)
     }
 
+    /// The pixel a raw image pixel would be in the undistorted image (the pinhole model with
+    /// the same focal lengths and principal point): where the triangulation works.
+    pub fn undistort_px(&self, px: &Point2<f64>) -> Point2<f64> {
+        if self.is_undistorted() {
+            return *px;
+        }
+        let (x, y) = self.undistort_normalized(px);
+        Point2::new(self.fx * x + self.cx, self.fy * y + self.cy)
+    }
+
+    /// Projects a point in the camera frame to the undistorted image (the pinhole model, no
+    /// check that it is in front).
+    pub fn project_pinhole_cam(&self, p: &Point3<f64>) -> Point2<f64> {
+        let (x, y) = (p.x / p.z, p.y / p.z);
+        Point2::new(self.fx * x + self.cx, self.fy * y + self.cy)
+    }
+
     /// The ray through a pixel (depth 1 along z), camera frame.
     pub fn ray(&self, px: &Point2<f64>) -> Vector3<f64> {
         let (x, y) = self.undistort_normalized(px);
@@ -144,6 +161,14 @@ impl Camera {
         (p.z > 1e-6).then(|| (self.intrinsics.project_cam(&p), p.z))
     }
 
+    /// Projects a room point into the undistorted image ([`Intrinsics::undistort_px`]): pixel
+    /// and depth along the optical axis; `None` behind the camera. The same as [`Self::project`]
+    /// for a camera without distortion.
+    pub fn project_undistorted(&self, p_room: &Point3<f64>) -> Option<(Point2<f64>, f64)> {
+        let p = self.room_from_cam.inverse_transform_point(p_room);
+        (p.z > 1e-6).then(|| (self.intrinsics.project_pinhole_cam(&p), p.z))
+    }
+
     /// Back-projects a pixel at a depth (metres along the optical axis) into the room.
     pub fn unproject(&self, px: &Point2<f64>, depth_m: f64) -> Point3<f64> {
         let r = self.intrinsics.ray(px) * depth_m;
@@ -200,5 +225,20 @@ mod tests {
         let px = k.project_cam(&p);
         let (x, y) = k.undistort_normalized(&px);
         assert!((x - 0.3).abs() < 1e-9 && (y + 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_raw_pixel_undistorts_to_where_the_pinhole_model_projects() {
+        // A wide-angle lens (barrel distortion) and a point near the image's corner.
+        let mut k = Intrinsics::l515_640x480();
+        k.distortion = [-0.3, 0.1, 0.0, 0.0, 0.0];
+        let p = Point3::new(0.6, 0.45, 1.0);
+        let (raw, pinhole) = (k.project_cam(&p), k.project_pinhole_cam(&p));
+        assert!((k.undistort_px(&raw) - pinhole).norm() < 1e-6);
+        assert!((raw - pinhole).norm() > 20.0, "{raw} {pinhole}");
+        // Without distortion both images are the same.
+        let k = Intrinsics::l515_640x480();
+        assert_eq!(k.undistort_px(&raw), raw);
+        assert_eq!(k.project_pinhole_cam(&p), k.project_cam(&p));
     }
 }

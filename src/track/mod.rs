@@ -378,19 +378,26 @@ impl Tracker {
             .map(|j| {
                 let obs: Vec<Option<Observation>> = order
                     .iter()
-                    .map(|v| {
+                    .zip(&self.cameras)
+                    .map(|(v, cam)| {
                         let k = (*v)?.joints.get(j)?;
                         let found = k.rho > 0.0 && k.uv_px.iter().all(|x| x.is_finite());
+                        // The detector reads the raw image; the triangulator works in the
+                        // undistorted one.
+                        let uv = || {
+                            let raw = Point2::new(k.uv_px[0], k.uv_px[1]);
+                            cam.intrinsics.undistort_px(&raw)
+                        };
                         if !aux {
                             return found.then(|| Observation {
-                                uv: Point2::new(k.uv_px[0], k.uv_px[1]),
+                                uv: uv(),
                                 confidence: 1.0,
                                 visibility: 1.0,
                             });
                         }
                         let ok = found && k.rho >= MIN_RHO && k.visibility >= MIN_VISIBILITY;
                         ok.then(|| Observation {
-                            uv: Point2::new(k.uv_px[0], k.uv_px[1]),
+                            uv: uv(),
                             confidence: k.rho,
                             visibility: k.visibility,
                         })

@@ -15,6 +15,11 @@
 //!
 //! The result carries the score vector V = (ρ, v, 1/ℓ), averaged over the views used, where ℓ is
 //! the mean reprojection error in pixels.
+//!
+//! Everything here happens in the undistorted image, where the DLT's projection matrices hold:
+//! observations come undistorted ([`crate::geometry::camera::Intrinsics::undistort_px`]) and
+//! points reproject by the pinhole model ([`Camera::project_undistorted`]). Reprojecting through
+//! the lens instead put undistorted pixels up to 6 cm off behind a wide-angle lens.
 
 use nalgebra::{Matrix3, Matrix3x4, Point2, Point3, Vector3};
 
@@ -194,7 +199,7 @@ impl Triangulator {
     }
 
     fn error_px(&self, cam: usize, x: &Point3<f64>, uv: &Point2<f64>) -> f64 {
-        match self.cameras[cam].project(x) {
+        match self.cameras[cam].project_undistorted(x) {
             Some((p, _)) => (p - uv).norm(),
             None => 1e4,
         }
@@ -384,7 +389,7 @@ impl Triangulator {
             s.cameras()
                 .iter()
                 .filter_map(|&c| {
-                    let (p, _) = self.cameras[c].project(x)?;
+                    let (p, _) = self.cameras[c].project_undistorted(x)?;
                     Some((c, p - obs[c].map_or(Point2::origin(), |o| o.uv)))
                 })
                 .collect()
@@ -416,7 +421,7 @@ impl Triangulator {
                 for k in 0..3 {
                     let mut xp = x;
                     xp[k] += 1e-6;
-                    let Some((pp, _)) = self.cameras[*c].project(&xp) else {
+                    let Some((pp, _)) = self.cameras[*c].project_undistorted(&xp) else {
                         continue;
                     };
                     let rp = pp - obs[*c].map_or(Point2::origin(), |o| o.uv);
