@@ -73,6 +73,7 @@ pub fn run(filter: &str) -> anyhow::Result<()> {
         );
         results.push(r);
     }
+    results.extend(cloud(&wanted)?);
     results.extend(vtr(&wanted)?);
     if wanted("patient-3d")
         && let Some(r) = patient_3d()?
@@ -310,6 +311,54 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
         },
     );
     Ok(Some(r))
+}
+
+/// The room cloud of three views (the collision checks' dense one), through pinhole cameras
+/// and, timed in turn with it, the same pixels read through a wide-angle lens model.
+fn cloud(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    use autocbct::cloud::fuse::{FuseOptions, fuse};
+    let names = ["cloud-3views", "cloud-3views-lens"];
+    if !names.iter().any(|n| wanted(n)) {
+        return Ok(Vec::new());
+    }
+    let s = autocbct::sim::Scenario::by_name_or_path("cluttered")?;
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let (fs, _) = sim.frame(0, &sim.initial_state);
+    let mut lens = sim.cameras.clone();
+    for c in &mut lens {
+        c.intrinsics.distortion = [-0.25, 0.08, 0.001, -0.001, 0.0];
+    }
+    let options = FuseOptions::for_collision_checks();
+    let pinhole: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let distorted: Vec<_> = fs.views.iter().zip(&lens).collect();
+    let results = bench::measure_interleaved(
+        [
+            Contender {
+                name: names[0],
+                what: "back-project, filter and voxelize 3 depth images 640x480 (5 mm)",
+                target: None,
+            },
+            Contender {
+                name: names[1],
+                what: "the same through a lens with distortion (k1 -0.25)",
+                target: None,
+            },
+        ],
+        Duration::from_secs(6),
+        10,
+        || {
+            let _ = fuse(&pinhole, &options);
+        },
+        || {
+            let _ = fuse(&distorted, &options);
+        },
+    );
+    for r in &results {
+        println!("{}", r.row());
+    }
+    Ok(results.into())
 }
 
 /// The virtual test run (crop, subtract, voxelize, a 200° sweep, regions) on the cluttered

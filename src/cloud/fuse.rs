@@ -2,11 +2,12 @@
 //! the views, downsample on a voxel grid (one averaged point per occupied voxel, its colour
 //! averaged too), and crop to a box.
 
-use nalgebra::{Point2, Point3};
+use nalgebra::Point3;
 use rustc_hash::FxHashMap;
 
 use super::{Aabb, PointCloud};
 use crate::geometry::camera::Camera;
+use crate::geometry::pixel_rays::PixelRays;
 use crate::sensors::View;
 
 /// How to fuse.
@@ -63,6 +64,7 @@ pub fn back_project(
     let stride = stride.max(1);
     let same_size = view.rgb.width == w && view.rgb.height == h;
     let m = camera.room_from_cam.to_homogeneous();
+    let rays = PixelRays::new(&camera.intrinsics);
     for y in (0..h).step_by(stride as usize) {
         for x in (0..w).step_by(stride as usize) {
             let d = view.depth.get(x, y);
@@ -78,10 +80,7 @@ pub fn back_project(
             {
                 continue;
             }
-            let r = camera
-                .intrinsics
-                .ray(&Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5))
-                * z;
+            let r = rays.at(x, y) * z;
             let p = m * nalgebra::Vector4::new(r.x, r.y, r.z, 1.0);
             cloud.positions_m.push([p.x as f32, p.y as f32, p.z as f32]);
             if same_size {

@@ -8,9 +8,10 @@
 //! pixels are black, and a keypoint that lands there is outside the frustum.
 
 use glam::DVec2;
-use nalgebra::{Isometry3, Point2, Point3};
+use nalgebra::{Isometry3, Point3};
 
 use crate::geometry::camera::Camera;
+use crate::geometry::pixel_rays::PixelRays;
 
 /// The head end of the patient surface, along its +Y, metres (the table's mattress frame).
 pub const SURFACE_HEAD_END_Y_M: f64 = 1.3;
@@ -358,6 +359,7 @@ impl UprightCrop {
             .row(2)
             .transpose();
         let z0_m = surface_from_cam.translation.vector.z;
+        let rays = PixelRays::new(&camera.intrinsics);
         for (row, line) in out.chunks_exact_mut(n).enumerate() {
             for (col, v) in line.iter_mut().enumerate() {
                 let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
@@ -370,7 +372,7 @@ impl UprightCrop {
                 *v = if d == 0 {
                     range_m[0] as f32
                 } else {
-                    let ray = camera.intrinsics.ray(&Point2::new(x + 0.5, y + 0.5));
+                    let ray = rays.at(x as u32, y as u32);
                     let height_m = f64::from(d) * 1e-3 * z_row.dot(&ray) + z0_m;
                     height_m.clamp(range_m[0], range_m[1]) as f32
                 };
@@ -382,6 +384,7 @@ impl UprightCrop {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Point2;
 
     #[test]
     fn crop_and_image_coordinates_invert_and_head_is_up() {

@@ -39,6 +39,7 @@
 
 pub mod camera;
 pub mod mesh;
+pub mod pixel_rays;
 
 use nalgebra::Isometry3;
 
