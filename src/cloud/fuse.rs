@@ -1,14 +1,13 @@
-//! The fused room cloud: back-project each view's depth into the room with its calibration, fuse
-//! the views, downsample on a voxel grid (one averaged point per occupied voxel, its colour
-//! averaged too), and crop to a box.
+//! The fused room cloud: back-project each view's depth into the room with its calibration,
+//! keep what lies in a box, and downsample on a voxel grid (one averaged point per occupied
+//! voxel, its colour averaged too; [`super::voxel`]). The pixels stream straight into the grid.
 
-use nalgebra::Point3;
-use rustc_hash::FxHashMap;
-
+use super::voxel::VoxelGrid;
 use super::{Aabb, PointCloud};
 use crate::geometry::camera::Camera;
 use crate::geometry::pixel_rays::PixelRays;
 use crate::sensors::View;
+use nalgebra::Point3;
 
 /// How to fuse.
 #[derive(Clone, Debug, PartialEq)]
@@ -59,8 +58,41 @@ pub fn back_project(
     max_range_m: f64,
     flying_pixel_tol_at_1m_m: f64,
 ) -> PointCloud {
-    let (w, h) = (view.depth.width, view.depth.height);
+    let stride = stride.max(1);
+    let pixels = (view.depth.width.div_ceil(stride) * view.depth.height.div_ceil(stride)) as usize;
     let mut cloud = PointCloud::default();
+    cloud.positions_m.reserve(pixels);
+    let coloured = view.rgb.width == view.depth.width && view.rgb.height == view.depth.height;
+    if coloured {
+        cloud.colors.reserve(pixels);
+    }
+    each_point(
+        view,
+        camera,
+        stride,
+        max_range_m,
+        flying_pixel_tol_at_1m_m,
+        |p, c| {
+            cloud.positions_m.push(p);
+            if let Some(c) = c {
+                cloud.colors.push(c);
+            }
+        },
+    );
+    cloud
+}
+
+/// Calls `f` with each back-projected pixel of a view (room frame, metres) and its colour, when
+/// the RGB image is aligned with the depth image (the same size).
+fn each_point(
+    view: &View,
+    camera: &Camera,
+    stride: u32,
+    max_range_m: f64,
+    flying_pixel_tol_at_1m_m: f64,
+    mut f: impl FnMut([f32; 3], Option<[u8; 3]>),
+) {
+    let (w, h) = (view.depth.width, view.depth.height);
     let stride = stride.max(1);
     let same_size = view.rgb.width == w && view.rgb.height == h;
     let m = camera.room_from_cam.to_homogeneous();
@@ -82,13 +114,12 @@ pub fn back_project(
             }
             let r = rays.at(x, y) * z;
             let p = m * nalgebra::Vector4::new(r.x, r.y, r.z, 1.0);
-            cloud.positions_m.push([p.x as f32, p.y as f32, p.z as f32]);
-            if same_size {
-                cloud.colors.push(view.rgb.get(x, y));
-            }
+            f(
+                [p.x as f32, p.y as f32, p.z as f32],
+                same_size.then(|| view.rgb.get(x, y)),
+            );
         }
     }
-    cloud
 }
 
 /// Whether at least two of the pixel's eight neighbours have a depth within the tolerance.
@@ -122,29 +153,41 @@ fn agrees_with_neighbours(view: &View, x: u32, y: u32, z_m: f64, tol_at_1m_m: f6
     false
 }
 
-/// Fuses views (each with its camera) into one room cloud.
+/// Fuses views (each with its camera) into one room cloud. A view whose colour image is not
+/// aligned with its depth colours its points grey.
 pub fn fuse(views: &[(&View, &Camera)], opts: &FuseOptions) -> PointCloud {
-    let mut all = PointCloud::default();
-    for (v, c) in views {
-        let mut part = back_project(
-            v,
-            c,
-            opts.stride,
-            opts.max_range_m,
-            opts.flying_pixel_tol_at_1m_m,
-        );
-        if part.colors.len() != part.positions_m.len() {
-            part.colors = vec![[180, 180, 180]; part.positions_m.len()];
+    const GREY: [u8; 3] = [180, 180, 180];
+    let inside = |p: &[f32; 3]| {
+        opts.crop
+            .as_ref()
+            .is_none_or(|b| (0..3).all(|i| p[i] >= b.min_m[i] && p[i] <= b.max_m[i]))
+    };
+    let stride = opts.stride.max(1);
+    let pixels: usize = views
+        .iter()
+        .map(|(v, _)| (v.depth.width.div_ceil(stride) * v.depth.height.div_ceil(stride)) as usize)
+        .sum();
+    let each = |f: &mut dyn FnMut([f32; 3], [u8; 3])| {
+        for (v, c) in views {
+            let tol = opts.flying_pixel_tol_at_1m_m;
+            each_point(v, c, stride, opts.max_range_m, tol, |p, colour| {
+                if inside(&p) {
+                    f(p, colour.unwrap_or(GREY));
+                }
+            });
         }
-        all.positions_m.extend(part.positions_m);
-        all.colors.extend(part.colors);
-    }
-    if let Some(b) = &opts.crop {
-        crop(&mut all, b);
-    }
+    };
     if opts.voxel_m > 0.0 {
-        voxel_downsample(&all, opts.voxel_m)
+        // Straight into the grid: the full-resolution cloud is never gathered.
+        let mut grid = VoxelGrid::new(opts.voxel_m, pixels);
+        each(&mut |p, c| grid.push(p, c));
+        grid.finish(true)
     } else {
+        let mut all = PointCloud::default();
+        each(&mut |p, c| {
+            all.positions_m.push(p);
+            all.colors.push(c);
+        });
         all
     }
 }
@@ -163,52 +206,6 @@ pub fn crop(cloud: &mut PointCloud, b: &Aabb) {
         }
     }
     *cloud = out;
-}
-
-/// Sums of positions and colours, and the count, of one voxel.
-type VoxelSum = ([f64; 3], [u32; 3], u32);
-
-/// One averaged point (and colour) per occupied voxel.
-pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
-    let inv = 1.0 / voxel_m;
-    let colored = cloud.has_colors();
-    // FxHash: the keys are our own integer cells, which need no DoS-resistant hash.
-    let mut cells: FxHashMap<(i32, i32, i32), VoxelSum> =
-        FxHashMap::with_capacity_and_hasher(cloud.len() / 4, Default::default());
-    let mut order = Vec::new();
-    for (i, p) in cloud.positions_m.iter().enumerate() {
-        let key = (
-            (f64::from(p[0]) * inv).floor() as i32,
-            (f64::from(p[1]) * inv).floor() as i32,
-            (f64::from(p[2]) * inv).floor() as i32,
-        );
-        let e = cells.entry(key).or_insert_with(|| {
-            order.push(key);
-            ([0.0; 3], [0; 3], 0)
-        });
-        for (k, v) in p.iter().enumerate() {
-            e.0[k] += f64::from(*v);
-            if colored {
-                e.1[k] += u32::from(cloud.colors[i][k]);
-            }
-        }
-        e.2 += 1;
-    }
-    let mut out = PointCloud::default();
-    for key in order {
-        let (s, c, n) = cells[&key];
-        let n = f64::from(n);
-        out.positions_m
-            .push([(s[0] / n) as f32, (s[1] / n) as f32, (s[2] / n) as f32]);
-        if colored {
-            out.colors.push([
-                (f64::from(c[0]) / n) as u8,
-                (f64::from(c[1]) / n) as u8,
-                (f64::from(c[2]) / n) as u8,
-            ]);
-        }
-    }
-    out
 }
 
 /// The distance from a point to an axis-aligned box's surface.
@@ -233,6 +230,38 @@ mod tests {
     use super::*;
     use crate::geometry::camera::Intrinsics;
     use crate::sensors::{DepthImage, RgbImage};
+
+    /// The simulated suite's first frameset, fused as the collision checks fuse it but cropped
+    /// to the table's surroundings: streaming the pixels into the grid gives exactly the cloud
+    /// that gathering, cropping and downsampling them gives.
+    #[test]
+    fn streaming_into_the_grid_is_gathering_cropping_and_downsampling() {
+        let s = crate::sim::Scenario::by_name_or_path("cluttered").unwrap();
+        let sim = crate::sim::SimulatedSuite::new(s, 3).unwrap();
+        let (fs, _) = sim.frame(0, &sim.initial_state);
+        let views: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+        let opts = FuseOptions {
+            crop: Some(Aabb {
+                min_m: [-1.0, -1.5, -0.5],
+                max_m: [1.0, 1.5, 1.5],
+            }),
+            ..FuseOptions::for_collision_checks()
+        };
+        let mut gathered = PointCloud::default();
+        for (v, c) in &views {
+            let part = back_project(v, c, 1, opts.max_range_m, opts.flying_pixel_tol_at_1m_m);
+            gathered.positions_m.extend(part.positions_m);
+            gathered.colors.extend(part.colors);
+        }
+        let raw = gathered.len();
+        crop(&mut gathered, opts.crop.as_ref().unwrap());
+        assert!(gathered.len() < raw * 9 / 10, "the box must crop");
+        let want = super::super::voxel::voxel_downsample(&gathered, opts.voxel_m);
+        let got = fuse(&views, &opts);
+        assert!(got.len() > 10_000 && got.len() < gathered.len());
+        assert_eq!(got.positions_m, want.positions_m);
+        assert_eq!(got.colors, want.colors);
+    }
 
     /// A wall at 2 m with a box at 1 m in front, and mixed pixels along the box's edge.
     #[test]

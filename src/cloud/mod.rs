@@ -6,6 +6,7 @@
 
 pub mod fuse;
 pub mod ply;
+pub mod voxel;
 
 /// A coloured point cloud. Positions are metres in the frame named by the producer (the room frame
 /// unless said otherwise).

@@ -70,20 +70,40 @@ impl RayTable {
     }
 }
 
-/// The rays through a camera's pixel centres: computed on the spot for a pinhole, read from the
-/// camera's [`RayTable`] for a lens with distortion.
+/// The rays through a camera's pixel centres: for a pinhole, from one division per column and
+/// per row (its rays are separable); for a lens with distortion, from the camera's
+/// [`RayTable`].
 #[derive(Clone, Debug)]
 pub struct PixelRays {
     intrinsics: Intrinsics,
     table: Option<Arc<RayTable>>,
+    /// A pinhole's ray x per column and y per row.
+    columns: Vec<f64>,
+    rows: Vec<f64>,
 }
 
 impl PixelRays {
     /// The rays of a camera with these intrinsics.
     pub fn new(k: &Intrinsics) -> Self {
+        let pinhole = k.is_undistorted();
+        // The same arithmetic as `Intrinsics::undistort_normalized`, so the same values.
+        let (columns, rows) = if pinhole {
+            (
+                (0..k.width)
+                    .map(|x| (f64::from(x) + 0.5 - k.cx) / k.fx)
+                    .collect(),
+                (0..k.height)
+                    .map(|y| (f64::from(y) + 0.5 - k.cy) / k.fy)
+                    .collect(),
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
         Self {
             intrinsics: k.clone(),
-            table: (!k.is_undistorted()).then(|| RayTable::shared(k)),
+            table: (!pinhole).then(|| RayTable::shared(k)),
+            columns,
+            rows,
         }
     }
 
@@ -97,6 +117,9 @@ impl PixelRays {
         {
             let [rx, ry] = t.xy[y as usize * t.width as usize + x as usize];
             return Vector3::new(rx, ry, 1.0);
+        }
+        if let (Some(rx), Some(ry)) = (self.columns.get(x as usize), self.rows.get(y as usize)) {
+            return Vector3::new(*rx, *ry, 1.0);
         }
         self.intrinsics
             .ray(&Point2::new(f64::from(x) + 0.5, f64::from(y) + 0.5))
