@@ -11,6 +11,7 @@
 use rustc_hash::FxHashMap;
 
 use super::PointCloud;
+use crate::util::round::floor_i32;
 
 /// Sums of positions and colours, and the count, of one voxel.
 type VoxelSum = ([f64; 3], [u32; 3], u32);
@@ -37,6 +38,8 @@ impl VoxelGrid {
     /// Adds a point (room frame, metres) with its colour.
     #[inline]
     pub fn push(&mut self, p_m: [f32; 3], colour: [u8; 3]) {
+        // The library's `floor` is a call on targets without a rounding instruction: 6 % of
+        // the dense cloud's time.
         let cell = |v: f32| floor_i32(f64::from(v) * self.inv_voxel);
         let key = (cell(p_m[0]), cell(p_m[1]), cell(p_m[2]));
         let next = self.sums.len() as u32;
@@ -75,18 +78,6 @@ impl VoxelGrid {
     }
 }
 
-/// `x.floor() as i32`, without the library call `floor` is on targets without a rounding
-/// instruction (it was 6 % of the dense cloud's time). Exact, saturating and NaN to 0 alike.
-#[inline]
-fn floor_i32(x: f64) -> i32 {
-    let t = x as i32;
-    if f64::from(t) > x {
-        t.saturating_sub(1)
-    } else {
-        t
-    }
-}
-
 /// One averaged point (and colour, when the cloud has colours) per occupied voxel.
 pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
     let colored = cloud.has_colors();
@@ -100,31 +91,6 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_fast_floor_is_the_library_floor() {
-        for x in [
-            0.0,
-            -0.0,
-            0.5,
-            -0.5,
-            1.0,
-            -1.0,
-            2.999,
-            -2.999,
-            1e9,
-            -1e9,
-            3e9,
-            -3e9,
-            2147483647.5,
-            -2147483648.5,
-            f64::NAN,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ] {
-            assert_eq!(floor_i32(x), x.floor() as i32, "{x}");
-        }
-    }
 
     #[test]
     fn points_in_one_voxel_average_and_voxels_keep_their_first_hit_order() {

@@ -12,6 +12,7 @@ use nalgebra::{Isometry3, Point3};
 
 use crate::geometry::camera::Camera;
 use crate::geometry::pixel_rays::PixelRays;
+use crate::util::round::{floor_i32, round_non_negative};
 
 /// The head end of the patient surface, along its +Y, metres (the table's mattress frame).
 pub const SURFACE_HEAD_END_Y_M: f64 = 1.3;
@@ -306,8 +307,8 @@ impl UprightCrop {
         for (row, line) in out.chunks_exact_mut(n).enumerate() {
             for (col, v) in line.iter_mut().enumerate() {
                 let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
-                let (x, y) = (p.x.floor(), p.y.floor());
-                *v = if x < 0.0 || y < 0.0 || x >= f64::from(width) || y >= f64::from(height) {
+                let (x, y) = (floor_i32(p.x), floor_i32(p.y));
+                *v = if x < 0 || y < 0 || x as u32 >= width || y as u32 >= height {
                     0.0
                 } else {
                     let d = depth_mm[y as usize * width as usize + x as usize];
@@ -320,14 +321,6 @@ impl UprightCrop {
             }
         }
     }
-}
-
-/// `x.round() as i32` for `0 <= x < 2^31`, without the library call `f64::round` costs where
-/// the target has no rounding instruction (the colour sampling made one per channel). Exact:
-/// `x` minus its integer part is computed without error, so halves round up as `round` does.
-fn round_non_negative(x: f64) -> i32 {
-    let i = x as i32;
-    if x - f64::from(i) >= 0.5 { i + 1 } else { i }
 }
 
 impl UprightCrop {
@@ -345,7 +338,6 @@ impl UprightCrop {
     ) {
         let n = self.size as usize;
         debug_assert_eq!(out.len(), n * n);
-        let (w, h) = (f64::from(depth.width), f64::from(depth.height));
         // The height is the surface frame's z of the back-projected sample. With the camera's
         // pose folded into the surface frame once per crop, a sample costs its ray and one dot
         // product instead of two rigid transforms (profiled on the fused benchmark, this
@@ -363,8 +355,8 @@ impl UprightCrop {
         for (row, line) in out.chunks_exact_mut(n).enumerate() {
             for (col, v) in line.iter_mut().enumerate() {
                 let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
-                let (x, y) = (p.x.floor(), p.y.floor());
-                let d = if x < 0.0 || y < 0.0 || x >= w || y >= h {
+                let (x, y) = (floor_i32(p.x), floor_i32(p.y));
+                let d = if x < 0 || y < 0 || x as u32 >= depth.width || y as u32 >= depth.height {
                     0
                 } else {
                     depth.get(x as u32, y as u32)
@@ -438,27 +430,6 @@ mod tests {
         };
         shifted.sample_rgb(w, h, &rgb, &mut out);
         assert!(out.iter().all(|v| *v == 0));
-    }
-
-    #[test]
-    fn rounding_non_negative_values_matches_the_library_round() {
-        let mut x = 0.0f64;
-        let cases = [
-            0.5,
-            1.5,
-            2.5,
-            254.5,
-            0.49999999999999994,
-            1.4999999999999998,
-            255.0,
-        ];
-        for c in cases {
-            assert_eq!(round_non_negative(c), c.round() as i32, "{c}");
-        }
-        while x < 256.0 {
-            assert_eq!(round_non_negative(x), x.round() as i32, "{x}");
-            x += 0.0078125 * 0.999;
-        }
     }
 
     #[test]

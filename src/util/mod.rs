@@ -4,6 +4,7 @@
 //! never leaves a half-written file where a good one is expected.
 
 pub mod rng;
+pub mod round;
 
 use std::io::Write as _;
 use std::path::Path;
