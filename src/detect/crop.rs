@@ -136,6 +136,13 @@ pub struct UprightCrop {
     pub mirrored: bool,
 }
 
+/// The image pixels of a crop's pixel centres, separated ([`UprightCrop::centre_grid`]): the
+/// centre of crop pixel (col, row) is `columns[col] + rows[row]`.
+struct CentreGrid {
+    columns: Vec<DVec2>,
+    rows: Vec<DVec2>,
+}
+
 impl UprightCrop {
     /// The crop for a region seen by a camera; `None` when the region is behind the camera or
     /// its projection is degenerate.
@@ -256,6 +263,21 @@ impl UprightCrop {
         self.centre_px + self.x_axis * d.x + self.y_axis() * d.y
     }
 
+    /// The image pixel of every crop pixel's centre, each exactly what [`Self::to_image`] gives,
+    /// as one vector per column plus one per row: the per-pixel loops add two vectors instead
+    /// of mapping each pixel.
+    fn centre_grid(&self) -> CentreGrid {
+        let half = f64::from(self.size) * 0.5;
+        let d = |i: u32| (f64::from(i) + 0.5 - half) * self.scale;
+        let y_axis = self.y_axis();
+        CentreGrid {
+            columns: (0..self.size)
+                .map(|c| self.centre_px + self.x_axis * d(c))
+                .collect(),
+            rows: (0..self.size).map(|r| y_axis * d(r)).collect(),
+        }
+    }
+
     /// Image pixel → crop pixel.
     pub fn to_crop(&self, p: DVec2) -> DVec2 {
         let half = f64::from(self.size) * 0.5;
@@ -269,9 +291,10 @@ impl UprightCrop {
         let n = self.size as usize;
         debug_assert_eq!(out.len(), n * n * 3);
         let (w, h) = (width as usize, height as usize);
-        for (row, line) in out.chunks_exact_mut(n * 3).enumerate() {
-            for col in 0..n {
-                let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
+        let grid = self.centre_grid();
+        for (line, row_part) in out.chunks_exact_mut(n * 3).zip(&grid.rows) {
+            for (col, col_part) in grid.columns.iter().enumerate() {
+                let p = *col_part + *row_part;
                 let (fx, fy) = (p.x - 0.5, p.y - 0.5);
                 let px = &mut line[col * 3..col * 3 + 3];
                 if fx < 0.0 || fy < 0.0 || fx > (w - 1) as f64 || fy > (h - 1) as f64 {
@@ -304,9 +327,10 @@ impl UprightCrop {
     ) {
         let n = self.size as usize;
         debug_assert_eq!(out.len(), n * n);
-        for (row, line) in out.chunks_exact_mut(n).enumerate() {
-            for (col, v) in line.iter_mut().enumerate() {
-                let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
+        let grid = self.centre_grid();
+        for (line, row_part) in out.chunks_exact_mut(n).zip(&grid.rows) {
+            for (v, col_part) in line.iter_mut().zip(&grid.columns) {
+                let p = *col_part + *row_part;
                 let (x, y) = (floor_i32(p.x), floor_i32(p.y));
                 *v = if x < 0 || y < 0 || x as u32 >= width || y as u32 >= height {
                     0.0
@@ -352,9 +376,10 @@ impl UprightCrop {
             .transpose();
         let z0_m = surface_from_cam.translation.vector.z;
         let rays = PixelRays::new(&camera.intrinsics);
-        for (row, line) in out.chunks_exact_mut(n).enumerate() {
-            for (col, v) in line.iter_mut().enumerate() {
-                let p = self.to_image(DVec2::new(col as f64 + 0.5, row as f64 + 0.5));
+        let grid = self.centre_grid();
+        for (line, row_part) in out.chunks_exact_mut(n).zip(&grid.rows) {
+            for (v, col_part) in line.iter_mut().zip(&grid.columns) {
+                let p = *col_part + *row_part;
                 let (x, y) = (floor_i32(p.x), floor_i32(p.y));
                 let d = if x < 0 || y < 0 || x as u32 >= depth.width || y as u32 >= depth.height {
                     0
@@ -377,6 +402,29 @@ impl UprightCrop {
 mod tests {
     use super::*;
     use nalgebra::Point2;
+
+    #[test]
+    fn the_centre_grid_is_to_image_exactly() {
+        for mirrored in [false, true] {
+            let c = UprightCrop {
+                size: 24,
+                centre_px: DVec2::new(301.3, 207.9),
+                x_axis: DVec2::new(0.6, 0.8),
+                scale: 2.37,
+                mirrored,
+            };
+            let g = c.centre_grid();
+            for row in 0..24 {
+                for col in 0..24 {
+                    let q = DVec2::new(f64::from(col) + 0.5, f64::from(row) + 0.5);
+                    assert_eq!(
+                        g.columns[col as usize] + g.rows[row as usize],
+                        c.to_image(q)
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn crop_and_image_coordinates_invert_and_head_is_up() {
