@@ -14,9 +14,10 @@ use nalgebra::{Point2, Vector3};
 
 use super::camera::Intrinsics;
 
-/// How many cameras' tables are kept; the oldest goes when another camera's is made (a
-/// recalibration makes new intrinsics).
-const CACHED_TABLES: usize = 8;
+/// How many cameras' tables are kept (two suites of three cameras); the oldest goes when
+/// another camera's is made. A table takes 16 bytes a pixel: 4.9 MB at 640 × 480, 33 MB at
+/// 1920 × 1080.
+const CACHED_TABLES: usize = 6;
 
 /// The tables made so far, by intrinsics.
 static TABLES: Mutex<Vec<(Intrinsics, Arc<RayTable>)>> = Mutex::new(Vec::new());
