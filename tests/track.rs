@@ -22,7 +22,15 @@ struct Errors {
 }
 
 fn run(scenario: &str, frames: u64, backend: &OrtBackend) -> Errors {
-    let sim = SimulatedSuite::new(Scenario::by_name_or_path(scenario).unwrap(), 1).unwrap();
+    run_on(
+        Scenario::by_name_or_path(scenario).unwrap(),
+        frames,
+        backend,
+    )
+}
+
+fn run_on(scenario: Scenario, frames: u64, backend: &OrtBackend) -> Errors {
+    let sim = SimulatedSuite::new(scenario, 1).unwrap();
     let det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
     assert!(det.has_depth(), "the shipped depth branch and fusion load");
     let body = Arc::new(Body::load_default().unwrap());
@@ -107,6 +115,45 @@ fn the_pipeline_places_the_patient_and_the_targets() {
             radial < 3.0,
             "{scenario}: right radial artery {radial:.2} cm"
         );
+    }
+}
+
+/// Cameras with a wide-angle lens (barrel distortion, 40 px at the image corners), rendered
+/// through it: the detector reads the distorted images, the triangulation undistorts their
+/// points, the depth crops and the room cloud back-project through the lens. The patient comes
+/// out almost as well placed as through pinholes (measured: mean joint error 0.85 against 0.61
+/// cm; head top 0.28 against 0.20, right radial artery 0.24 against 0.23 cm). What is lost is
+/// the networks': they read crops of the distorted image, and were trained on pinhole ones.
+#[test]
+fn a_wide_angle_lens_places_the_patient_as_well_as_a_pinhole() {
+    let Some(backend) = backend() else { return };
+    let pinhole = Scenario::by_name_or_path("lab-radial").unwrap();
+    let mut lens = pinhole.clone();
+    for c in &mut lens.camera {
+        c.distortion = [-0.25, 0.08, 0.001, -0.001, 0.0];
+    }
+    let mean = |e: &Errors| e.joints_cm.iter().sum::<f64>() / 15.0;
+    let (p, l) = (run_on(pinhole, 15, &backend), run_on(lens, 15, &backend));
+    for (what, e) in [("pinhole", &p), ("lens", &l)] {
+        eprintln!(
+            "lab-radial through a {what}: mean joint error {:.2} cm, targets in X-Y, cm: {:?}",
+            mean(e),
+            e.targets_xy_cm
+        );
+    }
+    assert!(
+        l.joints_cm.iter().all(|v| v.is_finite()),
+        "every joint tracked"
+    );
+    assert!(
+        mean(&l) < mean(&p) + 0.5,
+        "{:.2} against {:.2} cm",
+        mean(&l),
+        mean(&p)
+    );
+    for key in ["head_top", "radial_artery_right"] {
+        let (a, b) = (l.targets_xy_cm[key], p.targets_xy_cm[key]);
+        assert!(a < b + 0.5 && a < 3.0, "{key}: {a:.2} against {b:.2} cm");
     }
 }
 

@@ -3,6 +3,7 @@
 //! evaluation bench.
 
 pub mod equipment;
+mod lens;
 pub mod markers;
 pub mod patient;
 pub mod render;

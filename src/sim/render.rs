@@ -237,8 +237,19 @@ fn rasterize(world: &World, cam: &Camera) -> Raster {
     r
 }
 
-/// Renders one camera.
+/// Renders one camera, through its lens when its intrinsics carry distortion
+/// ([`super::lens`]).
 pub fn render_view(world: &World, cam: &Camera, sensor: &SensorSpec, seed: u64) -> RenderedView {
+    if cam.intrinsics.is_undistorted() {
+        return render_pinhole(world, cam, sensor, seed);
+    }
+    let canvas = super::lens::Canvas::for_camera(cam);
+    let drawn = render_pinhole(world, &canvas.camera, sensor, seed);
+    canvas.to_raw(cam, &drawn)
+}
+
+/// Renders one pinhole camera.
+fn render_pinhole(world: &World, cam: &Camera, sensor: &SensorSpec, seed: u64) -> RenderedView {
     let r = rasterize(world, cam);
     let (w, h) = (r.w, r.h);
     let k = &cam.intrinsics;

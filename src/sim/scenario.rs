@@ -274,6 +274,9 @@ pub struct CameraSpec {
     pub position_m: [f64; 3],
     /// What it looks at.
     pub look_at_m: [f64; 3],
+    /// Its lens's distortion, OpenCV's k1 k2 p1 p2 k3 (none by default: a pinhole).
+    #[serde(default)]
+    pub distortion: [f64; 5],
 }
 
 /// The depth and colour sensor model.
@@ -376,16 +379,19 @@ pub fn default_cameras() -> Vec<CameraSpec> {
             name: "cam0".into(),
             position_m: [0.2, -2.3, 1.75],
             look_at_m: [0.0, -0.35, -0.05],
+            distortion: [0.0; 5],
         },
         CameraSpec {
             name: "cam1".into(),
             position_m: [2.1, 0.2, 1.45],
             look_at_m: [0.0, -0.3, -0.1],
+            distortion: [0.0; 5],
         },
         CameraSpec {
             name: "cam2".into(),
             position_m: [-2.1, -0.9, 1.5],
             look_at_m: [0.0, -0.3, -0.1],
+            distortion: [0.0; 5],
         },
     ]
 }

@@ -228,7 +228,10 @@ impl SimulatedSuite {
             .map(|c| {
                 Camera::looking_at(
                     &c.name,
-                    Intrinsics::l515_640x480(),
+                    Intrinsics {
+                        distortion: c.distortion,
+                        ..Intrinsics::l515_640x480()
+                    },
                     Point3::from(c.position_m),
                     Point3::from(c.look_at_m),
                 )
