@@ -119,11 +119,12 @@ fn the_pipeline_places_the_patient_and_the_targets() {
 }
 
 /// Cameras with a wide-angle lens (barrel distortion, 40 px at the image corners), rendered
-/// through it: the detector reads the distorted images, the triangulation undistorts their
-/// points, the depth crops and the room cloud back-project through the lens. The patient comes
-/// out almost as well placed as through pinholes (measured: mean joint error 0.85 against 0.61
-/// cm; head top 0.28 against 0.20, right radial artery 0.24 against 0.23 cm). What is lost is
-/// the networks': they read crops of the distorted image, and were trained on pinhole ones.
+/// through it: the detector cuts its crops from the undistorted image (the networks were trained
+/// on pinhole ones), the triangulation undistorts the points, and the height crops and the room
+/// cloud back-project through the lens. The patient comes out almost as well placed as through
+/// pinholes (measured: mean joint error 0.79 against 0.61 cm; head top 0.19 against 0.20, right
+/// radial artery 0.34 against 0.23 cm; with crops of the raw distorted image it was 0.85 cm,
+/// the chest target 1.17 cm off against 0.25 now).
 #[test]
 fn a_wide_angle_lens_places_the_patient_as_well_as_a_pinhole() {
     let Some(backend) = backend() else { return };

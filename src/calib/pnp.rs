@@ -385,7 +385,7 @@ mod tests {
         let k = Intrinsics::l515_640x480();
         let cam = crate::geometry::camera::Camera::looking_at(
             "c",
-            k.clone(),
+            k,
             Point3::new(1.5, -2.0, 1.6),
             Point3::new(0.0, 0.0, 0.0),
         );

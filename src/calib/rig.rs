@@ -142,7 +142,7 @@ pub fn calibrate_camera(
     Ok(CameraFit {
         camera: Camera {
             name: name.to_owned(),
-            intrinsics: intrinsics.clone(),
+            intrinsics: *intrinsics,
             room_from_cam: r.cam_from_room.inverse(),
         },
         rms_px: r.rms_px,

@@ -8,9 +8,9 @@
 //! pixels are black, and a keypoint that lands there is outside the frustum.
 
 use glam::DVec2;
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point2, Point3};
 
-use crate::geometry::camera::Camera;
+use crate::geometry::camera::{Camera, Intrinsics};
 use crate::geometry::pixel_rays::PixelRays;
 use crate::util::round::{floor_i32, round_non_negative};
 
@@ -122,18 +122,42 @@ impl PatientRegion {
 
 /// A square crop: crop pixel → image pixel is `centre + rotation · scale · (q − size / 2)`,
 /// or a reflection instead of the rotation when `mirrored` (the detector's flipped run).
+///
+/// Behind a lens with distortion that map lands in the undistorted image, and the lens then
+/// takes it to the raw one: the networks see the patient as through a pinhole, as they were
+/// trained, while every point in and out stays a raw image pixel. Without a lens (`lens` is
+/// `None`) both images are one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UprightCrop {
     /// The crop's side, pixels of the network input.
     pub size: u32,
-    /// The crop centre, image pixels.
+    /// The crop centre, undistorted image pixels.
     pub centre_px: DVec2,
-    /// The image direction of the crop's +x axis (unit); its +y is this turned by +90°.
+    /// The undistorted image's direction of the crop's +x axis (unit); its +y is this turned
+    /// by +90°.
     pub x_axis: DVec2,
-    /// Image pixels per crop pixel.
+    /// Undistorted image pixels per crop pixel.
     pub scale: f64,
     /// The crop's +x runs against `x_axis` (a left–right mirror image; +y is unchanged).
     pub mirrored: bool,
+    /// The camera's intrinsics when its lens has distortion.
+    pub lens: Option<Intrinsics>,
+}
+
+/// The undistorted image pixel of a raw one behind `lens` (itself without one).
+fn undistorted(lens: Option<&Intrinsics>, p: DVec2) -> DVec2 {
+    match lens {
+        None => p,
+        Some(k) => {
+            let u = k.undistort_px(&Point2::new(p.x, p.y));
+            DVec2::new(u.x, u.y)
+        }
+    }
+}
+
+/// The intrinsics of a camera whose lens has distortion; `None` for a pinhole.
+pub fn lens_of(camera: &Camera) -> Option<Intrinsics> {
+    (!camera.intrinsics.is_undistorted()).then_some(camera.intrinsics)
 }
 
 /// The image pixels of a crop's pixel centres, separated ([`UprightCrop::centre_grid`]): the
@@ -148,8 +172,8 @@ impl UprightCrop {
     /// its projection is degenerate.
     pub fn for_region(camera: &Camera, region: &PatientRegion, size: u32) -> Option<Self> {
         let (head, foot) = region.head_and_foot();
-        let (ph, _) = camera.project(&head)?;
-        let (pf, _) = camera.project(&foot)?;
+        let (ph, _) = camera.project_undistorted(&head)?;
+        let (pf, _) = camera.project_undistorted(&foot)?;
         let up = DVec2::new(ph.x - pf.x, ph.y - pf.y);
         if up.length() < 4.0 {
             return None;
@@ -161,7 +185,7 @@ impl UprightCrop {
         let pts: Vec<DVec2> = region
             .corners()
             .iter()
-            .filter_map(|c| camera.project(c))
+            .filter_map(|c| camera.project_undistorted(c))
             .map(|(p, _)| DVec2::new(p.x, p.y))
             .collect();
         if pts.len() < 4 {
@@ -184,17 +208,20 @@ impl UprightCrop {
             x_axis,
             scale: extent / f64::from(size),
             mirrored: false,
+            lens: lens_of(camera),
         })
     }
 
-    /// A crop around a set of image points, upright along `up` (image direction of the head),
-    /// `pad` times their extent, at least `min_extent_px`.
+    /// A crop around a set of (raw) image points, upright along `up` (the undistorted image's
+    /// direction of the head, as [`Self::up`] gives it), `pad` times their extent, at least
+    /// `min_extent_px`, behind `lens`.
     pub fn around(
         points: &[DVec2],
         up: DVec2,
         size: u32,
         pad: f64,
         min_extent_px: f64,
+        lens: Option<Intrinsics>,
     ) -> Option<Self> {
         if points.is_empty() || up.length() < 1e-9 {
             return None;
@@ -204,6 +231,7 @@ impl UprightCrop {
         let y_axis = DVec2::new(-x_axis.y, x_axis.x);
         let (mut lo, mut hi) = (DVec2::splat(f64::MAX), DVec2::splat(f64::MIN));
         for p in points {
+            let p = undistorted(lens.as_ref(), *p);
             let q = DVec2::new(p.dot(x_axis), p.dot(y_axis));
             lo = lo.min(q);
             hi = hi.max(q);
@@ -216,10 +244,11 @@ impl UprightCrop {
             x_axis,
             scale: extent / f64::from(size),
             mirrored: false,
+            lens,
         })
     }
 
-    /// The crop's side in image pixels.
+    /// The crop's side in (undistorted) image pixels.
     pub fn side_px(&self) -> f64 {
         self.scale * f64::from(self.size)
     }
@@ -256,16 +285,28 @@ impl UprightCrop {
         -self.y_axis()
     }
 
-    /// Crop pixel (continuous) → image pixel.
+    /// Crop pixel (continuous) → (raw) image pixel.
     pub fn to_image(&self, q: DVec2) -> DVec2 {
         let half = f64::from(self.size) * 0.5;
         let d = (q - DVec2::splat(half)) * self.scale;
-        self.centre_px + self.x_axis * d.x + self.y_axis() * d.y
+        self.raw(self.centre_px + self.x_axis * d.x + self.y_axis() * d.y)
     }
 
-    /// The image pixel of every crop pixel's centre, each exactly what [`Self::to_image`] gives,
-    /// as one vector per column plus one per row: the per-pixel loops add two vectors instead
-    /// of mapping each pixel.
+    /// The raw image pixel of an undistorted one, through the crop's lens.
+    #[inline]
+    fn raw(&self, u: DVec2) -> DVec2 {
+        match &self.lens {
+            None => u,
+            Some(k) => {
+                let p = k.distort_px(&Point2::new(u.x, u.y));
+                DVec2::new(p.x, p.y)
+            }
+        }
+    }
+
+    /// The undistorted image pixel of every crop pixel's centre, as one vector per column plus
+    /// one per row (their sum is exactly what [`Self::to_image`] computes before the lens): the
+    /// per-pixel loops add two vectors instead of mapping each pixel.
     fn centre_grid(&self) -> CentreGrid {
         let half = f64::from(self.size) * 0.5;
         let d = |i: u32| (f64::from(i) + 0.5 - half) * self.scale;
@@ -278,10 +319,10 @@ impl UprightCrop {
         }
     }
 
-    /// Image pixel → crop pixel.
+    /// (Raw) image pixel → crop pixel.
     pub fn to_crop(&self, p: DVec2) -> DVec2 {
         let half = f64::from(self.size) * 0.5;
-        let d = p - self.centre_px;
+        let d = undistorted(self.lens.as_ref(), p) - self.centre_px;
         DVec2::new(d.dot(self.x_axis), d.dot(self.y_axis())) / self.scale + DVec2::splat(half)
     }
 
@@ -294,7 +335,7 @@ impl UprightCrop {
         let grid = self.centre_grid();
         for (line, row_part) in out.chunks_exact_mut(n * 3).zip(&grid.rows) {
             for (col, col_part) in grid.columns.iter().enumerate() {
-                let p = *col_part + *row_part;
+                let p = self.raw(*col_part + *row_part);
                 let (fx, fy) = (p.x - 0.5, p.y - 0.5);
                 let px = &mut line[col * 3..col * 3 + 3];
                 if fx < 0.0 || fy < 0.0 || fx > (w - 1) as f64 || fy > (h - 1) as f64 {
@@ -330,7 +371,7 @@ impl UprightCrop {
         let grid = self.centre_grid();
         for (line, row_part) in out.chunks_exact_mut(n).zip(&grid.rows) {
             for (v, col_part) in line.iter_mut().zip(&grid.columns) {
-                let p = *col_part + *row_part;
+                let p = self.raw(*col_part + *row_part);
                 let (x, y) = (floor_i32(p.x), floor_i32(p.y));
                 *v = if x < 0 || y < 0 || x as u32 >= width || y as u32 >= height {
                     0.0
@@ -379,7 +420,7 @@ impl UprightCrop {
         let grid = self.centre_grid();
         for (line, row_part) in out.chunks_exact_mut(n).zip(&grid.rows) {
             for (v, col_part) in line.iter_mut().zip(&grid.columns) {
-                let p = *col_part + *row_part;
+                let p = self.raw(*col_part + *row_part);
                 let (x, y) = (floor_i32(p.x), floor_i32(p.y));
                 let d = if x < 0 || y < 0 || x as u32 >= depth.width || y as u32 >= depth.height {
                     0
@@ -401,7 +442,6 @@ impl UprightCrop {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Point2;
 
     #[test]
     fn the_centre_grid_is_to_image_exactly() {
@@ -412,10 +452,11 @@ mod tests {
                 x_axis: DVec2::new(0.6, 0.8),
                 scale: 2.37,
                 mirrored,
+                lens: None,
             };
             let g = c.centre_grid();
-            for row in 0..24 {
-                for col in 0..24 {
+            for row in 0..24u32 {
+                for col in 0..24u32 {
                     let q = DVec2::new(f64::from(col) + 0.5, f64::from(row) + 0.5);
                     assert_eq!(
                         g.columns[col as usize] + g.rows[row as usize],
@@ -434,6 +475,7 @@ mod tests {
             x_axis: DVec2::new(0.0, 1.0),
             scale: 2.0,
             mirrored: false,
+            lens: None,
         };
         let p = DVec2::new(100.0, 400.0);
         assert!((c.to_image(c.to_crop(p)) - p).length() < 1e-9);
@@ -466,6 +508,7 @@ mod tests {
             x_axis: DVec2::new(1.0, 0.0),
             scale: 1.0,
             mirrored: false,
+            lens: None,
         };
         let mut out = vec![0; 8 * 8 * 3];
         c.sample_rgb(w, h, &rgb, &mut out);

@@ -91,7 +91,7 @@ impl Part {
             }
         };
         let side = reference.side_px();
-        let c = UprightCrop::around(&frame, reference.up(), size, pad, lo * side)?;
+        let c = UprightCrop::around(&frame, reference.up(), size, pad, lo * side, reference.lens)?;
         let max_px = hi * side;
         Some(if c.side_px() > max_px {
             UprightCrop {
@@ -148,6 +148,7 @@ mod tests {
             x_axis: DVec2::new(1.0, 0.0),
             scale: 3.0,
             mirrored: false,
+            lens: None,
         }
     }
 

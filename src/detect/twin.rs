@@ -163,6 +163,7 @@ mod tests {
                 x_axis: DVec2::X,
                 scale: 1.0,
                 mirrored: false,
+                lens: None,
             })
             .collect();
         let out = twin.detect_many(&view, &camera, &region, &crops).unwrap();

@@ -134,7 +134,7 @@ pub fn upper_body_zoom(points: &[DVec2], first: &UprightCrop, cam: &Camera) -> O
     if points.len() < 5 {
         return None;
     }
-    let z = UprightCrop::around(points, first.up(), first.size, 1.35, 48.0)?;
+    let z = UprightCrop::around(points, first.up(), first.size, 1.35, 48.0, first.lens)?;
     let w = f64::from(cam.intrinsics.width.max(cam.intrinsics.height));
     (z.scale < first.scale * 0.8 && z.side_px() < w * 2.0).then_some(z)
 }
@@ -150,6 +150,7 @@ mod tests {
             x_axis: DVec2::new(1.0, 0.0),
             scale: 1.0,
             mirrored: false,
+            lens: None,
         }
     }
 

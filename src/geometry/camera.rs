@@ -6,7 +6,7 @@
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
 /// Intrinsics of one camera, in pixels.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Intrinsics {
     /// Image width.
     pub width: u32,
@@ -87,6 +87,16 @@ impl Intrinsics {
         }
         let (x, y) = self.undistort_normalized(px);
         Point2::new(self.fx * x + self.cx, self.fy * y + self.cy)
+    }
+
+    /// The raw image pixel of an undistorted-image pixel: the inverse of [`Self::undistort_px`],
+    /// in closed form.
+    pub fn distort_px(&self, u: &Point2<f64>) -> Point2<f64> {
+        if self.is_undistorted() {
+            return *u;
+        }
+        let (xd, yd) = self.distort((u.x - self.cx) / self.fx, (u.y - self.cy) / self.fy);
+        Point2::new(self.fx * xd + self.cx, self.fy * yd + self.cy)
     }
 
     /// Projects a point in the camera frame to the undistorted image (the pinhole model, no
@@ -235,6 +245,7 @@ mod tests {
         let p = Point3::new(0.6, 0.45, 1.0);
         let (raw, pinhole) = (k.project_cam(&p), k.project_pinhole_cam(&p));
         assert!((k.undistort_px(&raw) - pinhole).norm() < 1e-6);
+        assert!((k.distort_px(&pinhole) - raw).norm() < 1e-9);
         assert!((raw - pinhole).norm() > 20.0, "{raw} {pinhole}");
         // Without distortion both images are the same.
         let k = Intrinsics::l515_640x480();

@@ -66,7 +66,7 @@ impl RayTable {
         if tables.len() >= CACHED_TABLES {
             tables.remove(0);
         }
-        tables.push((k.clone(), Arc::clone(&table)));
+        tables.push((*k, Arc::clone(&table)));
         table
     }
 }
@@ -101,7 +101,7 @@ impl PixelRays {
             (Vec::new(), Vec::new())
         };
         Self {
-            intrinsics: k.clone(),
+            intrinsics: *k,
             table: (!pinhole).then(|| RayTable::shared(k)),
             columns,
             rows,
@@ -151,7 +151,7 @@ mod tests {
                 &pinhole,
                 &Intrinsics {
                     distortion: [0.0; 5],
-                    ..k.clone()
+                    ..k
                 },
             ),
             (&lens, &k),

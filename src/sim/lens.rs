@@ -65,7 +65,7 @@ impl Canvas {
                 cx: k.cx - origin_px[0],
                 cy: k.cy - origin_px[1],
                 distortion: [0.0; 5],
-                ..k.clone()
+                ..*k
             },
             ..cam.clone()
         };

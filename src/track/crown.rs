@@ -308,7 +308,7 @@ mod tests {
         let k = Intrinsics::l515_640x480();
         let at = Point3::new(0.0, 1.0, 0.1);
         vec![
-            Camera::looking_at("a", k.clone(), Point3::new(0.9, 0.4, 1.6), at),
+            Camera::looking_at("a", k, Point3::new(0.9, 0.4, 1.6), at),
             Camera::looking_at("b", k, Point3::new(-0.7, 2.0, 1.7), at),
         ]
     }

@@ -29,7 +29,7 @@ impl RecordedCamera {
     pub fn camera(&self) -> Option<Camera> {
         Some(Camera {
             name: self.name.clone(),
-            intrinsics: self.intrinsics.clone()?,
+            intrinsics: self.intrinsics?,
             room_from_cam: self.room_from_cam?,
         })
     }
@@ -366,7 +366,7 @@ pub fn read(path: &Path, sync_tolerance_ns: u64) -> Result<Recording, RecordingE
         .iter()
         .map(|(name, p)| RecordedCamera {
             name: name.clone(),
-            intrinsics: p.intrinsics.clone(),
+            intrinsics: p.intrinsics,
             room_from_cam: poses.get(name).copied(),
         })
         .collect();
