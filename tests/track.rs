@@ -123,7 +123,7 @@ fn the_pipeline_places_the_patient_and_the_targets() {
 /// on pinhole ones), the triangulation undistorts the points, and the height crops and the room
 /// cloud back-project through the lens. The patient comes out almost as well placed as through
 /// pinholes (measured: mean joint error 0.79 against 0.61 cm; head top 0.19 against 0.20, right
-/// radial artery 0.34 against 0.23 cm; with crops of the raw distorted image it was 0.85 cm,
+/// radial artery 0.35 against 0.23 cm; with crops of the raw distorted image it was 0.85 cm,
 /// the chest target 1.17 cm off against 0.25 now).
 #[test]
 fn a_wide_angle_lens_places_the_patient_as_well_as_a_pinhole() {

@@ -77,7 +77,7 @@ impl Canvas {
     pub fn to_raw(&self, cam: &Camera, canvas: &RenderedView) -> RenderedView {
         let k = &cam.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
-        let cw = canvas.width as usize;
+        let (cw, ch) = (canvas.width as usize, canvas.height as usize);
         let mut out = RenderedView {
             width: k.width,
             height: k.height,
@@ -91,10 +91,11 @@ impl Canvas {
             for x in 0..w {
                 // The undistorted pixel of the raw pixel's centre, from its ray.
                 let r = rays.at(x as u32, y as u32);
-                let (cx, cy) = (
-                    (k.fx * r.x + k.cx - self.origin_px[0]).floor(),
-                    (k.fy * r.y + k.cy - self.origin_px[1]).floor(),
+                let (ux, uy) = (
+                    k.fx * r.x + k.cx - self.origin_px[0],
+                    k.fy * r.y + k.cy - self.origin_px[1],
                 );
+                let (cx, cy) = (ux.floor(), uy.floor());
                 let inside = cx >= 0.0
                     && cy >= 0.0
                     && cx < f64::from(canvas.width)
@@ -103,7 +104,19 @@ impl Canvas {
                     continue;
                 }
                 let (i, j) = (y * w + x, cy as usize * cw + cx as usize);
-                out.rgb[i * 3..i * 3 + 3].copy_from_slice(&canvas.rgb[j * 3..j * 3 + 3]);
+                // Colour bilinear between the four nearest canvas pixel centres, as a lens
+                // blurs; depth, truth and object from the nearest, as a sensor reads them.
+                let (fx, fy) = ((ux - 0.5).max(0.0), (uy - 0.5).max(0.0));
+                let (x0, y0) = (fx as usize, fy as usize);
+                let (x0, y0) = (x0.min(cw - 1), y0.min(ch - 1));
+                let (x1, y1) = ((x0 + 1).min(cw - 1), (y0 + 1).min(ch - 1));
+                let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
+                let at = |x: usize, y: usize, c: usize| f64::from(canvas.rgb[(y * cw + x) * 3 + c]);
+                for c in 0..3 {
+                    let top = at(x0, y0, c) * (1.0 - ax) + at(x1, y0, c) * ax;
+                    let bottom = at(x0, y1, c) * (1.0 - ax) + at(x1, y1, c) * ax;
+                    out.rgb[i * 3 + c] = (top * (1.0 - ay) + bottom * ay).round() as u8;
+                }
                 out.depth_mm[i] = canvas.depth_mm[j];
                 out.true_depth_m[i] = canvas.true_depth_m[j];
                 out.object[i] = canvas.object[j];
