@@ -77,15 +77,28 @@ fn detections_in_noisy_renders_give_the_poses_within_15mm_and_0_5_degrees() {
         let dets: Vec<_> = frames.iter().map(|f| detect(&f.views[ci].rgb)).collect();
         let fit = calibrate_camera(&cam.name, &cam.intrinsics, &dets, &map).unwrap();
         let (dt, dr) = moved(&cam.room_from_cam, &fit.camera.room_from_cam);
+        let u = fit.uncertainty.expect("the markers pin the pose down");
+        // Where the fitted pose puts what the true camera sees at the isocenter.
+        let iso_cam = cam.room_from_cam.inverse() * nalgebra::Point3::origin();
+        let iso_m = (fit.camera.room_from_cam * iso_cam).coords.norm();
         println!(
-            "{}: {} markers, {:.2} mm, {:.3}°, rms {:.2} px",
+            "{}: {} markers, {:.2} mm, {:.3}°, rms {:.2} px, ±{:.1} mm, ±{:.3}°; at the \
+             isocenter {:.2} mm, ±{:.1} mm",
             cam.name,
             fit.markers,
             dt * 1e3,
             dr,
-            fit.rms_px
+            fit.rms_px,
+            u.position_m * 1e3,
+            u.angle_rad.to_degrees(),
+            iso_m * 1e3,
+            u.at_isocenter_m * 1e3
         );
         assert!(dt < 0.015 && dr < 0.5, "{}: {dt:.4} m, {dr:.3}°", cam.name);
+        // The stated uncertainties cover the errors, and pass the trust threshold.
+        assert!(dt < 3.0 * u.position_m, "{}: {dt:.4} m", cam.name);
+        assert!(iso_m < 3.0 * u.at_isocenter_m, "{}: {iso_m:.4} m", cam.name);
+        assert!(u.at_isocenter_m < autocbct::calib::rig::MAX_ISOCENTER_SIGMA_M);
     }
 }
 
@@ -160,5 +173,66 @@ fn the_live_check_flags_a_knocked_camera_and_only_that_one() {
     );
     for i in [0, 2] {
         assert_eq!(after[i].verdict, Verdict::Holds, "{:?}", after[i]);
+    }
+}
+
+/// Fewer markers pin a camera down less, and the fit says so: from the two markers of each view
+/// that span the least of the image, the stated uncertainty of where it sees the isocenter
+/// grows past what is trusted, and it still covers the error.
+#[test]
+fn fewer_markers_state_a_larger_uncertainty_that_covers_the_error() {
+    let sim = sim(true);
+    let map = corners(&sim);
+    let frames: Vec<_> = (0..3).map(|i| sim.frame(i, &sim.initial_state).0).collect();
+    for (ci, cam) in sim.cameras.iter().enumerate() {
+        let dets: Vec<Vec<_>> = frames.iter().map(|f| detect(&f.views[ci].rgb)).collect();
+        let all = calibrate_camera(&cam.name, &cam.intrinsics, &dets, &map).unwrap();
+        // The two markers nearest each other in the image.
+        let centre = |d: &autocbct::calib::detect::Detection| {
+            d.corners
+                .iter()
+                .fold(nalgebra::Vector2::zeros(), |s, c| s + c.coords)
+                / 4.0
+        };
+        let first = &dets[0];
+        let mut pair = (0, 1, f64::INFINITY);
+        for a in 0..first.len() {
+            for b in a + 1..first.len() {
+                let d = (centre(&first[a]) - centre(&first[b])).norm();
+                if d < pair.2 {
+                    pair = (a, b, d);
+                }
+            }
+        }
+        let ids = [first[pair.0].id, first[pair.1].id];
+        let two: Vec<Vec<_>> = dets
+            .iter()
+            .map(|f| f.iter().filter(|d| ids.contains(&d.id)).cloned().collect())
+            .collect();
+        let fit = calibrate_camera(&cam.name, &cam.intrinsics, &two, &map).unwrap();
+        let iso_cam = cam.room_from_cam.inverse() * nalgebra::Point3::origin();
+        let dt = (fit.camera.room_from_cam * iso_cam).coords.norm();
+        let (s_all, s_two) = (
+            all.uncertainty.unwrap().at_isocenter_m,
+            fit.uncertainty.map_or(f64::INFINITY, |u| u.at_isocenter_m),
+        );
+        println!(
+            "{}: markers {ids:?}, {:.0} px apart: the isocenter {:.1} mm off, ±{:.1} mm (all {} \
+             markers: ±{:.1} mm)",
+            cam.name,
+            pair.2,
+            dt * 1e3,
+            s_two * 1e3,
+            all.markers,
+            s_all * 1e3
+        );
+        assert_eq!(fit.markers, 2);
+        assert!(s_two > 1.5 * s_all, "{}", cam.name);
+        assert!(
+            s_two > autocbct::calib::rig::MAX_ISOCENTER_SIGMA_M,
+            "{}",
+            cam.name
+        );
+        assert!(dt < 3.0 * s_two, "{}: {dt:.4} m", cam.name);
     }
 }

@@ -311,6 +311,85 @@ pub fn refine(
     pose
 }
 
+/// How well a solved pose is pinned down: one standard deviation of the camera's position and
+/// of its orientation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseUncertainty {
+    /// Of the camera centre in the room, metres (the root of the three variances' sum).
+    pub position_m: f64,
+    /// Of its orientation, radians (the same over the three axes).
+    pub angle_rad: f64,
+    /// Of where it places what it sees at the room's origin (the isocenter, where the patient
+    /// lies), metres: the markers hold the view of the room steadier than the camera's own
+    /// centre, whose error along the optical axis a turn partly undoes there.
+    pub at_isocenter_m: f64,
+}
+
+/// The pose's uncertainty from its correspondences, each corner once, at `sigma_px` per image
+/// axis: the covariance `σ² (JᵀJ)⁻¹` of a perturbation of the camera's room position and its
+/// orientation (about its own centre), at the solution. `None` when the correspondences leave
+/// the pose unconstrained.
+pub fn pose_uncertainty(
+    k: &Intrinsics,
+    cam_from_room: &Isometry3<f64>,
+    world: &[Point3<f64>],
+    image_px: &[Point2<f64>],
+    sigma_px: f64,
+) -> Option<PoseUncertainty> {
+    let n = world.len();
+    if n < 3 || image_px.len() != n {
+        return None;
+    }
+    let room_from_cam = cam_from_room.inverse();
+    let moved = |d: &[f64; 6]| {
+        Translation3::new(d[0], d[1], d[2])
+            * room_from_cam
+            * UnitQuaternion::from_scaled_axis(Vector3::new(d[3], d[4], d[5]))
+    };
+    let residuals = |d: &[f64; 6]| -> nalgebra::DVector<f64> {
+        let cam_from_room = moved(d).inverse();
+        let mut r = nalgebra::DVector::zeros(2 * n);
+        for (i, (w, q)) in world.iter().zip(image_px).enumerate() {
+            let c = cam_from_room * w;
+            let pr = if c.z > 1e-9 {
+                k.project_cam(&c)
+            } else {
+                Point2::new(1e6, 1e6)
+            };
+            r[2 * i] = pr.x - q.x;
+            r[2 * i + 1] = pr.y - q.y;
+        }
+        r
+    };
+    // The point the camera sees at the isocenter, in its own frame, and where a perturbed pose
+    // puts it in the room.
+    let iso_cam = cam_from_room * Point3::origin();
+    let iso_room = room_from_cam * iso_cam;
+    let r0 = residuals(&[0.0; 6]);
+    let mut jac = DMatrix::zeros(2 * n, 6);
+    let mut jac_iso = nalgebra::Matrix3x6::zeros();
+    for c in 0..6 {
+        let mut d = [0.0; 6];
+        d[c] = 1e-6;
+        jac.set_column(c, &((residuals(&d) - &r0) / 1e-6));
+        jac_iso.set_column(c, &((moved(&d) * iso_cam - iso_room) / 1e-6));
+    }
+    let info = jac.transpose() * &jac;
+    let cov = info.try_inverse()? * (sigma_px * sigma_px);
+    let (pos, ang) = (
+        cov[(0, 0)] + cov[(1, 1)] + cov[(2, 2)],
+        cov[(3, 3)] + cov[(4, 4)] + cov[(5, 5)],
+    );
+    let cov6 = nalgebra::Matrix6::from_fn(|i, j| cov[(i, j)]);
+    let iso = (jac_iso * cov6 * jac_iso.transpose()).trace();
+    let ok = [pos, ang, iso].iter().all(|v| v.is_finite() && *v >= 0.0);
+    ok.then(|| PoseUncertainty {
+        position_m: pos.sqrt(),
+        angle_rad: ang.sqrt(),
+        at_isocenter_m: iso.sqrt(),
+    })
+}
+
 /// Robust pose: RANSAC over EPnP on minimal samples, then EPnP and LM on the inliers.
 pub fn solve(
     k: &Intrinsics,

@@ -8,7 +8,7 @@ use std::path::Path;
 use nalgebra::{Isometry3, Point2, Point3};
 
 use super::detect::Detection;
-use super::pnp;
+use super::pnp::{self, PoseUncertainty};
 use crate::geometry::camera::{Camera, Intrinsics};
 use crate::sim::markers::{Marker, MarkerMount};
 
@@ -105,7 +105,21 @@ pub struct CameraFit {
     pub markers: usize,
     /// Corners used (inliers) and offered.
     pub corners: (usize, usize),
+    /// How well the markers pin the pose down (`None`: they do not), each inlier corner taken
+    /// once (the frames of a still camera repeat one measurement) at the larger of the RMS and
+    /// [`MIN_CORNER_SIGMA_PX`] per axis.
+    pub uncertainty: Option<PoseUncertainty>,
 }
+
+/// The least corner noise the uncertainty assumes, pixels per axis: a fit to a few markers can
+/// have a smaller RMS than the detector's real error.
+pub const MIN_CORNER_SIGMA_PX: f64 = 0.5;
+
+/// A pose that places what it sees at the isocenter less certainly than this (one standard
+/// deviation, metres; [`PoseUncertainty::at_isocenter_m`]) is not to be trusted: its camera
+/// needs more markers in view, or larger ones. The test run keeps a 2 cm margin. On the
+/// simulated suite three markers in view gave 8–10 mm, four or more 3–4 mm, two 42–65 mm.
+pub const MAX_ISOCENTER_SIGMA_M: f64 = 0.015;
 
 /// Calibrates one camera from its detections over several frames.
 pub fn calibrate_camera(
@@ -139,6 +153,31 @@ pub fn calibrate_camera(
         corners: world.len(),
     })?;
     let inliers = r.inliers.iter().filter(|b| **b).count();
+    // Each inlier corner once, at the mean of its detections.
+    let mut unique: Vec<(Point3<f64>, Point2<f64>, f64)> = Vec::new();
+    for ((w, q), _) in world
+        .iter()
+        .zip(&image)
+        .zip(&r.inliers)
+        .filter(|(_, i)| **i)
+    {
+        match unique.iter_mut().find(|(u, _, _)| u == w) {
+            Some((_, sum, n)) => {
+                *sum += q.coords;
+                *n += 1.0;
+            }
+            None => unique.push((*w, *q, 1.0)),
+        }
+    }
+    let (uw, ui): (Vec<Point3<f64>>, Vec<Point2<f64>>) =
+        unique.iter().map(|(w, q, n)| (*w, q / *n)).unzip();
+    let uncertainty = pnp::pose_uncertainty(
+        intrinsics,
+        &r.cam_from_room,
+        &uw,
+        &ui,
+        r.rms_px.max(MIN_CORNER_SIGMA_PX),
+    );
     Ok(CameraFit {
         camera: Camera {
             name: name.to_owned(),
@@ -148,6 +187,7 @@ pub fn calibrate_camera(
         rms_px: r.rms_px,
         markers: ids.len(),
         corners: (inliers, world.len()),
+        uncertainty,
     })
 }
 

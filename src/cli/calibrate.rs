@@ -5,8 +5,11 @@ use std::path::PathBuf;
 use anyhow::{Context as _, bail};
 use autocbct::calib::detect::detect;
 use autocbct::calib::files::{self, CalibratedCamera};
-use autocbct::calib::rig::{calibrate_camera, marker_corners_room, moved, read_markers};
+use autocbct::calib::rig::{
+    MAX_ISOCENTER_SIGMA_M, calibrate_camera, marker_corners_room, moved, read_markers,
+};
 use autocbct::carm::system::{System, builtin_table_path};
+use autocbct::geometry::camera::Camera;
 use autocbct::sensors::recording;
 
 /// Options of `calibrate`.
@@ -75,7 +78,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         .context("the table model has no patient surface")?;
     let surface = poses[link] * nalgebra::Isometry3::translation(0.0, 0.0, z);
     let corners = marker_corners_room(&markers, &surface);
-    let previous: Vec<autocbct::geometry::camera::Camera> = match &args.previous {
+    let previous: Vec<Camera> = match &args.previous {
         Some(p) => files::read_cameras(p)?
             .into_iter()
             .map(|c| c.camera)
@@ -86,8 +89,8 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     let mut out = Vec::new();
     let mut failures = Vec::new();
     println!(
-        "{:<16} {:>7} {:>11} {:>9}  vs previous",
-        "camera", "markers", "corners", "RMS (px)"
+        "{:<16} {:>7} {:>11} {:>9} {:>12}  vs previous",
+        "camera", "markers", "corners", "RMS (px)", "± iso (mm)"
     );
     for (ci, cam) in rec.cameras.iter().enumerate() {
         let Some(k) = &cam.intrinsics else {
@@ -104,7 +107,12 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
             .collect();
         match calibrate_camera(&cam.name, k, &dets, &corners) {
             Ok(fit) => {
+                let sigma_m = fit.uncertainty.map_or(f64::INFINITY, |u| u.at_isocenter_m);
+                let uncertain = sigma_m > MAX_ISOCENTER_SIGMA_M;
                 let note = match previous.iter().find(|p| p.name == cam.name) {
+                    // A pose the markers do not pin down says nothing about whether the camera
+                    // moved.
+                    _ if uncertain => "UNCERTAIN".into(),
                     Some(p) => {
                         let (dt, dr) = moved(&p.room_from_cam, &fit.camera.room_from_cam);
                         let flag = if dt > 0.01 || dr > 0.5 {
@@ -117,9 +125,42 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
                     None => "no previous calibration".into(),
                 };
                 println!(
-                    "{:<16} {:>7} {:>5}/{:<5} {:>9.2}  {note}",
-                    cam.name, fit.markers, fit.corners.0, fit.corners.1, fit.rms_px
+                    "{:<16} {:>7} {:>5}/{:<5} {:>9.2} {:>12.1}  {note}",
+                    cam.name,
+                    fit.markers,
+                    fit.corners.0,
+                    fit.corners.1,
+                    fit.rms_px,
+                    sigma_m * 1e3
                 );
+                if uncertain {
+                    // Nothing is lost: the file keeps the pose it had, where there was one.
+                    let kept = previous.iter().find(|p| p.name == cam.name);
+                    failures.push(format!(
+                        "camera {}: its {} marker(s) leave where it sees the isocenter \
+                         uncertain to ±{:.0} mm (at most ±{:.0} mm is trusted): put more markers \
+                         in its view, or larger ones; {}",
+                        cam.name,
+                        fit.markers,
+                        sigma_m * 1e3,
+                        MAX_ISOCENTER_SIGMA_M * 1e3,
+                        if kept.is_some() {
+                            "its previous pose is written instead"
+                        } else {
+                            "it is left out"
+                        }
+                    ));
+                    if let Some(p) = kept {
+                        out.push(CalibratedCamera {
+                            camera: Camera {
+                                intrinsics: *k,
+                                ..p.clone()
+                            },
+                            rms_px: None,
+                        });
+                    }
+                    continue;
+                }
                 out.push(CalibratedCamera {
                     camera: fit.camera,
                     rms_px: Some(fit.rms_px),
