@@ -59,7 +59,7 @@ pub fn back_project(
     flying_pixel_tol_at_1m_m: f64,
 ) -> PointCloud {
     let stride = stride.max(1);
-    let pixels = (view.depth.width.div_ceil(stride) * view.depth.height.div_ceil(stride)) as usize;
+    let pixels = pixels_sampled(view, stride);
     let mut cloud = PointCloud::default();
     cloud.positions_m.reserve(pixels);
     let coloured = view.rgb.width == view.depth.width && view.rgb.height == view.depth.height;
@@ -80,6 +80,11 @@ pub fn back_project(
         },
     );
     cloud
+}
+
+/// How many depth pixels a stride of `stride` visits in a view.
+fn pixels_sampled(view: &View, stride: u32) -> usize {
+    view.depth.width.div_ceil(stride) as usize * view.depth.height.div_ceil(stride) as usize
 }
 
 /// Calls `f` with each back-projected pixel of a view (room frame, metres) and its colour, when
@@ -163,10 +168,7 @@ pub fn fuse(views: &[(&View, &Camera)], opts: &FuseOptions) -> PointCloud {
             .is_none_or(|b| (0..3).all(|i| p[i] >= b.min_m[i] && p[i] <= b.max_m[i]))
     };
     let stride = opts.stride.max(1);
-    let pixels: usize = views
-        .iter()
-        .map(|(v, _)| (v.depth.width.div_ceil(stride) * v.depth.height.div_ceil(stride)) as usize)
-        .sum();
+    let pixels: usize = views.iter().map(|(v, _)| pixels_sampled(v, stride)).sum();
     let each = |f: &mut dyn FnMut([f32; 3], [u8; 3])| {
         for (v, c) in views {
             let tol = opts.flying_pixel_tol_at_1m_m;

@@ -156,7 +156,7 @@ fn undistorted(lens: Option<&Intrinsics>, p: DVec2) -> DVec2 {
 }
 
 /// The intrinsics of a camera whose lens has distortion; `None` for a pinhole.
-pub fn lens_of(camera: &Camera) -> Option<Intrinsics> {
+fn lens_of(camera: &Camera) -> Option<Intrinsics> {
     (!camera.intrinsics.is_undistorted()).then_some(camera.intrinsics)
 }
 
@@ -442,6 +442,36 @@ impl UprightCrop {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_crop_behind_a_lens_maps_raw_pixels_both_ways_and_is_upright_in_the_undistorted_image() {
+        let mut k = crate::geometry::camera::Intrinsics::l515_640x480();
+        k.distortion = [-0.25, 0.08, 0.001, -0.001, 0.0];
+        let c = UprightCrop {
+            size: 128,
+            centre_px: DVec2::new(420.0, 300.0),
+            x_axis: DVec2::new(0.0, 1.0),
+            scale: 2.0,
+            mirrored: false,
+            lens: Some(k),
+        };
+        for q in [
+            DVec2::new(0.5, 0.5),
+            DVec2::new(64.0, 64.0),
+            DVec2::new(127.0, 3.0),
+        ] {
+            let raw = c.to_image(q);
+            assert!((c.to_crop(raw) - q).length() < 1e-6, "{q} -> {raw}");
+            // The raw pixel is where the lens takes the undistorted one.
+            let pinhole = UprightCrop { lens: None, ..c }.to_image(q);
+            let through = k.distort_px(&Point2::new(pinhole.x, pinhole.y));
+            assert!((raw - DVec2::new(through.x, through.y)).length() < 1e-9);
+        }
+        // Away from the centre the lens moves the crop's corner by pixels.
+        let corner = c.to_image(DVec2::new(128.0, 128.0));
+        let pinhole = UprightCrop { lens: None, ..c }.to_image(DVec2::new(128.0, 128.0));
+        assert!((corner - pinhole).length() > 5.0, "{corner} {pinhole}");
+    }
 
     #[test]
     fn the_centre_grid_is_to_image_exactly() {
