@@ -239,6 +239,28 @@ fn reprojection_px(k: &Intrinsics, p: &Isometry3<f64>, w: &Point3<f64>, px: &Poi
     (q - px).norm()
 }
 
+/// The reprojection residuals (x, y per point, pixels) of `world` under a pose against `image`;
+/// a point behind the camera is far off.
+fn pixel_residuals(
+    k: &Intrinsics,
+    cam_from_room: &Isometry3<f64>,
+    world: &[Point3<f64>],
+    image: &[Point2<f64>],
+) -> nalgebra::DVector<f64> {
+    let mut r = nalgebra::DVector::zeros(2 * world.len());
+    for (i, (w, q)) in world.iter().zip(image).enumerate() {
+        let c = cam_from_room * w;
+        let pr = if c.z > 1e-9 {
+            k.project_cam(&c)
+        } else {
+            Point2::new(1e6, 1e6)
+        };
+        r[2 * i] = pr.x - q.x;
+        r[2 * i + 1] = pr.y - q.y;
+    }
+    r
+}
+
 /// Refines a pose with Levenberg–Marquardt on the pixel reprojection error of the given points.
 pub fn refine(
     k: &Intrinsics,
@@ -248,20 +270,7 @@ pub fn refine(
 ) -> Isometry3<f64> {
     let mut pose = start;
     let n = world.len();
-    let residuals = |p: &Isometry3<f64>| -> nalgebra::DVector<f64> {
-        let mut r = nalgebra::DVector::zeros(2 * n);
-        for (i, (w, q)) in world.iter().zip(image).enumerate() {
-            let c = p * w;
-            let pr = if c.z > 1e-9 {
-                k.project_cam(&c)
-            } else {
-                Point2::new(1e6, 1e6)
-            };
-            r[2 * i] = pr.x - q.x;
-            r[2 * i + 1] = pr.y - q.y;
-        }
-        r
-    };
+    let residuals = |p: &Isometry3<f64>| pixel_residuals(k, p, world, image);
     let apply = |p: &Isometry3<f64>, d: &[f64]| -> Isometry3<f64> {
         let dr = UnitQuaternion::from_scaled_axis(Vector3::new(d[0], d[1], d[2]));
         Isometry3::from_parts(Translation3::new(d[3], d[4], d[5]), dr) * p
@@ -346,21 +355,7 @@ pub fn pose_uncertainty(
             * room_from_cam
             * UnitQuaternion::from_scaled_axis(Vector3::new(d[3], d[4], d[5]))
     };
-    let residuals = |d: &[f64; 6]| -> nalgebra::DVector<f64> {
-        let cam_from_room = moved(d).inverse();
-        let mut r = nalgebra::DVector::zeros(2 * n);
-        for (i, (w, q)) in world.iter().zip(image_px).enumerate() {
-            let c = cam_from_room * w;
-            let pr = if c.z > 1e-9 {
-                k.project_cam(&c)
-            } else {
-                Point2::new(1e6, 1e6)
-            };
-            r[2 * i] = pr.x - q.x;
-            r[2 * i + 1] = pr.y - q.y;
-        }
-        r
-    };
+    let residuals = |d: &[f64; 6]| pixel_residuals(k, &moved(d).inverse(), world, image_px);
     // The point the camera sees at the isocenter, in its own frame, and where a perturbed pose
     // puts it in the room.
     let iso_cam = cam_from_room * Point3::origin();
