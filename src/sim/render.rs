@@ -237,8 +237,8 @@ fn rasterize(world: &World, cam: &Camera) -> Raster {
     r
 }
 
-/// Renders one camera, through its lens when its intrinsics carry distortion
-/// ([`super::lens`]).
+/// Renders one camera, through its lens when its intrinsics carry distortion (drawn on a
+/// wider pinhole canvas and remapped: `sim/lens.rs`).
 pub fn render_view(world: &World, cam: &Camera, sensor: &SensorSpec, seed: u64) -> RenderedView {
     if cam.intrinsics.is_undistorted() {
         return render_pinhole(world, cam, sensor, seed);
