@@ -4,8 +4,9 @@
 
 use glam::DVec2;
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
 use super::paper15::{Scored, to_paper15};
+use super::region::PatientRegion;
 use super::{DetectError, Detector};
 use crate::body::joints::PAPER15;
 use crate::geometry::camera::Camera;

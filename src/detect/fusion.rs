@@ -18,8 +18,9 @@ use std::path::{Path, PathBuf};
 use glam::DVec2;
 
 use super::DetectError;
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
 use super::paper15::Scored;
+use super::region::PatientRegion;
 use super::reliability::{Pair, Reliability, Underfoot};
 use crate::geometry::camera::Camera;
 use crate::sensors::DepthImage;

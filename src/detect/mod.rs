@@ -28,6 +28,7 @@ pub mod multiview;
 pub mod onnx;
 pub mod paper15;
 pub mod parts;
+pub mod region;
 pub mod reliability;
 pub mod score;
 pub mod sidecar;
@@ -66,8 +67,9 @@ pub(crate) mod testing {
 
 use glam::DVec2;
 
-pub use crop::{PatientRegion, UprightCrop};
+pub use crop::UprightCrop;
 pub use multiview::{Branches, MultiViewDetector, ViewDetections};
+pub use region::PatientRegion;
 pub use sidecar::{Branch, Sidecar};
 
 use crate::geometry::camera::Camera;

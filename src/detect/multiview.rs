@@ -11,9 +11,10 @@ use std::path::Path;
 
 use rayon::prelude::*;
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
 use super::fusion::Fusion;
 use super::onnx::VerifiedModel;
+use super::region::PatientRegion;
 use super::twin::TwinDetector;
 use super::view::{DepthNets, detect_view};
 use super::{DetectError, Detector, Keypoint2d};

@@ -5,7 +5,8 @@ use std::path::Path;
 
 use glam::DVec2;
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
+use super::region::PatientRegion;
 use super::sidecar::{Branch, Sidecar};
 use super::{DetectError, Detector, RawKeypoint};
 use crate::geometry::camera::Camera;

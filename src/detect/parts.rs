@@ -10,9 +10,10 @@
 
 use glam::DVec2;
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
 use super::depth_runs::depth_shifted_many;
 use super::paper15::Scored;
+use super::region::PatientRegion;
 use super::zoom::override_joints;
 use super::{DetectError, Detector};
 use crate::body::joints::KeypointSet;

@@ -17,7 +17,7 @@
 use glam::DVec2;
 use nalgebra::{DMatrix, DVector, Point2};
 
-use super::crop::PatientRegion;
+use super::region::PatientRegion;
 use super::visibility::median_depth_m;
 use crate::geometry::camera::Camera;
 use crate::sensors::DepthImage;

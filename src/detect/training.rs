@@ -11,8 +11,9 @@
 
 use glam::DVec2;
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
 use super::parts::Part;
+use super::region::PatientRegion;
 use super::zoom::{ZOOM_FRAMES, upper_body_zoom};
 use crate::body::joints::PAPER15;
 use crate::sim::{Scenario, SimulatedSuite};

@@ -12,7 +12,8 @@
 //! `keypoints2d::a_batch_of_crops_gives_what_the_crops_give_one_by_one_or_split_over_two_sessions`
 //! checks the shipped networks to the bit).
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
+use super::region::PatientRegion;
 use super::sidecar::Branch;
 use super::{DetectError, Detector, RawKeypoint};
 use crate::geometry::camera::Camera;

@@ -6,12 +6,13 @@
 
 use std::time::Instant;
 
-use super::crop::{PatientRegion, UprightCrop};
+use super::crop::UprightCrop;
 use super::depth_runs::depth_shifted;
 use super::fusion::{Fusion, ViewContext};
 use super::multiview::{Branches, DetectOptions, ViewDetections};
 use super::paper15::{Scored, to_paper15};
 use super::parts::refine_parts;
+use super::region::PatientRegion;
 use super::visibility::visibility;
 use super::zoom::{depth_zoom_crop, override_refined, upper_body_crop};
 use super::{DetectError, Detector, Keypoint2d};

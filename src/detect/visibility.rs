@@ -10,7 +10,7 @@
 use glam::DVec2;
 use nalgebra::Point2;
 
-use super::crop::PatientRegion;
+use super::region::PatientRegion;
 use crate::geometry::camera::Camera;
 use crate::sensors::DepthImage;
 

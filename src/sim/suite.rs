@@ -123,8 +123,8 @@ impl SimulatedSuite {
             &scenario.patient,
             &mut prng,
             &surface,
-            crate::detect::crop::SURFACE_HEAD_END_Y_M,
-            crate::detect::crop::SURFACE_FOOT_END_Y_M,
+            crate::detect::region::SURFACE_HEAD_END_Y_M,
+            crate::detect::region::SURFACE_FOOT_END_Y_M,
         );
         if let Some(key) = &scenario.carm.positioned_on {
             let id = crate::body::RoiId::from_key(key)
