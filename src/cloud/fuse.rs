@@ -162,11 +162,7 @@ fn agrees_with_neighbours(view: &View, x: u32, y: u32, z_m: f64, tol_at_1m_m: f6
 /// aligned with its depth colours its points grey.
 pub fn fuse(views: &[(&View, &Camera)], opts: &FuseOptions) -> PointCloud {
     const GREY: [u8; 3] = [180, 180, 180];
-    let inside = |p: &[f32; 3]| {
-        opts.crop
-            .as_ref()
-            .is_none_or(|b| (0..3).all(|i| p[i] >= b.min_m[i] && p[i] <= b.max_m[i]))
-    };
+    let inside = |p: &[f32; 3]| opts.crop.as_ref().is_none_or(|b| b.contains(p));
     let stride = opts.stride.max(1);
     let pixels: usize = views.iter().map(|(v, _)| pixels_sampled(v, stride)).sum();
     let each = |f: &mut dyn FnMut([f32; 3], [u8; 3])| {
@@ -194,13 +190,13 @@ pub fn fuse(views: &[(&View, &Camera)], opts: &FuseOptions) -> PointCloud {
     }
 }
 
-/// Keeps the points inside a box.
-pub fn crop(cloud: &mut PointCloud, b: &Aabb) {
-    let inside = |p: &[f32; 3]| (0..3).all(|i| p[i] >= b.min_m[i] && p[i] <= b.max_m[i]);
+/// Keeps the points inside a box, of a cloud already gathered: what the streaming must equal.
+#[cfg(test)]
+fn crop(cloud: &mut PointCloud, b: &Aabb) {
     let colored = cloud.has_colors();
     let mut out = PointCloud::default();
     for (i, p) in cloud.positions_m.iter().enumerate() {
-        if inside(p) {
+        if b.contains(p) {
             out.positions_m.push(*p);
             if colored {
                 out.colors.push(cloud.colors[i]);

@@ -37,6 +37,11 @@ impl Aabb {
         ]
     }
 
+    /// Whether a point lies in the box (its faces included).
+    pub fn contains(&self, p: &[f32; 3]) -> bool {
+        (0..3).all(|i| p[i] >= self.min_m[i] && p[i] <= self.max_m[i])
+    }
+
     /// The centre of the box.
     pub fn center_m(&self) -> [f32; 3] {
         [

@@ -78,8 +78,10 @@ impl VoxelGrid {
     }
 }
 
-/// One averaged point (and colour, when the cloud has colours) per occupied voxel.
-pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
+/// One averaged point (and colour, when the cloud has colours) per occupied voxel, of a cloud
+/// already gathered: what the room cloud's streaming must equal.
+#[cfg(test)]
+pub(crate) fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
     let colored = cloud.has_colors();
     let mut grid = VoxelGrid::new(voxel_m, cloud.len());
     for (i, p) in cloud.positions_m.iter().enumerate() {
