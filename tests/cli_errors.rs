@@ -306,6 +306,19 @@ fn eval_lab_writes_the_report_with_the_papers_tables() {
         .and_then(|v| v.parse::<f64>().ok())
         .expect("the S2 mean row");
     assert!(mean_l2 > 0.1 && mean_l2 < 6.0, "mean ℓ2 {mean_l2} cm");
+    // The stated uncertainty is checked per target: three runs, a coverage in per cent, and a
+    // stated radius that is a real width.
+    let radial = md
+        .lines()
+        .skip_while(|l| !l.starts_with("## The targets' stated uncertainty"))
+        .find(|l| l.starts_with("| right radial artery (RW) |"))
+        .expect("the uncertainty table's radial artery row");
+    let cells: Vec<&str> = radial.split('|').map(str::trim).collect();
+    assert_eq!(cells[2], "3", "{radial}");
+    let coverage: f64 = cells[3].trim_end_matches(" %").parse().expect(radial);
+    assert!((0.0..=100.0).contains(&coverage), "{radial}");
+    let radius_cm: f64 = cells[4].parse().expect(radial);
+    assert!(radius_cm > 0.1 && radius_cm < 30.0, "{radial}");
     assert!(dir.path().join("table_s2_l2.png").is_file());
     assert!(dir.path().join("ablation_rw.png").is_file());
     let bad = autocbct()

@@ -24,7 +24,7 @@ pub const ABLATION: [&str; 7] = [
 ];
 
 /// A positioning outcome.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct Target {
     /// Isocenter to the true target in the X–Y plane, metres (infinite when refused).
     pub error_xy_m: f64,
@@ -34,6 +34,20 @@ pub struct Target {
     pub state: Option<SuiteState>,
     /// The estimate was refined on depth (the crown, the forearm) rather than the fitted body's.
     pub from_depth: bool,
+    /// The 95 % radius the console stated with the estimate, metres (NaN when not known).
+    pub radius95_m: f64,
+}
+
+impl Default for Target {
+    fn default() -> Self {
+        Self {
+            error_xy_m: 0.0,
+            motion_s: 0.0,
+            state: None,
+            from_depth: false,
+            radius95_m: f64::NAN,
+        }
+    }
 }
 
 /// The head protocol's test run against the truth.
@@ -292,6 +306,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
         md,
         "\nX-ray time and dose before the scan are zero: positioning uses no X-ray (the simulator has none to give). ArT counts the tracked framesets at 15 framesets/s and the C-arm's simulated motion; the test run's compute (below) adds well under a second.\n"
     )?;
+    super::eval_uncertainty::section(&mut md, r, &names)?;
     // The test run.
     let v: Vec<&VtrRun> = r.runs.iter().filter_map(|run| run.vtr.as_ref()).collect();
     let tp = v.iter().filter(|x| x.detected && x.truly_hit).count();

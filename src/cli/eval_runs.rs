@@ -9,9 +9,9 @@
 //! view and frameset; the fitted mesh's mean 3D joint error (cm); for the right femoral artery
 //! (`rf`), the right radial artery (`rw`) and the head top, the isocenter's distance to the true
 //! target in the X–Y plane (cm; `inf` when the planner refused the move, empty when the target
-//! was not found) and whether the depth refinement placed it; the test run's outcome (a
-//! collision reported, one in the truth; compute ms); and the radial artery's error for each
-//! variant of the ablation.
+//! was not found), whether the depth refinement placed it and the 95 % radius the console
+//! stated with it (cm); the test run's outcome (a collision reported, one in the truth; compute
+//! ms); and the radial artery's error for each variant of the ablation.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -23,7 +23,8 @@ use super::eval_report::{ABLATION, Report, RunResult, Target};
 /// The CSV's header line.
 const HEADER: &str = "scenario,seed,table_height_offset_cm,table_longitudinal_offset_cm,\
 propeller_start_deg,s1_pck10,s1_pck15,s1_px,s2_mean_cm,\
-rf_error_xy_cm,rf_from_depth,rw_error_xy_cm,rw_from_depth,head_top_error_xy_cm,head_top_from_depth,\
+rf_error_xy_cm,rf_from_depth,rf_radius95_cm,rw_error_xy_cm,rw_from_depth,rw_radius95_cm,\
+head_top_error_xy_cm,head_top_from_depth,head_top_radius95_cm,\
 vtr_detected,vtr_truly_hit,vtr_ms";
 
 /// A length in metres as centimetres with two decimals; empty when there is none, `inf`
@@ -38,8 +39,13 @@ fn cm(m: Option<f64>) -> String {
 
 fn target_cells(t: &Option<Target>) -> String {
     match t {
-        None => ",".into(),
-        Some(t) => format!("{},{}", cm(Some(t.error_xy_m)), u8::from(t.from_depth)),
+        None => ",,".into(),
+        Some(t) => format!(
+            "{},{},{}",
+            cm(Some(t.error_xy_m)),
+            u8::from(t.from_depth),
+            cm(t.radius95_m.is_finite().then_some(t.radius95_m))
+        ),
     }
 }
 
@@ -133,11 +139,13 @@ mod tests {
         run.targets[0] = Some(Target {
             error_xy_m: 0.0123,
             from_depth: false,
+            radius95_m: 0.0345,
             ..Target::default()
         });
         run.targets[1] = Some(Target {
             error_xy_m: f64::INFINITY,
             from_depth: true,
+            radius95_m: f64::NAN,
             ..Target::default()
         });
         let r = Report {
@@ -150,7 +158,7 @@ mod tests {
         let text = csv(&r);
         let lines: Vec<&str> = text.lines().collect();
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 18 + ABLATION.len() - 1);
+        assert_eq!(columns, 21 + ABLATION.len() - 1);
         assert!(
             lines[0]
                 .split(',')
@@ -166,8 +174,12 @@ mod tests {
         let cells: Vec<&str> = lines[1].split(',').collect();
         assert_eq!(&cells[..5], ["lab-head", "1000", "-5", "-10", "-30"]);
         assert_eq!(cells[8], "2.00", "mean of 1 and 3 cm");
-        assert_eq!((cells[9], cells[10]), ("1.23", "0"));
-        assert_eq!((cells[11], cells[12]), ("inf", "1"));
-        assert_eq!((cells[13], cells[14]), ("", ""), "no head target");
+        assert_eq!((cells[9], cells[10], cells[11]), ("1.23", "0", "3.45"));
+        assert_eq!((cells[12], cells[13], cells[14]), ("inf", "1", ""));
+        assert_eq!(
+            (cells[15], cells[16], cells[17]),
+            ("", "", ""),
+            "no head target"
+        );
     }
 }

@@ -294,9 +294,13 @@ fn run_one(
                 RoiId::RadialArteryRight => f.forearms[0].is_some(),
                 _ => false,
             };
-            result.targets[slot] = target(id)
-                .and_then(|t| position(sim, &start, t.location.position, &truth.rois, id, proto))
-                .map(|p| Target { from_depth, ..p });
+            result.targets[slot] = target(id).and_then(|t| {
+                position(sim, &start, t.location.position, &truth.rois, id, proto).map(|p| Target {
+                    from_depth,
+                    radius95_m: t.radius95_m,
+                    ..p
+                })
+            });
         }
         // The head protocol's virtual test run at the head position, against the truth.
         if let Some(Target {
@@ -346,6 +350,7 @@ fn position(
             motion_s: 0.0,
             state: None,
             from_depth: false,
+            radius95_m: f64::NAN,
         });
     };
     // The true target rides with the table.
@@ -361,6 +366,7 @@ fn position(
         motion_s: motion_time(suite, start, &p.state),
         state: Some(p.state),
         from_depth: false,
+        radius95_m: f64::NAN,
     })
 }
 

@@ -9,6 +9,7 @@ mod eval;
 mod eval_report;
 mod eval_runs;
 mod eval_suite;
+mod eval_uncertainty;
 mod fusion_fit;
 mod sim;
 mod track;
