@@ -22,6 +22,9 @@ use crate::render3d::Scene;
 
 use super::suite_view::SuiteView;
 
+/// What the ± figure beside a target means, for its hover text.
+const TARGET_RADIUS_HINT: &str = "± is the 95 % radius of the fitted body's uncertainty at the target. The evaluation report (autocbct eval) checks it against the truth on the simulated suites: it bounds the error in most runs, but it is wider than the typical error, and a larger radius says little about which placement is the worse one. Read it as a bound.";
+
 /// The operator's target, from the body map.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Target {
@@ -394,7 +397,8 @@ impl CArmPanel {
                 }
             });
         if let Some(t) = &self.target {
-            ui.label(format!("Target: {}", t.label));
+            ui.label(format!("Target: {}", t.label))
+                .on_hover_text(TARGET_RADIUS_HINT);
         } else {
             ui.label(egui::RichText::new("No target: pick a region on the body map").weak());
         }

@@ -101,6 +101,17 @@ pub struct Report {
     pub wall_s: f64,
 }
 
+impl Report {
+    /// The runs' outcomes for target `k` (0 the femoral artery, 1 the radial artery, 2 the
+    /// head top), those that placed it.
+    pub fn targets(&self, k: usize) -> Vec<&Target> {
+        self.runs
+            .iter()
+            .filter_map(|run| run.targets.get(k).and_then(Option::as_ref))
+            .collect()
+    }
+}
+
 // The paper's figures (supplementary Tables S1, S2 and S3; Tables 1–3).
 const PAPER_S1: [(&str, f64, f64); 12] = [
     ("R.Ak.", 94.6, 99.4),
@@ -270,11 +281,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
         ("0.86", "100 %", "24.61", "3"),
     ];
     for (k, name) in names.iter().enumerate() {
-        let t: Vec<&Target> = r
-            .runs
-            .iter()
-            .filter_map(|run| run.targets[k].as_ref())
-            .collect();
+        let t = r.targets(k);
         let reached: Vec<f64> = t
             .iter()
             .map(|x| x.error_xy_m)
@@ -401,11 +408,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
         )?;
     }
     for (k, name) in names.iter().enumerate() {
-        let t: Vec<&Target> = r
-            .runs
-            .iter()
-            .filter_map(|run| run.targets[k].as_ref())
-            .collect();
+        let t = r.targets(k);
         let miss = t.iter().filter(|x| x.error_xy_m >= 0.025).count();
         if miss > 0 {
             let crown_used = t.iter().any(|x| x.from_depth);

@@ -26,7 +26,8 @@ pub struct Calibration {
     /// Median X–Y error, metres.
     pub median_error_m: f64,
     /// Spearman's rank correlation of the radius with the error (1: the radius orders the
-    /// runs exactly as their errors do; 0: it says nothing about which run is worse).
+    /// runs exactly as their errors do; 0: it says nothing about which run is worse; NaN when
+    /// either side has no spread).
     pub rank_correlation: f64,
     /// Runs that missed ([`MISS_M`] or more) and how many of them had a stated radius at or
     /// above the miss distance (warned that they could miss).
@@ -122,21 +123,21 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
     )?;
     writeln!(md, "|---|---|---|---|---|---|---|")?;
     for (k, name) in names.iter().enumerate() {
-        let t: Vec<&Target> = r
-            .runs
-            .iter()
-            .filter_map(|run| run.targets[k].as_ref())
-            .collect();
+        let t = r.targets(k);
         match calibration(&t) {
             None => writeln!(md, "| {name} | 0 | – | – | – | – | – |")?,
             Some(c) => writeln!(
                 md,
-                "| {name} | {} | {:.0} % | {:.2} | {:.2} | {:.2} | {} of {} |",
+                "| {name} | {} | {:.0} % | {:.2} | {:.2} | {} | {} of {} |",
                 c.runs,
                 100.0 * c.coverage,
                 100.0 * c.median_radius_m,
                 100.0 * c.median_error_m,
-                c.rank_correlation,
+                if c.rank_correlation.is_finite() {
+                    format!("{:.2}", c.rank_correlation)
+                } else {
+                    "– (nothing to rank: one run, or all equal)".to_owned()
+                },
                 c.misses.1,
                 c.misses.0
             )?,
