@@ -13,6 +13,7 @@ use nalgebra::Point2;
 use super::region::PatientRegion;
 use crate::geometry::camera::{Camera, Intrinsics};
 use crate::geometry::pixel_rays::PixelRays;
+use crate::util::bilinear::bilinear_rgb;
 use crate::util::round::{floor_i32, round_non_negative};
 
 /// A square crop: crop pixel → image pixel is `centre + rotation · scale · (q − size / 2)`,
@@ -237,15 +238,8 @@ impl UprightCrop {
                     px.fill(0);
                     continue;
                 }
-                let (x0, y0) = (fx as usize, fy as usize);
-                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-                let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
-                let at = |x: usize, y: usize| &rgb[(y * w + x) * 3..(y * w + x) * 3 + 3];
-                let (p00, p10, p01, p11) = (at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1));
-                for (c, v) in px.iter_mut().enumerate() {
-                    let top = f64::from(p00[c]) * (1.0 - ax) + f64::from(p10[c]) * ax;
-                    let bot = f64::from(p01[c]) * (1.0 - ax) + f64::from(p11[c]) * ax;
-                    *v = round_non_negative(top * (1.0 - ay) + bot * ay);
+                for (v, c) in px.iter_mut().zip(bilinear_rgb(rgb, w, h, fx, fy)) {
+                    *v = round_non_negative(c);
                 }
             }
         }

@@ -13,6 +13,7 @@ use nalgebra::Point2;
 use super::render::RenderedView;
 use crate::geometry::camera::{Camera, Intrinsics};
 use crate::geometry::pixel_rays::PixelRays;
+use crate::util::bilinear::bilinear_rgb;
 
 /// The pinhole canvas that holds a distorted camera's field of view, and where its pixel (0, 0)
 /// lies in the undistorted image.
@@ -106,16 +107,13 @@ impl Canvas {
                 let (i, j) = (y * w + x, cy as usize * cw + cx as usize);
                 // Colour bilinear between the four nearest canvas pixel centres, as a lens
                 // blurs; depth, truth and object from the nearest, as a sensor reads them.
-                let (fx, fy) = ((ux - 0.5).max(0.0), (uy - 0.5).max(0.0));
-                let (x0, y0) = (fx as usize, fy as usize);
-                let (x0, y0) = (x0.min(cw - 1), y0.min(ch - 1));
-                let (x1, y1) = ((x0 + 1).min(cw - 1), (y0 + 1).min(ch - 1));
-                let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
-                let at = |x: usize, y: usize, c: usize| f64::from(canvas.rgb[(y * cw + x) * 3 + c]);
-                for c in 0..3 {
-                    let top = at(x0, y0, c) * (1.0 - ax) + at(x1, y0, c) * ax;
-                    let bottom = at(x0, y1, c) * (1.0 - ax) + at(x1, y1, c) * ax;
-                    out.rgb[i * 3 + c] = (top * (1.0 - ay) + bottom * ay).round() as u8;
+                let (fx, fy) = (
+                    (ux - 0.5).clamp(0.0, (cw - 1) as f64),
+                    (uy - 0.5).clamp(0.0, (ch - 1) as f64),
+                );
+                let colour = bilinear_rgb(&canvas.rgb, cw, ch, fx, fy);
+                for (v, c) in out.rgb[i * 3..i * 3 + 3].iter_mut().zip(colour) {
+                    *v = c.round() as u8;
                 }
                 out.depth_mm[i] = canvas.depth_mm[j];
                 out.true_depth_m[i] = canvas.true_depth_m[j];

@@ -1,8 +1,10 @@
-//! Small helpers shared by several modules: atomic file writes and checksums.
+//! Small helpers shared by several modules: atomic file writes and checksums here; a seeded
+//! random source, exact fast rounding and bilinear colour sampling in the submodules.
 //!
 //! Every output the program writes goes through [`write_atomically`], so a crash or a full disk
 //! never leaves a half-written file where a good one is expected.
 
+pub mod bilinear;
 pub mod rng;
 pub mod round;
 
