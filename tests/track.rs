@@ -200,3 +200,69 @@ fn a_knocked_camera_is_the_one_left_out() {
     assert!(share[2] > 0.5, "the knocked camera: {share:?}");
     assert!(share[0] < 0.2 && share[1] < 0.2, "the others: {share:?}");
 }
+
+/// The planner moves the table to bring a target into reach, and the patient moves with it.
+/// The tracker consolidates on the table top, so the patient model follows the table at once.
+/// Consolidated in the room, every joint would have seemed to jump 14 cm. The jump was held off
+/// as noise until the drift test confirmed it. Measured before the change, on the first frameset
+/// after the move: the joints 13.2 cm from the patient, the radial artery 8.8 cm (and 0.5–0.7 cm
+/// and 0.2–0.5 cm on either side of the move with it).
+#[test]
+fn the_patient_model_follows_the_table_when_it_moves() {
+    let Some(backend) = backend() else { return };
+    let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-radial").unwrap(), 1).unwrap();
+    let det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
+    let body = Arc::new(Body::load_default().unwrap());
+    let est = BodyEstimator::new(
+        body,
+        BodyRegressor::load(&backend, &default_path()).unwrap(),
+    );
+    let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
+    let mut state = sim.initial_state.clone();
+    let head_first = sim.patient.sample.head_first;
+    let mean_error_cm = |f: &autocbct::track::TrackFrame, truth: &[[f64; 3]]| {
+        let e: Vec<f64> = f
+            .joints
+            .iter()
+            .zip(truth)
+            .filter_map(|(j, t)| {
+                let p = j.as_ref()?.point;
+                Some(((p.x - t[0]).powi(2) + (p.y - t[1]).powi(2) + (p.z - t[2]).powi(2)).sqrt())
+            })
+            .collect();
+        100.0 * e.iter().sum::<f64>() / e.len().max(1) as f64
+    };
+    for k in 0..14 {
+        if k == 8 {
+            // 10 cm along the table and 10 cm across it: 14 cm in all.
+            for (joint, by) in [("table_longitudinal", 0.10), ("table_lateral", 0.10)] {
+                let v = sim.suite.get(&state, joint).unwrap();
+                sim.suite.set(&mut state, joint, v + by);
+            }
+        }
+        let region = PatientRegion::for_suite(&sim.suite, &state, head_first).unwrap();
+        let (fs, truth) = sim.frame(k, &state);
+        let f = tracker.step(&fs, &region).unwrap();
+        let joints_cm = mean_error_cm(&f, &truth.paper15);
+        let radial_cm = f.body.as_ref().ok().and_then(|b| {
+            let t = b
+                .targets
+                .iter()
+                .find(|t| t.location.id.key() == "radial_artery_right")?;
+            let tr = truth.rois.get("radial_artery_right")?;
+            let p = t.location.position;
+            Some(100.0 * (p.x - tr[0]).hypot(p.y - tr[1]))
+        });
+        eprintln!(
+            "frameset {k}: mean joint error {joints_cm:.2} cm, right radial artery {radial_cm:?} cm"
+        );
+        if k >= 5 {
+            assert!(
+                joints_cm < 4.0,
+                "frameset {k}: the joints are {joints_cm:.2} cm off"
+            );
+            let r = radial_cm.expect("the radial artery located");
+            assert!(r < 3.0, "frameset {k}: the radial artery is {r:.2} cm off");
+        }
+    }
+}

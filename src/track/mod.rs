@@ -155,6 +155,39 @@ impl Default for TrackerOptions {
     }
 }
 
+/// Consolidates a frameset's joints in the table top's frame and hands them back in the room
+/// frame. The patient lies on the table: when the table moves (the planner moves it to bring a
+/// target into reach), the joints move with it, and in the table's frame their history stays
+/// where it was. Consolidated in the room, the same move would look like a jump of every joint,
+/// held off as noise until the drift test confirmed it a window later, the patient model left
+/// behind where the table was.
+fn consolidate_on_table(
+    consolidator: &mut Consolidator,
+    room: &[Option<Scored>],
+    region: &PatientRegion,
+) -> Vec<Option<Scored>> {
+    let room_from_table = region.room_from_surface;
+    let on_table: Vec<Option<Scored>> = room
+        .iter()
+        .map(|j| {
+            j.map(|s| Scored {
+                point: room_from_table.inverse_transform_point(&s.point),
+                ..s
+            })
+        })
+        .collect();
+    consolidator
+        .push(&on_table)
+        .into_iter()
+        .map(|j| {
+            j.map(|s| Scored {
+                point: room_from_table * s.point,
+                ..s
+            })
+        })
+        .collect()
+}
+
 /// The patient tracker.
 pub struct Tracker {
     detector: MultiViewDetector,
@@ -305,7 +338,7 @@ impl Tracker {
             })
             .collect();
         let joints = if self.options.consolidate {
-            self.consolidator.push(&candidates)
+            consolidate_on_table(&mut self.consolidator, &candidates, region)
         } else {
             candidates
         };
