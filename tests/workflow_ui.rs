@@ -525,3 +525,119 @@ fn in_a_room_without_markers_a_knocked_camera_is_doubted_and_the_scan_waits() {
         );
     }
 }
+
+/// The isocenter's X–Y distance from the right radial artery's truth in the newest snapshot
+/// made at the C-arm's and table's current pose, cm.
+fn isocenter_off_the_radial_artery_cm(app: &mut ConsoleApp) -> Option<f64> {
+    let truth = app.live()?.in_sync()?.truth.clone()?;
+    let t = truth.rois.get("radial_artery_right")?;
+    let iso = app.carm_panel()?.isocenter()?;
+    Some(100.0 * (iso.x - t[0]).hypot(iso.y - t[1]))
+}
+
+/// Moves one table joint by `by_m` by hand (service use) and waits until it is still.
+fn move_the_table_by_hand(h: &mut Harness<'static, ConsoleApp>, joint: &str, by_m: f64) {
+    {
+        let c = h.state_mut().carm_panel().unwrap();
+        let v = c.suite().get(&c.state(), joint).unwrap();
+        c.command_joints(vec![(joint.into(), v + by_m)])
+            .expect("the table move is sent");
+    }
+    h.run_steps(1);
+    step_until(h, "the table to stop", Duration::from_secs(60), |app| {
+        !app.carm_panel().unwrap().is_moving()
+    });
+}
+
+/// The target is a point on the patient, not in the room. Picked before someone moves the
+/// table by hand, it moves with the table, and the C-arm goes to where the patient now is.
+/// Moved by hand after the arrival, the table takes the patient off the isocenter: the console
+/// says so, holds the scan, and one more "Move to target" puts it right.
+#[test]
+fn the_target_stays_on_the_patient_when_the_table_is_moved_by_hand() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = lab_radial_console();
+    step_until(
+        &mut h,
+        "the patient model",
+        Duration::from_secs(120),
+        |app| app.workflow_states().0[0] == StepState::Done,
+    );
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    let picked = h.state_mut().carm_panel().unwrap().target_room().unwrap();
+
+    // 1. Before the move: the table goes 6 cm across, and the target with it.
+    move_the_table_by_hand(&mut h, "table_lateral", 0.06);
+    let moved = h.state_mut().carm_panel().unwrap().target_room().unwrap() - picked;
+    eprintln!("the target moved {moved:?} m with the table");
+    assert!(
+        (moved.x - 0.06).abs() < 0.01 && moved.y.abs() < 0.01,
+        "the target moved {moved:?} with the table's 6 cm"
+    );
+    h.run_steps(5);
+    h.get_by_label("Move to target").click();
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(
+        &mut h,
+        "a frameset at the arrival",
+        Duration::from_secs(60),
+        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
+    );
+    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
+    eprintln!("arrived {off:.2} cm from the radial artery");
+    assert!(
+        off < 3.0,
+        "the isocenter is {off:.2} cm off the radial artery"
+    );
+
+    // 2. After the arrival: the table goes 5 cm along by hand.
+    move_the_table_by_hand(&mut h, "table_longitudinal", 0.05);
+    step_until(&mut h, "off target", Duration::from_secs(120), |app| {
+        matches!(app.carm_panel().unwrap().status, MoveStatus::OffTarget(_))
+    });
+    h.run_steps(2);
+    let states = h.state_mut().workflow_states();
+    assert!(
+        matches!(&states.0[2], StepState::Blocked(why) if why.contains("Move to target again")),
+        "{states:?}"
+    );
+    assert!(!start_scan_enabled(&h), "the scan is held off target");
+    assert!(
+        h.state_mut()
+            .status()
+            .messages()
+            .iter()
+            .any(|m| m.text.starts_with("Off target")),
+        "the status log says so"
+    );
+    h.snapshot_options("flow-off-target", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 3. "Move to target" again: on the patient where the table put them.
+    h.get_by_label("Move to target").click();
+    step_until(
+        &mut h,
+        "the second arrival",
+        Duration::from_secs(120),
+        arrived,
+    );
+    step_until(
+        &mut h,
+        "a frameset at the second arrival",
+        Duration::from_secs(60),
+        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
+    );
+    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
+    eprintln!("arrived again {off:.2} cm from the radial artery");
+    assert!(
+        off < 3.0,
+        "the isocenter is {off:.2} cm off the radial artery"
+    );
+    results.unwrap();
+}

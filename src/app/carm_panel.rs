@@ -30,8 +30,11 @@ const TARGET_RADIUS_HINT: &str = "± is the 95 % radius of the fitted body's unc
 pub struct Target {
     /// What it is ("Right radial artery").
     pub label: String,
-    /// Where, in the room frame.
+    /// Where, in the room frame, with the table where it was when the target was located.
     pub position: Point3<f64>,
+    /// The same point on the table top (the patient-surface frame), when the table model has
+    /// one: the target is a point on the patient, and moves with the table.
+    pub on_table: Option<Point3<f64>>,
     /// The protocol it goes with.
     pub protocol: String,
 }
@@ -54,6 +57,8 @@ pub enum MoveStatus {
     Stopped(String),
     /// Refused.
     Refused(String),
+    /// Arrived, then the patient moved off the isocenter (why, in the operator's words).
+    OffTarget(String),
 }
 
 /// The panel's state.
@@ -69,6 +74,7 @@ pub struct CArmPanel {
     pub protocol: String,
     target: Option<Target>,
     plan: Option<Result<Plan, PlanError>>,
+    hold: Option<String>,
     /// The motion's status.
     pub status: MoveStatus,
     addr: String,
@@ -110,6 +116,7 @@ impl CArmPanel {
             protocols,
             target: None,
             plan: None,
+            hold: None,
             status: MoveStatus::Idle,
             addr: "127.0.0.1:7410".into(),
             token: String::new(),
@@ -171,17 +178,54 @@ impl CArmPanel {
         self.target.as_ref()
     }
 
+    /// Where the target is in the room now: where it was located, moved with the table since.
+    pub fn target_room(&self) -> Option<Point3<f64>> {
+        self.target.as_ref().map(|t| self.room_now(t))
+    }
+
+    /// Where a target is in the room with the table where the driver reports it.
+    pub fn room_now(&self, t: &Target) -> Point3<f64> {
+        let surface = self.suite.patient_surface(&self.suite.pose(&self.state()));
+        match (t.on_table, surface) {
+            (Some(p), Some(room_from_table)) => room_from_table * p,
+            _ => t.position,
+        }
+    }
+
+    /// The isocenter where the driver reports the C-arm, in the room frame.
+    pub fn isocenter(&self) -> Option<Point3<f64>> {
+        Some(self.suite.beam(&self.suite.pose(&self.state()))?.isocenter)
+    }
+
+    /// Replaces the target with where the live patient model now puts it, keeping the motion's
+    /// status; re-plans.
+    pub fn follow_target(&mut self, target: Target) {
+        self.target = Some(target);
+        self.replan();
+    }
+
+    /// Holds "Move to target" for a reason (the patient model cannot vouch for the target), or
+    /// releases it.
+    pub fn set_hold(&mut self, why: Option<String>) {
+        self.hold = why;
+    }
+
+    /// Why "Move to target" is held, if it is.
+    pub fn hold(&self) -> Option<&str> {
+        self.hold.as_deref()
+    }
+
     /// The plan for the current target, if any.
     pub fn current_plan(&self) -> Option<&Result<Plan, PlanError>> {
         self.plan.as_ref()
     }
 
     fn replan(&mut self) {
-        self.plan = match (&self.target, self.protocol()) {
+        self.plan = match (self.target_room(), self.protocol()) {
             (Some(t), Some(p)) => Some(plan(
                 &self.suite,
                 &self.state(),
-                t.position,
+                t,
                 p,
                 &PlanOptions::default(),
             )),
@@ -191,17 +235,18 @@ impl CArmPanel {
 
     /// The isocenter's distance from the target now, metres.
     pub fn distance_to_target(&self) -> Option<f64> {
-        let t = self.target.as_ref()?;
         let plan = self.plan.as_ref()?.as_ref().ok()?;
-        let beam = self.suite.beam(&self.suite.pose(&self.state()))?;
         // The target moves with the table: compare with where the plan put it.
-        let _ = t;
-        Some((beam.isocenter - plan.target_after).norm())
+        Some((self.isocenter()? - plan.target_after).norm())
     }
 
     /// Starts the move to the planned position.
     pub fn move_to_target(&mut self) {
         self.replan();
+        if let Some(why) = &self.hold {
+            self.status = MoveStatus::Refused(format!("Not sent: {why}"));
+            return;
+        }
         let plan = match &self.plan {
             Some(Ok(p)) => p.clone(),
             Some(Err(e)) => {
@@ -411,11 +456,15 @@ impl CArmPanel {
             ui.colored_label(c, text);
         }
         ui.horizontal(|ui| {
-            let can_move = matches!(self.plan, Some(Ok(_))) && !s.moving;
+            let can_move = matches!(self.plan, Some(Ok(_))) && !s.moving && self.hold.is_none();
+            let disabled_why = match &self.hold {
+                Some(why) => format!("Held: {why}"),
+                None => "Pick a reachable target first".to_owned(),
+            };
             if ui
                 .add_enabled(can_move, egui::Button::new("Move to target"))
                 .on_hover_text("Move the C-arm (and the table if needed) so the isocenter is on the target. No X-ray.")
-                .on_disabled_hover_text("Pick a reachable target first")
+                .on_disabled_hover_text(disabled_why)
                 .clicked()
             {
                 self.move_to_target();
@@ -455,7 +504,19 @@ impl CArmPanel {
             MoveStatus::Refused(why) => {
                 ui.colored_label(egui::Color32::from_rgb(235, 90, 80), why);
             }
+            MoveStatus::OffTarget(why) => {
+                ui.colored_label(
+                    egui::Color32::from_rgb(230, 180, 60),
+                    format!("Off target: {why}"),
+                );
+            }
             MoveStatus::Idle => {}
+        }
+        if let Some(why) = &self.hold {
+            ui.colored_label(
+                egui::Color32::from_rgb(230, 180, 60),
+                format!("Move held: {why}"),
+            );
         }
         egui::CollapsingHeader::new("Joints").show(ui, |ui| {
             egui::Grid::new("carm-joints").striped(true).show(ui, |ui| {

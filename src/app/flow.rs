@@ -8,14 +8,13 @@ use std::sync::{Arc, RwLock};
 
 use super::ConsoleApp;
 use super::body_map::protocol_for;
-use super::carm_panel::{MoveStatus, Target};
+use super::carm_panel::MoveStatus;
 use super::status::Severity;
 use super::vtr_panel::VtrAction;
 use super::workflow::StepState;
 use crate::body::RoiId;
 use crate::carm::system::SuiteState;
 use crate::cloud::PointCloud;
-use crate::render3d::primitives;
 use crate::vtr::hook::VtrHook;
 use crate::vtr::{Verdict, VtrConfig};
 
@@ -34,6 +33,7 @@ pub struct Flow {
     was_arrived: bool,
     last_move: Option<u64>,
     equipment_seen: Vec<bool>,
+    pub(super) following: super::target_follow::Following,
     /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
     pub interactions: usize,
     /// The scan run was sent.
@@ -60,48 +60,21 @@ impl ConsoleApp {
 
     /// Picks a target on the live patient; the C-arm panel plans to it.
     pub fn pick_target(&mut self, id: RoiId) -> Result<(), String> {
-        let patient = self
+        let snap = self
             .live
             .as_ref()
             .and_then(|l| l.latest())
-            .and_then(|s| s.patient.clone())
+            .cloned()
             .ok_or("no patient model yet: the target cannot be located")?;
-        let t = patient
-            .target(id)
-            .ok_or_else(|| format!("{} is not located on the patient model", id.label()))?;
         let carm = self.carm.as_mut().ok_or("no C-arm model loaded")?;
-        let p = t.location.position;
-        carm.protocol = protocol_for(id).to_owned();
-        let on_crown = match id {
-            RoiId::HeadTop if patient.crown.is_some() => ", on the crown seen in depth",
-            RoiId::RadialArteryRight if patient.forearms[0].is_some() => {
-                ", on the forearm seen in depth"
-            }
-            RoiId::RadialArteryLeft if patient.forearms[1].is_some() => {
-                ", on the forearm seen in depth"
-            }
-            _ => "",
-        };
-        carm.set_target(Some(Target {
-            label: format!(
-                "{} (±{:.1} cm, 95 %{on_crown})",
-                id.label(),
-                t.radius95_m * 100.0
-            ),
-            position: nalgebra::Point3::new(p.x, p.y, p.z),
-            protocol: protocol_for(id).to_owned(),
-        }));
+        let (target, radius95_m) = super::target_follow::locate(&snap, carm, id)?;
+        let p = target.position;
+        carm.set_target(Some(target));
         self.flow.body_map.picked = Some(id);
+        self.flow.following = Default::default();
         self.flow.interactions += 1;
         self.flow.vtr.invalidate(&mut self.scene);
-        self.scene.set(
-            TARGET_LAYER,
-            primitives::marker(
-                p.as_vec3(),
-                (t.radius95_m as f32).max(0.012),
-                [60, 200, 255, 170],
-            ),
-        );
+        super::target_follow::show_marker(self, radius95_m);
         self.status.push(
             Severity::Info,
             format!(
@@ -125,6 +98,10 @@ impl ConsoleApp {
                     .push(Severity::Info, format!("Source: {}", l.label()));
                 let panel = l.carm_panel();
                 self.live = Some(l);
+                // A target belongs to the patient it was picked on.
+                if let Some(c) = &mut self.carm {
+                    c.set_target(None);
+                }
                 self.flow = Flow::default();
                 self.scene.remove(TARGET_LAYER);
                 self.scene.remove(super::vtr_panel::COLLISION_LAYER);
@@ -197,6 +174,7 @@ impl ConsoleApp {
             }
             (Some(_), Some(MoveStatus::Moving { .. })) => (StepState::Busy, "moving".into()),
             (Some(_), Some(MoveStatus::Refused(why))) => (StepState::Blocked(why), String::new()),
+            (Some(_), Some(MoveStatus::OffTarget(why))) => (StepState::Blocked(why), String::new()),
             (Some(_), Some(MoveStatus::Stopped(why))) => {
                 (StepState::Blocked(format!("stopped: {why}")), String::new())
             }
@@ -247,6 +225,7 @@ impl ConsoleApp {
 
     /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation.
     pub(super) fn flow_tick(&mut self, dt: f64) {
+        self.follow_tick();
         let Some(carm) = &mut self.carm else { return };
         let state = carm.state();
         let synced = self

@@ -150,6 +150,15 @@ impl LiveInput {
         self.worker.send(Command::Seek(index));
     }
 
+    /// How long the source has sent nothing new, seconds (None while paused, or before its
+    /// first snapshot).
+    pub fn silent_for_s(&self) -> Option<f64> {
+        if self.paused {
+            return None;
+        }
+        self.received_at.map(|at| at.elapsed().as_secs_f64())
+    }
+
     /// The status bar's view of the source: stage times, and a warning when the newest snapshot
     /// is older than two seconds (a stale source), a camera has moved since calibration, or
     /// there is no patient model.

@@ -18,6 +18,7 @@ pub mod selftest_scene;
 pub mod source;
 pub mod status;
 pub mod suite_view;
+pub mod target_follow;
 pub mod tiles;
 pub mod vtr_panel;
 pub mod workflow;

@@ -1,0 +1,260 @@
+//! The picked target stays the patient's: it moves with the table, follows the live patient
+//! model until the C-arm is sent, and "Move to target" is held while the cameras cannot vouch
+//! for it.
+//!
+//! A target picked on the body map is a point on the patient at the moment of the pick. Three
+//! things can make it wrong before the C-arm gets there, and each is handled here:
+//! - the table moves: the target is kept on the table top ([`Target::on_table`]), so it moves
+//!   with the table;
+//! - the patient moves: until a move is sent, each new patient model relocates the target when
+//!   it has moved more than [`FOLLOW_M`] (less is the model's own jitter, and the pick stands);
+//! - the model stops being current: the cameras send no frames for [`SILENT_S`], or (before
+//!   the move) the model no longer locates the target. Then "Move to target" is held, with the
+//!   reason, until it is current again.
+//!
+//! Once a move is sent, the target stays where it is on the table: with the C-arm at the
+//! target, the cameras see it partly through the C-arm, and the model is not to be trusted
+//! there (measured in `tests/workflow_ui.rs`: on arrival at the radial artery, the model put it
+//! 3.3–4.7 cm from the isocenter while the truth was 1.1 cm from it). After the arrival, a table
+//! or C-arm moved by hand that takes the isocenter more than [`DRIFT_M`] off the target turns
+//! the arrival into "off target": the test run is void, the scan is held, and "Move to target"
+//! puts it right. That check is the joints' kinematics, not the cameras, so it cannot raise a
+//! false alarm; a patient who moves on the table after the arrival is for the technologist to
+//! see.
+
+use super::ConsoleApp;
+use super::carm_panel::{CArmPanel, MoveStatus, Target};
+use super::source::Snapshot;
+use super::status::Severity;
+use crate::body::RoiId;
+use crate::render3d::primitives;
+
+/// Before the move, the target follows the patient model when it has moved this much, metres.
+/// Less is the model's own jitter: on the default scenario, still, the target moved 6–12 mm
+/// from one frameset to the next.
+pub const FOLLOW_M: f64 = 0.02;
+
+/// After the arrival, the isocenter is off target when it is this far from the target (moved
+/// with the table), metres.
+pub const DRIFT_M: f64 = 0.02;
+
+/// The cameras' frames may be this old before the move is held, seconds.
+pub const SILENT_S: f64 = 2.0;
+
+/// The following's own state, in the workflow's.
+#[derive(Clone, Debug, Default)]
+pub struct Following {
+    /// The frameset last looked at.
+    seen: Option<u64>,
+    /// A move was sent since the pick: the target no longer follows the model.
+    sent: bool,
+    /// Where the marker was drawn, and its radius, metres.
+    marker: Option<(nalgebra::Point3<f64>, f64)>,
+}
+
+/// `id` located on a snapshot's patient model: the console's target, with the table state the
+/// frameset was captured at, and the text that says what it is.
+pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f64), String> {
+    let patient = snap
+        .patient
+        .as_ref()
+        .ok_or("no patient model yet: the target cannot be located")?;
+    let t = patient
+        .target(id)
+        .ok_or_else(|| format!("{} is not located on the patient model", id.label()))?;
+    let seen_in_depth = match id {
+        RoiId::HeadTop if patient.crown.is_some() => ", on the crown seen in depth",
+        RoiId::RadialArteryRight if patient.forearms[0].is_some() => {
+            ", on the forearm seen in depth"
+        }
+        RoiId::RadialArteryLeft if patient.forearms[1].is_some() => {
+            ", on the forearm seen in depth"
+        }
+        _ => "",
+    };
+    let p = t.location.position;
+    let position = nalgebra::Point3::new(p.x, p.y, p.z);
+    let suite = carm.suite();
+    let on_table = snap
+        .captured
+        .as_ref()
+        .and_then(|s| suite.patient_surface(&suite.pose(s)))
+        .map(|room_from_table| room_from_table.inverse_transform_point(&position));
+    let protocol = super::body_map::protocol_for(id).to_owned();
+    Ok((
+        Target {
+            label: format!(
+                "{} (±{:.1} cm, 95 %{seen_in_depth})",
+                id.label(),
+                t.radius95_m * 100.0
+            ),
+            position,
+            on_table,
+            protocol,
+        },
+        t.radius95_m,
+    ))
+}
+
+/// Shows the target's marker where it is in the room now, as large as its 95 % radius.
+pub fn show_marker(app: &mut ConsoleApp, radius95_m: f64) {
+    let Some(p) = app.carm.as_ref().and_then(|c| c.target_room()) else {
+        return;
+    };
+    app.flow.following.marker = Some((p, radius95_m));
+    app.scene.set(
+        super::flow::TARGET_LAYER,
+        primitives::marker(
+            glam::Vec3::new(p.x as f32, p.y as f32, p.z as f32),
+            (radius95_m as f32).max(0.012),
+            [60, 200, 255, 170],
+        ),
+    );
+}
+
+impl ConsoleApp {
+    /// One UI frame of the target's following: the hold, the arrival's check, and (before the
+    /// move) the newest patient model.
+    pub(super) fn follow_tick(&mut self) {
+        let Some(id) = self.flow.body_map.picked else {
+            if let Some(c) = &mut self.carm {
+                c.set_hold(None);
+            }
+            return;
+        };
+        if let Some(c) = &self.carm
+            && matches!(c.status, MoveStatus::Moving { .. })
+        {
+            self.flow.following.sent = true;
+        }
+        // The marker rides with the table.
+        if let (Some((drawn, radius95_m)), Some(now)) = (
+            self.flow.following.marker,
+            self.carm.as_ref().and_then(|c| c.target_room()),
+        ) && (now - drawn).norm() > 1e-3
+        {
+            show_marker(self, radius95_m);
+        }
+        let (Some(live), Some(carm)) = (&self.live, &mut self.carm) else {
+            return;
+        };
+        let following = &mut self.flow.following;
+        let snap = live.latest().cloned();
+        let located = snap.as_ref().map(|s| locate(s, carm, id));
+        let hold = match (live.silent_for_s(), &located) {
+            (Some(s), _) if s > SILENT_S => Some(format!(
+                "the cameras have sent no frame for {s:.0} s, so the target cannot be confirmed"
+            )),
+            _ if following.sent => None,
+            (_, None) => Some("no frames from the cameras yet".to_owned()),
+            (_, Some(Err(e))) => Some(e.clone()),
+            (_, Some(Ok(_))) => None,
+        };
+        carm.set_hold(hold);
+        if carm.status == MoveStatus::Arrived
+            && let (Some(target), Some(iso)) = (carm.target_room(), carm.isocenter())
+            && (target - iso).norm() > DRIFT_M
+        {
+            let why = format!(
+                "the isocenter is {:.1} cm from the {}: the table or the C-arm was moved. Move to target again",
+                (target - iso).norm() * 100.0,
+                id.label().to_lowercase(),
+            );
+            carm.status = MoveStatus::OffTarget(why.clone());
+            self.status
+                .push(Severity::Warning, format!("Off target: {why}"));
+            return;
+        }
+        let (Some(snap), Some(Ok((target, radius95_m)))) = (snap, located) else {
+            return;
+        };
+        if following.sent || following.seen == Some(snap.frameset.index) {
+            return;
+        }
+        following.seen = Some(snap.frameset.index);
+        let Some(held) = carm.target_room() else {
+            return;
+        };
+        let moved_m = (carm.room_now(&target) - held).norm();
+        if moved_m <= FOLLOW_M {
+            return;
+        }
+        carm.follow_target(target);
+        self.status.push(
+            Severity::Info,
+            format!(
+                "The patient moved: the target follows, {:.1} cm from where it was",
+                moved_m * 100.0
+            ),
+        );
+        show_marker(self, radius95_m);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Point3, Vector3};
+
+    use super::*;
+    use crate::carm::BuiltinCArm;
+    use crate::render3d::Scene;
+
+    /// A target 5 cm beside the isocenter of the floor C-arm at home, on the table top.
+    fn panel_with_target() -> CArmPanel {
+        let mut p = CArmPanel::builtin(BuiltinCArm::Floor).unwrap();
+        let iso = p.isocenter().unwrap();
+        let position = iso + Vector3::new(0.05, 0.02, 0.0);
+        let suite = p.suite();
+        let room_from_table = suite.patient_surface(&suite.pose(&p.state())).unwrap();
+        let target = Target {
+            label: "test target".into(),
+            position,
+            on_table: Some(room_from_table.inverse_transform_point(&position)),
+            protocol: p.protocol.clone(),
+        };
+        p.set_target(Some(target));
+        assert!(matches!(p.current_plan(), Some(Ok(_))), "reachable");
+        p
+    }
+
+    #[test]
+    fn a_held_move_is_refused_with_its_reason_and_nothing_moves() {
+        let mut p = panel_with_target();
+        let why = "the cameras have sent no frame for 3 s, so the target cannot be confirmed";
+        p.set_hold(Some(why.into()));
+        p.move_to_target();
+        assert_eq!(p.status, MoveStatus::Refused(format!("Not sent: {why}")));
+        assert!(!p.is_moving(), "nothing was sent to the C-arm");
+        p.set_hold(None);
+        p.move_to_target();
+        assert!(
+            matches!(p.status, MoveStatus::Moving { .. }),
+            "{:?}",
+            p.status
+        );
+    }
+
+    #[test]
+    fn the_target_moves_with_the_table() {
+        let mut p = panel_with_target();
+        let before = p.target_room().unwrap();
+        let lateral = p.suite().get(&p.state(), "table_lateral").unwrap();
+        p.command_joints(vec![("table_lateral".into(), lateral + 0.06)])
+            .unwrap();
+        let mut scene = Scene::default();
+        for _ in 0..200 {
+            p.tick(0.05, &mut scene);
+        }
+        assert!(!p.is_moving());
+        let moved = p.target_room().unwrap() - before;
+        assert!(
+            (moved - Vector3::new(0.06, 0.0, 0.0)).norm() < 1e-6,
+            "the target moved {moved:?} with the table's 6 cm"
+        );
+        // A target located without a table model stays where it was in the room.
+        let mut fixed = p.target().unwrap().clone();
+        fixed.on_table = None;
+        fixed.position = Point3::new(0.1, 0.2, 0.3);
+        assert_eq!(p.room_now(&fixed), fixed.position);
+    }
+}
