@@ -17,7 +17,7 @@ fn truth() -> (Vec<Camera>, Vec<Point3<f64>>, JointBounds) {
     for seed in 0..8 {
         let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-head").unwrap(), 100 + seed)
             .unwrap();
-        let posed = sim.patient_at(&sim.initial_state);
+        let posed = sim.patient_at(0.0, &sim.initial_state);
         for p in sim.body.keypoints.keypoints(KeypointSet::Paper15, &posed) {
             points.push(Point3::new(p.x, p.y, p.z));
         }

@@ -641,3 +641,94 @@ fn the_target_stays_on_the_patient_when_the_table_is_moved_by_hand() {
     );
     results.unwrap();
 }
+
+/// A patient who shifts on the table after the target was picked, before the move: the target
+/// follows the patient model, and the C-arm goes to where the radial artery now is, not to
+/// where it was picked.
+#[test]
+fn the_target_follows_a_patient_who_shifts_before_the_move() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    // lab-radial, with the patient sliding 6 cm toward the head end from 1.2 s (frame 12) to
+    // 2.2 s.
+    let mut scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
+    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
+        at_s: 1.2,
+        over_s: 1.0,
+        by_m: [0.0, 0.06],
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lab-radial-shift.toml");
+    std::fs::write(&path, toml::to_string(&scenario).unwrap()).unwrap();
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: path.display().to_string(),
+            seed: scenario.seed,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    step_until(
+        &mut h,
+        "the patient model",
+        Duration::from_secs(120),
+        |app| app.workflow_states().0[0] == StepState::Done,
+    );
+    let frame = |app: &mut ConsoleApp| {
+        app.live()
+            .and_then(|l| l.latest().map(|s| s.frameset.index))
+    };
+    let picked_at = frame(h.state_mut()).unwrap();
+    assert!(
+        picked_at < 12,
+        "picked at frame {picked_at}, before the shift"
+    );
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    let picked = h.state_mut().carm_panel().unwrap().target_room().unwrap();
+    step_until(
+        &mut h,
+        "the target to follow the patient",
+        Duration::from_secs(180),
+        |app| {
+            app.status()
+                .messages()
+                .iter()
+                .any(|m| m.text.starts_with("The patient moved: the target follows"))
+        },
+    );
+    let followed_at = frame(h.state_mut()).unwrap();
+    // Let the consolidation settle on the new place before the move is sent.
+    let settle = followed_at.max(25) + 5;
+    step_until(
+        &mut h,
+        "a few more framesets",
+        Duration::from_secs(120),
+        |app| frame(app).is_some_and(|f| f >= settle),
+    );
+    let moved = h.state_mut().carm_panel().unwrap().target_room().unwrap() - picked;
+    eprintln!(
+        "picked at frame {picked_at}, followed at {followed_at}: the target moved {moved:?} m"
+    );
+    assert!(
+        moved.x.abs() < 0.02 && (moved.y - 0.06).abs() < 0.02,
+        "the target moved {moved:?} with the patient's 6 cm"
+    );
+    h.get_by_label("Move to target").click();
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(
+        &mut h,
+        "a frameset at the arrival",
+        Duration::from_secs(60),
+        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
+    );
+    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
+    eprintln!("arrived {off:.2} cm from the radial artery");
+    assert!(
+        off < 3.0,
+        "the isocenter is {off:.2} cm off the radial artery"
+    );
+}

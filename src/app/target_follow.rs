@@ -7,7 +7,8 @@
 //! - the table moves: the target is kept on the table top ([`Target::on_table`]), so it moves
 //!   with the table;
 //! - the patient moves: until a move is sent, each new patient model relocates the target when
-//!   it has moved more than [`FOLLOW_M`] (less is the model's own jitter, and the pick stands);
+//!   it has moved more than [`FOLLOW_M`] (less is the model's own jitter, and the pick stands),
+//!   and then on every frameset for [`SETTLE_FRAMESETS`] more, until the patient has settled;
 //! - the model stops being current: the cameras send no frames for [`SILENT_S`], or (before
 //!   the move) the model no longer locates the target. Then "Move to target" is held, with the
 //!   reason, until it is current again.
@@ -38,6 +39,10 @@ pub const FOLLOW_M: f64 = 0.02;
 /// with the table), metres.
 pub const DRIFT_M: f64 = 0.02;
 
+/// Once the target has followed a motion, it follows every frameset for this many more, so
+/// that it ends where the patient settled and not [`FOLLOW_M`] short of it.
+pub const SETTLE_FRAMESETS: usize = 10;
+
 /// The cameras' frames may be this old before the move is held, seconds.
 pub const SILENT_S: f64 = 2.0;
 
@@ -50,6 +55,9 @@ pub struct Following {
     sent: bool,
     /// Where the marker was drawn, and its radius, metres.
     marker: Option<(nalgebra::Point3<f64>, f64)>,
+    /// Framesets left in which the target follows the model whatever the distance: after a
+    /// motion, until the patient has settled.
+    settling: usize,
 }
 
 /// `id` located on a snapshot's patient model: the console's target, with the table state the
@@ -176,9 +184,16 @@ impl ConsoleApp {
             return;
         };
         let moved_m = (carm.room_now(&target) - held).norm();
+        if following.settling > 0 {
+            following.settling -= 1;
+            carm.follow_target(target);
+            show_marker(self, radius95_m);
+            return;
+        }
         if moved_m <= FOLLOW_M {
             return;
         }
+        following.settling = SETTLE_FRAMESETS;
         carm.follow_target(target);
         self.status.push(
             Severity::Info,

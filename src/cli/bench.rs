@@ -223,7 +223,7 @@ pub fn patient_3d() -> anyhow::Result<Option<BenchResult>> {
     let backend = autocbct::ml::ort_backend::OrtBackend::new(rt, 1);
     let s = autocbct::sim::Scenario::by_name_or_path("lab-head")?;
     let sim = autocbct::sim::SimulatedSuite::new(s, 7).context("building the simulated suite")?;
-    let posed = sim.patient_at(&sim.initial_state);
+    let posed = sim.patient_at(0.0, &sim.initial_state);
     let truth: Vec<Point3<f64>> = sim
         .body
         .keypoints

@@ -128,6 +128,37 @@ pub struct PatientSpec {
     pub arm_boards: bool,
     /// Index into the skin tones (0 = light .. 4 = dark); drawn when absent.
     pub skin_tone: Option<usize>,
+    /// The patient shifts on the table during the recording (none when absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shift: Option<PatientShift>,
+}
+
+/// A patient who shifts on the table: the body (with the drape on it) slides by `by_m` on the
+/// table top, starting at `at_s` and taking `over_s`, eased in and out.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatientShift {
+    /// When it starts, seconds from the first frame.
+    pub at_s: f64,
+    /// How long it takes, seconds.
+    pub over_s: f64,
+    /// How far, metres: across the table (x) and along it (y, toward the head end).
+    pub by_m: [f64; 2],
+}
+
+impl PatientShift {
+    /// How far it has gone at time `t`, metres, in the table top's frame.
+    pub fn at(&self, t: f64) -> [f64; 2] {
+        let u = if self.over_s > 0.0 {
+            ((t - self.at_s) / self.over_s).clamp(0.0, 1.0)
+        } else if t >= self.at_s {
+            1.0
+        } else {
+            0.0
+        };
+        let eased = u * u * (3.0 - 2.0 * u);
+        [self.by_m[0] * eased, self.by_m[1] * eased]
+    }
 }
 
 impl Default for PatientSpec {
@@ -143,6 +174,7 @@ impl Default for PatientSpec {
             lateral_m: Range::Uniform([-0.02, 0.02]),
             arm_boards: false,
             skin_tone: None,
+            shift: None,
         }
     }
 }

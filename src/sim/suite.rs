@@ -293,9 +293,21 @@ impl SimulatedSuite {
         Vec3::new(d.x as f32, d.y as f32, d.z as f32)
     }
 
-    /// The patient at a joint state (it moves with the table).
-    pub fn patient_at(&self, state: &SuiteState) -> PosedBody {
-        let d = self.table_shift(state).as_dvec3();
+    /// How far the patient has shifted on the table at time `t` (the scenario's
+    /// [`super::scenario::PatientShift`]), metres, room frame.
+    pub fn patient_shift(&self, t: f64) -> glam::DVec3 {
+        let Some(shift) = &self.scenario.patient.shift else {
+            return glam::DVec3::ZERO;
+        };
+        let [x, y] = shift.at(t);
+        let v = self.surface_at_start.rotation * nalgebra::Vector3::new(x, y, 0.0);
+        glam::DVec3::new(v.x, v.y, v.z)
+    }
+
+    /// The patient at time `t` with the table at a joint state (it moves with the table, and
+    /// shifts on it as the scenario says).
+    pub fn patient_at(&self, t: f64, state: &SuiteState) -> PosedBody {
+        let d = self.table_shift(state).as_dvec3() + self.patient_shift(t);
         let mut p = self.patient.posed.clone();
         p.vertices.iter_mut().for_each(|v| *v += d);
         p.joints.iter_mut().for_each(|v| *v += d);
@@ -311,13 +323,18 @@ impl SimulatedSuite {
             objects: self.fixed.clone(),
         };
         let shift = self.table_shift(state);
-        if shift.length() < 1e-7 {
-            w.objects.extend(self.on_table.iter().cloned());
-        } else {
-            let m = Affine3A::from_translation(shift);
-            for o in &self.on_table {
+        let on_patient = shift + self.patient_shift(t).as_vec3();
+        for o in &self.on_table {
+            // The patient and the drape on them shift on the table; the rest is the table's.
+            let by = match o.kind {
+                ObjectKind::Patient | ObjectKind::Drape => on_patient,
+                _ => shift,
+            };
+            if by.length() < 1e-7 {
+                w.objects.push(o.clone());
+            } else {
                 w.objects.push(Object {
-                    mesh: Arc::new(o.mesh.transformed(&m)),
+                    mesh: Arc::new(o.mesh.transformed(&Affine3A::from_translation(by))),
                     ..o.clone()
                 });
             }

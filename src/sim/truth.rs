@@ -109,19 +109,15 @@ pub fn frame_truth(
     views: &[RenderedView],
     world: &World,
 ) -> GroundTruth {
-    let posed = sim.patient_at(state);
+    let posed = sim.patient_at(sim.time_of(index), state);
     let kp = &sim.body.keypoints;
     let paper = kp.keypoints(KeypointSet::Paper15, &posed);
     let coco = kp.keypoints(KeypointSet::Coco17, &posed);
-    let shift = sim.table_shift(state);
-    let room_from_surface_shift =
-        nalgebra::Translation3::new(f64::from(shift.x), f64::from(shift.y), f64::from(shift.z));
     let pose = sim.suite.pose(state);
     let surface = sim
         .suite
         .patient_surface(&pose)
         .unwrap_or_else(nalgebra::Isometry3::identity);
-    let _ = room_from_surface_shift;
     let view_truth = sim
         .cameras
         .iter()
