@@ -266,3 +266,61 @@ fn the_patient_model_follows_the_table_when_it_moves() {
         }
     }
 }
+
+/// A real motion on rendered framesets: the patient slides 20 cm along the table in 1 s (up to
+/// 3 cm per frameset). The consolidated joints follow it as it happens (measured: at most 2.1 cm
+/// behind during the slide), and are back to their still-patient error (under 1.2 cm) within one
+/// window (w = 25 framesets) of its end (measured: 3 framesets after).
+#[test]
+fn the_consolidated_joints_follow_a_patient_who_slides_20_cm() {
+    let Some(backend) = backend() else { return };
+    let mut scenario = Scenario::by_name_or_path("lab-radial").unwrap();
+    // From frame 10 (1.0 s at 10 framesets/s) to frame 20.
+    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
+        at_s: 1.0,
+        over_s: 1.0,
+        by_m: [0.0, 0.20],
+    });
+    let sim = SimulatedSuite::new(scenario, 1).unwrap();
+    let det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
+    let body = Arc::new(Body::load_default().unwrap());
+    let est = BodyEstimator::new(
+        body,
+        BodyRegressor::load(&backend, &default_path()).unwrap(),
+    );
+    let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
+    let state = sim.initial_state.clone();
+    let region =
+        PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
+    let mut caught_up = None;
+    for k in 0..46u64 {
+        let (fs, truth) = sim.frame(k, &state);
+        let f = tracker.step(&fs, &region).unwrap();
+        let errors: Vec<f64> = f
+            .joints
+            .iter()
+            .zip(&truth.paper15)
+            .filter_map(|(j, t)| {
+                let p = j.as_ref()?.point;
+                Some(((p.x - t[0]).powi(2) + (p.y - t[1]).powi(2) + (p.z - t[2]).powi(2)).sqrt())
+            })
+            .collect();
+        let mean_cm = 100.0 * errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        eprintln!("frameset {k}: mean joint error {mean_cm:.2} cm");
+        match k {
+            5..10 => assert!(mean_cm < 1.2, "frameset {k}, still: {mean_cm:.2} cm"),
+            10..20 => assert!(mean_cm < 4.0, "frameset {k}, sliding: {mean_cm:.2} cm"),
+            _ if k >= 20 && caught_up.is_none() && mean_cm < 1.2 => caught_up = Some(k),
+            _ if caught_up.is_some() => {
+                assert!(mean_cm < 1.5, "frameset {k}, settled: {mean_cm:.2} cm");
+            }
+            _ => {}
+        }
+    }
+    let k = caught_up.expect("the joints caught up with the patient");
+    eprintln!(
+        "caught up at frameset {k}, {} after the motion ended",
+        k - 20
+    );
+    assert!(k <= 20 + 25, "caught up at frameset {k}");
+}
