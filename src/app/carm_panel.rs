@@ -57,7 +57,8 @@ pub enum MoveStatus {
     Stopped(String),
     /// Refused.
     Refused(String),
-    /// Arrived, then the patient moved off the isocenter (why, in the operator's words).
+    /// Arrived, then the table or the C-arm was moved by hand and the isocenter is off the
+    /// target (why, in the operator's words).
     OffTarget(String),
 }
 

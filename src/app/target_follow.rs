@@ -104,6 +104,19 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
     ))
 }
 
+/// Why "Move to target" is held, if it is: the cameras silent for more than [`SILENT_S`]
+/// (`silent_s`, None while paused), or, before a move was sent since the pick (`sent`), the
+/// patient model not locating the target (`lost`, why).
+pub fn hold_reason(silent_s: Option<f64>, sent: bool, lost: Option<String>) -> Option<String> {
+    match silent_s {
+        Some(s) if s > SILENT_S => Some(format!(
+            "the cameras have sent no frame for {s:.0} s, so the target cannot be confirmed"
+        )),
+        _ if sent => None,
+        _ => lost,
+    }
+}
+
 /// Shows the target's marker where it is in the room now, as large as its 95 % radius.
 pub fn show_marker(app: &mut ConsoleApp, radius95_m: f64) {
     let Some(p) = app.carm.as_ref().and_then(|c| c.target_room()) else {
@@ -149,16 +162,12 @@ impl ConsoleApp {
         let following = &mut self.flow.following;
         let snap = live.latest().cloned();
         let located = snap.as_ref().map(|s| locate(s, carm, id));
-        let hold = match (live.silent_for_s(), &located) {
-            (Some(s), _) if s > SILENT_S => Some(format!(
-                "the cameras have sent no frame for {s:.0} s, so the target cannot be confirmed"
-            )),
-            _ if following.sent => None,
-            (_, None) => Some("no frames from the cameras yet".to_owned()),
-            (_, Some(Err(e))) => Some(e.clone()),
-            (_, Some(Ok(_))) => None,
+        let lost = match &located {
+            None => Some("no frames from the cameras yet".to_owned()),
+            Some(Err(e)) => Some(e.clone()),
+            Some(Ok(_)) => None,
         };
-        carm.set_hold(hold);
+        carm.set_hold(hold_reason(live.silent_for_s(), following.sent, lost));
         if carm.status == MoveStatus::Arrived
             && let (Some(target), Some(iso)) = (carm.target_room(), carm.isocenter())
             && (target - iso).norm() > DRIFT_M
@@ -247,6 +256,20 @@ mod tests {
             "{:?}",
             p.status
         );
+    }
+
+    #[test]
+    fn the_move_is_held_while_the_cameras_are_silent_or_the_model_lost_the_target() {
+        let lost = || Some("Right radial artery is not located on the patient model".to_owned());
+        assert_eq!(hold_reason(Some(0.3), false, None), None);
+        assert_eq!(hold_reason(None, false, None), None, "paused: a held frame");
+        let silent = hold_reason(Some(3.4), true, None).expect("held");
+        assert!(silent.contains("no frame for 3 s"), "{silent}");
+        assert_eq!(hold_reason(Some(0.3), false, lost()), lost());
+        // After the move was sent the target is on the table, and the model may lose it under
+        // the C-arm.
+        assert_eq!(hold_reason(Some(0.3), true, lost()), None);
+        assert!(hold_reason(Some(2.5), true, lost()).is_some_and(|w| w.contains("no frame")));
     }
 
     #[test]

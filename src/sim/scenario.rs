@@ -446,6 +446,18 @@ impl Scenario {
                 s.frames_per_second
             )));
         }
+        if let Some(shift) = &s.patient.shift {
+            let sane = shift.at_s.is_finite()
+                && shift.at_s >= 0.0
+                && shift.over_s.is_finite()
+                && shift.over_s >= 0.0
+                && shift.by_m.iter().all(|v| v.is_finite() && v.abs() <= 0.5);
+            if !sane {
+                return Err(err(format!(
+                    "patient.shift needs at_s ≥ 0, over_s ≥ 0 and by_m within ±0.5 m, got {shift:?}"
+                )));
+            }
+        }
         for (i, st) in s.staff.iter().enumerate() {
             if st.path_m.is_empty() || st.speed_m_s <= 0.0 {
                 return Err(err(format!("staff {i} needs a path and a positive speed")));
@@ -490,4 +502,50 @@ pub fn list() -> Vec<String> {
         .collect();
     v.sort();
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_shift_eases_from_nothing_to_all_of_it() {
+        let s = PatientShift {
+            at_s: 1.0,
+            over_s: 2.0,
+            by_m: [0.1, -0.2],
+        };
+        assert_eq!(s.at(0.5), [0.0, 0.0]);
+        assert_eq!(s.at(1.0), [0.0, 0.0]);
+        let half = s.at(2.0);
+        assert!((half[0] - 0.05).abs() < 1e-12 && (half[1] + 0.1).abs() < 1e-12);
+        assert_eq!(s.at(3.0), [0.1, -0.2]);
+        assert_eq!(s.at(9.0), [0.1, -0.2]);
+        let sudden = PatientShift { over_s: 0.0, ..s };
+        assert_eq!(sudden.at(0.99), [0.0, 0.0]);
+        assert_eq!(sudden.at(1.0), [0.1, -0.2]);
+    }
+
+    #[test]
+    fn a_shift_out_of_range_is_refused_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad-shift.toml");
+        std::fs::write(
+            &path,
+            "name = \"bad\"\ndescription = \"x\"\n[patient.shift]\nat_s = 1.0\nover_s = 1.0\nby_m = [0.0, 2.0]\n",
+        )
+        .unwrap();
+        let e = Scenario::load(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("patient.shift") && e.contains("bad-shift.toml"),
+            "{e}"
+        );
+        std::fs::write(
+            &path,
+            "name = \"good\"\ndescription = \"x\"\n[patient.shift]\nat_s = 1.0\nover_s = 1.0\nby_m = [0.0, 0.2]\n",
+        )
+        .unwrap();
+        let s = Scenario::load(&path).unwrap();
+        assert_eq!(s.patient.shift.map(|s| s.by_m), Some([0.0, 0.2]));
+    }
 }
