@@ -96,6 +96,81 @@ fn clip_near(tri: [Vec3; 3]) -> Vec<[Vec3; 3]> {
     }
 }
 
+/// The rasterizer's inside test at a pixel centre: the barycentric weights, when none is
+/// negative (`inv` is one over the triangle's signed doubled area).
+#[inline(always)]
+fn inside(s: &[Vec3; 3], inv: f32, x: f32, y: f32) -> Option<(f32, f32, f32)> {
+    let w0 = ((s[1].x - x) * (s[2].y - y) - (s[1].y - y) * (s[2].x - x)) * inv;
+    let w1 = ((s[2].x - x) * (s[0].y - y) - (s[2].y - y) * (s[0].x - x)) * inv;
+    let w2 = 1.0 - w0 - w1;
+    (w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0).then_some((w0, w1, w2))
+}
+
+/// The pixels of a triangle's row that can pass the rasterizer's inside test: a conservative
+/// span, so that the test itself (the same arithmetic as without it) stays the arbiter and the
+/// image is the same to the bit. Each edge's barycentric weight is linear in x along a row; its
+/// root, widened by more than the test's rounding can move it, bounds the span. Without it
+/// every pixel of the triangle's bounding box was tested, twice the triangle's own area.
+struct RowSpan {
+    /// Per edge: the weight's slope in x and the parts of its offset (constant, per unit y),
+    /// with its sign made that of the inside.
+    edges: [(f64, f64, f64); 3],
+    /// Per edge, how far its root may be off, pixels (an edge too flat to bound x has none).
+    margin: [Option<f64>; 3],
+    bbox: (i64, i64),
+}
+
+impl RowSpan {
+    fn new(s: [Vec3; 3], area: f32, bbox: (i64, i64)) -> Self {
+        let sign = f64::from(area.signum());
+        let v: [(f64, f64); 3] = s.map(|p| (f64::from(p.x), f64::from(p.y)));
+        // The weight of vertex i is ((x_j − x)(y_k − y) − (y_j − y)(x_k − x)) / area, with j, k
+        // the next two vertices: slope (y_j − y_k), offset x_j y_k − y_j x_k + y (x_k − x_j).
+        let edge = |j: usize, k: usize| {
+            let ((xj, yj), (xk, yk)) = (v[j], v[k]);
+            (
+                sign * (yj - yk),
+                sign * (xj * yk - yj * xk),
+                sign * (xk - xj),
+            )
+        };
+        let edges = [edge(1, 2), edge(2, 0), edge(0, 1)];
+        // The f32 test's rounding: a few ulps of products of coordinates as large as these.
+        let m = v
+            .iter()
+            .map(|(x, y)| x.abs().max(y.abs()))
+            .fold(1024.0f64, f64::max);
+        let slack = 16.0 * f64::from(f32::EPSILON) * m * m;
+        let margin = edges.map(|(b, _, _)| (b.abs() > 0.05).then(|| 2.0 + slack / b.abs()));
+        Self {
+            edges,
+            margin,
+            bbox,
+        }
+    }
+
+    /// The row's pixel span at pixel-centre height `y`, within the bounding box (empty when
+    /// `x0 > x1`).
+    fn at(&self, y: f32) -> (i64, i64) {
+        let (mut lo, mut hi) = (self.bbox.0 as f64, self.bbox.1 as f64);
+        let y = f64::from(y);
+        for ((b, c, cy), margin) in self.edges.iter().zip(&self.margin) {
+            let Some(margin) = margin else { continue };
+            // Inside where b·x + c + cy·y ≥ 0, x the pixel centre (px + 0.5).
+            let root = -(c + cy * y) / b - 0.5;
+            if *b > 0.0 {
+                lo = lo.max(root - margin);
+            } else {
+                hi = hi.min(root + margin);
+            }
+        }
+        (
+            lo.floor().max(self.bbox.0 as f64) as i64,
+            hi.ceil().min(self.bbox.1 as f64) as i64,
+        )
+    }
+}
+
 /// Rasterizes the world for one camera: vertices are moved into the camera frame once, then
 /// horizontal bands of the image are filled in parallel (each band keeps the triangles that
 /// touch it), which balances three views over any number of cores.
@@ -191,17 +266,15 @@ fn rasterize(world: &World, cam: &Camera) -> Raster {
                 let area =
                     (s[1].x - s[0].x) * (s[2].y - s[0].y) - (s[1].y - s[0].y) * (s[2].x - s[0].x);
                 let inv = 1.0 / area;
+                let span = RowSpan::new(*s, area, (minx, maxx));
                 for py in miny..=maxy {
                     let y = py as f32 + 0.5;
                     let row = (py as usize - y0) * w;
-                    for px in minx..=maxx {
-                        let x = px as f32 + 0.5;
-                        let w0 = ((s[1].x - x) * (s[2].y - y) - (s[1].y - y) * (s[2].x - x)) * inv;
-                        let w1 = ((s[2].x - x) * (s[0].y - y) - (s[2].y - y) * (s[0].x - x)) * inv;
-                        let w2 = 1.0 - w0 - w1;
-                        if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                    let (span_x0, span_x1) = span.at(y);
+                    for px in span_x0..=span_x1 {
+                        let Some((w0, w1, w2)) = inside(s, inv, px as f32 + 0.5, y) else {
                             continue;
-                        }
+                        };
                         let z = 1.0 / (w0 * s[0].z + w1 * s[1].z + w2 * s[2].z);
                         let idx = row + px as usize;
                         if z < depth[idx] {
@@ -459,6 +532,67 @@ pub fn project(cam: &Camera, p: Vec3) -> Option<Vec2> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every pixel the inside test passes lies in the row's span, for triangles of every shape:
+    /// small and large, slivers, nearly flat edges, and the huge ones near-plane clipping makes.
+    #[test]
+    fn a_row_span_holds_every_pixel_the_inside_test_passes() {
+        let mut rng = crate::util::rng::Rng::new(7);
+        let (mut tested, mut skipped) = (0u64, 0u64);
+        for k in 0..1200 {
+            let scale = [40.0, 700.0, 5e4][k % 3];
+            let mut s = [Vec3::ZERO; 3];
+            for v in &mut s {
+                *v = Vec3::new(
+                    rng.range(-scale, scale + 640.0) as f32,
+                    rng.range(-scale, scale + 480.0) as f32,
+                    1.0,
+                );
+            }
+            if k % 7 == 0 {
+                // A nearly flat edge: two vertices a hair apart in y.
+                s[1].y = s[0].y + rng.range(-0.01, 0.01) as f32;
+            }
+            let area =
+                (s[1].x - s[0].x) * (s[2].y - s[0].y) - (s[1].y - s[0].y) * (s[2].x - s[0].x);
+            if area.abs() < 1e-9 {
+                continue;
+            }
+            let inv = 1.0 / area;
+            let fold = |f: fn(f32, f32) -> f32, a: f32, get: fn(&Vec3) -> f32| {
+                s.iter().map(get).fold(a, f)
+            };
+            let minx = fold(f32::min, f32::INFINITY, |p| p.x).floor().max(0.0) as i64;
+            let maxx = fold(f32::max, f32::NEG_INFINITY, |p| p.x).ceil().min(639.0) as i64;
+            let miny = fold(f32::min, f32::INFINITY, |p| p.y).floor().max(0.0) as i64;
+            let maxy = fold(f32::max, f32::NEG_INFINITY, |p| p.y).ceil().min(479.0) as i64;
+            if minx > maxx || miny > maxy {
+                continue;
+            }
+            let span = RowSpan::new(s, area, (minx, maxx));
+            for py in miny..=maxy {
+                let y = py as f32 + 0.5;
+                let (x0, x1) = span.at(y);
+                for px in minx..=maxx {
+                    if inside(&s, inv, px as f32 + 0.5, y).is_some() {
+                        tested += 1;
+                        assert!(
+                            (x0..=x1).contains(&px),
+                            "triangle {s:?}: pixel ({px}, {py}) inside, span {x0}..={x1}"
+                        );
+                    } else if !(x0..=x1).contains(&px) {
+                        skipped += 1;
+                    }
+                }
+            }
+        }
+        eprintln!("{tested} pixels inside, {skipped} of the boxes skipped");
+        assert!(tested > 300_000, "{tested} pixels inside");
+        assert!(
+            skipped > tested / 2,
+            "the span skips {skipped} pixels of the boxes"
+        );
+    }
 
     #[test]
     fn near_clipping_keeps_the_visible_part() {
