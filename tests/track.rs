@@ -29,13 +29,32 @@ fn run(scenario: &str, frames: u64, backend: &OrtBackend) -> Errors {
     )
 }
 
-fn run_on(scenario: Scenario, frames: u64, backend: &OrtBackend) -> Errors {
-    let sim = SimulatedSuite::new(scenario, 1).unwrap();
+/// The shipped tracker on a simulated suite's cameras.
+fn tracker_for(sim: &SimulatedSuite, backend: &OrtBackend) -> Tracker {
     let det = MultiViewDetector::load_default(backend, sim.cameras.len()).unwrap();
     assert!(det.has_depth(), "the shipped depth branch and fusion load");
     let body = Arc::new(Body::load_default().unwrap());
     let est = BodyEstimator::new(body, BodyRegressor::load(backend, &default_path()).unwrap());
-    let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
+    Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default())
+}
+
+/// The mean 3D error of a frameset's consolidated joints against the truth, cm.
+fn mean_joint_error_cm(f: &autocbct::track::TrackFrame, truth: &[[f64; 3]]) -> f64 {
+    let e: Vec<f64> = f
+        .joints
+        .iter()
+        .zip(truth)
+        .filter_map(|(j, t)| {
+            let p = j.as_ref()?.point;
+            Some(((p.x - t[0]).powi(2) + (p.y - t[1]).powi(2) + (p.z - t[2]).powi(2)).sqrt())
+        })
+        .collect();
+    100.0 * e.iter().sum::<f64>() / e.len().max(1) as f64
+}
+
+fn run_on(scenario: Scenario, frames: u64, backend: &OrtBackend) -> Errors {
+    let sim = SimulatedSuite::new(scenario, 1).unwrap();
+    let mut tracker = tracker_for(&sim, backend);
     let state = sim.initial_state.clone();
     let region =
         PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
@@ -211,27 +230,9 @@ fn a_knocked_camera_is_the_one_left_out() {
 fn the_patient_model_follows_the_table_when_it_moves() {
     let Some(backend) = backend() else { return };
     let sim = SimulatedSuite::new(Scenario::by_name_or_path("lab-radial").unwrap(), 1).unwrap();
-    let det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
-    let body = Arc::new(Body::load_default().unwrap());
-    let est = BodyEstimator::new(
-        body,
-        BodyRegressor::load(&backend, &default_path()).unwrap(),
-    );
-    let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
+    let mut tracker = tracker_for(&sim, &backend);
     let mut state = sim.initial_state.clone();
     let head_first = sim.patient.sample.head_first;
-    let mean_error_cm = |f: &autocbct::track::TrackFrame, truth: &[[f64; 3]]| {
-        let e: Vec<f64> = f
-            .joints
-            .iter()
-            .zip(truth)
-            .filter_map(|(j, t)| {
-                let p = j.as_ref()?.point;
-                Some(((p.x - t[0]).powi(2) + (p.y - t[1]).powi(2) + (p.z - t[2]).powi(2)).sqrt())
-            })
-            .collect();
-        100.0 * e.iter().sum::<f64>() / e.len().max(1) as f64
-    };
     for k in 0..14 {
         if k == 8 {
             // 10 cm along the table and 10 cm across it: 14 cm in all.
@@ -243,7 +244,7 @@ fn the_patient_model_follows_the_table_when_it_moves() {
         let region = PatientRegion::for_suite(&sim.suite, &state, head_first).unwrap();
         let (fs, truth) = sim.frame(k, &state);
         let f = tracker.step(&fs, &region).unwrap();
-        let joints_cm = mean_error_cm(&f, &truth.paper15);
+        let joints_cm = mean_joint_error_cm(&f, &truth.paper15);
         let radial_cm = f.body.as_ref().ok().and_then(|b| {
             let t = b
                 .targets
@@ -282,13 +283,7 @@ fn the_consolidated_joints_follow_a_patient_who_slides_20_cm() {
         by_m: [0.0, 0.20],
     });
     let sim = SimulatedSuite::new(scenario, 1).unwrap();
-    let det = MultiViewDetector::load_default(&backend, sim.cameras.len()).unwrap();
-    let body = Arc::new(Body::load_default().unwrap());
-    let est = BodyEstimator::new(
-        body,
-        BodyRegressor::load(&backend, &default_path()).unwrap(),
-    );
-    let mut tracker = Tracker::new(det, sim.cameras.clone(), est, TrackerOptions::default());
+    let mut tracker = tracker_for(&sim, &backend);
     let state = sim.initial_state.clone();
     let region =
         PatientRegion::for_suite(&sim.suite, &state, sim.patient.sample.head_first).unwrap();
@@ -296,16 +291,7 @@ fn the_consolidated_joints_follow_a_patient_who_slides_20_cm() {
     for k in 0..46u64 {
         let (fs, truth) = sim.frame(k, &state);
         let f = tracker.step(&fs, &region).unwrap();
-        let errors: Vec<f64> = f
-            .joints
-            .iter()
-            .zip(&truth.paper15)
-            .filter_map(|(j, t)| {
-                let p = j.as_ref()?.point;
-                Some(((p.x - t[0]).powi(2) + (p.y - t[1]).powi(2) + (p.z - t[2]).powi(2)).sqrt())
-            })
-            .collect();
-        let mean_cm = 100.0 * errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        let mean_cm = mean_joint_error_cm(&f, &truth.paper15);
         eprintln!("frameset {k}: mean joint error {mean_cm:.2} cm");
         match k {
             5..10 => assert!(mean_cm < 1.2, "frameset {k}, still: {mean_cm:.2} cm"),

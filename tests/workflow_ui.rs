@@ -87,6 +87,14 @@ fn hold_frame(h: &mut Harness<'static, ConsoleApp>, index: u64) {
     });
 }
 
+/// Whether a message of the status log contains `text`.
+fn status_says(app: &mut ConsoleApp, text: &str) -> bool {
+    app.status()
+        .messages()
+        .iter()
+        .any(|m| m.text.contains(text))
+}
+
 /// Ticks `confirmation`, checks that Start scan is then enabled, starts the scan, and returns
 /// the status log's messages.
 fn confirm_and_start_the_scan(
@@ -213,11 +221,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     assert!(art < 25.0, "ArT {art:.1} s");
     assert!(its <= 3, "{its} interactions");
     assert!(
-        h.state_mut()
-            .status()
-            .messages()
-            .iter()
-            .any(|m| m.text.contains("Scan wrist-dsa started")),
+        status_says(h.state_mut(), "Scan wrist-dsa started"),
         "the scan was sent"
     );
     h.snapshot_options("flow-5-scan-started", &tolerant);
@@ -535,6 +539,25 @@ fn isocenter_off_the_radial_artery_cm(app: &mut ConsoleApp) -> Option<f64> {
     Some(100.0 * (iso.x - t[0]).hypot(iso.y - t[1]))
 }
 
+/// Presses "Move to target", waits for the arrival and a frameset made there, and checks that
+/// the isocenter is within 3 cm of the right radial artery's truth (X–Y).
+fn move_and_arrive_on_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
+    h.get_by_label("Move to target").click();
+    step_until(h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(
+        h,
+        "a frameset at the arrival",
+        Duration::from_secs(60),
+        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
+    );
+    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
+    eprintln!("arrived {off:.2} cm from the radial artery");
+    assert!(
+        off < 3.0,
+        "the isocenter is {off:.2} cm off the radial artery"
+    );
+}
+
 /// Moves one table joint by `by_m` by hand (service use) and waits until it is still.
 fn move_the_table_by_hand(h: &mut Harness<'static, ConsoleApp>, joint: &str, by_m: f64) {
     {
@@ -581,20 +604,7 @@ fn the_target_stays_on_the_patient_when_the_table_is_moved_by_hand() {
         "the target moved {moved:?} with the table's 6 cm"
     );
     h.run_steps(5);
-    h.get_by_label("Move to target").click();
-    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(
-        &mut h,
-        "a frameset at the arrival",
-        Duration::from_secs(60),
-        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
-    );
-    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
-    eprintln!("arrived {off:.2} cm from the radial artery");
-    assert!(
-        off < 3.0,
-        "the isocenter is {off:.2} cm off the radial artery"
-    );
+    move_and_arrive_on_the_radial_artery(&mut h);
 
     // 2. After the arrival: the table goes 5 cm along by hand.
     move_the_table_by_hand(&mut h, "table_longitudinal", 0.05);
@@ -609,36 +619,14 @@ fn the_target_stays_on_the_patient_when_the_table_is_moved_by_hand() {
     );
     assert!(!start_scan_enabled(&h), "the scan is held off target");
     assert!(
-        h.state_mut()
-            .status()
-            .messages()
-            .iter()
-            .any(|m| m.text.starts_with("Off target")),
+        status_says(h.state_mut(), "Off target"),
         "the status log says so"
     );
     h.snapshot_options("flow-off-target", &tolerant);
     results.extend_harness(&mut h);
 
     // 3. "Move to target" again: on the patient where the table put them.
-    h.get_by_label("Move to target").click();
-    step_until(
-        &mut h,
-        "the second arrival",
-        Duration::from_secs(120),
-        arrived,
-    );
-    step_until(
-        &mut h,
-        "a frameset at the second arrival",
-        Duration::from_secs(60),
-        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
-    );
-    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
-    eprintln!("arrived again {off:.2} cm from the radial artery");
-    assert!(
-        off < 3.0,
-        "the isocenter is {off:.2} cm off the radial artery"
-    );
+    move_and_arrive_on_the_radial_artery(&mut h);
     results.unwrap();
 }
 
@@ -693,12 +681,7 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
         &mut h,
         "the target to follow the patient",
         Duration::from_secs(180),
-        |app| {
-            app.status()
-                .messages()
-                .iter()
-                .any(|m| m.text.starts_with("The patient moved: the target follows"))
-        },
+        |app| status_says(app, "The patient moved: the target follows"),
     );
     let followed_at = frame(h.state_mut()).unwrap();
     // Let the consolidation settle on the new place before the move is sent.
@@ -717,18 +700,5 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
         moved.x.abs() < 0.02 && (moved.y - 0.06).abs() < 0.02,
         "the target moved {moved:?} with the patient's 6 cm"
     );
-    h.get_by_label("Move to target").click();
-    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(
-        &mut h,
-        "a frameset at the arrival",
-        Duration::from_secs(60),
-        |app| isocenter_off_the_radial_artery_cm(app).is_some(),
-    );
-    let off = isocenter_off_the_radial_artery_cm(h.state_mut()).unwrap();
-    eprintln!("arrived {off:.2} cm from the radial artery");
-    assert!(
-        off < 3.0,
-        "the isocenter is {off:.2} cm off the radial artery"
-    );
+    move_and_arrive_on_the_radial_artery(&mut h);
 }
