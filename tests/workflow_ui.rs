@@ -49,6 +49,13 @@ fn step_until(
     }
 }
 
+/// Steps until the workflow's first step, the patient model, is done.
+fn wait_for_the_patient_model(h: &mut Harness<'static, ConsoleApp>, what: &str) {
+    step_until(h, what, Duration::from_secs(120), |app| {
+        app.workflow_states().0[0] == StepState::Done
+    });
+}
+
 fn arrived(app: &mut ConsoleApp) -> bool {
     app.carm_panel()
         .is_some_and(|c| c.status == MoveStatus::Arrived)
@@ -148,12 +155,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     let mut h = lab_radial_console();
     // 1. The default scenario loads and the patient model appears.
     let t0 = Instant::now();
-    step_until(
-        &mut h,
-        "the patient model",
-        Duration::from_secs(120),
-        |app| app.workflow_states().0[0] == StepState::Done,
-    );
+    wait_for_the_patient_model(&mut h, "the patient model");
     let patient_s = t0.elapsed().as_secs_f64();
     h.state_mut().frame_equipment();
     h.run_steps(2);
@@ -238,12 +240,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
         },
         true,
     );
-    step_until(
-        &mut h,
-        "the cluttered patient model",
-        Duration::from_secs(120),
-        |app| app.workflow_states().0[0] == StepState::Done,
-    );
+    wait_for_the_patient_model(&mut h, "the cluttered patient model");
     h.get_by_label("Head top").click();
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
@@ -309,12 +306,7 @@ fn a_test_run_without_a_moved_camera_says_so_and_the_scan_waits_for_a_confirmati
     }
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
     let mut h = lab_radial_console();
-    step_until(
-        &mut h,
-        "the patient model",
-        Duration::from_secs(120),
-        |app| app.workflow_states().0[0] == StepState::Done,
-    );
+    wait_for_the_patient_model(&mut h, "the patient model");
     // cam1 is knocked, and caught.
     h.get_by_label("Knock cam1").click();
     step_until(&mut h, "the knock caught", Duration::from_secs(60), |app| {
@@ -460,12 +452,7 @@ fn in_a_room_without_markers_a_knocked_camera_is_doubted_and_the_scan_waits() {
         ..Default::default()
     };
     let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
-    step_until(
-        &mut h,
-        "the patient model",
-        Duration::from_secs(120),
-        |app| app.workflow_states().0[0] == StepState::Done,
-    );
+    wait_for_the_patient_model(&mut h, "the patient model");
     // At the target first: with cam1 misplaced, its points would block the move itself.
     move_to_the_radial_artery(&mut h);
     assert!(
@@ -584,12 +571,7 @@ fn the_target_stays_on_the_patient_when_the_table_is_moved_by_hand() {
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
     let mut results = egui_kittest::SnapshotResults::new();
     let mut h = lab_radial_console();
-    step_until(
-        &mut h,
-        "the patient model",
-        Duration::from_secs(120),
-        |app| app.workflow_states().0[0] == StepState::Done,
-    );
+    wait_for_the_patient_model(&mut h, "the patient model");
     h.get_by_label("Right radial artery").click();
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
@@ -658,12 +640,7 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
         ..Default::default()
     };
     let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
-    step_until(
-        &mut h,
-        "the patient model",
-        Duration::from_secs(120),
-        |app| app.workflow_states().0[0] == StepState::Done,
-    );
+    wait_for_the_patient_model(&mut h, "the patient model");
     let frame = |app: &mut ConsoleApp| {
         app.live()
             .and_then(|l| l.latest().map(|s| s.frameset.index))
