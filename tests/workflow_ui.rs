@@ -679,3 +679,117 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
     );
     move_and_arrive_on_the_radial_artery(&mut h);
 }
+
+/// A patient who slides on the table after the arrival, with the C-arm over the radial artery:
+/// the console compares the patient model with itself since the arrival, sees the body move,
+/// moves the target with it, holds the scan, and one more "Move to target" goes to where the
+/// radial artery now is. Until the slide, the still patient raises nothing.
+#[test]
+fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    // lab-radial, with the patient sliding 5 cm toward the head end from 6 s (frame 60).
+    let shift_at_frame = 60;
+    let mut scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
+    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
+        at_s: shift_at_frame as f64 / 10.0,
+        over_s: 1.0,
+        by_m: [0.0, 0.05],
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lab-radial-shift-after.toml");
+    std::fs::write(&path, toml::to_string(&scenario).unwrap()).unwrap();
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: path.display().to_string(),
+            seed: scenario.seed,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    move_and_arrive_on_the_radial_artery(&mut h);
+    let frame = |app: &mut ConsoleApp| {
+        app.live()
+            .and_then(|l| l.latest().map(|s| s.frameset.index))
+            .unwrap_or(0)
+    };
+    let arrived_at = frame(h.state_mut());
+    eprintln!("arrived at frame {arrived_at}");
+    assert!(
+        arrived_at + 20 < shift_at_frame,
+        "arrived at frame {arrived_at}, too late to watch a still patient before the slide"
+    );
+
+    // 1. Still: the watch takes its baseline and raises nothing up to the slide.
+    step_until(
+        &mut h,
+        "the frameset before the slide",
+        Duration::from_secs(300),
+        |app| {
+            assert!(
+                arrived(app),
+                "{:?} before the slide",
+                app.carm_panel().unwrap().status
+            );
+            frame(app) >= shift_at_frame
+        },
+    );
+    let still_m = h.state_mut().patient_watch().largest_m();
+    eprintln!(
+        "still: the median joint moved at most {:.2} cm",
+        still_m * 100.0
+    );
+    assert!(
+        h.state_mut().patient_watch().watching(),
+        "a baseline was taken"
+    );
+    assert!(still_m < 0.015, "still, the median joint moved {still_m} m");
+
+    // 2. The slide: off target, the target moved with the patient, the scan held.
+    let target_before = h.state_mut().carm_panel().unwrap().target_room().unwrap();
+    step_until(&mut h, "off target", Duration::from_secs(300), |app| {
+        matches!(app.carm_panel().unwrap().status, MoveStatus::OffTarget(_))
+    });
+    let caught_at = frame(h.state_mut());
+    let moved = h.state_mut().carm_panel().unwrap().target_room().unwrap() - target_before;
+    eprintln!("caught at frame {caught_at}; the target moved {moved:?} m");
+    assert!(
+        caught_at <= shift_at_frame + 10,
+        "caught at frame {caught_at}, the slide over by frame {}",
+        shift_at_frame + 10
+    );
+    // The target follows the patient while they settle.
+    let settled = caught_at + autocbct::app::patient_watch::SETTLE_FRAMESETS as u64 + 1;
+    step_until(&mut h, "the settling", Duration::from_secs(120), |app| {
+        frame(app) >= settled
+    });
+    let moved = h.state_mut().carm_panel().unwrap().target_room().unwrap() - target_before;
+    eprintln!("settled at frame {settled}; the target moved {moved:?} m");
+    assert!(
+        moved.x.abs() < 0.015 && (moved.y - 0.05).abs() < 0.02,
+        "the target moved {moved:?} with the patient's 5 cm"
+    );
+    // Held on one frame, the screenshot's tiles do not depend on the machine's speed.
+    hold_frame(&mut h, settled);
+    h.run_steps(2);
+    let states = h.state_mut().workflow_states();
+    assert!(
+        matches!(&states.0[2], StepState::Blocked(why) if why.contains("the patient moved")),
+        "{states:?}"
+    );
+    assert!(!start_scan_enabled(&h), "the scan is held");
+    h.snapshot_options("flow-patient-moved", &tolerant);
+    results.extend_harness(&mut h);
+
+    // 3. "Move to target" again: over the radial artery where the patient now lies.
+    move_and_arrive_on_the_radial_artery(&mut h);
+    results.unwrap();
+}

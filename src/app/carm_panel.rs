@@ -205,6 +205,17 @@ impl CArmPanel {
         self.replan();
     }
 
+    /// Moves the target on the table top by `by_m` (table-top frame, metres): the patient
+    /// moved on the table. Re-plans. A target without a table-top position stays.
+    pub fn shift_target_on_table(&mut self, by_m: nalgebra::Vector3<f64>) {
+        if let Some(t) = &mut self.target
+            && let Some(p) = &mut t.on_table
+        {
+            *p += by_m;
+            self.replan();
+        }
+    }
+
     /// Holds "Move to target" for a reason (the patient model cannot vouch for the target), or
     /// releases it.
     pub fn set_hold(&mut self, why: Option<String>) {

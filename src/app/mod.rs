@@ -14,6 +14,7 @@ pub mod files;
 pub mod flow;
 pub mod live;
 pub mod patient;
+pub mod patient_watch;
 pub mod selftest_scene;
 pub mod source;
 pub mod status;
@@ -192,6 +193,11 @@ impl ConsoleApp {
     /// The C-arm panel, when a C-arm model is loaded.
     pub fn carm_panel(&mut self) -> Option<&mut carm_panel::CArmPanel> {
         self.carm.as_mut()
+    }
+
+    /// The watch over the patient after the arrival.
+    pub fn patient_watch(&self) -> &patient_watch::PatientWatch {
+        &self.flow.following.watch
     }
 
     /// Replaces the C-arm system.

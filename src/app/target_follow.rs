@@ -20,11 +20,13 @@
 //! or C-arm moved by hand that takes the isocenter more than [`DRIFT_M`] off the target turns
 //! the arrival into "off target": the test run is void, the scan is held, and "Move to target"
 //! puts it right. That check is the joints' kinematics, not the cameras, so it cannot raise a
-//! false alarm; a patient who moves on the table after the arrival is for the technologist to
-//! see.
+//! false alarm. A patient who moves on the table after the arrival is caught by a comparison of
+//! the model with itself, which the C-arm's occlusion does not bias ([`super::patient_watch`]):
+//! the target moves with the patient, and the arrival turns "off target" in the same way.
 
 use super::ConsoleApp;
 use super::carm_panel::{CArmPanel, MoveStatus, Target};
+use super::patient_watch::PatientWatch;
 use super::source::Snapshot;
 use super::status::Severity;
 use crate::body::RoiId;
@@ -43,6 +45,9 @@ pub const DRIFT_M: f64 = 0.02;
 /// that it ends where the patient settled and not [`FOLLOW_M`] short of it.
 pub const SETTLE_FRAMESETS: usize = 10;
 
+/// How an "off target" for a patient who moved begins.
+const PATIENT_MOVED: &str = "the patient moved";
+
 /// The cameras' frames may be this old before the move is held, seconds.
 pub const SILENT_S: f64 = 2.0;
 
@@ -58,6 +63,8 @@ pub struct Following {
     /// Framesets left in which the target follows the model whatever the distance: after a
     /// motion, until the patient has settled.
     settling: usize,
+    /// After the arrival: the patient model compared with itself.
+    pub watch: PatientWatch,
 }
 
 /// `id` located on a snapshot's patient model: the console's target, with the table state the
@@ -102,6 +109,24 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
         },
         t.radius95_m,
     ))
+}
+
+/// A snapshot's consolidated joints on the table top it was captured with (`None` without a
+/// patient model, a captured pose or a table model).
+fn joints_on_table(
+    snap: &Snapshot,
+    carm: &CArmPanel,
+) -> Option<Vec<Option<nalgebra::Point3<f64>>>> {
+    let patient = snap.patient.as_ref()?;
+    let suite = carm.suite();
+    let room_from_table = suite.patient_surface(&suite.pose(snap.captured.as_ref()?))?;
+    Some(
+        patient
+            .joints
+            .iter()
+            .map(|j| j.map(|p| room_from_table.inverse_transform_point(&p.into())))
+            .collect(),
+    )
 }
 
 /// Why "Move to target" is held, if it is: the cameras silent for more than [`SILENT_S`]
@@ -180,6 +205,30 @@ impl ConsoleApp {
             carm.status = MoveStatus::OffTarget(why.clone());
             self.status
                 .push(Severity::Warning, format!("Off target: {why}"));
+            return;
+        }
+        // The C-arm stands at the target: the patient model is compared with itself.
+        if !matches!(carm.status, MoveStatus::Arrived | MoveStatus::OffTarget(_)) {
+            following.watch.reset();
+        } else if let Some(s) = live.in_sync()
+            && let Some(on_table) = joints_on_table(s, carm)
+            && let Some(r) = following.watch.observe(s.frameset.index, &on_table)
+        {
+            carm.shift_target_on_table(r.target_by_m);
+            let why = format!(
+                "{PATIENT_MOVED} {:.1} cm on the table since the arrival, and the target with them. Check the patient, then Move to target again",
+                r.median_m * 100.0,
+            );
+            if r.caught {
+                self.status
+                    .push(Severity::Warning, format!("Off target: {why}"));
+                carm.status = MoveStatus::OffTarget(why);
+            } else if let MoveStatus::OffTarget(shown) = &mut carm.status
+                && shown.starts_with(PATIENT_MOVED)
+            {
+                // Settling: the figure follows the patient.
+                *shown = why;
+            }
             return;
         }
         let (Some(snap), Some(Ok((target, radius95_m)))) = (snap, located) else {
