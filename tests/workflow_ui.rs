@@ -793,3 +793,62 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     move_and_arrive_on_the_radial_artery(&mut h);
     results.unwrap();
 }
+
+/// On the head scenario, the C-arm goes to the head top: the move carries the table 33 cm
+/// toward the C-arm, and its path is checked against the room with the table's part of it
+/// moved along. (A strip of the table and the patient left behind where the C-arm had stood
+/// once refused every such move.)
+#[test]
+fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let scenario = "lab-head";
+    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
+        .unwrap()
+        .seed;
+    let options = ConsoleOptions {
+        source: Some(SourceSpec::Sim {
+            scenario: scenario.into(),
+            seed,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Head top").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    h.get_by_label("Move to target").click();
+    h.run_steps(1);
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    assert!(
+        matches!(status, MoveStatus::Moving { .. }),
+        "the move is sent: {status:?}"
+    );
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(
+        &mut h,
+        "a frameset at the arrival",
+        Duration::from_secs(60),
+        |app| app.live().and_then(|l| l.in_sync()).is_some(),
+    );
+    let app = h.state_mut();
+    let truth = app
+        .live()
+        .unwrap()
+        .in_sync()
+        .unwrap()
+        .truth
+        .clone()
+        .unwrap();
+    let t = truth.rois["head_top"];
+    let iso = app.carm_panel().unwrap().isocenter().unwrap();
+    let off_cm = 100.0 * (iso.x - t[0]).hypot(iso.y - t[1]);
+    eprintln!("arrived {off_cm:.2} cm from the head top");
+    assert!(
+        off_cm < 4.0,
+        "the isocenter is {off_cm:.2} cm off the head top"
+    );
+}
