@@ -794,8 +794,8 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     results.unwrap();
 }
 
-/// On the head scenario, the C-arm goes to the head top: the move carries the table 33 cm
-/// toward the C-arm, and its path is checked against the room with the table's part of it
+/// On the head scenario, the C-arm goes to the head top: the move carries the table 36 cm
+/// along and 11 cm across, and its path is checked against the room with the table's part of it
 /// moved along. (A strip of the table and the patient left behind where the C-arm had stood
 /// once refused every such move.)
 #[test]
