@@ -123,7 +123,12 @@ fn confirm_and_start_the_scan(
 
 /// The console on the default scenario (lab-radial, its own seed), the pipeline inline.
 fn lab_radial_console() -> Harness<'static, ConsoleApp> {
-    let scenario = "lab-radial";
+    console_on("lab-radial")
+}
+
+/// The console on a scenario (a built-in name or a file) with its own seed, the pipeline
+/// inline.
+fn console_on(scenario: &str) -> Harness<'static, ConsoleApp> {
     let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
         .unwrap()
         .seed;
@@ -136,6 +141,24 @@ fn lab_radial_console() -> Harness<'static, ConsoleApp> {
         ..Default::default()
     };
     common::console_harness([1400.0, 900.0], options, ScriptedPicker::default())
+}
+
+/// The console on lab-radial with the patient sliding `by_m` (across, along the table) from
+/// `at_s` over 1 s; the scenario file goes to `dir`.
+fn lab_radial_with_a_slide(
+    dir: &tempfile::TempDir,
+    at_s: f64,
+    by_m: [f64; 2],
+) -> Harness<'static, ConsoleApp> {
+    let mut scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
+    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
+        at_s,
+        over_s: 1.0,
+        by_m,
+    });
+    let path = dir.path().join("lab-radial-slide.toml");
+    std::fs::write(&path, toml::to_string(&scenario).unwrap()).unwrap();
+    console_on(&path.display().to_string())
 }
 
 #[test]
@@ -622,24 +645,8 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
     }
     // lab-radial, with the patient sliding 6 cm toward the head end from 1.2 s (frame 12) to
     // 2.2 s.
-    let mut scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
-    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
-        at_s: 1.2,
-        over_s: 1.0,
-        by_m: [0.0, 0.06],
-    });
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("lab-radial-shift.toml");
-    std::fs::write(&path, toml::to_string(&scenario).unwrap()).unwrap();
-    let options = ConsoleOptions {
-        source: Some(SourceSpec::Sim {
-            scenario: path.display().to_string(),
-            seed: scenario.seed,
-        }),
-        inline_pipeline: true,
-        ..Default::default()
-    };
-    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    let mut h = lab_radial_with_a_slide(&dir, 1.2, [0.0, 0.06]);
     wait_for_the_patient_model(&mut h, "the patient model");
     let frame = |app: &mut ConsoleApp| {
         app.live()
@@ -691,26 +698,10 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     }
     // lab-radial, with the patient sliding 5 cm toward the head end from 6 s (frame 60).
     let shift_at_frame = 60;
-    let mut scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
-    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
-        at_s: shift_at_frame as f64 / 10.0,
-        over_s: 1.0,
-        by_m: [0.0, 0.05],
-    });
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("lab-radial-shift-after.toml");
-    std::fs::write(&path, toml::to_string(&scenario).unwrap()).unwrap();
-    let options = ConsoleOptions {
-        source: Some(SourceSpec::Sim {
-            scenario: path.display().to_string(),
-            seed: scenario.seed,
-        }),
-        inline_pipeline: true,
-        ..Default::default()
-    };
+    let mut h = lab_radial_with_a_slide(&dir, shift_at_frame as f64 / 10.0, [0.0, 0.05]);
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000);
     let mut results = egui_kittest::SnapshotResults::new();
-    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
     wait_for_the_patient_model(&mut h, "the patient model");
     h.get_by_label("Right radial artery").click();
     h.run_steps(1);
@@ -803,19 +794,7 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
     if !common::gpu_available("workflow") || !ort_available() {
         return;
     }
-    let scenario = "lab-head";
-    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
-        .unwrap()
-        .seed;
-    let options = ConsoleOptions {
-        source: Some(SourceSpec::Sim {
-            scenario: scenario.into(),
-            seed,
-        }),
-        inline_pipeline: true,
-        ..Default::default()
-    };
-    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    let mut h = console_on("lab-head");
     wait_for_the_patient_model(&mut h, "the patient model");
     h.get_by_label("Head top").click();
     h.run_steps(1);

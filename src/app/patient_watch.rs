@@ -7,6 +7,10 @@
 //! frameset after another. So the watch takes the consolidated joints on the table top a few
 //! framesets after the arrival as its baseline, and compares each later frameset with it.
 //!
+//! The watch runs while nothing moves: a scan run, or a joint moved by hand, changes what the
+//! cameras see of the patient, so when all is still again it takes a new baseline. A patient
+//! who moves during a scan run is not caught.
+//!
 //! The measure is the median, over the joints located in both, of how far each joint moved:
 //! the joints under the C-arm can be off on their own, the body as a whole cannot. When that
 //! median exceeds [`MOVED_M`] on [`MOVED_FRAMESETS`] framesets in a row, the patient moved. The

@@ -207,8 +207,12 @@ impl ConsoleApp {
                 .push(Severity::Warning, format!("Off target: {why}"));
             return;
         }
-        // The C-arm stands at the target: the patient model is compared with itself.
-        if !matches!(carm.status, MoveStatus::Arrived | MoveStatus::OffTarget(_)) {
+        // The C-arm stands at the target: the patient model is compared with itself. Anything
+        // that moves (a scan run, a joint moved by hand) changes what the cameras see of the
+        // patient, so the watch starts again, with a new baseline, once all is still.
+        if !matches!(carm.status, MoveStatus::Arrived | MoveStatus::OffTarget(_))
+            || carm.is_moving()
+        {
             following.watch.reset();
         } else if let Some(s) = live.in_sync()
             && let Some(on_table) = joints_on_table(s, carm)
