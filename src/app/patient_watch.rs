@@ -17,7 +17,8 @@
 //! body's shift (the median of the joints' displacements, axis by axis) then moves the target
 //! with them, and the arrival turns "off target": the scan is held until the C-arm is sent
 //! again. The target keeps following the shift for [`SETTLE_FRAMESETS`] more framesets, so that
-//! it ends where the patient settled and not where the motion was caught. The shift is a
+//! it ends where the patient settled and not where the motion was caught, and again whenever
+//! the body moves more than [`MOVED_M`] from there (a patient slid back by hand). The shift is a
 //! translation: a patient who turns, or moves only an arm, is followed as far as the body's
 //! median joint moved.
 
@@ -125,7 +126,12 @@ impl PatientWatch {
         let moved = displacement(baseline, on_table)?;
         if let Some((applied, left)) = &mut self.caught {
             if *left == 0 {
-                return None;
+                // Settled: the target stands until the body moves again (the technologist may
+                // slide the patient back), and then follows it as when caught.
+                if (moved.on_table_m - *applied).norm() <= MOVED_M {
+                    return None;
+                }
+                *left = SETTLE_FRAMESETS;
             }
             *left -= 1;
             let target_by_m = moved.on_table_m - *applied;
@@ -246,11 +252,22 @@ mod tests {
         assert!(!r.caught && (r.target_by_m - more).norm() < 1e-9, "{r:?}");
         let r = w.observe(24, &body(by + more, 3)).expect("settling");
         assert!(r.target_by_m.norm() < 1e-9, "{r:?}");
-        // After the settling, nothing more until the next arrival.
+        // Settled: 2 cm of jitter more moves nothing.
         for i in 25..25 + SETTLE_FRAMESETS as u64 {
             w.observe(i, &body(by + more, 3));
         }
         assert_eq!(w.observe(99, &body(by + 2.0 * more, 3)), None);
+        // Slid back by the technologist: the target follows the patient back.
+        let r = w.observe(100, &body(Vector3::zeros(), 3)).expect("back");
+        assert!(
+            !r.caught && (r.target_by_m + by + more).norm() < 1e-9,
+            "{r:?}"
+        );
+        assert_eq!(
+            w.observe(101, &body(Vector3::zeros(), 3))
+                .map(|r| r.target_by_m.norm() < 1e-9),
+            Some(true)
+        );
         w.reset();
         assert!(!w.watching() && !w.caught());
     }
