@@ -788,7 +788,9 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
 /// On the head scenario, the C-arm goes to the head top: the move carries the table 36 cm
 /// along and 11 cm across, and its path is checked against the room with the table's part of it
 /// moved along. (A strip of the table and the patient left behind where the C-arm had stood
-/// once refused every such move.)
+/// once refused every such move.) The test run at the arrival then finds what the truth of the
+/// sweep says (at the default table height, the detector reaches the table top 7.6 s into the
+/// head protocol).
 #[test]
 fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
     if !common::gpu_available("workflow") || !ort_available() {
@@ -829,5 +831,38 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
     assert!(
         off_cm < 4.0,
         "the isocenter is {off_cm:.2} cm off the head top"
+    );
+    // The arrival's test run against the truth of the sweep from there.
+    step_until(
+        &mut h,
+        "the virtual test run",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
+    );
+    let app = h.state_mut();
+    let start = app.carm_panel().unwrap().state();
+    let s = autocbct::sim::Scenario::by_name_or_path("lab-head").unwrap();
+    let seed = s.seed;
+    let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
+    let truth = autocbct::sim::truth::collisions(&sim, &start, 0.02);
+    let truly_hit: Vec<_> = truth.obstacles.iter().filter(|o| o.hit).collect();
+    let clear = app.vtr_panel().clear();
+    eprintln!(
+        "test run clear: {clear}; truth: {:?}",
+        truly_hit
+            .iter()
+            .map(|o| (&o.name, o.first_hit_s, &o.links))
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(
+        clear,
+        truly_hit.is_empty(),
+        "the test run says clear = {clear}, the truth hits {truly_hit:?}"
+    );
+    h.run_steps(2);
+    assert_eq!(
+        start_scan_enabled(&h),
+        clear,
+        "the scan waits for a clear run"
     );
 }
