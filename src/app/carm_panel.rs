@@ -76,7 +76,6 @@ pub struct CArmPanel {
     target: Option<Target>,
     plan: Option<Result<Plan, PlanError>>,
     hold: Option<String>,
-    watch_note: Option<String>,
     /// The motion's status.
     pub status: MoveStatus,
     addr: String,
@@ -119,7 +118,6 @@ impl CArmPanel {
             target: None,
             plan: None,
             hold: None,
-            watch_note: None,
             status: MoveStatus::Idle,
             addr: "127.0.0.1:7410".into(),
             token: String::new(),
@@ -216,11 +214,6 @@ impl CArmPanel {
             *p += by_m;
             self.replan();
         }
-    }
-
-    /// What the watch over the patient after the arrival says (shown under "In position").
-    pub fn set_watch_note(&mut self, note: Option<String>) {
-        self.watch_note = note;
     }
 
     /// Holds "Move to target" for a reason (the patient model cannot vouch for the target), or
@@ -513,9 +506,6 @@ impl CArmPanel {
                     egui::Color32::from_rgb(110, 200, 120),
                     format!("In position ({:.1} mm)", d * 1000.0),
                 );
-                if let Some(note) = &self.watch_note {
-                    ui.weak(note);
-                }
             }
             MoveStatus::Stopped(why) => {
                 ui.colored_label(

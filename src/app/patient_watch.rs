@@ -83,8 +83,6 @@ pub struct PatientWatch {
     /// Once caught: the shift the target has been moved by so far, and the framesets of
     /// settling left.
     caught: Option<(Vector3<f64>, usize)>,
-    /// The newest comparison's median displacement, metres.
-    last_m: Option<f64>,
 }
 
 impl PatientWatch {
@@ -102,19 +100,6 @@ impl PatientWatch {
     /// Whether the baseline is taken.
     pub fn watching(&self) -> bool {
         self.baseline.is_some()
-    }
-
-    /// What the watch says, for the C-arm panel: `None` before the baseline.
-    pub fn describe(&self) -> Option<String> {
-        self.baseline.as_ref()?;
-        Some(match self.last_m {
-            Some(m) => format!(
-                "Watching the patient: the body is {:.1} cm from where it was at the arrival (warns over {:.0} cm)",
-                m * 100.0,
-                MOVED_M * 100.0
-            ),
-            None => "Watching the patient from the arrival".to_owned(),
-        })
     }
 
     /// Whether the patient was caught moving at this arrival.
@@ -139,7 +124,6 @@ impl PatientWatch {
             return None;
         };
         let moved = displacement(baseline, on_table)?;
-        self.last_m = Some(moved.median_m);
         if let Some((applied, left)) = &mut self.caught {
             if *left == 0 {
                 // Settled: the target stands until the body moves again (the technologist may
@@ -235,10 +219,6 @@ mod tests {
             assert_eq!(w.observe(i, &still), None);
         }
         assert!(w.watching());
-        assert_eq!(
-            w.describe().as_deref(),
-            Some("Watching the patient from the arrival")
-        );
         // Five of the fifteen joints wander by 20 cm and more: the median does not.
         for i in 10..40 {
             assert_eq!(
@@ -248,11 +228,6 @@ mod tests {
             );
         }
         assert!(w.largest_m() < 1e-9, "{}", w.largest_m());
-        let said = w.describe().unwrap();
-        assert!(
-            said.contains("0.0 cm from where it was") && said.contains("over 3 cm"),
-            "{said}"
-        );
     }
 
     #[test]

@@ -165,7 +165,6 @@ impl ConsoleApp {
         let Some(id) = self.flow.body_map.picked else {
             if let Some(c) = &mut self.carm {
                 c.set_hold(None);
-                c.set_watch_note(None);
             }
             return;
         };
@@ -211,8 +210,6 @@ impl ConsoleApp {
         // The C-arm stands at the target: the patient model is compared with itself. Anything
         // that moves (a scan run, a joint moved by hand) changes what the cameras see of the
         // patient, so the watch starts again, with a new baseline, once all is still.
-        let watch_note = following.watch.describe();
-        carm.set_watch_note(watch_note);
         if !matches!(carm.status, MoveStatus::Arrived | MoveStatus::OffTarget(_))
             || carm.is_moving()
         {
