@@ -24,6 +24,8 @@
 
 use nalgebra::{Point3, Vector3};
 
+use crate::util::median;
+
 /// The patient moved when the median joint moved more than this from the baseline, metres.
 /// On a still patient with the C-arm at the radial artery, the median stayed under 1 cm
 /// (`tests/workflow_ui.rs`).
@@ -172,25 +174,11 @@ pub fn displacement(from: &[Option<Point3<f64>>], to: &[Option<Point3<f64>>]) ->
     if moves.len() < MIN_JOINTS {
         return None;
     }
-    let axis = |k: usize| median(moves.iter().map(|d| d[k]).collect());
+    let axis = |k: usize| median(&moves.iter().map(|d| d[k]).collect::<Vec<_>>());
     Some(Moved {
         on_table_m: Vector3::new(axis(0), axis(1), axis(2)),
-        median_m: median(moves.iter().map(|d| d.norm()).collect()),
+        median_m: median(&moves.iter().map(|d| d.norm()).collect::<Vec<_>>()),
     })
-}
-
-/// The median of finite values (the mean of the middle two for an even count).
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 #[cfg(test)]

@@ -45,9 +45,6 @@ pub const DRIFT_M: f64 = 0.02;
 /// that it ends where the patient settled and not [`FOLLOW_M`] short of it.
 pub const SETTLE_FRAMESETS: usize = 10;
 
-/// How an "off target" for a patient who moved begins.
-const PATIENT_MOVED: &str = "the patient moved";
-
 /// The cameras' frames may be this old before the move is held, seconds.
 pub const SILENT_S: f64 = 2.0;
 
@@ -89,12 +86,7 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
     };
     let p = t.location.position;
     let position = nalgebra::Point3::new(p.x, p.y, p.z);
-    let suite = carm.suite();
-    let on_table = snap
-        .captured
-        .as_ref()
-        .and_then(|s| suite.patient_surface(&suite.pose(s)))
-        .map(|room_from_table| room_from_table.inverse_transform_point(&position));
+    let on_table = room_from_table(snap, carm).map(|r| r.inverse_transform_point(&position));
     let protocol = super::body_map::protocol_for(id).to_owned();
     Ok((
         Target {
@@ -111,6 +103,13 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
     ))
 }
 
+/// The table top's frame at the pose a snapshot was captured with (`None` without a captured
+/// pose or a table model).
+fn room_from_table(snap: &Snapshot, carm: &CArmPanel) -> Option<nalgebra::Isometry3<f64>> {
+    let suite = carm.suite();
+    suite.patient_surface(&suite.pose(snap.captured.as_ref()?))
+}
+
 /// A snapshot's consolidated joints on the table top it was captured with (`None` without a
 /// patient model, a captured pose or a table model).
 fn joints_on_table(
@@ -118,8 +117,7 @@ fn joints_on_table(
     carm: &CArmPanel,
 ) -> Option<Vec<Option<nalgebra::Point3<f64>>>> {
     let patient = snap.patient.as_ref()?;
-    let suite = carm.suite();
-    let room_from_table = suite.patient_surface(&suite.pose(snap.captured.as_ref()?))?;
+    let room_from_table = room_from_table(snap, carm)?;
     Some(
         patient
             .joints
@@ -220,19 +218,16 @@ impl ConsoleApp {
         {
             carm.shift_target_on_table(r.target_by_m);
             let why = format!(
-                "{PATIENT_MOVED} {:.1} cm on the table since the arrival, and the target with them. Check the patient, then Move to target again",
+                "the patient moved {:.1} cm on the table since the arrival, and the target with them. Check the patient, then Move to target again",
                 r.median_m * 100.0,
             );
             if r.caught {
                 self.status
                     .push(Severity::Warning, format!("Off target: {why}"));
-                carm.status = MoveStatus::OffTarget(why);
-            } else if let MoveStatus::OffTarget(shown) = &mut carm.status
-                && shown.starts_with(PATIENT_MOVED)
-            {
-                // Settling: the figure follows the patient.
-                *shown = why;
             }
+            // Caught, or settling after it (the status is then already this one's: only a move
+            // changes it, and a move starts the watch again): the figure follows the patient.
+            carm.status = MoveStatus::OffTarget(why);
             return;
         }
         let (Some(snap), Some(Ok((target, radius95_m)))) = (snap, located) else {

@@ -53,24 +53,14 @@ pub fn calibration(targets: &[&Target]) -> Option<Calibration> {
     Some(Calibration {
         runs: n,
         coverage: covered as f64 / n as f64,
-        median_radius_m: median(&radii),
-        median_error_m: median(&errors),
+        median_radius_m: autocbct::util::median(&radii),
+        median_error_m: autocbct::util::median(&errors),
         rank_correlation: spearman(&errors, &radii),
         misses: (
             missed.len(),
             missed.iter().filter(|(_, r)| *r >= MISS_M).count(),
         ),
     })
-}
-
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    match s.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => s[n / 2],
-        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
-    }
 }
 
 /// Ranks from 1, ties sharing their mean rank.

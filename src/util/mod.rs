@@ -1,5 +1,5 @@
-//! Small helpers shared by several modules: atomic file writes and checksums here; a seeded
-//! random source, exact fast rounding and bilinear colour sampling in the submodules.
+//! Small helpers shared by several modules: atomic file writes, checksums and the median here;
+//! a seeded random source, exact fast rounding and bilinear colour sampling in the submodules.
 //!
 //! Every output the program writes goes through [`write_atomically`], so a crash or a full disk
 //! never leaves a half-written file where a good one is expected.
@@ -68,6 +68,17 @@ pub fn hex(bytes: &[u8]) -> String {
     s
 }
 
+/// The median of `v` (the mean of the middle two for an even count; NaN when empty).
+pub fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
 /// A byte count for people: `12.3 MB`.
 pub fn human_bytes(n: u64) -> String {
     const UNITS: [&str; 5] = ["B", "kB", "MB", "GB", "TB"];
@@ -102,6 +113,13 @@ mod tests {
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         write_atomically(&path, |w| w.write_all(b"new")).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
+    }
+
+    #[test]
+    fn median_of_odd_even_and_empty() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert!(median(&[]).is_nan());
     }
 
     #[test]
