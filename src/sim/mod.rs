@@ -11,6 +11,7 @@ pub mod scenario;
 pub mod staff;
 pub mod suite;
 pub mod truth;
+mod truth_collisions;
 pub mod world;
 
 pub use scenario::Scenario;

@@ -1,0 +1,244 @@
+//! The true collision set of the C-arm over a protocol sweep or a move, computed exactly from
+//! the simulated suite's meshes with parry: what the virtual test run and the move's collision
+//! hook are measured against.
+
+use std::collections::BTreeMap;
+
+use glam::Vec3;
+
+use super::suite::SimulatedSuite;
+use super::world::ObjectKind;
+use crate::carm::system::SuiteState;
+
+/// One obstacle's truth for the protocol's sweep.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObstacleHit {
+    /// The obstacle ("IV pole", "patient").
+    pub name: String,
+    /// What it is.
+    pub kind: ObjectKind,
+    /// The smallest distance to the C-arm over the sweep, metres, when below the margin plus
+    /// 10 cm (farther pairs are not measured).
+    pub min_distance_m: Option<f64>,
+    /// It comes within the margin.
+    pub hit: bool,
+    /// Protocol time at which it first comes within the margin, seconds.
+    pub first_hit_s: Option<f64>,
+    /// The C-arm links that come within the margin.
+    pub links: Vec<String>,
+}
+
+/// The true collision set of a protocol run from a joint state.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CollisionTruth {
+    /// The safety margin, metres.
+    pub margin_m: f64,
+    /// The protocol times checked, seconds (for a move: the fractions of the way, 0 to 1).
+    pub times_s: Vec<f64>,
+    /// Per obstacle.
+    pub obstacles: Vec<ObstacleHit>,
+}
+
+/// The protocol's joint states: at most 1° of propeller (or roll) between consecutive steps.
+pub fn protocol_states(sim: &SimulatedSuite, start: &SuiteState) -> Vec<(f64, SuiteState)> {
+    let p = &sim.protocol;
+    let span = ["propeller", "roll"]
+        .iter()
+        .filter_map(|j| p.range(j))
+        .map(|(a, b)| b - a)
+        .fold(0.0, f64::max);
+    let steps = ((span.to_degrees()).ceil() as usize).max(1);
+    (0..=steps)
+        .map(|k| {
+            let t = p.duration_s() * k as f64 / steps as f64;
+            let mut s = start.clone();
+            for (j, v) in p.at(t) {
+                sim.suite.set(&mut s, &j, v);
+            }
+            (t, s)
+        })
+        .collect()
+}
+
+/// A parry mesh with its room-frame bounding box.
+type MeshWithBounds = (parry3d::shape::TriMesh, Vec3, Vec3);
+
+/// Computes the true collisions of the scenario's protocol from `start` (the C-arm positioned,
+/// the protocol's start joints applied), at the given margin.
+pub fn collisions(sim: &SimulatedSuite, start: &SuiteState, margin_m: f64) -> CollisionTruth {
+    collisions_along(sim, &protocol_states(sim, start), margin_m)
+}
+
+/// The joint states of a move from `from` to `to` as the controller makes it (every joint
+/// along a straight line in joint space, all arriving together), at most 1° or 1 cm apart; each
+/// labelled with its fraction of the way, 0 to 1.
+pub fn path_states(from: &SuiteState, to: &SuiteState) -> Vec<(f64, SuiteState)> {
+    let span = from
+        .carm
+        .iter()
+        .zip(&to.carm)
+        .chain(from.table.iter().zip(&to.table))
+        .map(|(a, b)| (b - a).abs())
+        .fold(0.0, f64::max);
+    // A joint's unit is a radian or a metre: 1° is 0.0175 rad, 1 cm is 0.01 m.
+    let steps = ((span / 0.01).ceil() as usize).max(1);
+    let lerp = |a: &[f64], b: &[f64], f: f64| -> Vec<f64> {
+        a.iter().zip(b).map(|(p, q)| p + (q - p) * f).collect()
+    };
+    (0..=steps)
+        .map(|k| {
+            let f = k as f64 / steps as f64;
+            let mut s = from.clone();
+            s.carm = lerp(&from.carm, &to.carm, f);
+            s.table = lerp(&from.table, &to.table, f);
+            (f, s)
+        })
+        .collect()
+}
+
+/// Computes the true collisions of the C-arm over a sequence of joint states (each with its
+/// time, or its fraction of a move), at the given margin. The table, and what lies on it (the
+/// patient, the drape, arm boards), goes with each state's table joints; the rest of the room
+/// stands as at time 0.
+pub fn collisions_along(
+    sim: &SimulatedSuite,
+    states: &[(f64, SuiteState)],
+    margin_m: f64,
+) -> CollisionTruth {
+    use parry3d::math::Pose;
+    use parry3d::shape::TriMesh as PMesh;
+    let Some((_, first)) = states.first() else {
+        return CollisionTruth {
+            margin_m,
+            times_s: Vec::new(),
+            obstacles: Vec::new(),
+        };
+    };
+    let world = sim.world_at(0.0, first);
+    let shift_at_first = sim.table_shift(first);
+    // Obstacles grouped by name (an IV pole has several parts), excluding staff (they move).
+    let mut groups: BTreeMap<String, (ObjectKind, Vec<MeshWithBounds>)> = BTreeMap::new();
+    for o in world
+        .objects
+        .iter()
+        .filter(|o| o.kind.is_obstacle() && !matches!(o.kind, ObjectKind::Staff(_)))
+    {
+        let Some((lo, hi)) = o.mesh.bounds() else {
+            continue;
+        };
+        let Ok(m) = PMesh::new(o.mesh.positions.clone(), o.mesh.triangles.clone()) else {
+            continue;
+        };
+        let key = match o.kind {
+            ObjectKind::Equipment(i) => format!("{} {i}", o.name),
+            _ => o.name.clone(),
+        };
+        groups
+            .entry(key)
+            .or_insert_with(|| (o.kind.clone(), Vec::new()))
+            .1
+            .push((m, lo, hi));
+    }
+    // The C-arm's links in their own frames.
+    let robot = &sim.suite.carm.robot;
+    let mut links = Vec::new();
+    for (li, link) in robot.links.iter().enumerate() {
+        for vis in &link.visuals {
+            let Ok(m) = PMesh::new(vis.mesh.positions.clone(), vis.mesh.triangles.clone()) else {
+                continue;
+            };
+            links.push((
+                li,
+                link.name.clone(),
+                vis.link_from_visual,
+                m,
+                vis.mesh.bounds(),
+            ));
+        }
+    }
+    let mut out = Vec::new();
+    for (name, (kind, parts)) in groups {
+        let rides = rides_on_table(&kind);
+        let mut hit = ObstacleHit {
+            name,
+            kind,
+            min_distance_m: None,
+            hit: false,
+            first_hit_s: None,
+            links: Vec::new(),
+        };
+        for (t, s) in states {
+            let pose = sim.suite.pose(s);
+            let by = if rides {
+                sim.table_shift(s) - shift_at_first
+            } else {
+                Vec3::ZERO
+            };
+            for (li, lname, vis, lm, lb) in &links {
+                let iso = pose.carm[*li] * vis;
+                let m4 = crate::geometry::iso_to_mat4(&iso);
+                let lpose = Pose::from_mat4(m4);
+                // Bounding-box prefilter.
+                let Some((lo, hi)) = lb else { continue };
+                let corners = (0..8).map(|k| {
+                    m4.transform_point3(Vec3::new(
+                        if k & 1 == 0 { lo.x } else { hi.x },
+                        if k & 2 == 0 { lo.y } else { hi.y },
+                        if k & 4 == 0 { lo.z } else { hi.z },
+                    ))
+                });
+                let (wlo, whi) = corners.fold(
+                    (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+                    |(a, b), p| (a.min(p), b.max(p)),
+                );
+                for (pm, plo, phi) in &parts {
+                    let reach = margin_m as f32 + 0.1;
+                    if (wlo - Vec3::splat(reach)).cmpgt(*phi + by).any()
+                        || (whi + Vec3::splat(reach)).cmplt(*plo + by).any()
+                    {
+                        continue;
+                    }
+                    // Closest points with a search limit: far pairs end early in parry's BVH.
+                    let Ok(cp) = parry3d::query::closest_points(
+                        &lpose,
+                        lm,
+                        &Pose::from_translation(by),
+                        pm,
+                        reach,
+                    ) else {
+                        continue;
+                    };
+                    let d = match cp {
+                        parry3d::query::ClosestPoints::Intersecting => 0.0,
+                        parry3d::query::ClosestPoints::WithinMargin(a, b) => {
+                            f64::from((a - b).length())
+                        }
+                        parry3d::query::ClosestPoints::Disjoint => continue,
+                    };
+                    hit.min_distance_m = Some(hit.min_distance_m.map_or(d, |m: f64| m.min(d)));
+                    if d <= margin_m {
+                        hit.hit = true;
+                        hit.first_hit_s = Some(hit.first_hit_s.map_or(*t, |f: f64| f.min(*t)));
+                        if !hit.links.contains(lname) {
+                            hit.links.push(lname.clone());
+                        }
+                    }
+                }
+            }
+        }
+        out.push(hit);
+    }
+    CollisionTruth {
+        margin_m,
+        times_s: states.iter().map(|(t, _)| *t).collect(),
+        obstacles: out,
+    }
+}
+
+/// What goes with the table when it moves.
+fn rides_on_table(kind: &ObjectKind) -> bool {
+    matches!(
+        kind,
+        ObjectKind::Table | ObjectKind::Patient | ObjectKind::Drape | ObjectKind::ArmBoard
+    )
+}
