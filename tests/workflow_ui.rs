@@ -866,3 +866,65 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
         "the scan waits for a clear run"
     );
 }
+
+/// Picks `roi` on `scenario`, presses "Move to target", and checks the collision hook's verdict
+/// on the move against the truth of its path (`sim::truth::collisions_along` over the states
+/// the controller passes, the table and the patient carried along). Returns the status.
+fn the_move_check_agrees_with_the_truth(scenario: &str, roi: &str) -> MoveStatus {
+    let mut h = console_on(scenario);
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label(roi).click();
+    h.run_steps(1);
+    let panel = h.state_mut().carm_panel().unwrap();
+    let from = panel.state();
+    let Some(Ok(plan)) = panel.current_plan() else {
+        panic!("{scenario}: no plan to {roi}: {:?}", panel.current_plan());
+    };
+    let to = plan.state.clone();
+    panel.sim_speed = 10.0;
+    h.get_by_label("Move to target").click();
+    h.run_steps(1);
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let s = autocbct::sim::Scenario::by_name_or_path(scenario).unwrap();
+    let seed = s.seed;
+    let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
+    let path = autocbct::sim::truth::path_states(&from, &to);
+    let truth = autocbct::sim::truth::collisions_along(&sim, &path, 0.02);
+    let truly_hit: Vec<_> = truth
+        .obstacles
+        .iter()
+        .filter(|o| o.hit)
+        .map(|o| (&o.name, o.first_hit_s, &o.links))
+        .collect();
+    eprintln!("{scenario}, {roi}: {status:?}; the path's truth hits {truly_hit:?}");
+    match &status {
+        MoveStatus::Moving { .. } => assert!(
+            truly_hit.is_empty(),
+            "{scenario}: the move to {roi} was sent, but its path hits {truly_hit:?}"
+        ),
+        MoveStatus::Refused(why) => {
+            assert!(why.contains("the path collides"), "{scenario}: {why}");
+            assert!(
+                !truly_hit.is_empty(),
+                "{scenario}: the move to {roi} was refused ({why}), but its path is clear"
+            );
+        }
+        other => panic!("{scenario}: the move to {roi} ended as {other:?}"),
+    }
+    status
+}
+
+/// The move's collision check against the truth of the path, both ways. With the C-arm at
+/// home, on staff-walkthrough the move to the chest is clear and is sent (it was refused while
+/// the C's detector rail reached through the patient's head); on draped, the move to the head
+/// top would sweep the C through the drape hanging at the table's side, and is refused.
+#[test]
+fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let sent = the_move_check_agrees_with_the_truth("staff-walkthrough", "Chest");
+    assert!(matches!(sent, MoveStatus::Moving { .. }), "{sent:?}");
+    let refused = the_move_check_agrees_with_the_truth("draped", "Head top");
+    assert!(matches!(refused, MoveStatus::Refused(_)), "{refused:?}");
+}

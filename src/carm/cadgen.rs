@@ -186,10 +186,20 @@ fn c_arc_mesh() -> TriMesh {
         0.06,
         24,
     );
-    // Detector rail at the top end of the C, behind the detector's travel.
-    m.add_box(Vec3::new(-0.06, 0.2, 0.12), Vec3::new(0.06, 0.3, r + 0.05));
+    // The detector's rail at the top end of the C, beside the detector's back. It reaches down
+    // to RAIL_BOTTOM_M only: a rail down to the detector's lowest position (12 cm over the
+    // isocenter) stood 30 cm into the patient's space at SID 1.2, through the head of a patient
+    // lying under the C at home. The detector carries its own slider up into the rail.
+    m.add_box(
+        Vec3::new(-0.06, 0.2, RAIL_BOTTOM_M),
+        Vec3::new(0.06, 0.3, r + 0.05),
+    );
     m
 }
+
+/// Where the C's detector rail ends toward the isocenter, metres along the beam: beside the
+/// detector's back at SID 1.2 (whose face is then 0.42 over the isocenter).
+const RAIL_BOTTOM_M: f32 = 0.46;
 
 /// The detector housing in the `detector` frame (origin at the centre of the detector face,
 /// the face toward -Z, i.e. toward the source).
@@ -197,6 +207,9 @@ fn detector_mesh() -> TriMesh {
     let mut m = TriMesh::new();
     m.add_box(Vec3::new(-0.23, -0.18, 0.0), Vec3::new(0.23, 0.18, 0.11));
     m.add_box(Vec3::new(-0.05, 0.18, 0.02), Vec3::new(0.05, 0.22, 0.09));
+    // The slider that runs in the C's rail: long enough to stay in it at the shortest SID
+    // (0.9: the face 0.12 over the isocenter, the slider's top 0.48, the rail's end 0.46).
+    m.add_box(Vec3::new(-0.05, 0.2, 0.02), Vec3::new(0.05, 0.3, 0.36));
     m
 }
 

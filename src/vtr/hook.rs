@@ -158,7 +158,10 @@ mod tests {
     #[test]
     fn the_table_carries_what_lies_on_it_up_to_the_c_arm_and_the_c_arm_stays() {
         let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
-        let from = suite.home();
+        // Home, with the detector lowered toward the patient (the shortest SID): its face is
+        // then within reach of what lies on the table.
+        let mut from = suite.home();
+        assert!(suite.set(&mut from, "sid", 0.9));
         let mut to = from.clone();
         let names = suite.joint_names();
         let n_carm = from.carm.len();
