@@ -743,6 +743,12 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
         "a baseline was taken"
     );
     assert!(still_m < 0.015, "still, the median joint moved {still_m} m");
+    h.run_steps(1);
+    assert!(
+        h.query_by_label("Watching the patient for movement")
+            .is_some(),
+        "the C-arm panel says the patient is watched"
+    );
 
     // 2. The slide: off target, the target moved with the patient, the scan held.
     let target_before = h.state_mut().carm_panel().unwrap().target_room().unwrap();
@@ -777,6 +783,11 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
         "{states:?}"
     );
     assert!(!start_scan_enabled(&h), "the scan is held");
+    assert!(
+        h.query_by_label("Watching the patient for movement")
+            .is_none(),
+        "off target, the panel no longer says it watches"
+    );
     h.snapshot_options("flow-patient-moved", &tolerant);
     results.extend_harness(&mut h);
 

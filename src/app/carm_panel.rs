@@ -89,6 +89,9 @@ pub struct CArmPanel {
     /// The scan run in progress, if one was started.
     pub scan: Option<u64>,
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
+    /// The console watches the patient for movement at an arrival (set by the console each
+    /// frame): the "Watching the patient for movement" line under "In position".
+    pub watching_patient: bool,
 }
 
 impl CArmPanel {
@@ -127,6 +130,7 @@ impl CArmPanel {
             preview: None,
             scan: None,
             hook: None,
+            watching_patient: false,
         }
     }
 
@@ -506,6 +510,11 @@ impl CArmPanel {
                     egui::Color32::from_rgb(110, 200, 120),
                     format!("In position ({:.1} mm)", d * 1000.0),
                 );
+                // A fixed line, without figures or a hover text: what is on screen does not depend
+                // on how many framesets the watch has seen, nor on where the pointer rests.
+                if self.watching_patient && !s.moving {
+                    ui.label(egui::RichText::new("Watching the patient for movement").weak());
+                }
             }
             MoveStatus::Stopped(why) => {
                 ui.colored_label(

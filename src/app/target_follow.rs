@@ -163,6 +163,7 @@ impl ConsoleApp {
         let Some(id) = self.flow.body_map.picked else {
             if let Some(c) = &mut self.carm {
                 c.set_hold(None);
+                c.watching_patient = false;
             }
             return;
         };
@@ -178,6 +179,9 @@ impl ConsoleApp {
         ) && (now - drawn).norm() > 1e-3
         {
             show_marker(self, radius95_m);
+        }
+        if let Some(c) = &mut self.carm {
+            c.watching_patient = self.live.is_some();
         }
         let (Some(live), Some(carm)) = (&self.live, &mut self.carm) else {
             return;
