@@ -11,7 +11,8 @@
 //! target in the X–Y plane (cm; `inf` when the planner refused the move, empty when the target
 //! was not found), whether the depth refinement placed it and the 95 % radius the console
 //! stated with it (cm); the test run's outcome (a collision reported, one in the truth; compute
-//! ms); and the radial artery's error for each variant of the ablation.
+//! ms); the radial artery's error for each variant of the ablation; and per target, whether
+//! the collision hook refused the move and whether its path collides in the truth.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -84,8 +85,21 @@ fn row(run: &RunResult) -> String {
         line.push(',');
         line.push_str(&cm(*rw));
     }
+    for m in &run.moves {
+        match m {
+            Some(m) => {
+                let _ = write!(line, ",{},{}", u8::from(m.refused), u8::from(m.truly_hit));
+            }
+            None => line.push_str(",,"),
+        }
+    }
     line
 }
+
+/// The move check's columns, after the ablation's: per target, the hook refused the move, and
+/// its path collides in the truth.
+const MOVE_COLUMNS: &str = ",rf_move_refused,rf_move_truly_hit,rw_move_refused,rw_move_truly_hit,\
+head_top_move_refused,head_top_move_truly_hit";
 
 /// An ablation variant's name as a column name: ASCII letters, digits and underscores only
 /// ("without the auxiliary scores (ρ, v)" becomes `without_the_auxiliary_scores_rho_v`), so that
@@ -108,6 +122,7 @@ pub fn csv(r: &Report) -> String {
     for name in ABLATION.iter().skip(1) {
         let _ = write!(out, ",rw_error_xy_cm_{}", column_name(name));
     }
+    out.push_str(MOVE_COLUMNS);
     out.push('\n');
     for run in &r.runs {
         out.push_str(&row(run));
@@ -148,6 +163,10 @@ mod tests {
             radius95_m: f64::NAN,
             ..Target::default()
         });
+        run.moves[1] = Some(super::super::eval_moves::MoveCheck {
+            refused: true,
+            truly_hit: false,
+        });
         let r = Report {
             suite: "lab".into(),
             runs: vec![run, RunResult::default()],
@@ -158,7 +177,7 @@ mod tests {
         let text = csv(&r);
         let lines: Vec<&str> = text.lines().collect();
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 21 + ABLATION.len() - 1);
+        assert_eq!(columns, 21 + ABLATION.len() - 1 + 6);
         assert!(
             lines[0]
                 .split(',')
@@ -166,7 +185,11 @@ mod tests {
             "{}",
             lines[0]
         );
-        assert!(lines[0].ends_with(",rw_error_xy_cm_without_the_part_crops_forearms_head"));
+        assert!(
+            lines[0]
+                .contains(",rw_error_xy_cm_without_the_part_crops_forearms_head,rf_move_refused,")
+        );
+        assert!(lines[0].ends_with(",head_top_move_truly_hit"));
         assert_eq!(lines.len(), 3);
         for l in &lines[1..] {
             assert_eq!(l.split(',').count(), columns, "{l}");
@@ -180,6 +203,11 @@ mod tests {
             (cells[15], cells[16], cells[17]),
             ("", "", ""),
             "no head target"
+        );
+        assert_eq!(
+            &cells[columns - 6..],
+            ["", "", "1", "0", "", ""],
+            "the radial artery's move refused, its path clear"
         );
     }
 }

@@ -4,7 +4,8 @@
 //! Every run renders a patient at a table and C-arm start pose, tracks it with the whole
 //! pipeline (fused 2D keypoints, triangulation, temporal consolidation, body fit), positions the
 //! C-arm on three targets (right femoral artery, right radial artery, head top) and measures
-//! where the isocenter lands against the true target, runs the head protocol's virtual test run
+//! where the isocenter lands against the true target, checks each move's path as the console's
+//! collision hook does against the truth of that path, runs the head protocol's virtual test run
 //! against the truth's collision sets, and repeats the radial artery with each part of the
 //! pipeline switched off (the ablation). Times that depend on the machine (compute) are kept
 //! apart from the simulated ones, so two runs with the same seed give the same figures.
@@ -301,6 +302,19 @@ fn run_one(
                     ..p
                 })
             });
+        }
+        // Each move's collision check, on the room as seen at the start, against its truth.
+        if let Some((fs, _)) = frames.last() {
+            let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+            let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
+            for (slot, t) in result.targets.iter().enumerate() {
+                if let Some(Target {
+                    state: Some(to), ..
+                }) = t
+                {
+                    result.moves[slot] = Some(super::eval_moves::check(sim, &cloud, &start, to)?);
+                }
+            }
         }
         // The head protocol's virtual test run at the head position, against the truth.
         if let Some(Target {

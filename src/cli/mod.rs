@@ -6,6 +6,7 @@ mod carm_sim;
 mod console;
 mod doctor;
 mod eval;
+mod eval_moves;
 mod eval_report;
 mod eval_runs;
 mod eval_suite;

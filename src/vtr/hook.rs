@@ -1,17 +1,17 @@
 //! The driver's collision hook backed by the virtual test run: a move, or a scan run, whose path
 //! comes within the margin of the room as last seen is refused (unless overridden).
 //!
-//! A move may carry the table, and the patient with it. The cloud was captured with the table
-//! where it is now, so the part of it that rides on the table (the top, the mattress, the
-//! patient, arm boards: a box over the patient surface) is moved to where the path ends before
-//! the C-arm's path is checked against it; points close to the C-arm stay where they are, so the
-//! C-arm's own surface is still subtracted. The table's transient between the two ends is not
-//! modelled: the check is the C-arm's whole path against the room and against the patient
-//! where the table will put them.
+//! A move may carry the table, and the patient with it, while the C-arm moves. The cloud was
+//! captured with the table where it is now, so the path is checked in pieces over which the
+//! table travels at most [`TABLE_PIECE_M`]: for each, the part of the cloud that rides on the
+//! table (the top, the mattress, the patient, arm boards: a box over the patient surface) and
+//! the table's model go where the table is at the piece's middle, and the C-arm's piece of the
+//! path is checked against them and the rest of the room. Points close to the C-arm at the
+//! start stay where they are, so the C-arm's own surface is still subtracted.
 
 use std::sync::{Arc, RwLock};
 
-use super::run::{Verdict, VtrConfig, run};
+use super::run::{Verdict, VtrConfig, VtrError, VtrResult, run};
 use crate::carm::driver::CollisionHook;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
@@ -50,22 +50,9 @@ impl CollisionHook for VtrHook {
         let Some(cloud) = self.cloud.read().ok().and_then(|c| c.clone()) else {
             return Err("no room cloud yet: the path cannot be checked".into());
         };
-        let traj: Vec<(f64, _)> = waypoints
-            .iter()
-            .enumerate()
-            .map(|(i, w)| (i as f64, self.suite.unflatten(w)))
-            .collect();
-        let cloud = match (traj.first(), traj.last()) {
-            (Some((_, a)), Some((_, b))) if a.table != b.table => Arc::new(ride_with_table(
-                &cloud,
-                &self.suite,
-                a,
-                b,
-                self.config.subtract_margin_m,
-            )),
-            _ => cloud,
-        };
-        let r = run(&cloud, &self.suite, &traj, &self.config)
+        let waypoints: Vec<SuiteState> =
+            waypoints.iter().map(|w| self.suite.unflatten(w)).collect();
+        let r = check_path(&cloud, &self.suite, &waypoints, &self.config)
             .map_err(|e| format!("the path cannot be checked: {e}"))?;
         match r.verdict {
             Verdict::Clear => Ok(()),
@@ -78,6 +65,88 @@ impl CollisionHook for VtrHook {
             )),
         }
     }
+}
+
+/// How far the table may travel within one piece of a checked path, metres (or radians, for a
+/// table joint that turns): each piece is checked with the table where it is at the piece's
+/// middle, so the table's place is off by at most half of this.
+pub const TABLE_PIECE_M: f64 = 0.02;
+
+/// The test run of a path through `waypoints` (the controller's straight lines in joint space)
+/// against `cloud`, captured with the table as in the first waypoint. What the hook decides a
+/// move by, and what the evaluation measures it by.
+///
+/// Where the table moves, the path is cut into pieces over which it travels at most
+/// [`TABLE_PIECE_M`], and each piece is checked with the table where it is at the piece's middle:
+/// its model, and the part of the cloud that rides on it ([`ride_with_table`]), the C-arm's own
+/// surface as seen at the start taken out of the cloud first. The C-arm and the table move
+/// together: a path checked against the table where the move ends let through moves whose
+/// C-arm met the table on the way (in the clinical evaluation, the C-arc against the table top
+/// two thirds of the way along a 19 cm table travel).
+pub fn check_path(
+    cloud: &Arc<PointCloud>,
+    suite: &Suite,
+    waypoints: &[SuiteState],
+    config: &VtrConfig,
+) -> Result<VtrResult, VtrError> {
+    let Some(first) = waypoints.first() else {
+        return Err(VtrError::NoTrajectory);
+    };
+    if waypoints.iter().all(|w| w.table == first.table) {
+        let traj: Vec<(f64, SuiteState)> = waypoints
+            .iter()
+            .enumerate()
+            .map(|(i, w)| (i as f64, w.clone()))
+            .collect();
+        return run(cloud, suite, &traj, config);
+    }
+    // The C-arm's own surface as the cameras saw it, taken out once: each piece's test run
+    // subtracts the C-arm where that piece starts, and the C-arm has moved from there.
+    let seen = CArmZone::new(suite, first, config.subtract_margin_m).remove_from(cloud);
+    if seen.is_empty() {
+        return Err(VtrError::EmptyCloud);
+    }
+    let mut last = None;
+    for w in waypoints.windows(2) {
+        let travel = w[0]
+            .table
+            .iter()
+            .zip(&w[1].table)
+            .map(|(a, b)| (b - a).abs())
+            .fold(0.0, f64::max);
+        let pieces = ((travel / TABLE_PIECE_M).ceil() as usize).max(1);
+        for k in 0..pieces {
+            let at = |f: f64| lerp(&w[0], &w[1], f);
+            let (f0, f1) = (k as f64 / pieces as f64, (k + 1) as f64 / pieces as f64);
+            let middle = at(0.5 * (f0 + f1));
+            let with_table_at_middle = |mut s: SuiteState| {
+                s.table.clone_from(&middle.table);
+                s
+            };
+            let traj = [
+                (0.0, with_table_at_middle(at(f0))),
+                (1.0, with_table_at_middle(at(f1))),
+            ];
+            let ridden = ride(&seen, suite, first, &middle, None);
+            let r = run(&ridden, suite, &traj, config)?;
+            if r.verdict == Verdict::Collision {
+                return Ok(r);
+            }
+            last = Some(r);
+        }
+    }
+    last.ok_or(VtrError::NoTrajectory)
+}
+
+/// The joint state a fraction `f` of the way from `a` to `b`.
+fn lerp(a: &SuiteState, b: &SuiteState, f: f64) -> SuiteState {
+    let mix = |x: &[f64], y: &[f64]| -> Vec<f64> {
+        x.iter().zip(y).map(|(p, q)| p + (q - p) * f).collect()
+    };
+    let mut s = a.clone();
+    s.carm = mix(&a.carm, &b.carm);
+    s.table = mix(&a.table, &b.table);
+    s
 }
 
 /// The cloud with the points that ride on the table moved from the table's pose in `from` to
@@ -96,6 +165,86 @@ pub fn ride_with_table(
     to: &SuiteState,
     subtract_margin_m: f32,
 ) -> PointCloud {
+    let zone = CArmZone::new(suite, from, subtract_margin_m);
+    ride(cloud, suite, from, to, Some(&zone))
+}
+
+/// The points within a margin of the C-arm's surface samples at one joint state: its own
+/// surface, as the cameras saw it there.
+struct CArmZone {
+    /// The samples, binned in cells as large as the margin, so that every sample within the
+    /// margin of a point lies in the point's cell or a neighbour.
+    bins: rustc_hash::FxHashMap<(i32, i32, i32), Vec<glam::Vec3>>,
+    cell: f32,
+}
+
+impl CArmZone {
+    fn new(suite: &Suite, at: &SuiteState, margin_m: f32) -> Self {
+        let cell = margin_m.max(0.005);
+        let mut bins: rustc_hash::FxHashMap<(i32, i32, i32), Vec<glam::Vec3>> = Default::default();
+        let samples = super::surface::cached(&suite.carm.robot, 0.02);
+        let pose = super::trajectory::link_pose(suite, at);
+        for s in samples.iter() {
+            for p in &s.points {
+                let w = pose[s.link].transform_point3(*p);
+                bins.entry(Self::key(cell, w)).or_default().push(w);
+            }
+        }
+        Self { bins, cell }
+    }
+
+    fn key(cell: f32, p: glam::Vec3) -> (i32, i32, i32) {
+        let c = (p / cell).floor();
+        (c.x as i32, c.y as i32, c.z as i32)
+    }
+
+    fn contains(&self, v: glam::Vec3) -> bool {
+        let (x, y, z) = Self::key(self.cell, v);
+        let r2 = self.cell * self.cell;
+        (-1..=1).any(|dx| {
+            (-1..=1).any(|dy| {
+                (-1..=1).any(|dz| {
+                    self.bins
+                        .get(&(x + dx, y + dy, z + dz))
+                        .is_some_and(|b| b.iter().any(|w| w.distance_squared(v) <= r2))
+                })
+            })
+        })
+    }
+
+    /// The cloud without the points in the zone.
+    fn remove_from(&self, cloud: &PointCloud) -> PointCloud {
+        let keep: Vec<bool> = cloud
+            .positions_m
+            .iter()
+            .map(|p| !self.contains(glam::Vec3::from(*p)))
+            .collect();
+        let pick = |i: &usize| keep[*i];
+        PointCloud {
+            positions_m: (0..cloud.positions_m.len())
+                .filter(pick)
+                .map(|i| cloud.positions_m[i])
+                .collect(),
+            colors: if cloud.colors.len() == keep.len() {
+                (0..keep.len())
+                    .filter(pick)
+                    .map(|i| cloud.colors[i])
+                    .collect()
+            } else {
+                Vec::new()
+            },
+        }
+    }
+}
+
+/// [`ride_with_table`], with the points in `stay` (if any) left where they are.
+fn ride(
+    cloud: &PointCloud,
+    suite: &Suite,
+    from: &SuiteState,
+    to: &SuiteState,
+    stay: Option<&CArmZone>,
+) -> PointCloud {
     let (Some(s0), Some(s1)) = (
         suite.patient_surface(&suite.pose(from)),
         suite.patient_surface(&suite.pose(to)),
@@ -103,33 +252,6 @@ pub fn ride_with_table(
         return cloud.clone();
     };
     let moved = s1 * s0.inverse();
-    // The C-arm's surface samples at `from`, binned in cells as large as the margin, so that
-    // every sample within the margin of a point lies in the point's cell or a neighbour.
-    let cell = subtract_margin_m.max(0.005);
-    let key = |p: glam::Vec3| {
-        let c = (p / cell).floor();
-        (c.x as i32, c.y as i32, c.z as i32)
-    };
-    let mut bins: rustc_hash::FxHashMap<(i32, i32, i32), Vec<glam::Vec3>> = Default::default();
-    let samples = super::surface::cached(&suite.carm.robot, 0.02);
-    let pose = super::trajectory::link_pose(suite, from);
-    for s in samples.iter() {
-        for p in &s.points {
-            let w = pose[s.link].transform_point3(*p);
-            bins.entry(key(w)).or_default().push(w);
-        }
-    }
-    let near = |v: glam::Vec3| {
-        let (x, y, z) = key(v);
-        (-1..=1).any(|dx| {
-            (-1..=1).any(|dy| {
-                (-1..=1).any(|dz| {
-                    bins.get(&(x + dx, y + dy, z + dz))
-                        .is_some_and(|b| b.iter().any(|w| w.distance_squared(v) <= cell * cell))
-                })
-            })
-        })
-    };
     let region = crate::detect::PatientRegion::on_surface(s0, true);
     let mut out = cloud.clone();
     for p in &mut out.positions_m {
@@ -140,7 +262,7 @@ pub fn ride_with_table(
             && l.y < region.head_end_y_m + 0.3
             && l.z > -0.25
             && l.z < region.height_m + 0.3;
-        if on_table && !near(glam::Vec3::from(*p)) {
+        if on_table && !stay.is_some_and(|z| z.contains(glam::Vec3::from(*p))) {
             let m = moved * q;
             *p = [m.x as f32, m.y as f32, m.z as f32];
         }

@@ -1,0 +1,122 @@
+//! The move's collision check against the truth of its path, run by run.
+//!
+//! For each target the evaluation positions the C-arm on, the check that the console's
+//! collision hook makes of the move from the start ([`autocbct::vtr::hook::check_path`], on the
+//! room cloud the cameras saw at the start, the table's part of it carried to where the move
+//! puts the table) is set beside the truth of the same path
+//! ([`autocbct::sim::truth::collisions_along`]: exact, on the meshes, the table and the patient
+//! carried along). The paper has no such interlock, so there is no figure of its to compare. A
+//! move refused while its path is clear costs the technologist a detour; a move let through
+//! while its path collides is the error that matters.
+
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+use autocbct::carm::system::SuiteState;
+use autocbct::cloud::PointCloud;
+use autocbct::sim::SimulatedSuite;
+use autocbct::vtr::{Verdict, VtrConfig};
+
+use super::eval_report::Report;
+
+/// One move's check and its truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MoveCheck {
+    /// The hook refused the move (its path comes within the margin of the room as seen).
+    pub refused: bool,
+    /// The truth has the C-arm within the margin of an obstacle somewhere on the path.
+    pub truly_hit: bool,
+}
+
+/// Checks the move from `start` to `to` as the hook does, and against the truth, at the test
+/// run's margin.
+pub fn check(
+    sim: &SimulatedSuite,
+    cloud: &Arc<PointCloud>,
+    start: &SuiteState,
+    to: &SuiteState,
+) -> anyhow::Result<MoveCheck> {
+    let config = VtrConfig::default();
+    let waypoints = [start.clone(), to.clone()];
+    let seen = autocbct::vtr::hook::check_path(cloud, &sim.suite, &waypoints, &config)?;
+    let path = autocbct::sim::truth::path_states(start, to);
+    let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
+    Ok(MoveCheck {
+        refused: seen.verdict == Verdict::Collision,
+        truly_hit: truth.obstacles.iter().any(|o| o.hit),
+    })
+}
+
+/// Counts over a set of checks: (moves, colliding in the truth, refused, refused and
+/// colliding, refused while clear, let through while colliding).
+fn counts<'a>(checks: impl Iterator<Item = &'a MoveCheck>) -> [usize; 6] {
+    let mut c = [0; 6];
+    for m in checks {
+        c[0] += 1;
+        c[1] += usize::from(m.truly_hit);
+        c[2] += usize::from(m.refused);
+        c[3] += usize::from(m.refused && m.truly_hit);
+        c[4] += usize::from(m.refused && !m.truly_hit);
+        c[5] += usize::from(!m.refused && m.truly_hit);
+    }
+    c
+}
+
+/// The report's section: per target and in all.
+pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result {
+    writeln!(
+        md,
+        "## The move's collision check against the truth of its path\n"
+    )?;
+    writeln!(
+        md,
+        "Every move to a target passes the console's collision hook before it is sent: the C-arm's path from the start, checked against the room cloud the cameras saw there (the table's part of it carried along). Checked here against the exact truth of the same path, on the meshes. The truth leaves out the staff, who move; the cloud does not, so a move refused for a person in its way counts here as refused while clear. Not in the paper, which has no such check.\n"
+    )?;
+    writeln!(
+        md,
+        "| target | moves checked | colliding in the truth | refused | of them colliding | refused while clear | let through while colliding |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
+    let row = |md: &mut String, name: &str, c: [usize; 6]| {
+        writeln!(
+            md,
+            "| {name} | {} | {} | {} | {} | {} | {} |",
+            c[0], c[1], c[2], c[3], c[4], c[5]
+        )
+    };
+    for (k, name) in names.iter().enumerate() {
+        row(
+            md,
+            name,
+            counts(r.runs.iter().filter_map(|run| run.moves[k].as_ref())),
+        )?;
+    }
+    let all = counts(r.runs.iter().flat_map(|run| run.moves.iter().flatten()));
+    row(md, "**all**", all)?;
+    writeln!(md)?;
+    if all[5] > 0 {
+        writeln!(
+            md,
+            "- {} move(s) whose path collides in the truth were let through: see `runs.csv` (`*_move_refused` 0 with `*_move_truly_hit` 1).\n",
+            all[5]
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_counts_tell_refusals_from_misses() {
+        let m = |refused, truly_hit| MoveCheck { refused, truly_hit };
+        let checks = [
+            m(true, true),
+            m(true, false),
+            m(false, true),
+            m(false, false),
+        ];
+        assert_eq!(counts(checks.iter()), [4, 2, 2, 1, 1, 1]);
+    }
+}
