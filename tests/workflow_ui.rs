@@ -132,6 +132,11 @@ fn console_on(scenario: &str) -> Harness<'static, ConsoleApp> {
     let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
         .unwrap()
         .seed;
+    console_on_seed(scenario, seed)
+}
+
+/// The console on a scenario with a given seed, the pipeline inline.
+fn console_on_seed(scenario: &str, seed: u64) -> Harness<'static, ConsoleApp> {
     let options = ConsoleOptions {
         source: Some(SourceSpec::Sim {
             scenario: scenario.into(),
@@ -881,8 +886,8 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
 /// Picks `roi` on `scenario`, presses "Move to target", and checks the collision hook's verdict
 /// on the move against the truth of its path (`sim::truth::collisions_along` over the states
 /// the controller passes, the table and the patient carried along). Returns the status.
-fn the_move_check_agrees_with_the_truth(scenario: &str, roi: &str) -> MoveStatus {
-    let mut h = console_on(scenario);
+fn the_move_check_agrees_with_the_truth(scenario: &str, seed: u64, roi: &str) -> MoveStatus {
+    let mut h = console_on_seed(scenario, seed);
     wait_for_the_patient_model(&mut h, "the patient model");
     h.get_by_label(roi).click();
     h.run_steps(1);
@@ -897,7 +902,6 @@ fn the_move_check_agrees_with_the_truth(scenario: &str, roi: &str) -> MoveStatus
     h.run_steps(1);
     let status = h.state_mut().carm_panel().unwrap().status.clone();
     let s = autocbct::sim::Scenario::by_name_or_path(scenario).unwrap();
-    let seed = s.seed;
     let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
     let path = autocbct::sim::truth::path_states(&from, &to);
     let truth = autocbct::sim::truth::collisions_along(&sim, &path, 0.02);
@@ -928,14 +932,29 @@ fn the_move_check_agrees_with_the_truth(scenario: &str, roi: &str) -> MoveStatus
 /// The move's collision check against the truth of the path, both ways. With the C-arm at
 /// home, on staff-walkthrough the move to the chest is clear and is sent (it was refused while
 /// the C's detector rail reached through the patient's head); on draped, the move to the head
-/// top would sweep the C through the drape hanging at the table's side, and is refused.
+/// top would sweep the C through the drape hanging at the table's side, and is refused; and
+/// on staff-walkthrough seed 1001 the move to the right femoral artery carries the table 19 cm
+/// toward the stand, and the C-arc meets the table top on the way, not where the move ends:
+/// refused (it was let through while the check put the table where the move ends).
 #[test]
 fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
     if !common::gpu_available("workflow") || !ort_available() {
         return;
     }
-    let sent = the_move_check_agrees_with_the_truth("staff-walkthrough", "Chest");
+    let staff = autocbct::sim::Scenario::by_name_or_path("staff-walkthrough")
+        .unwrap()
+        .seed;
+    let sent = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest");
     assert!(matches!(sent, MoveStatus::Moving { .. }), "{sent:?}");
-    let refused = the_move_check_agrees_with_the_truth("draped", "Head top");
+    let draped = autocbct::sim::Scenario::by_name_or_path("draped")
+        .unwrap()
+        .seed;
+    let refused = the_move_check_agrees_with_the_truth("draped", draped, "Head top");
     assert!(matches!(refused, MoveStatus::Refused(_)), "{refused:?}");
+    let on_the_way =
+        the_move_check_agrees_with_the_truth("staff-walkthrough", 1001, "Right femoral artery");
+    assert!(
+        matches!(on_the_way, MoveStatus::Refused(_)),
+        "{on_the_way:?}"
+    );
 }

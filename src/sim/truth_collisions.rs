@@ -97,9 +97,10 @@ pub fn path_states(from: &SuiteState, to: &SuiteState) -> Vec<(f64, SuiteState)>
 }
 
 /// Computes the true collisions of the C-arm over a sequence of joint states (each with its
-/// time, or its fraction of a move), at the given margin. The table, and what lies on it (the
-/// patient, the drape, arm boards), goes with each state's table joints; the rest of the room
-/// stands as at time 0.
+/// time, or its fraction of a move), at the given margin. The table's links go with each state's
+/// table joints (translations: the built-in table's joints are prismatic), and what lies on its
+/// top (the patient, the drape, arm boards) with the top; the rest of the room stands as at
+/// time 0.
 pub fn collisions_along(
     sim: &SimulatedSuite,
     states: &[(f64, SuiteState)],
@@ -157,8 +158,18 @@ pub fn collisions_along(
         }
     }
     let mut out = Vec::new();
+    let first_pose = sim.suite.pose(first);
     for (name, (kind, parts)) in groups {
-        let rides = rides_on_table(&kind);
+        // A table link goes with its own joints (the base stays on the floor while the top
+        // travels); what lies on the table top goes with the top.
+        let table_link =
+            sim.suite.table.robot.links.iter().position(|l| {
+                matches!(kind, ObjectKind::Table) && name == format!("table {}", l.name)
+            });
+        let on_top = matches!(
+            kind,
+            ObjectKind::Patient | ObjectKind::Drape | ObjectKind::ArmBoard
+        );
         let mut hit = ObstacleHit {
             name,
             kind,
@@ -169,10 +180,15 @@ pub fn collisions_along(
         };
         for (t, s) in states {
             let pose = sim.suite.pose(s);
-            let by = if rides {
-                sim.table_shift(s) - shift_at_first
-            } else {
-                Vec3::ZERO
+            // The table's joints are prismatic: its links translate.
+            let by = match table_link {
+                Some(li) => {
+                    let d =
+                        pose.table[li].translation.vector - first_pose.table[li].translation.vector;
+                    Vec3::new(d.x as f32, d.y as f32, d.z as f32)
+                }
+                None if on_top => sim.table_shift(s) - shift_at_first,
+                None => Vec3::ZERO,
             };
             for (li, lname, vis, lm, lb) in &links {
                 let iso = pose.carm[*li] * vis;
@@ -233,12 +249,4 @@ pub fn collisions_along(
         times_s: states.iter().map(|(t, _)| *t).collect(),
         obstacles: out,
     }
-}
-
-/// What goes with the table when it moves.
-fn rides_on_table(kind: &ObjectKind) -> bool {
-    matches!(
-        kind,
-        ObjectKind::Table | ObjectKind::Patient | ObjectKind::Drape | ObjectKind::ArmBoard
-    )
 }
