@@ -94,6 +94,13 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
     let all = counts(r.runs.iter().flat_map(|run| run.moves.iter().flatten()));
     row(md, "**all**", all)?;
     writeln!(md)?;
+    if all[2] > 0 {
+        writeln!(
+            md,
+            "- The positioning tables above measure where the isocenter lands if the move is made. The console makes only the moves this check lets through: {} of the {} moves here would be refused. Where the truth agrees ({} of them), the planned pose or the way to it meets the table, the patient or the room: the target needs another approach, or the way cleared, before the move.\n",
+            all[2], all[0], all[3]
+        )?;
+    }
     if all[5] > 0 {
         writeln!(
             md,

@@ -82,16 +82,10 @@ pub fn path_states(from: &SuiteState, to: &SuiteState) -> Vec<(f64, SuiteState)>
         .fold(0.0, f64::max);
     // A joint's unit is a radian or a metre: 1° is 0.0175 rad, 1 cm is 0.01 m.
     let steps = ((span / 0.01).ceil() as usize).max(1);
-    let lerp = |a: &[f64], b: &[f64], f: f64| -> Vec<f64> {
-        a.iter().zip(b).map(|(p, q)| p + (q - p) * f).collect()
-    };
     (0..=steps)
         .map(|k| {
             let f = k as f64 / steps as f64;
-            let mut s = from.clone();
-            s.carm = lerp(&from.carm, &to.carm, f);
-            s.table = lerp(&from.table, &to.table, f);
-            (f, s)
+            (f, crate::vtr::trajectory::interpolate(from, to, f))
         })
         .collect()
 }

@@ -116,7 +116,7 @@ pub fn check_path(
             .fold(0.0, f64::max);
         let pieces = ((travel / TABLE_PIECE_M).ceil() as usize).max(1);
         for k in 0..pieces {
-            let at = |f: f64| lerp(&w[0], &w[1], f);
+            let at = |f: f64| super::trajectory::interpolate(&w[0], &w[1], f);
             let (f0, f1) = (k as f64 / pieces as f64, (k + 1) as f64 / pieces as f64);
             let middle = at(0.5 * (f0 + f1));
             let with_table_at_middle = |mut s: SuiteState| {
@@ -136,17 +136,6 @@ pub fn check_path(
         }
     }
     last.ok_or(VtrError::NoTrajectory)
-}
-
-/// The joint state a fraction `f` of the way from `a` to `b`.
-fn lerp(a: &SuiteState, b: &SuiteState, f: f64) -> SuiteState {
-    let mix = |x: &[f64], y: &[f64]| -> Vec<f64> {
-        x.iter().zip(y).map(|(p, q)| p + (q - p) * f).collect()
-    };
-    let mut s = a.clone();
-    s.carm = mix(&a.carm, &b.carm);
-    s.table = mix(&a.table, &b.table);
-    s
 }
 
 /// The cloud with the points that ride on the table moved from the table's pose in `from` to

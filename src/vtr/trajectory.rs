@@ -14,7 +14,9 @@ pub(super) fn link_pose(suite: &Suite, state: &SuiteState) -> Vec<Affine3A> {
         .collect()
 }
 
-fn interpolate(a: &SuiteState, b: &SuiteState, f: f64) -> SuiteState {
+/// The joint state a fraction `f` of the way from `a` to `b`, every joint on a straight line
+/// (as the controller moves them).
+pub fn interpolate(a: &SuiteState, b: &SuiteState, f: f64) -> SuiteState {
     let lerp = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p + (q - p) * f).collect();
     SuiteState {
         carm: lerp(&a.carm, &b.carm),
