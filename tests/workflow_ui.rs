@@ -933,9 +933,10 @@ fn the_move_check_agrees_with_the_truth(scenario: &str, seed: u64, roi: &str) ->
 /// home, on staff-walkthrough the move to the chest is clear and is sent (it was refused while
 /// the C's detector rail reached through the patient's head); on draped, the move to the head
 /// top would sweep the C through the drape hanging at the table's side, and is refused; and
-/// on staff-walkthrough seed 1001 the move to the right femoral artery carries the table 19 cm
-/// toward the stand, and the C-arc meets the table top on the way, not where the move ends:
-/// refused (it was let through while the check put the table where the move ends).
+/// on staff-walkthrough seed 1001 the move to the right femoral artery carries the table about
+/// 20 cm toward the stand until the C-arc meets the table top (in the truth from 62 % of the way
+/// on, and at the planned pose itself: the C reaches only so far along the table from its head
+/// end), and is refused.
 #[test]
 fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
     if !common::gpu_available("workflow") || !ort_available() {

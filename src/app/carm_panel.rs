@@ -14,11 +14,15 @@ use nalgebra::Point3;
 
 use crate::carm::driver::client::TcpLink;
 use crate::carm::driver::sim::{SimClock, SimDriver};
-use crate::carm::driver::{CArmDriver, DriverError, Interlocked, JointLimit, MoveRequest};
-use crate::carm::plan::{Plan, PlanError, PlanOptions, plan};
+use crate::carm::driver::{
+    CArmDriver, DriverError, Interlocked, JointLimit, MoveRequest, TrajectoryRequest,
+};
+use crate::carm::plan::{Plan, PlanError, PlanOptions};
 use crate::carm::protocol::{self, Protocol};
 use crate::carm::{BuiltinCArm, Suite, SuiteState};
 use crate::render3d::Scene;
+use crate::vtr::approach::{self, Order};
+use crate::vtr::clearance::TableClearance;
 
 use super::suite_view::SuiteView;
 
@@ -75,6 +79,13 @@ pub struct CArmPanel {
     pub protocol: String,
     target: Option<Target>,
     plan: Option<Result<Plan, PlanError>>,
+    /// The plan's approach, radians about the vertical from home, its order of motion and route
+    /// (from the state planned from), and whether they keep the C-arm clear of the table.
+    approach: Option<approach::ClearPlan>,
+    /// The C-arm's and the table's models, for the approach and the order of motion.
+    clearance: Arc<TableClearance>,
+    /// The last move sent: its order of motion and its waypoints (from the state it started at).
+    pub last_route: Option<(Order, Vec<SuiteState>)>,
     hold: Option<String>,
     /// The motion's status.
     pub status: MoveStatus,
@@ -106,6 +117,7 @@ impl CArmPanel {
         let limits = JointLimit::of_suite(&suite);
         let sim = SimDriver::manual(limits, suite.flatten(&state));
         let clock = Some(sim.clock());
+        let clearance = Arc::new(TableClearance::new(&suite));
         let protocols: Vec<Protocol> = protocol::list(&protocol::builtin_dir())
             .into_iter()
             .filter_map(|(_, p)| Protocol::load(&p).ok())
@@ -120,6 +132,9 @@ impl CArmPanel {
             protocols,
             target: None,
             plan: None,
+            approach: None,
+            clearance,
+            last_route: None,
             hold: None,
             status: MoveStatus::Idle,
             addr: "127.0.0.1:7410".into(),
@@ -237,9 +252,10 @@ impl CArmPanel {
     }
 
     fn replan(&mut self) {
-        self.plan = match (self.target_room(), self.protocol()) {
-            (Some(t), Some(p)) => Some(plan(
+        let planned = match (self.target_room(), self.protocol()) {
+            (Some(t), Some(p)) => Some(approach::plan_clear(
                 &self.suite,
+                &self.clearance,
                 &self.state(),
                 t,
                 p,
@@ -247,6 +263,26 @@ impl CArmPanel {
             )),
             _ => None,
         };
+        self.plan = planned
+            .as_ref()
+            .map(|r| r.as_ref().map(|c| c.plan.clone()).map_err(Clone::clone));
+        self.approach = planned.and_then(Result::ok);
+    }
+
+    /// How the planned move comes in, for the panel: the approach when it is not from the
+    /// table's head end, or that no approach keeps the C-arm clear of the table.
+    pub fn approach_note(&self) -> Option<String> {
+        let c = self.approach.as_ref()?;
+        match (c.approach_yaw_rad, c.clear_of_table) {
+            (_, false) => Some(
+                "No approach keeps the C-arm clear of the table at this target: the collision check will refuse the move".into(),
+            ),
+            (yaw, true) if yaw != 0.0 => Some(format!(
+                "The C comes in turned {:.0}° from the table's head end, to keep its back clear of the table",
+                yaw.to_degrees().abs()
+            )),
+            _ => None,
+        }
     }
 
     /// The isocenter's distance from the target now, metres.
@@ -275,15 +311,48 @@ impl CArmPanel {
             }
         };
         let names = self.suite.joint_names();
-        let targets = names
-            .into_iter()
-            .zip(self.suite.flatten(&plan.state))
-            .collect();
         let start_distance_m = self.distance_to_target().unwrap_or(0.0);
-        match self.driver.move_to(&MoveRequest {
-            targets,
-            override_collision: false,
-        }) {
+        // The order of motion that keeps the C-arm clear of the table; the collision hook
+        // checks the route against the room before the driver takes it.
+        let (order, route) = match &self.approach {
+            Some(c) => (c.order, c.route.clone()),
+            None => (
+                Order::Together,
+                Order::Together.waypoints(&self.state(), &plan.state),
+            ),
+        };
+        let sent = if order == Order::Together {
+            let targets = names
+                .into_iter()
+                .zip(self.suite.flatten(&plan.state))
+                .collect();
+            self.driver.move_to(&MoveRequest {
+                targets,
+                override_collision: false,
+            })
+        } else {
+            // Each joint's velocity limit as the driver states it (the suite's where it names
+            // none), in the suite's order.
+            let own = JointLimit::of_suite(&self.suite);
+            let velocity: Vec<f64> = own
+                .iter()
+                .map(|o| {
+                    let stated = self.driver.joints().iter().find(|j| j.name == o.name);
+                    stated.map_or(o.velocity, |j| j.velocity)
+                })
+                .collect();
+            let times = approach::leg_times(&route, &velocity, approach::LEG_VELOCITY_SHARE);
+            self.driver.run_trajectory(&TrajectoryRequest {
+                times_s: times[1..].to_vec(),
+                waypoints: route[1..]
+                    .iter()
+                    .map(|s| names.iter().cloned().zip(self.suite.flatten(s)).collect())
+                    .collect(),
+                override_collision: false,
+            })
+        };
+        self.last_route = Some((order, route));
+        match sent {
             Ok(id) => {
                 self.status = MoveStatus::Moving {
                     id,
@@ -471,6 +540,14 @@ impl CArmPanel {
             };
             ui.colored_label(c, text);
         }
+        if let Some(note) = self.approach_note() {
+            let c = if self.approach.as_ref().is_none_or(|a| a.clear_of_table) {
+                ui.visuals().weak_text_color()
+            } else {
+                egui::Color32::from_rgb(230, 180, 60)
+            };
+            ui.colored_label(c, note);
+        }
         ui.horizontal(|ui| {
             let can_move = matches!(self.plan, Some(Ok(_))) && !s.moving && self.hold.is_none();
             let disabled_why = match &self.hold {
@@ -503,6 +580,13 @@ impl CArmPanel {
                 ui.add(
                     egui::ProgressBar::new(frac as f32).text(format!("{:.0} mm to go", d * 1000.0)),
                 );
+                if let Some((order, _)) = self
+                    .last_route
+                    .as_ref()
+                    .filter(|(o, _)| *o != Order::Together)
+                {
+                    ui.label(egui::RichText::new(format!("Moving {}", order.describe())).weak());
+                }
             }
             MoveStatus::Arrived => {
                 let d = self.distance_to_target().unwrap_or(0.0);

@@ -27,6 +27,10 @@ pub struct PlanOptions {
     pub allow_table: bool,
     /// Whether the C-arm's positioning joints may move.
     pub allow_carm: bool,
+    /// The C's orientation turned about the vertical from its home orientation, radians: 0
+    /// keeps the C's back toward the stand (the approach from the table's head end), ±90°
+    /// brings the C in from the patient's side.
+    pub approach_yaw_rad: f64,
 }
 
 impl Default for PlanOptions {
@@ -36,6 +40,7 @@ impl Default for PlanOptions {
             table_weight: 3.0,
             allow_table: true,
             allow_carm: true,
+            approach_yaw_rad: 0.0,
         }
     }
 }
@@ -183,10 +188,10 @@ pub fn plan(
         }
     }
     let home_pose = suite.pose(&suite.home());
-    let home_orientation = suite
-        .carm
-        .orientation_link
-        .map(|l| home_pose.carm[l].rotation);
+    let home_orientation = suite.carm.orientation_link.map(|l| {
+        UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), opts.approach_yaw_rad)
+            * home_pose.carm[l].rotation
+    });
     let now_pose = suite.pose(current);
     let surface_now = suite
         .patient_surface(&now_pose)
@@ -201,10 +206,20 @@ pub fn plan(
     };
     // Try from the current state and from home; keep the best.
     let mut best: Option<(SuiteState, f64)> = None;
-    for seed in [
+    let mut seeds = vec![
         start.clone(),
         with_protocol(suite, &suite.home(), protocol, &start),
-    ] {
+    ];
+    if opts.approach_yaw_rad != 0.0 {
+        // Turned from the base: the whole arm swings toward the side.
+        for s in seeds.clone() {
+            let mut turned = s;
+            let yaw = suite.get(&turned, "base_yaw").unwrap_or(0.0) + opts.approach_yaw_rad;
+            suite.set(&mut turned, "base_yaw", yaw);
+            seeds.push(turned);
+        }
+    }
+    for seed in seeds {
         let (s, err) = problem.solve(seed, false);
         if best.as_ref().is_none_or(|b| err < b.1) {
             best = Some((s, err));

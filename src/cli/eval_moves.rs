@@ -2,8 +2,8 @@
 //!
 //! For each target the evaluation positions the C-arm on, the check that the console's
 //! collision hook makes of the move from the start ([`autocbct::vtr::hook::check_path`], on the
-//! room cloud the cameras saw at the start, the table's part of it carried to where the move
-//! puts the table) is set beside the truth of the same path
+//! room cloud the cameras saw at the start, the table's part of it carried along the way in
+//! pieces of at most 2 cm of table travel) is set beside the truth of the same path
 //! ([`autocbct::sim::truth::collisions_along`]: exact, on the meshes, the table and the patient
 //! carried along). The paper has no such interlock, so there is no figure of its to compare. A
 //! move refused while its path is clear costs the technologist a detour; a move let through
@@ -26,24 +26,29 @@ pub struct MoveCheck {
     pub refused: bool,
     /// The truth has the C-arm within the margin of an obstacle somewhere on the path.
     pub truly_hit: bool,
+    /// The move goes by a staged route (the C-arm first, or the table first), not all joints
+    /// together.
+    pub staged: bool,
 }
 
-/// Checks the move from `start` to `to` as the hook does, and against the truth, at the test
-/// run's margin.
+/// Checks the move along `route` (its waypoints from the start, as the console sends it) as the
+/// hook does, and against the truth of every leg, at the test run's margin.
 pub fn check(
     sim: &SimulatedSuite,
     cloud: &Arc<PointCloud>,
-    start: &SuiteState,
-    to: &SuiteState,
+    route: &[SuiteState],
 ) -> anyhow::Result<MoveCheck> {
     let config = VtrConfig::default();
-    let waypoints = [start.clone(), to.clone()];
-    let seen = autocbct::vtr::hook::check_path(cloud, &sim.suite, &waypoints, &config)?;
-    let path = autocbct::sim::truth::path_states(start, to);
-    let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
+    let seen = autocbct::vtr::hook::check_path(cloud, &sim.suite, route, &config)?;
+    let truly_hit = route.windows(2).any(|w| {
+        let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
+        let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
+        truth.obstacles.iter().any(|o| o.hit)
+    });
     Ok(MoveCheck {
         refused: seen.verdict == Verdict::Collision,
-        truly_hit: truth.obstacles.iter().any(|o| o.hit),
+        truly_hit,
+        staged: route.len() > 2,
     })
 }
 
@@ -94,6 +99,17 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
     let all = counts(r.runs.iter().flat_map(|run| run.moves.iter().flatten()));
     row(md, "**all**", all)?;
     writeln!(md)?;
+    let staged = r
+        .runs
+        .iter()
+        .flat_map(|run| run.moves.iter().flatten())
+        .filter(|m| m.staged)
+        .count();
+    writeln!(
+        md,
+        "- Each move is planned as the console plans it: the C comes in from the table's head end, or turned 15–50° where that keeps it clear of the table's model, and its joints move all together, or the C-arm first and then the table where that keeps the whole way clear of the table's model (`autocbct::vtr::approach`). {staged} of the {} moves here went by such a staged route.\n",
+        all[0]
+    )?;
     if all[2] > 0 {
         writeln!(
             md,
@@ -117,7 +133,11 @@ mod tests {
 
     #[test]
     fn the_counts_tell_refusals_from_misses() {
-        let m = |refused, truly_hit| MoveCheck { refused, truly_hit };
+        let m = |refused, truly_hit| MoveCheck {
+            refused,
+            truly_hit,
+            staged: false,
+        };
         let checks = [
             m(true, true),
             m(true, false),

@@ -32,6 +32,9 @@ pub struct Target {
     pub motion_s: f64,
     /// Where the C-arm and table went.
     pub state: Option<SuiteState>,
+    /// The way there as the console sends it: the waypoints from the start, two for a plain
+    /// move, three when the C-arm moves first (empty when refused).
+    pub route: Vec<SuiteState>,
     /// The estimate was refined on depth (the crown, the forearm) rather than the fitted body's.
     pub from_depth: bool,
     /// The 95 % radius the console stated with the estimate, metres (NaN when not known).
@@ -44,6 +47,7 @@ impl Default for Target {
             error_xy_m: 0.0,
             motion_s: 0.0,
             state: None,
+            route: Vec::new(),
             from_depth: false,
             radius95_m: f64::NAN,
         }

@@ -166,6 +166,7 @@ mod tests {
         run.moves[1] = Some(super::super::eval_moves::MoveCheck {
             refused: true,
             truly_hit: false,
+            staged: false,
         });
         let r = Report {
             suite: "lab".into(),

@@ -22,7 +22,7 @@ use autocbct::body::regressor::{self, BodyRegressor};
 use autocbct::body::{Body, PosedBody, RoiId};
 use autocbct::carm::driver::sim::SimDriver;
 use autocbct::carm::driver::{CArmDriver, JointLimit, MoveRequest};
-use autocbct::carm::plan::{PlanOptions, plan};
+use autocbct::carm::plan::PlanOptions;
 use autocbct::carm::protocol::{self, Protocol};
 use autocbct::carm::system::SuiteState;
 use autocbct::cloud::fuse::{FuseOptions, fuse};
@@ -31,6 +31,8 @@ use autocbct::detect::{MultiViewDetector, PatientRegion};
 use autocbct::ml::ort_backend::OrtBackend;
 use autocbct::sim::{Scenario, SimulatedSuite};
 use autocbct::track::{Tracker, TrackerOptions};
+use autocbct::vtr::approach;
+use autocbct::vtr::clearance::TableClearance;
 
 use super::eval_report::{self, Report, RunResult, Target};
 
@@ -308,11 +310,8 @@ fn run_one(
             let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
             let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
             for (slot, t) in result.targets.iter().enumerate() {
-                if let Some(Target {
-                    state: Some(to), ..
-                }) = t
-                {
-                    result.moves[slot] = Some(super::eval_moves::check(sim, &cloud, &start, to)?);
+                if let Some(t) = t.as_ref().filter(|t| t.route.len() >= 2) {
+                    result.moves[slot] = Some(super::eval_moves::check(sim, &cloud, &t.route)?);
                 }
             }
         }
@@ -352,8 +351,12 @@ fn position(
 ) -> Option<Target> {
     let suite = &sim.suite;
     let truth = DVec3::from(*true_rois.get(id.key())?);
-    let Ok(p) = plan(
+    // As the console plans it: the approach that keeps the C clear of the table, and the order
+    // of motion that keeps it clear on the way.
+    let clearance = TableClearance::new(suite);
+    let Ok(p) = approach::plan_clear(
         suite,
+        &clearance,
         start,
         nalgebra::Point3::new(estimate.x, estimate.y, estimate.z),
         proto,
@@ -361,12 +364,10 @@ fn position(
     ) else {
         return Some(Target {
             error_xy_m: f64::INFINITY,
-            motion_s: 0.0,
-            state: None,
-            from_depth: false,
-            radius95_m: f64::NAN,
+            ..Target::default()
         });
     };
+    let (route, p) = (p.route, p.plan);
     // The true target rides with the table.
     let (s0, s1) = (
         suite.patient_surface(&suite.pose(start))?,
@@ -377,8 +378,9 @@ fn position(
     let error_xy_m = (iso.x - moved.x).hypot(iso.y - moved.y);
     Some(Target {
         error_xy_m,
-        motion_s: motion_time(suite, start, &p.state),
+        motion_s: motion_time(suite, &route),
         state: Some(p.state),
+        route,
         from_depth: false,
         radius95_m: f64::NAN,
     })
@@ -386,7 +388,21 @@ fn position(
 
 /// The simulated motion's duration, seconds (the built-in simulator's velocity and acceleration
 /// limits), stepping its clock.
-fn motion_time(suite: &autocbct::carm::Suite, from: &SuiteState, to: &SuiteState) -> f64 {
+fn motion_time(suite: &autocbct::carm::Suite, route: &[SuiteState]) -> f64 {
+    let (Some(from), Some(to)) = (route.first(), route.last()) else {
+        return f64::NAN;
+    };
+    if route.len() > 2 {
+        // A staged route is sent as a timed trajectory (the console's leg times).
+        let velocity: Vec<f64> = JointLimit::of_suite(suite)
+            .iter()
+            .map(|j| j.velocity)
+            .collect();
+        return approach::leg_times(route, &velocity, approach::LEG_VELOCITY_SHARE)
+            .last()
+            .copied()
+            .unwrap_or(f64::NAN);
+    }
     let mut drv = SimDriver::manual(JointLimit::of_suite(suite), suite.flatten(from));
     let clock = drv.clock();
     let targets = suite

@@ -13,9 +13,15 @@
 //!    protocol times and angles at which it is hit, the link that hits it, and a suggestion; each
 //!    region is confirmed exactly with parry (link mesh against the voxel's box). Also: the first
 //!    collision and the minimum clearance at each step.
+//!
+//! Before a move is checked against the room, [`approach`] chooses how the C comes in to the
+//! target and in what order the joints move, from the C-arm's and the table's models alone
+//! ([`clearance`]).
 
 mod advice;
+pub mod approach;
 pub mod baseline;
+pub mod clearance;
 mod confirm;
 pub mod grid;
 pub mod hook;

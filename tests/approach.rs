@@ -1,0 +1,162 @@
+//! The move's approach and order of motion against the truth of the simulated suite: from the
+//! table's head end the floor C-arm cannot reach the groin or the wrist without its C in the
+//! table; turned, and with the C-arm moved before the table, it can, and the whole way is clear.
+
+use autocbct::app::carm_panel::{CArmPanel, MoveStatus, Target};
+use autocbct::carm::plan::PlanOptions;
+use autocbct::carm::protocol::{self, Protocol};
+use autocbct::carm::system::SuiteState;
+use autocbct::render3d::Scene;
+use autocbct::sim::{Scenario, SimulatedSuite};
+use autocbct::vtr::approach::{self, Order, TABLE_CLEARANCE_M};
+use autocbct::vtr::clearance::TableClearance;
+
+/// What the truth has the C-arm hit (within 2 cm) along a route's legs.
+fn truth_hits(sim: &SimulatedSuite, route: &[SuiteState]) -> Vec<String> {
+    let mut out = Vec::new();
+    for w in route.windows(2) {
+        let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
+        let t = autocbct::sim::truth::collisions_along(sim, &path, 0.02);
+        out.extend(t.obstacles.iter().filter(|o| o.hit).map(|o| o.name.clone()));
+    }
+    out
+}
+
+fn lab_head() -> SimulatedSuite {
+    let s = Scenario::by_name_or_path("lab-head").unwrap();
+    let seed = s.seed;
+    SimulatedSuite::new(s, seed).unwrap()
+}
+
+#[test]
+fn the_groin_and_the_wrist_are_reached_turned_and_clear_and_the_head_from_the_head_end() {
+    let sim = lab_head();
+    let suite = &sim.suite;
+    let start = sim.initial_state.clone();
+    let (_, truth) = sim.frame(0, &start);
+    let clearance = TableClearance::new(suite);
+    let dir = protocol::builtin_dir();
+    for (roi, proto, turned) in [
+        ("femoral_artery_right", "femoral-dsa", true),
+        ("radial_artery_right", "wrist-dsa", true),
+        ("head_top", "head-cbct-200", false),
+    ] {
+        let proto = Protocol::by_name(&dir, proto).unwrap();
+        let t = truth.rois[roi];
+        let target = nalgebra::Point3::new(t[0], t[1], t[2]);
+        let head =
+            autocbct::carm::plan::plan(suite, &start, target, &proto, &PlanOptions::default())
+                .unwrap();
+        let c = approach::plan_clear(
+            suite,
+            &clearance,
+            &start,
+            target,
+            &proto,
+            &PlanOptions::default(),
+        )
+        .unwrap();
+        assert!(c.clear_of_table, "{roi}: no clear approach");
+        assert!(c.plan.error_m < 1e-3, "{roi}: {} m off", c.plan.error_m);
+        let head_hits = truth_hits(&sim, &[head.state.clone(), head.state.clone()]);
+        if turned {
+            // From the head end, the pose itself has the C in the table (the truth says so
+            // too), and the approach turned.
+            assert!(
+                clearance
+                    .distance_m(suite, &head.state, TABLE_CLEARANCE_M)
+                    .is_some_and(|d| d <= TABLE_CLEARANCE_M),
+                "{roi}: the head-end pose is clear of the table's model"
+            );
+            assert!(
+                head_hits.iter().any(|h| h.starts_with("table")),
+                "{roi}: the truth has the head-end pose clear: {head_hits:?}"
+            );
+            assert!(c.approach_yaw_rad.abs() > 0.2, "{roi}: not turned");
+        } else {
+            assert_eq!(c.approach_yaw_rad, 0.0, "{roi}: turned");
+            assert_eq!(c.plan, head);
+        }
+        let (order, route) = (c.order, c.route.clone());
+        let hits = truth_hits(&sim, &route);
+        eprintln!(
+            "{roi}: turned {:.0}°, {}: the truth hits {hits:?}",
+            c.approach_yaw_rad.to_degrees(),
+            order.describe()
+        );
+        assert!(hits.is_empty(), "{roi}: the route hits {hits:?}");
+        if turned {
+            assert_ne!(
+                order,
+                Order::Together,
+                "{roi}: all joints together sweep the C through the table's head end"
+            );
+        }
+    }
+}
+
+/// The console sends a staged route as a timed trajectory, and the C-arm arrives on the target.
+#[test]
+fn the_console_moves_the_c_arm_first_and_arrives_on_the_groin() {
+    let sim = lab_head();
+    let start = sim.initial_state.clone();
+    let (_, truth) = sim.frame(0, &start);
+    let mut panel = CArmPanel::with_state(sim.suite.clone(), start.clone());
+    panel.protocol = "femoral-dsa".into();
+    let t = truth.rois["femoral_artery_right"];
+    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let suite = panel.suite().clone();
+    let room_from_table = suite.patient_surface(&suite.pose(&start)).unwrap();
+    panel.set_target(Some(Target {
+        label: "Right femoral artery".into(),
+        position,
+        on_table: Some(room_from_table.inverse_transform_point(&position)),
+        protocol: "femoral-dsa".into(),
+    }));
+    assert!(
+        panel.approach_note().is_some_and(|n| n.contains("turned")),
+        "{:?}",
+        panel.approach_note()
+    );
+    panel.sim_speed = 10.0;
+    panel.move_to_target();
+    assert!(
+        matches!(panel.status, MoveStatus::Moving { .. }),
+        "{:?}",
+        panel.status
+    );
+    let (order, route) = panel.last_route.clone().unwrap();
+    assert_eq!(order, Order::CArmFirst);
+    assert_eq!(route.len(), 3);
+    let mut scene = Scene::default();
+    // Where the C-arm is when the table first moves: already at its pose.
+    let mut carm_when_the_table_starts = None;
+    let off = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max)
+    };
+    for _ in 0..4000 {
+        panel.tick(0.05, &mut scene);
+        let s = panel.state();
+        if carm_when_the_table_starts.is_none() && off(&s.table, &start.table) > 1e-4 {
+            carm_when_the_table_starts = Some(off(&s.carm, &route[1].carm));
+        }
+        if panel.status == MoveStatus::Arrived {
+            break;
+        }
+    }
+    assert_eq!(panel.status, MoveStatus::Arrived);
+    let carm_off = carm_when_the_table_starts.expect("the table moved");
+    assert!(
+        carm_off < 1e-6,
+        "the C-arm was {carm_off} from its pose when the table started"
+    );
+    let d = panel.distance_to_target().unwrap();
+    assert!(
+        d < 1e-3,
+        "the isocenter is {:.1} mm off the target",
+        d * 1000.0
+    );
+}
