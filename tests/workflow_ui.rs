@@ -884,34 +884,48 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
 }
 
 /// Picks `roi` on `scenario`, presses "Move to target", and checks the collision hook's verdict
-/// on the move against the truth of its path (`sim::truth::collisions_along` over the states
-/// the controller passes, the table and the patient carried along). Returns the status.
-fn the_move_check_agrees_with_the_truth(scenario: &str, seed: u64, roi: &str) -> MoveStatus {
+/// on the move against the truth of its route (`sim::truth::collisions_along` over the states
+/// the controller passes on each leg, the table and the patient carried along). Returns the
+/// status and the route's order of motion.
+fn the_move_check_agrees_with_the_truth(
+    scenario: &str,
+    seed: u64,
+    roi: &str,
+) -> (MoveStatus, autocbct::vtr::approach::Order) {
     let mut h = console_on_seed(scenario, seed);
     wait_for_the_patient_model(&mut h, "the patient model");
     h.get_by_label(roi).click();
     h.run_steps(1);
     let panel = h.state_mut().carm_panel().unwrap();
-    let from = panel.state();
-    let Some(Ok(plan)) = panel.current_plan() else {
-        panic!("{scenario}: no plan to {roi}: {:?}", panel.current_plan());
-    };
-    let to = plan.state.clone();
+    assert!(
+        matches!(panel.current_plan(), Some(Ok(_))),
+        "{scenario}: no plan to {roi}: {:?}",
+        panel.current_plan()
+    );
     panel.sim_speed = 10.0;
     h.get_by_label("Move to target").click();
     h.run_steps(1);
-    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let panel = h.state_mut().carm_panel().unwrap();
+    let status = panel.status.clone();
+    let (order, route) = panel.last_route.clone().expect("a route was tried");
     let s = autocbct::sim::Scenario::by_name_or_path(scenario).unwrap();
     let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
-    let path = autocbct::sim::truth::path_states(&from, &to);
-    let truth = autocbct::sim::truth::collisions_along(&sim, &path, 0.02);
-    let truly_hit: Vec<_> = truth
-        .obstacles
-        .iter()
-        .filter(|o| o.hit)
-        .map(|o| (&o.name, o.first_hit_s, &o.links))
-        .collect();
-    eprintln!("{scenario}, {roi}: {status:?}; the path's truth hits {truly_hit:?}");
+    let mut truly_hit = Vec::new();
+    for (leg, w) in route.windows(2).enumerate() {
+        let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
+        let truth = autocbct::sim::truth::collisions_along(&sim, &path, 0.02);
+        truly_hit.extend(
+            truth
+                .obstacles
+                .iter()
+                .filter(|o| o.hit)
+                .map(|o| (o.name.clone(), leg, o.first_hit_s, o.links.clone())),
+        );
+    }
+    eprintln!(
+        "{scenario}, {roi}: {status:?}, {}; the route's truth hits {truly_hit:?}",
+        order.describe()
+    );
     match &status {
         MoveStatus::Moving { .. } => assert!(
             truly_hit.is_empty(),
@@ -926,17 +940,18 @@ fn the_move_check_agrees_with_the_truth(scenario: &str, seed: u64, roi: &str) ->
         }
         other => panic!("{scenario}: the move to {roi} ended as {other:?}"),
     }
-    status
+    (status, order)
 }
 
 /// The move's collision check against the truth of the path, both ways. With the C-arm at
 /// home, on staff-walkthrough the move to the chest is clear and is sent (it was refused while
 /// the C's detector rail reached through the patient's head); on draped, the move to the head
 /// top would sweep the C through the drape hanging at the table's side, and is refused; and
-/// on staff-walkthrough seed 1001 the move to the right femoral artery carries the table about
-/// 20 cm toward the stand until the C-arc meets the table top (in the truth from 62 % of the way
-/// on, and at the planned pose itself: the C reaches only so far along the table from its head
-/// end), and is refused.
+/// on staff-walkthrough seed 1001, from the table's head end the move to the right femoral
+/// artery carried the table about 20 cm toward the stand until the C-arc met the table top (at
+/// the planned pose itself: the C reaches only so far along the table from there), and was
+/// refused; the C now comes in turned and moves before the table, and the move is clear and
+/// sent.
 #[test]
 fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
     if !common::gpu_available("workflow") || !ort_available() {
@@ -945,17 +960,15 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
     let staff = autocbct::sim::Scenario::by_name_or_path("staff-walkthrough")
         .unwrap()
         .seed;
-    let sent = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest");
+    let (sent, _) = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest");
     assert!(matches!(sent, MoveStatus::Moving { .. }), "{sent:?}");
     let draped = autocbct::sim::Scenario::by_name_or_path("draped")
         .unwrap()
         .seed;
-    let refused = the_move_check_agrees_with_the_truth("draped", draped, "Head top");
+    let (refused, _) = the_move_check_agrees_with_the_truth("draped", draped, "Head top");
     assert!(matches!(refused, MoveStatus::Refused(_)), "{refused:?}");
-    let on_the_way =
+    let (turned, order) =
         the_move_check_agrees_with_the_truth("staff-walkthrough", 1001, "Right femoral artery");
-    assert!(
-        matches!(on_the_way, MoveStatus::Refused(_)),
-        "{on_the_way:?}"
-    );
+    assert!(matches!(turned, MoveStatus::Moving { .. }), "{turned:?}");
+    assert_eq!(order, autocbct::vtr::approach::Order::CArmFirst);
 }
