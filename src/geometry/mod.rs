@@ -56,6 +56,27 @@ pub fn iso_to_mat4(iso: &Isometry3<f64>) -> glam::Mat4 {
     glam::Mat4::from_cols_array(&cols)
 }
 
+/// The axis-aligned box, in the frame `m` maps into, that holds the box `lo`–`hi` of the frame
+/// it maps from: the bounds of its eight corners.
+pub fn transformed_bounds(
+    m: &glam::Mat4,
+    lo: glam::Vec3,
+    hi: glam::Vec3,
+) -> (glam::Vec3, glam::Vec3) {
+    (0..8)
+        .map(|k| {
+            m.transform_point3(glam::Vec3::new(
+                if k & 1 == 0 { lo.x } else { hi.x },
+                if k & 2 == 0 { lo.y } else { hi.y },
+                if k & 4 == 0 { lo.z } else { hi.z },
+            ))
+        })
+        .fold(
+            (glam::Vec3::splat(f32::MAX), glam::Vec3::splat(f32::MIN)),
+            |(a, b), p| (a.min(p), b.max(p)),
+        )
+}
+
 /// Converts a room-frame point in `f64` into `glam` `f32`.
 pub fn to_vec3(p: &nalgebra::Point3<f64>) -> glam::Vec3 {
     glam::Vec3::new(p.x as f32, p.y as f32, p.z as f32)

@@ -190,17 +190,7 @@ pub fn collisions_along(
                 let lpose = Pose::from_mat4(m4);
                 // Bounding-box prefilter.
                 let Some((lo, hi)) = lb else { continue };
-                let corners = (0..8).map(|k| {
-                    m4.transform_point3(Vec3::new(
-                        if k & 1 == 0 { lo.x } else { hi.x },
-                        if k & 2 == 0 { lo.y } else { hi.y },
-                        if k & 4 == 0 { lo.z } else { hi.z },
-                    ))
-                });
-                let (wlo, whi) = corners.fold(
-                    (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-                    |(a, b), p| (a.min(p), b.max(p)),
-                );
+                let (wlo, whi) = crate::geometry::transformed_bounds(&m4, *lo, *hi);
                 for (pm, plo, phi) in &parts {
                     let reach = margin_m as f32 + 0.1;
                     if (wlo - Vec3::splat(reach)).cmpgt(*phi + by).any()

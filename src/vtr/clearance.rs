@@ -50,18 +50,7 @@ impl LinkMesh {
     /// The mesh's room pose and its room-frame bounding box.
     fn placed(&self, room_from_link: &nalgebra::Isometry3<f64>) -> (Pose, Vec3, Vec3) {
         let m = crate::geometry::iso_to_mat4(&(room_from_link * self.link_from_mesh));
-        let (lo, hi) = (self.lo, self.hi);
-        let corners = (0..8).map(|k| {
-            m.transform_point3(Vec3::new(
-                if k & 1 == 0 { lo.x } else { hi.x },
-                if k & 2 == 0 { lo.y } else { hi.y },
-                if k & 4 == 0 { lo.z } else { hi.z },
-            ))
-        });
-        let (wlo, whi) = corners.fold(
-            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-            |(a, b), p| (a.min(p), b.max(p)),
-        );
+        let (wlo, whi) = crate::geometry::transformed_bounds(&m, self.lo, self.hi);
         (Pose::from_mat4(m), wlo, whi)
     }
 }
