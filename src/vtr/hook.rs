@@ -11,7 +11,7 @@
 
 use std::sync::{Arc, RwLock};
 
-use super::run::{Verdict, VtrConfig, VtrError, VtrResult, run};
+use super::run::{Verdict, VtrConfig, VtrError, VtrResult, run, run_subtracted};
 use crate::carm::driver::CollisionHook;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
@@ -100,8 +100,9 @@ pub fn check_path(
             .collect();
         return run(cloud, suite, &traj, config);
     }
-    // The C-arm's own surface as the cameras saw it, taken out once: each piece's test run
-    // subtracts the C-arm where that piece starts, and the C-arm has moved from there.
+    // The C-arm's own surface as the cameras saw it, taken out once, here; the pieces subtract
+    // nothing more. (Where a piece starts the C-arm has moved: subtracting there took out what
+    // it had come near, and a drape hanging at the table's side was swept through unseen.)
     let seen = CArmZone::new(suite, first, config.subtract_margin_m).remove_from(cloud);
     if seen.is_empty() {
         return Err(VtrError::EmptyCloud);
@@ -128,7 +129,7 @@ pub fn check_path(
                 (1.0, with_table_at_middle(at(f1))),
             ];
             let ridden = ride(&seen, suite, first, &middle, None);
-            let r = run(&ridden, suite, &traj, config)?;
+            let r = run_subtracted(&ridden, suite, &traj, config)?;
             if r.verdict == Verdict::Collision {
                 return Ok(r);
             }
@@ -139,7 +140,10 @@ pub fn check_path(
 }
 
 /// The cloud with the points that ride on the table moved from the table's pose in `from` to
-/// its pose in `to`; points near the C-arm (at `from`) stay.
+/// its pose in `to`; points near the C-arm (at `from`) stay. What hangs from the top at its
+/// long sides (down to [`HANGING_BELOW_TOP_M`] below it, up to [`HANGING_REACH_M`] out) is kept
+/// where it was seen and also carried: a drape may go with the table or stand, and the C-arm is
+/// checked against both.
 ///
 /// "Near" is within `subtract_margin_m` of a C-arm surface sample: the test run's subtraction
 /// of the C-arm from the cloud, so a point that stays is one the test run then subtracts as the
@@ -243,21 +247,53 @@ fn ride(
     let moved = s1 * s0.inverse();
     let region = crate::detect::PatientRegion::on_surface(s0, true);
     let mut out = cloud.clone();
-    for p in &mut out.positions_m {
+    // What hangs below the top at its sides (a drape, a strap) may ride with it or stand on
+    // the floor: it is kept where it was seen and also carried with the table, so that the
+    // C-arm is checked against both. What stands under the top (the table's column) stays: it
+    // is the table's own, and its model goes with the table's joints.
+    let mut hanging = Vec::new();
+    for (i, p) in out.positions_m.iter_mut().enumerate() {
         let q = nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
         let l = region.surface(&q);
-        let on_table = l.x.abs() < region.half_width_m + 0.35
+        let over_table = l.x.abs() < region.half_width_m + 0.35
             && l.y > region.foot_end_y_m - 0.2
             && l.y < region.head_end_y_m + 0.3
-            && l.z > -0.25
             && l.z < region.height_m + 0.3;
-        if on_table && !stay.is_some_and(|z| z.contains(glam::Vec3::from(*p))) {
-            let m = moved * q;
-            *p = [m.x as f32, m.y as f32, m.z as f32];
+        if !over_table
+            || l.z <= -HANGING_BELOW_TOP_M
+            || stay.is_some_and(|z| z.contains(glam::Vec3::from(*p)))
+        {
+            continue;
+        }
+        let m = moved * q;
+        let m = [m.x as f32, m.y as f32, m.z as f32];
+        if l.z > -0.25 {
+            *p = m;
+        } else if (TOP_HALF_WIDTH_M..TOP_HALF_WIDTH_M + HANGING_REACH_M).contains(&l.x.abs()) {
+            hanging.push((i, m));
+        }
+    }
+    let colored = out.colors.len() == out.positions_m.len();
+    for (i, m) in hanging {
+        out.positions_m.push(m);
+        if colored {
+            out.colors.push(out.colors[i]);
         }
     }
     out
 }
+
+/// How far below the table top the part of the cloud that may hang from it reaches, metres
+/// (the built-in table's top is 0.75–0.95 m over the floor: the floor stays out).
+pub const HANGING_BELOW_TOP_M: f64 = 0.6;
+
+/// Half the width of the table top, metres (the built-in table's top is 0.5 m wide; its
+/// column and carriage, at most 0.44 m wide, stand under it).
+pub const TOP_HALF_WIDTH_M: f64 = 0.25;
+
+/// How far out from the top's long edges what hangs from it is looked for, metres (a drape's
+/// overhang; the staff beside the table stand farther out).
+pub const HANGING_REACH_M: f64 = 0.3;
 
 #[cfg(test)]
 mod tests {
@@ -348,5 +384,92 @@ mod tests {
             .filter(|(a, b)| (glam::Vec3::from(**b) - **a).length() < 1e-6)
             .count();
         assert_eq!(stayed, carm.len(), "the C-arm's surface stays");
+    }
+
+    /// What hangs at the table's side below its top is kept where it was seen and carried too;
+    /// what lies lower (the floor) stays, once.
+    #[test]
+    fn what_hangs_from_the_table_is_kept_and_carried() {
+        let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+        let from = suite.home();
+        let mut to = from.clone();
+        let n_carm = from.carm.len();
+        let k = suite
+            .joint_names()
+            .iter()
+            .position(|n| n == "table_longitudinal")
+            .unwrap()
+            - n_carm;
+        to.table[k] -= 0.3;
+        let room_from_table = suite.patient_surface(&suite.pose(&from)).unwrap();
+        let region = crate::detect::PatientRegion::on_surface(room_from_table, true);
+        let mid_y = 0.5 * (region.foot_end_y_m + region.head_end_y_m);
+        let at = |x: f64, z: f64| {
+            let q = room_from_table * nalgebra::Point3::new(x, mid_y, z);
+            [q.x as f32, q.y as f32, q.z as f32]
+        };
+        // Beside the top's edge: on the top, hanging 0.4 m below it, and 0.7 m below it (near
+        // the floor); under the top's middle, 0.4 m below it (the table's column).
+        let side = TOP_HALF_WIDTH_M + 0.05;
+        let cloud = PointCloud {
+            positions_m: vec![at(side, 0.1), at(side, -0.4), at(side, -0.7), at(0.0, -0.4)],
+            colors: vec![[1, 2, 3], [4, 5, 6], [7, 8, 9], [10, 11, 12]],
+        };
+        let out = ride(&cloud, &suite, &from, &to, None);
+        let s1 = suite.patient_surface(&suite.pose(&to)).unwrap();
+        let carried = |p: [f32; 3]| {
+            let q = s1
+                * room_from_table.inverse()
+                * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            glam::Vec3::new(q.x as f32, q.y as f32, q.z as f32)
+        };
+        let near = |a: [f32; 3], b: glam::Vec3| (glam::Vec3::from(a) - b).length() < 1e-4;
+        assert_eq!(out.positions_m.len(), 5, "one copy added: {:?}", out.positions_m);
+        let stays = |k: usize| near(out.positions_m[k], glam::Vec3::from(cloud.positions_m[k]));
+        assert!(near(out.positions_m[0], carried(cloud.positions_m[0])), "the top rides");
+        assert!(stays(1), "the drape stays");
+        assert!(stays(2), "the floor stays");
+        assert!(stays(3), "the column stays");
+        assert!(near(out.positions_m[4], carried(cloud.positions_m[1])), "and the drape rides");
+        assert_eq!(out.colors[4], [4, 5, 6]);
+    }
+
+    /// A piece of a path is checked without taking out what lies near the C-arm where the piece
+    /// begins: the cloud had the C-arm taken out where the cameras saw it.
+    #[test]
+    fn a_piece_keeps_what_the_c_arm_has_come_near() {
+        let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+        let at = suite.home();
+        let pose = super::super::trajectory::link_pose(&suite, &at);
+        // Points 3 cm out from the detector's and the arc's faces: past the margin's 2 cm,
+        // within the subtraction's 5 cm.
+        let links = ["detector", "c_arc"].map(|n| {
+            suite.carm.robot.links.iter().position(|l| l.name == n).unwrap()
+        });
+        let samples = super::super::surface::cached(&suite.carm.robot, 0.02);
+        let mut near = Vec::new();
+        for s in samples.iter().filter(|s| links.contains(&s.link)) {
+            for p in s.points.iter().step_by(25) {
+                let w = pose[s.link].transform_point3(*p);
+                near.push(w + glam::Vec3::Z * 0.03);
+            }
+        }
+        let cloud = PointCloud {
+            positions_m: near.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            ..PointCloud::default()
+        };
+        let mut closer = at.clone();
+        assert!(suite.set(&mut closer, "sid", 0.9));
+        let traj = [(0.0, at.clone()), (1.0, closer)];
+        let config = VtrConfig::default();
+        let whole = run(&cloud, &suite, &traj, &config).unwrap();
+        assert_eq!(
+            whole.carm_points_removed,
+            near.len(),
+            "the whole run takes them out as the C-arm's"
+        );
+        let piece = run_subtracted(&cloud, &suite, &traj, &config).unwrap();
+        assert_eq!(piece.carm_points_removed, 0);
+        assert_eq!(piece.verdict, Verdict::Collision, "a piece keeps them and meets them");
     }
 }

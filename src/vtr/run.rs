@@ -39,6 +39,31 @@ pub fn run(
     trajectory: &[(f64, SuiteState)],
     config: &VtrConfig,
 ) -> Result<VtrResult, VtrError> {
+    run_on(cloud, suite, trajectory, config, true)
+}
+
+/// [`run`] on a cloud the C-arm's own surface was already taken out of, where the C-arm stood
+/// when the cloud was captured: nothing more is subtracted. For a piece of a longer path, whose
+/// first pose is not where the cameras saw the C-arm: subtracting there took out what the C-arm
+/// had come near on the way (a drape at the table's side, 2–5 cm from the C where the piece
+/// began, was taken out and the C swept through it unseen).
+pub(crate) fn run_subtracted(
+    cloud: &PointCloud,
+    suite: &Suite,
+    trajectory: &[(f64, SuiteState)],
+    config: &VtrConfig,
+) -> Result<VtrResult, VtrError> {
+    run_on(cloud, suite, trajectory, config, false)
+}
+
+/// [`run`], subtracting the C-arm at the trajectory's first pose only if `subtract`.
+fn run_on(
+    cloud: &PointCloud,
+    suite: &Suite,
+    trajectory: &[(f64, SuiteState)],
+    config: &VtrConfig,
+    subtract: bool,
+) -> Result<VtrResult, VtrError> {
     let t_all = Instant::now();
     let first = trajectory.first().ok_or(VtrError::NoTrajectory)?;
     let total = cloud.len();
@@ -110,6 +135,7 @@ pub fn run(
     let sub = &subtract_spec;
     let mut carm_cells: Vec<usize> = samples
         .par_iter()
+        .filter(|_| subtract)
         .flat_map_iter(|s| {
             let m = poses[0][s.link];
             s.points
@@ -146,9 +172,10 @@ pub fn run(
                 let Some(i) = spec.index(spec.cell(v)) else {
                     continue;
                 };
-                if subtract_spec
-                    .index(subtract_spec.cell(v))
-                    .is_some_and(|i| carm_zone.get(i))
+                if subtract
+                    && subtract_spec
+                        .index(subtract_spec.cell(v))
+                        .is_some_and(|i| carm_zone.get(i))
                 {
                     removed += 1;
                 } else {
@@ -194,7 +221,7 @@ pub fn run(
             }
         }
     }
-    if removed == 0 {
+    if subtract && removed == 0 {
         warnings.push("The C-arm subtraction found no points near the C-arm: the cameras' calibration may be off, or the cloud is not in the room frame.".into());
     }
     let t_crop = t_all.elapsed().as_secs_f64() * 1e3;
