@@ -75,6 +75,40 @@ fn a_seed_makes_a_scenario_deterministic() {
     assert!(fa.views[0].depth != fc.views[0].depth);
 }
 
+/// Every built-in room starts with its equipment clear of the C-arm by more than the test run's
+/// subtraction margin (5 cm): no room has the C-arm through a pole, and what touches the C-arm
+/// the cameras cannot tell from the C-arm. The cluttered room's IV pole still stands in the
+/// rotation.
+#[test]
+fn the_rooms_start_with_the_equipment_clear_of_the_c_arm() {
+    use autocbct::sim::truth::{collisions, collisions_along, path_states};
+    for name in ["cluttered", "draped", "lab-head", "lab-radial", "staff-walkthrough"] {
+        for seed in [3, 1030] {
+            let sim = suite(name, seed);
+            let at = &sim.initial_state;
+            let start = collisions_along(&sim, &path_states(at, at), 0.05);
+            let touching: Vec<&str> = start
+                .obstacles
+                .iter()
+                .filter(|o| o.hit && matches!(o.kind, ObjectKind::Equipment(_)))
+                .map(|o| o.name.as_str())
+                .collect();
+            assert!(touching.is_empty(), "{name} seed {seed}: {touching:?} within 5 cm");
+        }
+    }
+    let sim = suite("cluttered", 3);
+    let mut start = sim.initial_state.clone();
+    autocbct::carm::plan::apply_protocol_start(&sim.suite, &mut start, &sim.protocol).unwrap();
+    let spin = collisions(&sim, &start, 0.02);
+    assert!(
+        spin.obstacles
+            .iter()
+            .any(|o| o.name.starts_with("IV pole") && o.hit && o.first_hit_s > Some(0.0)),
+        "{:?}",
+        spin.obstacles
+    );
+}
+
 #[test]
 fn the_depth_sensor_model_is_realistic() {
     let sim = suite("cluttered", 3);
