@@ -891,6 +891,7 @@ fn the_move_check_agrees_with_the_truth(
     scenario: &str,
     seed: u64,
     roi: &str,
+    snapshot: Option<&str>,
 ) -> (MoveStatus, autocbct::vtr::approach::Order) {
     let mut h = console_on_seed(scenario, seed);
     wait_for_the_patient_model(&mut h, "the patient model");
@@ -905,6 +906,15 @@ fn the_move_check_agrees_with_the_truth(
     panel.sim_speed = 10.0;
     h.get_by_label("Move to target").click();
     h.run_steps(1);
+    if let Some(name) = snapshot {
+        let mut results = egui_kittest::SnapshotResults::new();
+        h.snapshot_options(
+            name,
+            &egui_kittest::SnapshotOptions::new().max_failed_pixels(20_000),
+        );
+        results.extend_harness(&mut h);
+        results.unwrap();
+    }
     let panel = h.state_mut().carm_panel().unwrap();
     let status = panel.status.clone();
     let (order, route) = panel.last_route.clone().expect("a route was tried");
@@ -960,15 +970,20 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
     let staff = autocbct::sim::Scenario::by_name_or_path("staff-walkthrough")
         .unwrap()
         .seed;
-    let (sent, _) = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest");
+    let (sent, _) = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest", None);
     assert!(matches!(sent, MoveStatus::Moving { .. }), "{sent:?}");
     let draped = autocbct::sim::Scenario::by_name_or_path("draped")
         .unwrap()
         .seed;
-    let (refused, _) = the_move_check_agrees_with_the_truth("draped", draped, "Head top");
+    let (refused, _) = the_move_check_agrees_with_the_truth("draped", draped, "Head top", None);
     assert!(matches!(refused, MoveStatus::Refused(_)), "{refused:?}");
-    let (turned, order) =
-        the_move_check_agrees_with_the_truth("staff-walkthrough", 1001, "Right femoral artery");
+    // The panel says how the C comes in and in what order: `screenshots/flow-turned-approach.png`.
+    let (turned, order) = the_move_check_agrees_with_the_truth(
+        "staff-walkthrough",
+        1001,
+        "Right femoral artery",
+        Some("flow-turned-approach"),
+    );
     assert!(matches!(turned, MoveStatus::Moving { .. }), "{turned:?}");
     assert_eq!(order, autocbct::vtr::approach::Order::CArmFirst);
 }
