@@ -82,7 +82,13 @@ fn a_seed_makes_a_scenario_deterministic() {
 #[test]
 fn the_rooms_start_with_the_equipment_clear_of_the_c_arm() {
     use autocbct::sim::truth::{collisions, collisions_along, path_states};
-    for name in ["cluttered", "draped", "lab-head", "lab-radial", "staff-walkthrough"] {
+    for name in [
+        "cluttered",
+        "draped",
+        "lab-head",
+        "lab-radial",
+        "staff-walkthrough",
+    ] {
         for seed in [3, 1030] {
             let sim = suite(name, seed);
             let at = &sim.initial_state;
@@ -93,7 +99,10 @@ fn the_rooms_start_with_the_equipment_clear_of_the_c_arm() {
                 .filter(|o| o.hit && matches!(o.kind, ObjectKind::Equipment(_)))
                 .map(|o| o.name.as_str())
                 .collect();
-            assert!(touching.is_empty(), "{name} seed {seed}: {touching:?} within 5 cm");
+            assert!(
+                touching.is_empty(),
+                "{name} seed {seed}: {touching:?} within 5 cm"
+            );
         }
     }
     let sim = suite("cluttered", 3);

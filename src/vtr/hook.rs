@@ -424,13 +424,24 @@ mod tests {
             glam::Vec3::new(q.x as f32, q.y as f32, q.z as f32)
         };
         let near = |a: [f32; 3], b: glam::Vec3| (glam::Vec3::from(a) - b).length() < 1e-4;
-        assert_eq!(out.positions_m.len(), 5, "one copy added: {:?}", out.positions_m);
+        assert_eq!(
+            out.positions_m.len(),
+            5,
+            "one copy added: {:?}",
+            out.positions_m
+        );
         let stays = |k: usize| near(out.positions_m[k], glam::Vec3::from(cloud.positions_m[k]));
-        assert!(near(out.positions_m[0], carried(cloud.positions_m[0])), "the top rides");
+        assert!(
+            near(out.positions_m[0], carried(cloud.positions_m[0])),
+            "the top rides"
+        );
         assert!(stays(1), "the drape stays");
         assert!(stays(2), "the floor stays");
         assert!(stays(3), "the column stays");
-        assert!(near(out.positions_m[4], carried(cloud.positions_m[1])), "and the drape rides");
+        assert!(
+            near(out.positions_m[4], carried(cloud.positions_m[1])),
+            "and the drape rides"
+        );
         assert_eq!(out.colors[4], [4, 5, 6]);
     }
 
@@ -444,7 +455,13 @@ mod tests {
         // Points 3 cm out from the detector's and the arc's faces: past the margin's 2 cm,
         // within the subtraction's 5 cm.
         let links = ["detector", "c_arc"].map(|n| {
-            suite.carm.robot.links.iter().position(|l| l.name == n).unwrap()
+            suite
+                .carm
+                .robot
+                .links
+                .iter()
+                .position(|l| l.name == n)
+                .unwrap()
         });
         let samples = super::super::surface::cached(&suite.carm.robot, 0.02);
         let mut near = Vec::new();
@@ -470,6 +487,10 @@ mod tests {
         );
         let piece = run_subtracted(&cloud, &suite, &traj, &config).unwrap();
         assert_eq!(piece.carm_points_removed, 0);
-        assert_eq!(piece.verdict, Verdict::Collision, "a piece keeps them and meets them");
+        assert_eq!(
+            piece.verdict,
+            Verdict::Collision,
+            "a piece keeps them and meets them"
+        );
     }
 }
