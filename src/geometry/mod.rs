@@ -77,6 +77,23 @@ pub fn transformed_bounds(
         )
 }
 
+/// The distance between two placed meshes, metres, when it is below `reach_m` (parry's search
+/// stops there, so far pairs cost little); 0 where they touch or overlap.
+pub fn mesh_distance_within(
+    pose_a: &parry3d::math::Pose,
+    a: &parry3d::shape::TriMesh,
+    pose_b: &parry3d::math::Pose,
+    b: &parry3d::shape::TriMesh,
+    reach_m: f32,
+) -> Option<f64> {
+    use parry3d::query::{ClosestPoints, closest_points};
+    match closest_points(pose_a, a, pose_b, b, reach_m).ok()? {
+        ClosestPoints::Intersecting => Some(0.0),
+        ClosestPoints::WithinMargin(p, q) => Some(f64::from((p - q).length())),
+        ClosestPoints::Disjoint => None,
+    }
+}
+
 /// Converts a room-frame point in `f64` into `glam` `f32`.
 pub fn to_vec3(p: &nalgebra::Point3<f64>) -> glam::Vec3 {
     glam::Vec3::new(p.x as f32, p.y as f32, p.z as f32)

@@ -199,7 +199,7 @@ pub fn collisions_along(
                         continue;
                     }
                     // Closest points with a search limit: far pairs end early in parry's BVH.
-                    let Ok(cp) = parry3d::query::closest_points(
+                    let Some(d) = crate::geometry::mesh_distance_within(
                         &lpose,
                         lm,
                         &Pose::from_translation(by),
@@ -207,13 +207,6 @@ pub fn collisions_along(
                         reach,
                     ) else {
                         continue;
-                    };
-                    let d = match cp {
-                        parry3d::query::ClosestPoints::Intersecting => 0.0,
-                        parry3d::query::ClosestPoints::WithinMargin(a, b) => {
-                            f64::from((a - b).length())
-                        }
-                        parry3d::query::ClosestPoints::Disjoint => continue,
                     };
                     hit.min_distance_m = Some(hit.min_distance_m.map_or(d, |m: f64| m.min(d)));
                     if d <= margin_m {

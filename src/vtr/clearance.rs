@@ -101,16 +101,10 @@ impl TableClearance {
                 {
                     continue;
                 }
-                let Ok(cp) = parry3d::query::closest_points(&cpose, &c.mesh, tpose, &t.mesh, reach)
+                let Some(d) =
+                    crate::geometry::mesh_distance_within(&cpose, &c.mesh, tpose, &t.mesh, reach)
                 else {
                     continue;
-                };
-                let d = match cp {
-                    parry3d::query::ClosestPoints::Intersecting => 0.0,
-                    parry3d::query::ClosestPoints::WithinMargin(a, b) => {
-                        f64::from((a - b).length())
-                    }
-                    parry3d::query::ClosestPoints::Disjoint => continue,
                 };
                 best = Some(best.map_or(d, |b| b.min(d)));
             }
