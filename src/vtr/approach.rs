@@ -4,14 +4,17 @@
 //! From the table's head end, the floor C-arm's C (0.9 m in radius, held at its back toward
 //! the stand) reaches only so far along the table: for a target at the groin or the wrist, the
 //! planner slides the table toward the stand until its head end is in the C. Turned by 15–50°
-//! about the vertical, the C's back stands beside the table instead, and the table slides through
-//! the C (turned, the C's axes are turned with it: a run's projections are about a turned axis). And moved all at once, the joints can sweep the C through the table's head end on the
-//! way to a pose that is itself clear: the C-arm first, then the table, goes round it.
+//! about the vertical, the C's back stands beside the table instead, and the table slides
+//! through the C (turned, the C's axes are turned with it: a run's projections are about a
+//! turned axis). And moved all at once, the joints can sweep the C through the table's head end
+//! on the way to a pose that is itself clear: the C-arm first, then the table, goes round it.
 //!
-//! [`plan_clear`] tries the approaches in [`APPROACH_YAWS_DEG`] and keeps the first whose pose
-//! is clear of the table and can be reached in an order of motion ([`clear_route`]) whose whole
-//! way is clear. Neither sees the patient, the drapes or the room: the collision hook checks the route
-//! against the room as the cameras see it before it is sent, and refuses it if it must.
+//! [`plan_clear`] keeps the head-end plan when its pose and some order of motion to it
+//! ([`clear_route`]) are clear of the table; otherwise it tries the approaches in
+//! [`APPROACH_YAWS_DEG`] and, of those whose pose and whole way are clear, keeps the one that
+//! stays farthest from the table (stopping at the first that keeps 8 cm). Neither
+//! sees the patient, the drapes or the room: the collision hook checks the route against the
+//! room as the cameras see it before it is sent, and refuses it if it must.
 
 use nalgebra::Point3;
 
