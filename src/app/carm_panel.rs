@@ -78,10 +78,10 @@ pub struct CArmPanel {
     /// The selected protocol's name.
     pub protocol: String,
     target: Option<Target>,
-    plan: Option<Result<Plan, PlanError>>,
-    /// The plan's approach, radians about the vertical from home, its order of motion and route
-    /// (from the state planned from), and whether they keep the C-arm clear of the table.
-    approach: Option<approach::ClearPlan>,
+    /// The plan for the target, with its approach (radians about the vertical from home), its
+    /// order of motion and route (from the state planned from), and whether they keep the
+    /// C-arm clear of the table.
+    plan: Option<Result<approach::ClearPlan, PlanError>>,
     /// The C-arm's and the table's models, for the approach and the order of motion.
     clearance: Arc<TableClearance>,
     /// The last move sent: its order of motion and its waypoints (from the state it started at).
@@ -132,7 +132,6 @@ impl CArmPanel {
             protocols,
             target: None,
             plan: None,
-            approach: None,
             clearance,
             last_route: None,
             hold: None,
@@ -247,12 +246,17 @@ impl CArmPanel {
     }
 
     /// The plan for the current target, if any.
-    pub fn current_plan(&self) -> Option<&Result<Plan, PlanError>> {
-        self.plan.as_ref()
+    pub fn current_plan(&self) -> Option<Result<&Plan, &PlanError>> {
+        Some(self.plan.as_ref()?.as_ref().map(|c| &c.plan))
+    }
+
+    /// The plan with its approach and route, when the target is reachable.
+    fn clear_plan(&self) -> Option<&approach::ClearPlan> {
+        self.plan.as_ref()?.as_ref().ok()
     }
 
     fn replan(&mut self) {
-        let planned = match (self.target_room(), self.protocol()) {
+        self.plan = match (self.target_room(), self.protocol()) {
             (Some(t), Some(p)) => Some(approach::plan_clear(
                 &self.suite,
                 &self.clearance,
@@ -263,16 +267,12 @@ impl CArmPanel {
             )),
             _ => None,
         };
-        self.plan = planned
-            .as_ref()
-            .map(|r| r.as_ref().map(|c| c.plan.clone()).map_err(Clone::clone));
-        self.approach = planned.and_then(Result::ok);
     }
 
     /// How the planned move comes in, for the panel: the approach when it is not from the
     /// table's head end, or that no approach keeps the C-arm clear of the table.
     pub fn approach_note(&self) -> Option<String> {
-        let c = self.approach.as_ref()?;
+        let c = self.clear_plan()?;
         match (c.approach_yaw_rad, c.clear_of_table) {
             (_, false) => Some(
                 "No approach keeps the C-arm clear of the table at this target: the collision check will refuse the move".into(),
@@ -287,7 +287,7 @@ impl CArmPanel {
 
     /// The isocenter's distance from the target now, metres.
     pub fn distance_to_target(&self) -> Option<f64> {
-        let plan = self.plan.as_ref()?.as_ref().ok()?;
+        let plan = &self.clear_plan()?.plan;
         // The target moves with the table: compare with where the plan put it.
         Some((self.isocenter()? - plan.target_after).norm())
     }
@@ -299,8 +299,8 @@ impl CArmPanel {
             self.status = MoveStatus::Refused(format!("Not sent: {why}"));
             return;
         }
-        let plan = match &self.plan {
-            Some(Ok(p)) => p.clone(),
+        let planned = match &self.plan {
+            Some(Ok(c)) => c.clone(),
             Some(Err(e)) => {
                 self.status = MoveStatus::Refused(e.to_string());
                 return;
@@ -314,13 +314,9 @@ impl CArmPanel {
         let start_distance_m = self.distance_to_target().unwrap_or(0.0);
         // The order of motion that keeps the C-arm clear of the table; the collision hook
         // checks the route against the room before the driver takes it.
-        let (order, route) = match &self.approach {
-            Some(c) => (c.order, c.route.clone()),
-            None => (
-                Order::Together,
-                Order::Together.waypoints(&self.state(), &plan.state),
-            ),
-        };
+        let approach::ClearPlan {
+            plan, order, route, ..
+        } = planned;
         let sent = if order == Order::Together {
             let targets = names
                 .into_iter()
@@ -462,8 +458,7 @@ impl CArmPanel {
 
     /// A one-line reachability verdict for the target.
     pub fn reachability(&self) -> Option<(bool, String)> {
-        let plan = self.plan.as_ref()?;
-        Some(match plan {
+        Some(match self.current_plan()? {
             Ok(p) => {
                 let home = self.state();
                 let moves: Vec<String> = self
@@ -541,7 +536,7 @@ impl CArmPanel {
             ui.colored_label(c, text);
         }
         if let Some(note) = self.approach_note() {
-            let c = if self.approach.as_ref().is_none_or(|a| a.clear_of_table) {
+            let c = if self.clear_plan().is_none_or(|a| a.clear_of_table) {
                 ui.visuals().weak_text_color()
             } else {
                 egui::Color32::from_rgb(230, 180, 60)

@@ -211,6 +211,8 @@ fn run_one(
     protocols: [&Protocol; 3],
 ) -> anyhow::Result<RunResult> {
     let suite = &sim.suite;
+    // The C-arm's and the table's models, for planning each move as the console does.
+    let clearance = TableClearance::new(suite);
     let start = start_state(sim, spec);
     let region = PatientRegion::for_suite(suite, &start, sim.patient.sample.head_first)
         .context("the table has no patient surface")?;
@@ -260,6 +262,7 @@ fn run_one(
         let rw = target(RoiId::RadialArteryRight).and_then(|t| {
             position(
                 sim,
+                &clearance,
                 &start,
                 t.location.position,
                 &truth.rois,
@@ -298,7 +301,16 @@ fn run_one(
                 _ => false,
             };
             result.targets[slot] = target(id).and_then(|t| {
-                position(sim, &start, t.location.position, &truth.rois, id, proto).map(|p| Target {
+                position(
+                    sim,
+                    &clearance,
+                    &start,
+                    t.location.position,
+                    &truth.rois,
+                    id,
+                    proto,
+                )
+                .map(|p| Target {
                     from_depth,
                     radius95_m: t.radius95_m,
                     ..p
@@ -343,6 +355,7 @@ fn run_one(
 /// against the true target (moved with the table), in the X–Y plane.
 fn position(
     sim: &SimulatedSuite,
+    clearance: &TableClearance,
     start: &SuiteState,
     estimate: DVec3,
     true_rois: &std::collections::BTreeMap<String, [f64; 3]>,
@@ -353,10 +366,9 @@ fn position(
     let truth = DVec3::from(*true_rois.get(id.key())?);
     // As the console plans it: the approach that keeps the C clear of the table, and the order
     // of motion that keeps it clear on the way.
-    let clearance = TableClearance::new(suite);
     let Ok(p) = approach::plan_clear(
         suite,
-        &clearance,
+        clearance,
         start,
         nalgebra::Point3::new(estimate.x, estimate.y, estimate.z),
         proto,
