@@ -5,10 +5,11 @@
 //! The built-in simulator is stepped from the UI's clock (so scripted UI tests are
 //! deterministic); a TCP controller runs on its own and is only read here. Connecting runs on a
 //! named background thread so the UI never waits on the network.
+//!
+//! The panel's drawing is in [`ui`](self::ui); the state, the planning and the sending here.
 
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, sync_channel};
-use std::time::Duration;
+use std::sync::mpsc::Receiver;
 
 use nalgebra::Point3;
 
@@ -25,6 +26,8 @@ use crate::vtr::approach::{self, Order};
 use crate::vtr::clearance::TableClearance;
 
 use super::suite_view::SuiteView;
+
+mod ui;
 
 /// What the ± figure beside a target means, for its hover text.
 const TARGET_RADIUS_HINT: &str = "± is the 95 % radius of the fitted body's uncertainty at the target. The evaluation report (autocbct eval) checks it against the truth on the simulated suites: it bounds the error in most runs, but it is wider than the typical error, and a larger radius says little about which placement is the worse one. Read it as a bound.";
@@ -486,189 +489,6 @@ impl CArmPanel {
             }
             Err(e) => (false, explain(e)),
         })
-    }
-
-    /// The panel.
-    pub fn ui(&mut self, ui: &mut egui::Ui) {
-        let s = self.driver.state();
-        ui.label(format!(
-            "{} via {}",
-            self.suite.carm.name,
-            self.driver.describe()
-        ));
-        let (state_text, color) = match &s.fault {
-            Some(f) if f.starts_with("link") => (f.clone(), egui::Color32::from_rgb(235, 90, 80)),
-            _ if s.moving => ("Moving".to_owned(), egui::Color32::from_rgb(90, 170, 240)),
-            Some(f) => (format!("Idle ({f})"), egui::Color32::from_rgb(230, 180, 60)),
-            None => ("Idle".to_owned(), ui.visuals().text_color()),
-        };
-        ui.colored_label(color, state_text);
-        egui::ComboBox::from_label("Protocol")
-            .selected_text(self.protocol.clone())
-            .show_ui(ui, |ui| {
-                let names: Vec<(String, String)> = self
-                    .protocols
-                    .iter()
-                    .map(|p| (p.name.clone(), p.description.clone()))
-                    .collect();
-                for (n, d) in names {
-                    if ui
-                        .selectable_value(&mut self.protocol, n.clone(), &n)
-                        .on_hover_text(d)
-                        .changed()
-                    {
-                        self.replan();
-                    }
-                }
-            });
-        if let Some(t) = &self.target {
-            ui.label(format!("Target: {}", t.label))
-                .on_hover_text(TARGET_RADIUS_HINT);
-        } else {
-            ui.label(egui::RichText::new("No target: pick a region on the body map").weak());
-        }
-        if let Some((ok, text)) = self.reachability() {
-            let c = if ok {
-                egui::Color32::from_rgb(110, 200, 120)
-            } else {
-                egui::Color32::from_rgb(235, 90, 80)
-            };
-            ui.colored_label(c, text);
-        }
-        if let Some(note) = self.approach_note() {
-            let c = if self.clear_plan().is_none_or(|a| a.clear_of_table) {
-                ui.visuals().weak_text_color()
-            } else {
-                egui::Color32::from_rgb(230, 180, 60)
-            };
-            ui.colored_label(c, note);
-        }
-        ui.horizontal(|ui| {
-            let can_move = matches!(self.plan, Some(Ok(_))) && !s.moving && self.hold.is_none();
-            let disabled_why = match &self.hold {
-                Some(why) => format!("Held: {why}"),
-                None => "Pick a reachable target first".to_owned(),
-            };
-            if ui
-                .add_enabled(can_move, egui::Button::new("Move to target"))
-                .on_hover_text("Move the C-arm (and the table if needed) so the isocenter is on the target. No X-ray.")
-                .on_disabled_hover_text(disabled_why)
-                .clicked()
-            {
-                self.move_to_target();
-            }
-            let stop = egui::Button::new(egui::RichText::new("Stop").strong().color(egui::Color32::WHITE)).fill(egui::Color32::from_rgb(170, 40, 40));
-            if ui.add(stop).on_hover_text("Stop all motion now (Esc)").clicked() {
-                self.stop();
-            }
-        });
-        match &self.status {
-            MoveStatus::Moving {
-                start_distance_m, ..
-            } => {
-                let d = self.distance_to_target().unwrap_or(0.0);
-                let frac = if *start_distance_m > 1e-6 {
-                    (1.0 - d / start_distance_m).clamp(0.0, 1.0)
-                } else {
-                    1.0
-                };
-                ui.add(
-                    egui::ProgressBar::new(frac as f32).text(format!("{:.0} mm to go", d * 1000.0)),
-                );
-                if let Some((order, _)) = self
-                    .last_route
-                    .as_ref()
-                    .filter(|(o, _)| *o != Order::Together)
-                {
-                    ui.label(egui::RichText::new(format!("Moving {}", order.describe())).weak());
-                }
-            }
-            MoveStatus::Arrived => {
-                let d = self.distance_to_target().unwrap_or(0.0);
-                ui.colored_label(
-                    egui::Color32::from_rgb(110, 200, 120),
-                    format!("In position ({:.1} mm)", d * 1000.0),
-                );
-                // A fixed line, without figures or a hover text: what is on screen does not depend
-                // on how many framesets the watch has seen, nor on where the pointer rests.
-                if self.watching_patient && !s.moving {
-                    ui.label(egui::RichText::new("Watching the patient for movement").weak());
-                }
-            }
-            MoveStatus::Stopped(why) => {
-                ui.colored_label(
-                    egui::Color32::from_rgb(230, 180, 60),
-                    format!("Stopped: {why}"),
-                );
-            }
-            MoveStatus::Refused(why) => {
-                ui.colored_label(egui::Color32::from_rgb(235, 90, 80), why);
-            }
-            MoveStatus::OffTarget(why) => {
-                ui.colored_label(
-                    egui::Color32::from_rgb(230, 180, 60),
-                    format!("Off target: {why}"),
-                );
-            }
-            MoveStatus::Idle => {}
-        }
-        if let Some(why) = &self.hold {
-            ui.colored_label(
-                egui::Color32::from_rgb(230, 180, 60),
-                format!("Move held: {why}"),
-            );
-        }
-        egui::CollapsingHeader::new("Joints").show(ui, |ui| {
-            egui::Grid::new("carm-joints").striped(true).show(ui, |ui| {
-                for (l, v) in self.driver.joints().to_vec().iter().zip(&s.positions) {
-                    ui.label(&l.name);
-                    let angular = self.suite.joint(&l.name).is_some_and(|j| j.is_angular());
-                    ui.label(if angular {
-                        format!("{:7.1}°", v.to_degrees())
-                    } else {
-                        format!("{:7.1} cm", v * 100.0)
-                    });
-                    ui.end_row();
-                }
-            });
-        });
-        egui::CollapsingHeader::new("Controller link").show(ui, |ui| {
-            ui.horizontal(|ui| {
-                ui.label("Address");
-                ui.add(egui::TextEdit::singleline(&mut self.addr).desired_width(120.0));
-            });
-            ui.horizontal(|ui| {
-                ui.label("Token");
-                ui.add(
-                    egui::TextEdit::singleline(&mut self.token)
-                        .password(true)
-                        .desired_width(120.0),
-                );
-            });
-            let busy = self.connecting.is_some();
-            if ui
-                .add_enabled(
-                    !busy,
-                    egui::Button::new(if busy { "Connecting…" } else { "Connect" }),
-                )
-                .clicked()
-            {
-                let (tx, rx) = sync_channel(1);
-                let (addr, token) = (self.addr.clone(), self.token.clone());
-                let spawned = std::thread::Builder::new()
-                    .name("carm-connect".into())
-                    .spawn(move || {
-                        tx.send(TcpLink::connect(&addr, &token, Duration::from_secs(3)))
-                            .ok();
-                    });
-                if spawned.is_ok() {
-                    self.connecting = Some(rx);
-                }
-            }
-            if let Some(m) = &self.message {
-                ui.label(m);
-            }
-        });
     }
 }
 
