@@ -6,7 +6,7 @@
 //! deterministic); a TCP controller runs on its own and is only read here. Connecting runs on a
 //! named background thread so the UI never waits on the network.
 //!
-//! The panel's drawing is in [`ui`](self::ui); the state, the planning and the sending here.
+//! The panel's drawing is in `ui.rs`; the state, the planning and the sending here.
 
 use std::sync::Arc;
 use std::sync::mpsc::Receiver;
