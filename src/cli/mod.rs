@@ -1,6 +1,7 @@
 //! Command-line interface: the subcommands and their dispatch.
 
 mod bench;
+mod bench_moves;
 mod calibrate;
 mod carm_sim;
 mod console;

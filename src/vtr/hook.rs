@@ -11,6 +11,8 @@
 
 use std::sync::{Arc, RwLock};
 
+use rayon::prelude::*;
+
 use super::run::{Verdict, VtrConfig, VtrError, VtrResult, run, run_subtracted};
 use crate::carm::driver::CollisionHook;
 use crate::carm::system::{Suite, SuiteState};
@@ -100,14 +102,10 @@ pub fn check_path(
             .collect();
         return run(cloud, suite, &traj, config);
     }
-    // The C-arm's own surface as the cameras saw it, taken out once, here; the pieces subtract
-    // nothing more. (Where a piece starts the C-arm has moved: subtracting there took out what
-    // it had come near, and a drape hanging at the table's side was swept through unseen.)
-    let seen = CArmZone::new(suite, first, config.subtract_margin_m).remove_from(cloud);
-    if seen.is_empty() {
-        return Err(VtrError::EmptyCloud);
-    }
-    let mut last = None;
+    super::run::check_units(cloud)?;
+    // The pieces: over each the table travels at most TABLE_PIECE_M, and it stands where it is
+    // at the piece's middle.
+    let mut pieces: Vec<([(f64, SuiteState); 2], SuiteState)> = Vec::new();
     for w in waypoints.windows(2) {
         let travel = w[0]
             .table
@@ -115,10 +113,10 @@ pub fn check_path(
             .zip(&w[1].table)
             .map(|(a, b)| (b - a).abs())
             .fold(0.0, f64::max);
-        let pieces = ((travel / TABLE_PIECE_M).ceil() as usize).max(1);
-        for k in 0..pieces {
+        let n = ((travel / TABLE_PIECE_M).ceil() as usize).max(1);
+        for k in 0..n {
             let at = |f: f64| super::trajectory::interpolate(&w[0], &w[1], f);
-            let (f0, f1) = (k as f64 / pieces as f64, (k + 1) as f64 / pieces as f64);
+            let (f0, f1) = (k as f64 / n as f64, (k + 1) as f64 / n as f64);
             let middle = at(0.5 * (f0 + f1));
             let with_table_at_middle = |mut s: SuiteState| {
                 s.table.clone_from(&middle.table);
@@ -128,15 +126,109 @@ pub fn check_path(
                 (0.0, with_table_at_middle(at(f0))),
                 (1.0, with_table_at_middle(at(f1))),
             ];
-            let ridden = ride(&seen, suite, first, &middle, None);
-            let r = run_subtracted(&ridden, suite, &traj, config)?;
-            if r.verdict == Verdict::Collision {
-                return Ok(r);
-            }
-            last = Some(r);
+            pieces.push((traj, middle));
         }
     }
-    last.ok_or(VtrError::NoTrajectory)
+    // What no piece can reach is dropped once, here: a point outside a piece's box, grown by the
+    // farthest the table carries anything there, stays outside that box wherever the table
+    // takes it; outside the union of those, it is outside every piece's.
+    let reach: Vec<(glam::Vec3, glam::Vec3)> = pieces
+        .par_iter()
+        .map(|(traj, middle)| {
+            let (a, b) = super::workspace::Workspace::new(suite, traj, config).crop_box();
+            let grow = glam::Vec3::splat((farthest_carried_m(suite, first, middle) + 0.01) as f32);
+            (a - grow, b + grow)
+        })
+        .collect();
+    let (lo, hi) = reach.iter().fold(
+        (glam::Vec3::splat(f32::MAX), glam::Vec3::splat(f32::MIN)),
+        |(lo, hi), (a, b)| (lo.min(*a), hi.max(*b)),
+    );
+    let (near, bad) = crop_to(cloud, lo, hi);
+    if bad * 2 > cloud.len() {
+        return Err(VtrError::NonFinite {
+            bad,
+            total: cloud.len(),
+        });
+    }
+    // The C-arm's own surface as the cameras saw it, taken out once, here; the pieces subtract
+    // nothing more. (Where a piece starts the C-arm has moved: subtracting there took out what
+    // it had come near, and a drape hanging at the table's side was swept through unseen.)
+    let seen = CArmZone::new(suite, first, config.subtract_margin_m).remove_from(&near);
+    // The pieces are independent: all are run, two at a time on two cores, and the first that
+    // collides, in the path's order, is the answer.
+    let results: Vec<VtrResult> = pieces
+        .par_iter()
+        .map(|(traj, middle)| {
+            let ridden = ride(&seen, suite, first, middle, None);
+            run_subtracted(&ridden, suite, traj, config)
+        })
+        .collect::<Result<_, _>>()?;
+    let first_hit = results.iter().position(|r| r.verdict == Verdict::Collision);
+    let mut results = results;
+    match first_hit {
+        Some(i) => Ok(results.swap_remove(i)),
+        None => results.pop().ok_or(VtrError::NoTrajectory),
+    }
+}
+
+/// The points of `cloud` inside the box from `lo` to `hi` (their colours with them), and how
+/// many points were not finite.
+fn crop_to(cloud: &PointCloud, lo: glam::Vec3, hi: glam::Vec3) -> (PointCloud, usize) {
+    let colored = cloud.colors.len() == cloud.positions_m.len();
+    let mut out = PointCloud::default();
+    let mut bad = 0;
+    for (i, p) in cloud.positions_m.iter().enumerate() {
+        let v = glam::Vec3::from(*p);
+        if !v.is_finite() {
+            bad += 1;
+        } else if v.cmpge(lo).all() && v.cmple(hi).all() {
+            out.positions_m.push(*p);
+            if colored {
+                out.colors.push(cloud.colors[i]);
+            }
+        }
+    }
+    (out, bad)
+}
+
+/// How far [`ride`] may carry a point, from the table's pose in `from` to its pose in `to`,
+/// metres: the farthest a corner of the box it carries moves (a rigid motion moves the points
+/// of a box farthest at a corner).
+fn farthest_carried_m(suite: &Suite, from: &SuiteState, to: &SuiteState) -> f64 {
+    let (Some(s0), Some(s1)) = (
+        suite.patient_surface(&suite.pose(from)),
+        suite.patient_surface(&suite.pose(to)),
+    ) else {
+        return 0.0;
+    };
+    let moved = s1 * s0.inverse();
+    let region = crate::detect::PatientRegion::on_surface(s0, true);
+    let (lo, hi) = carried_box(&region);
+    (0..8)
+        .map(|i| {
+            let l = nalgebra::Point3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            );
+            let p = s0 * l;
+            (moved * p - p).norm()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The box, in the table-top frame of `region`, whose points [`ride`] may carry with the table
+/// (min and max corners): over the table and up to 0.35 m beside it, from
+/// [`HANGING_BELOW_TOP_M`] below the top to 0.3 m over the patient region.
+fn carried_box(
+    region: &crate::detect::PatientRegion,
+) -> (nalgebra::Point3<f64>, nalgebra::Point3<f64>) {
+    let w = region.half_width_m + 0.35;
+    (
+        nalgebra::Point3::new(-w, region.foot_end_y_m - 0.2, -HANGING_BELOW_TOP_M),
+        nalgebra::Point3::new(w, region.head_end_y_m + 0.3, region.height_m + 0.3),
+    )
 }
 
 /// The cloud with the points that ride on the table moved from the table's pose in `from` to
@@ -209,7 +301,7 @@ impl CArmZone {
     fn remove_from(&self, cloud: &PointCloud) -> PointCloud {
         let keep: Vec<bool> = cloud
             .positions_m
-            .iter()
+            .par_iter()
             .map(|p| !self.contains(glam::Vec3::from(*p)))
             .collect();
         let pick = |i: &usize| keep[*i];
@@ -246,33 +338,36 @@ fn ride(
     };
     let moved = s1 * s0.inverse();
     let region = crate::detect::PatientRegion::on_surface(s0, true);
+    let (lo, hi) = carried_box(&region);
     let mut out = cloud.clone();
     // What hangs below the top at its sides (a drape, a strap) may ride with it or stand on
     // the floor: it is kept where it was seen and also carried with the table, so that the
     // C-arm is checked against both. What stands under the top (the table's column) stays: it
     // is the table's own, and its model goes with the table's joints.
-    let mut hanging = Vec::new();
-    for (i, p) in out.positions_m.iter_mut().enumerate() {
-        let q = nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        let l = region.surface(&q);
-        let over_table = l.x.abs() < region.half_width_m + 0.35
-            && l.y > region.foot_end_y_m - 0.2
-            && l.y < region.head_end_y_m + 0.3
-            && l.z < region.height_m + 0.3;
-        if !over_table
-            || l.z <= -HANGING_BELOW_TOP_M
-            || stay.is_some_and(|z| z.contains(glam::Vec3::from(*p)))
-        {
-            continue;
-        }
-        let m = moved * q;
-        let m = [m.x as f32, m.y as f32, m.z as f32];
-        if l.z > -0.25 {
-            *p = m;
-        } else if (TOP_HALF_WIDTH_M..TOP_HALF_WIDTH_M + HANGING_REACH_M).contains(&l.x.abs()) {
-            hanging.push((i, m));
-        }
-    }
+    let hanging: Vec<(usize, [f32; 3])> = out
+        .positions_m
+        .par_iter_mut()
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let q = nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let l = region.surface(&q);
+            let over_table =
+                l.x > lo.x && l.x < hi.x && l.y > lo.y && l.y < hi.y && l.z > lo.z && l.z < hi.z;
+            if !over_table || stay.is_some_and(|z| z.contains(glam::Vec3::from(*p))) {
+                return None;
+            }
+            let m = moved * q;
+            let m = [m.x as f32, m.y as f32, m.z as f32];
+            if l.z > -0.25 {
+                *p = m;
+                None
+            } else if (TOP_HALF_WIDTH_M..TOP_HALF_WIDTH_M + HANGING_REACH_M).contains(&l.x.abs()) {
+                Some((i, m))
+            } else {
+                None
+            }
+        })
+        .collect();
     let colored = out.colors.len() == out.positions_m.len();
     for (i, m) in hanging {
         out.positions_m.push(m);
@@ -447,6 +542,97 @@ mod tests {
 
     /// A piece of a path is checked without taking out what lies near the C-arm where the piece
     /// begins: the cloud had the C-arm taken out where the cameras saw it.
+    /// Something on the table, out of the C-arm's reach where the cameras saw it, that the
+    /// table's travel brings into the C-arm: the check drops what no piece of the path can reach
+    /// before it runs them, and must not drop this.
+    #[test]
+    fn what_the_table_brings_from_out_of_reach_is_met() {
+        let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+        // The C-arm stands beyond the table's head end; the table, drawn back from it (at home
+        // the C's arc is within the margin of the table's head end), goes 30 cm toward it.
+        let mut from = suite.home();
+        assert!(suite.set(&mut from, "table_longitudinal", -0.6));
+        let mut to = from.clone();
+        assert!(suite.set(&mut to, "table_longitudinal", -0.3));
+        let (s0, s1) = (
+            suite.patient_surface(&suite.pose(&from)).unwrap(),
+            suite.patient_surface(&suite.pose(&to)).unwrap(),
+        );
+        // A point of the C-arm where the table, at the end, carries what lies on it: over the
+        // top, at most 0.6 m up.
+        let pose = super::super::trajectory::link_pose(&suite, &from);
+        let samples = super::super::surface::cached(&suite.carm.robot, 0.02);
+        let local = |w: &glam::Vec3| {
+            s1.inverse_transform_point(&nalgebra::Point3::new(
+                f64::from(w.x),
+                f64::from(w.y),
+                f64::from(w.z),
+            ))
+        };
+        let hit = samples
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| pose[s.link].transform_point3(*p)))
+            .filter(|w| {
+                let l = local(w);
+                l.x.abs() < 0.2 && (0.05..0.6).contains(&l.z) && l.y > -0.8 && l.y < 1.1
+            })
+            // The one deepest over the table: where it started is farthest from the C-arm.
+            .min_by(|a, b| local(a).y.total_cmp(&local(b).y))
+            .expect("the C-arm reaches over the table top moved toward it");
+        // Where that place on the table top was at the start: a small box of points there.
+        let start = s0
+            * s1.inverse()
+            * nalgebra::Point3::new(f64::from(hit.x), f64::from(hit.y), f64::from(hit.z));
+        let mut positions_m = Vec::new();
+        for k in 0..27 {
+            let d = glam::Vec3::new((k % 3) as f32, ((k / 3) % 3) as f32, (k / 9) as f32) * 0.01;
+            positions_m.push([
+                start.x as f32 + d.x,
+                start.y as f32 + d.y,
+                start.z as f32 + d.z,
+            ]);
+        }
+        let cloud = Arc::new(PointCloud {
+            positions_m,
+            ..PointCloud::default()
+        });
+        let config = VtrConfig::default();
+        // It starts outside the box of every piece of the path.
+        let p = glam::Vec3::from(cloud.positions_m[0]);
+        let n = (0.3 / TABLE_PIECE_M).ceil() as usize;
+        for k in 0..n {
+            let mut at = from.clone();
+            at.table.clone_from(
+                &super::super::trajectory::interpolate(&from, &to, (k as f64 + 0.5) / n as f64)
+                    .table,
+            );
+            let (lo, hi) = super::super::workspace::Workspace::new(
+                &suite,
+                &[(0.0, at.clone()), (1.0, at)],
+                &config,
+            )
+            .crop_box();
+            assert!(
+                !(p.cmpge(lo).all() && p.cmple(hi).all()),
+                "piece {k}: the box starts within reach"
+            );
+        }
+        let r = check_path(&cloud, &suite, &[from.clone(), to.clone()], &config).unwrap();
+        assert_eq!(
+            r.verdict,
+            Verdict::Collision,
+            "the table brought it in unseen"
+        );
+        // Without it (a point on a far wall only), the same path is clear: the C-arm met the
+        // box, not the table's model.
+        let wall = Arc::new(PointCloud {
+            positions_m: vec![[3.0, 0.0, 0.5]],
+            ..PointCloud::default()
+        });
+        let r = check_path(&wall, &suite, &[from, to], &config).unwrap();
+        assert_eq!(r.verdict, Verdict::Clear, "{:?}", r.regions.first());
+    }
+
     #[test]
     fn a_piece_keeps_what_the_c_arm_has_come_near() {
         let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();

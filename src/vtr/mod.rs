@@ -30,5 +30,6 @@ pub mod result;
 pub mod run;
 pub mod surface;
 pub mod trajectory;
+mod workspace;
 
 pub use run::{Region, Verdict, VtrConfig, VtrError, VtrResult, protocol_trajectory, run};

@@ -15,7 +15,7 @@ pub use super::result::{
 };
 use super::surface::LinkSamples;
 pub use super::trajectory::protocol_trajectory;
-use super::trajectory::{fine_steps, link_pose};
+use super::workspace::Workspace;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 
@@ -46,7 +46,9 @@ pub fn run(
 /// when the cloud was captured: nothing more is subtracted. For a piece of a longer path, whose
 /// first pose is not where the cameras saw the C-arm: subtracting there took out what the C-arm
 /// had come near on the way (a drape at the table's side, 2–5 cm from the C where the piece
-/// began, was taken out and the C swept through it unseen).
+/// began, was taken out and the C swept through it unseen). The caller has checked the cloud as
+/// it was captured ([`check_units`], the share of non-finite points) and may have cropped it to
+/// the path's reach: here it may be empty, and then nothing is in the way.
 pub(crate) fn run_subtracted(
     cloud: &PointCloud,
     suite: &Suite,
@@ -56,23 +58,15 @@ pub(crate) fn run_subtracted(
     run_on(cloud, suite, trajectory, config, false)
 }
 
-/// [`run`], subtracting the C-arm at the trajectory's first pose only if `subtract`.
-fn run_on(
-    cloud: &PointCloud,
-    suite: &Suite,
-    trajectory: &[(f64, SuiteState)],
-    config: &VtrConfig,
-    subtract: bool,
-) -> Result<VtrResult, VtrError> {
-    let t_all = Instant::now();
-    let first = trajectory.first().ok_or(VtrError::NoTrajectory)?;
+/// Refuses a cloud no test run can be made on: an empty one, or one in millimetres (a room in
+/// metres has its points within metres of the origin; in millimetres, the typical point is
+/// hundreds to thousands away: the median distance decides, a few stray points far away do
+/// not).
+pub(crate) fn check_units(cloud: &PointCloud) -> Result<(), VtrError> {
     let total = cloud.len();
     if total == 0 {
         return Err(VtrError::EmptyCloud);
     }
-    // Units: a room in metres has its points within metres of the origin; in millimetres, the
-    // typical point is hundreds to thousands away. The median distance decides (a few stray
-    // points far away do not).
     let mut reach: Vec<f32> = cloud
         .positions_m
         .iter()
@@ -91,41 +85,37 @@ fn run_on(
             return Err(VtrError::LooksLikeMillimetres { extent_m: extent });
         }
     }
+    Ok(())
+}
+
+/// [`run`], subtracting the C-arm at the trajectory's first pose only if `subtract`.
+fn run_on(
+    cloud: &PointCloud,
+    suite: &Suite,
+    trajectory: &[(f64, SuiteState)],
+    config: &VtrConfig,
+    subtract: bool,
+) -> Result<VtrResult, VtrError> {
+    let t_all = Instant::now();
+    let first = trajectory.first().ok_or(VtrError::NoTrajectory)?;
+    let total = cloud.len();
+    if subtract {
+        check_units(cloud)?;
+    }
     let mut warnings = Vec::new();
     let voxel = Vec3::from(config.voxel_m);
     let vmin = voxel.min_element();
-    // Samples at least every 2 cm; the search reach below grows by the spacing's coverage radius,
-    // so nothing between samples is missed (the exact check then removes what is too far).
-    let spacing = vmin.max(0.02);
-    let samples = super::surface::cached(&suite.carm.robot, spacing);
+    let Workspace {
+        samples,
+        spacing,
+        steps,
+        poses,
+        lo,
+        hi,
+        pad,
+        spec,
+    } = Workspace::new(suite, trajectory, config);
     let samples: &[LinkSamples] = &samples;
-    let steps = fine_steps(suite, samples, trajectory, vmin);
-    // The workspace: everything the C-arm's samples cover over the sweep, plus the margin.
-    let poses: Vec<Vec<Affine3A>> = steps.par_iter().map(|(_, s)| link_pose(suite, s)).collect();
-    let some_poses: Vec<&Vec<Affine3A>> = poses
-        .iter()
-        .step_by(1 + poses.len() / 64)
-        .chain(poses.last())
-        .collect();
-    let (lo, hi) = some_poses
-        .par_iter()
-        .map(|pose| {
-            let (mut lo, mut hi) = (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN));
-            for s in samples {
-                for p in s.points.iter().step_by(7) {
-                    let q = pose[s.link].transform_point3(*p);
-                    lo = lo.min(q);
-                    hi = hi.max(q);
-                }
-            }
-            (lo, hi)
-        })
-        .reduce(
-            || (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-            |a, b| (a.0.min(b.0), a.1.max(b.1)),
-        );
-    let pad = Vec3::splat(config.margin_m + 2.0 * voxel.max_element() + 0.05);
-    let spec = GridSpec::covering(lo - pad, hi + pad, voxel);
     // Subtract the C-arm at its current pose.
     let subtract_spec = GridSpec::covering(
         lo - pad,
@@ -150,7 +140,7 @@ fn run_on(
     // exact check of the regions. Most of the room lies outside the workspace: two comparisons
     // turn those points away. (The non-finite points are counted here too: a cloud that is
     // mostly NaN is refused.)
-    let (crop_lo, crop_hi) = (spec.origin, spec.origin + spec.dims.as_vec3() * spec.voxel);
+    let (crop_lo, crop_hi) = Workspace::crop_box_of(&spec);
     let parts: Vec<CropPart> = cloud
         .positions_m
         .par_chunks(32 * 1024)

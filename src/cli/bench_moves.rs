@@ -1,0 +1,110 @@
+//! `autocbct bench move`: what "Move to target" costs before the C-arm starts, on the console's
+//! thread. Planning the move (the head-end plan, and where it meets the table's model the
+//! turned approaches and the orders of motion), then the collision hook's check of the route
+//! against the room cloud, in pieces of 2 cm of table travel where the table moves. Both run
+//! when the technologist presses the button; the console waits for them.
+
+use std::time::Duration;
+
+use anyhow::Context as _;
+use autocbct::bench::{self, BenchResult};
+use autocbct::carm::plan::PlanOptions;
+use autocbct::carm::protocol::{self, Protocol};
+use autocbct::cloud::fuse::{FuseOptions, fuse};
+use autocbct::vtr::VtrConfig;
+use autocbct::vtr::approach;
+use autocbct::vtr::clearance::TableClearance;
+
+/// The targets timed: the ROI, its protocol, and the benchmark's name.
+const TARGETS: [(&str, &str, &str); 3] = [
+    ("femoral_artery_right", "femoral-dsa", "rf"),
+    ("radial_artery_right", "wrist-dsa", "rw"),
+    ("head_top", "head-cbct-200", "head-top"),
+];
+
+/// Plans and checks the moves to the right femoral artery, the right radial artery and the head
+/// top on the lab-head scenario's first frameset (the truth's ROIs as targets, the console's
+/// collision cloud).
+pub fn moves(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    let names: Vec<String> = TARGETS
+        .iter()
+        .flat_map(|(_, _, n)| [format!("move-plan-{n}"), format!("move-check-{n}")])
+        .collect();
+    if !names.iter().any(|n| wanted(n)) {
+        return Ok(Vec::new());
+    }
+    let s = autocbct::sim::Scenario::by_name_or_path("lab-head")?;
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let suite = &sim.suite;
+    let start = sim.initial_state.clone();
+    let (fs, truth) = sim.frame(0, &start);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
+    let clearance = TableClearance::new(suite);
+    let config = VtrConfig::default();
+    let dir = protocol::builtin_dir();
+    let mut out = Vec::new();
+    for (roi, proto, name) in TARGETS {
+        let proto = Protocol::by_name(&dir, proto)?;
+        let t = truth
+            .rois
+            .get(roi)
+            .with_context(|| format!("the scenario's truth has no {roi}"))?;
+        let target = nalgebra::Point3::new(t[0], t[1], t[2]);
+        let plan = || {
+            approach::plan_clear(
+                suite,
+                &clearance,
+                &start,
+                target,
+                &proto,
+                &PlanOptions::default(),
+            )
+        };
+        let planned = plan().with_context(|| format!("planning the move to {roi}"))?;
+        let plan_name = format!("move-plan-{name}");
+        if wanted(&plan_name) {
+            let r = bench::measure(
+                &plan_name,
+                &format!(
+                    "plan the move to {roi} with its approach and order ({:.0}°, {})",
+                    planned.approach_yaw_rad.to_degrees(),
+                    planned.order.describe()
+                ),
+                None,
+                Duration::from_secs(3),
+                5,
+                || {
+                    let _ = plan();
+                },
+            );
+            println!("{}", r.row());
+            out.push(r);
+        }
+        let check_name = format!("move-check-{name}");
+        if wanted(&check_name) {
+            let verdict = autocbct::vtr::hook::check_path(&cloud, suite, &planned.route, &config)
+                .map(|r| format!("{:?}", r.verdict))
+                .unwrap_or_else(|e| format!("not checked: {e}"));
+            let r = bench::measure(
+                &check_name,
+                &format!(
+                    "the collision hook's check of its route ({} waypoints, {} points; {verdict})",
+                    planned.route.len(),
+                    cloud.len()
+                ),
+                None,
+                Duration::from_secs(4),
+                3,
+                || {
+                    let _ = autocbct::vtr::hook::check_path(&cloud, suite, &planned.route, &config);
+                },
+            );
+            println!("{}", r.row());
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
