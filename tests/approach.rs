@@ -160,3 +160,55 @@ fn the_console_moves_the_c_arm_first_and_arrives_on_the_groin() {
         d * 1000.0
     );
 }
+
+/// Under a drape, the move to the groin sweeps the C's arc through the drape's overhang at the
+/// table's side (the truth says so): the collision check refuses it and tells the technologist
+/// what is in the way and what to do: the drape hanging from the table's side.
+#[test]
+fn under_a_drape_the_refusal_names_what_hangs_from_the_table() {
+    let s = Scenario::by_name_or_path("draped").unwrap();
+    let seed = s.seed;
+    let sim = SimulatedSuite::new(s, seed).unwrap();
+    let suite = &sim.suite;
+    let start = sim.initial_state.clone();
+    let (fs, truth) = sim.frame(0, &start);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = std::sync::Arc::new(autocbct::cloud::fuse::fuse(
+        &pairs,
+        &autocbct::cloud::fuse::FuseOptions::for_collision_checks(),
+    ));
+    let clearance = TableClearance::new(suite);
+    let proto = Protocol::by_name(&protocol::builtin_dir(), "femoral-dsa").unwrap();
+    let t = truth.rois["femoral_artery_right"];
+    let c = approach::plan_clear(
+        suite,
+        &clearance,
+        &start,
+        nalgebra::Point3::new(t[0], t[1], t[2]),
+        &proto,
+        &PlanOptions::default(),
+    )
+    .unwrap();
+    let hits = truth_hits(&sim, &c.route);
+    assert!(
+        hits.iter().any(|h| h.contains("drape")),
+        "the truth of the route: {hits:?}"
+    );
+    let r = autocbct::vtr::hook::check_path(
+        &cloud,
+        suite,
+        &c.route,
+        &autocbct::vtr::VtrConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(r.verdict, autocbct::vtr::Verdict::Collision);
+    let first = &r.regions[0];
+    eprintln!("{}", first.suggestion);
+    assert!(
+        first
+            .suggestion
+            .contains("hangs from the table's side on the patient's"),
+        "{}",
+        first.suggestion
+    );
+}

@@ -898,7 +898,7 @@ fn the_move_check_agrees_with_the_truth(
     scenario: &str,
     seed: u64,
     roi: &str,
-    snapshot: Option<&str>,
+    snapshot: Option<(&str, &mut egui_kittest::SnapshotResults)>,
 ) -> (MoveStatus, autocbct::vtr::approach::Order) {
     let mut h = console_on_seed(scenario, seed);
     wait_for_the_patient_model(&mut h, "the patient model");
@@ -913,11 +913,9 @@ fn the_move_check_agrees_with_the_truth(
     panel.sim_speed = 10.0;
     h.get_by_label("Move to target").click();
     h.run_steps(1);
-    if let Some(name) = snapshot {
-        let mut results = egui_kittest::SnapshotResults::new();
+    if let Some((name, results)) = snapshot {
         h.snapshot_options(name, &live_console_tolerance());
         results.extend_harness(&mut h);
-        results.unwrap();
     }
     let panel = h.state_mut().carm_panel().unwrap();
     let status = panel.status.clone();
@@ -960,7 +958,8 @@ fn the_move_check_agrees_with_the_truth(
 /// The move's collision check against the truth of the path, both ways. With the C-arm at
 /// home, on staff-walkthrough the move to the chest is clear and is sent (it was refused while
 /// the C's detector rail reached through the patient's head); on draped, the move to the head
-/// top would sweep the C through the drape hanging at the table's side, and is refused; and
+/// top would sweep the C through the drape hanging at the table's side, and is refused, the
+/// drape named as what is in the way; and
 /// on staff-walkthrough seed 1001, from the table's head end the move to the right femoral
 /// artery carried the table about 20 cm toward the stand until the C-arc met the table top (at
 /// the planned pose itself: the C reaches only so far along the table from there), and was
@@ -974,20 +973,31 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
     let staff = autocbct::sim::Scenario::by_name_or_path("staff-walkthrough")
         .unwrap()
         .seed;
+    let mut results = egui_kittest::SnapshotResults::new();
     let (sent, _) = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest", None);
     assert!(matches!(sent, MoveStatus::Moving { .. }), "{sent:?}");
     let draped = autocbct::sim::Scenario::by_name_or_path("draped")
         .unwrap()
         .seed;
-    let (refused, _) = the_move_check_agrees_with_the_truth("draped", draped, "Head top", None);
-    assert!(matches!(refused, MoveStatus::Refused(_)), "{refused:?}");
+    // The refusal says what is in the way and what to do: `screenshots/flow-refused-drape.png`.
+    let (refused, _) = the_move_check_agrees_with_the_truth(
+        "draped",
+        draped,
+        "Head top",
+        Some(("flow-refused-drape", &mut results)),
+    );
+    assert!(
+        matches!(&refused, MoveStatus::Refused(why) if why.contains("hangs from the table's side")),
+        "{refused:?}"
+    );
     // The panel says how the C comes in and in what order: `screenshots/flow-turned-approach.png`.
     let (turned, order) = the_move_check_agrees_with_the_truth(
         "staff-walkthrough",
         1001,
         "Right femoral artery",
-        Some("flow-turned-approach"),
+        Some(("flow-turned-approach", &mut results)),
     );
     assert!(matches!(turned, MoveStatus::Moving { .. }), "{turned:?}");
     assert_eq!(order, autocbct::vtr::approach::Order::CArmFirst);
+    results.unwrap();
 }

@@ -22,12 +22,36 @@ pub(super) fn side(p: Vec3) -> String {
     format!("{lr}, {end}")
 }
 
-/// The suggestion for a region centred at `c`, hit by `links`.
-pub(super) fn suggest(c: Vec3, table_top_z: Option<f32>, links: &[String]) -> String {
-    let near_table =
-        table_top_z.is_some_and(|z| c.z < z + 0.35 && c.z > z - 0.25) && c.x.abs() < 0.35;
-    let who = links.join(", ");
-    if near_table {
+/// The suggestion for a region centred at `c`, hit by `links`, with the table top's frame
+/// (`room_from_top`: z up, x across toward the patient's left, the mattress at z = 0) when the
+/// table has one. What hangs below the top beside its long edges is named as such (a drape or a
+/// cable: in the draped room, most refused moves are the C's arc meeting the drape's
+/// overhang), what lies on or just under the top as the patient or the table, and anything
+/// else as an object with its place.
+pub(super) fn suggest(
+    c: Vec3,
+    room_from_top: Option<&nalgebra::Isometry3<f64>>,
+    links: &[String],
+) -> String {
+    let who = say_links(links);
+    let top = room_from_top.map(|t| {
+        t.inverse_transform_point(&nalgebra::Point3::new(
+            f64::from(c.x),
+            f64::from(c.y),
+            f64::from(c.z),
+        ))
+    });
+    if let Some(l) = top
+        && (-0.6..-0.1).contains(&l.z)
+        && (0.2..0.6).contains(&l.x.abs())
+    {
+        let which = if l.x > 0.0 { "left" } else { "right" };
+        return format!(
+            "Something hangs from the table's side on the patient's {which}, about {:.0} cm below the top (a drape or a cable), in the path of the {who}: fold it or clip it up onto the table, then try again.",
+            -l.z * 100.0
+        );
+    }
+    if top.is_some_and(|l| l.z < 0.35 && l.z > -0.25 && l.x.abs() < 0.35) {
         format!(
             "The {who} would touch the patient or the table {}: move the patient's arms in, or lower the table, then run the test again.",
             side(c)
@@ -40,5 +64,73 @@ pub(super) fn suggest(c: Vec3, table_top_z: Option<f32>, links: &[String]) -> St
             c.y,
             c.z
         )
+    }
+}
+
+/// The links in the technologist's words: the built-in models' parts by what they are ("the
+/// C-arm's arc", "the X-ray tube"), a vendor model's by its link names, underscores as spaces;
+/// joined with commas and a last "and".
+fn say_links(links: &[String]) -> String {
+    let words: Vec<String> = links
+        .iter()
+        .map(|l| match l.as_str() {
+            "c_arc" => "C-arm's arc".to_owned(),
+            "c_carriage" => "C-arm's carriage".to_owned(),
+            "c_holder" => "C-arm's holder".to_owned(),
+            "source" => "X-ray tube".to_owned(),
+            other => other.replace('_', " "),
+        })
+        .collect();
+    match words.as_slice() {
+        [] => "C-arm".to_owned(),
+        [one] => one.clone(),
+        [rest @ .., last] => format!("{} and the {last}", rest.join(", the ")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn top_at(x: f64, z: f64) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::translation(x, 0.0, z)
+    }
+
+    #[test]
+    fn what_hangs_beside_the_top_is_named_with_its_side_and_depth() {
+        let links = ["c_arc".to_owned()];
+        // The top 0.9 m up, moved 10 cm to the patient's left: a region 40 cm below it and
+        // 38 cm out on the left hangs from the table.
+        let t = top_at(0.1, 0.9);
+        let s = suggest(Vec3::new(0.48, 0.2, 0.5), Some(&t), &links);
+        assert!(
+            s.contains("hangs from the table's side on the patient's left"),
+            "{s}"
+        );
+        assert!(s.contains("about 40 cm below the top"), "{s}");
+        assert!(s.contains("in the path of the C-arm's arc:"), "{s}");
+        let s = suggest(Vec3::new(-0.28, 0.2, 0.6), Some(&t), &links);
+        assert!(s.contains("on the patient's right"), "{s}");
+        // On the top: the patient or the table.
+        let s = suggest(Vec3::new(0.1, 0.0, 1.0), Some(&t), &links);
+        assert!(
+            s.starts_with("The C-arm's arc would touch the patient or the table"),
+            "{s}"
+        );
+        assert!(
+            suggest(
+                Vec3::new(0.1, 0.0, 1.0),
+                Some(&t),
+                &["detector".into(), "source".into(), "arm_2".into()]
+            )
+            .starts_with("The detector, the X-ray tube and the arm 2 would touch"),
+        );
+        // Under the top's middle (the column) and far beside the table: objects.
+        for c in [Vec3::new(0.1, 0.0, 0.4), Vec3::new(1.2, 0.0, 0.5)] {
+            let s = suggest(c, Some(&t), &links);
+            assert!(s.starts_with("An object"), "{c}: {s}");
+        }
+        // Without a table top, everything is an object.
+        assert!(suggest(Vec3::new(0.48, 0.2, 0.5), None, &links).starts_with("An object"));
     }
 }

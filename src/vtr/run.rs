@@ -390,9 +390,7 @@ fn run_on(
         comps.push(comp);
     }
     comps.sort_by_key(|c| std::cmp::Reverse(c.len()));
-    let table_top = suite
-        .patient_surface(&suite.pose(&first.1))
-        .map(|s| s.translation.z as f32);
+    let room_from_top = suite.patient_surface(&suite.pose(&first.1));
     let exact_meshes = super::surface::cached_meshes(&suite.carm.robot);
     // The measured points in the candidate regions: the room cloud's, and the table model's
     // sampled finely.
@@ -509,7 +507,7 @@ fn run_on(
                 voxels: centres.len(),
                 time_range_s: [steps[s0].0, steps[s1].0],
                 angle_range_deg,
-                suggestion: suggest(centroid, table_top, &link_names),
+                suggestion: suggest(centroid, room_from_top.as_ref(), &link_names),
                 links: link_names,
                 confirmed,
                 exact_distance_m: exact,
