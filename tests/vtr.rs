@@ -263,8 +263,10 @@ fn twenty_random_cluttered_scenarios_recall_and_precision() {
     assert_eq!(precise, regions, "precision");
 }
 
+/// An arm on an arm board in the head spin's sweep, and an IV pole the C's arc meets during the
+/// spin, are found where they are.
 #[test]
-fn an_arm_on_an_arm_board_in_the_sweep_and_an_iv_pole_inside_the_c_are_flagged() {
+fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
     // The arm on a board reaching out under the C, and an IV pole in the C's way.
     let mut s = Scenario::by_name_or_path("lab-radial").unwrap();
     s.carm.protocol = "head-cbct-200".into();
@@ -293,16 +295,30 @@ fn an_arm_on_an_arm_board_in_the_sweep_and_an_iv_pole_inside_the_c_are_flagged()
     assert_eq!(r.verdict, Verdict::Collision);
     let mut s = Scenario::by_name_or_path("cluttered").unwrap();
     s.equipment.retain(|e| e.kind == EquipmentKind::IvPole);
-    s.equipment[0].position_m = [-0.6, 0.3];
+    // Where the scenario puts it, without its jitter: clear of the C-arm at the start (at
+    // (-0.6, 0.3) it stood through the detector, and the C-arm "found" it by starting in it),
+    // and in the sweep later.
+    s.equipment[0].position_m = [-0.70, 0.0];
     s.equipment[0].jitter_m = 0.0;
     let c = case(s, 1);
+    let truth = collisions(&c.sim, &c.start, 0.02);
+    assert!(
+        truth
+            .obstacles
+            .iter()
+            .any(|o| o.name.starts_with("IV pole") && o.hit && o.first_hit_s > Some(0.0)),
+        "the truth must have the spin meet the pole after the start: {:?}",
+        truth.obstacles
+    );
     let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
     let r = run(&c.cloud, &c.sim.suite, &traj, &VtrConfig::default()).unwrap();
     assert_eq!(r.verdict, Verdict::Collision);
     assert!(
         r.regions
             .iter()
-            .any(|g| (g.centroid_m[0] + 0.6).abs() < 0.06 && (g.centroid_m[1] - 0.3).abs() < 0.06),
+            .any(|g| (g.centroid_m[0] + 0.70).abs() < 0.08
+                && g.centroid_m[1].abs() < 0.08
+                && g.time_range_s[0] > 0.0),
         "{:?}",
         r.regions
     );
