@@ -912,7 +912,9 @@ fn the_move_check_agrees_with_the_truth(
     );
     panel.sim_speed = 10.0;
     h.get_by_label("Move to target").click();
-    h.run_steps(1);
+    // Two frames: the workflow bar, drawn before the panel took the click, shows the verdict on
+    // the next.
+    h.run_steps(2);
     if let Some((name, results)) = snapshot {
         h.snapshot_options(name, &live_console_tolerance());
         results.extend_harness(&mut h);
