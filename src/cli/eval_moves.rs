@@ -15,7 +15,7 @@ use std::sync::Arc;
 use autocbct::carm::system::SuiteState;
 use autocbct::cloud::PointCloud;
 use autocbct::sim::SimulatedSuite;
-use autocbct::vtr::{Verdict, VtrConfig};
+use autocbct::vtr::{Obstruction, Verdict, VtrConfig};
 
 use super::eval_report::Report;
 
@@ -29,6 +29,38 @@ pub struct MoveCheck {
     /// The move goes by a staged route (the C-arm first, or the table first), not all joints
     /// together.
     pub staged: bool,
+    /// When refused, what the reason the technologist reads names as in the way (its first
+    /// region's kind).
+    pub said: Option<Obstruction>,
+    /// The first obstacle the truth has the C-arm meet on the path.
+    pub first: Option<Met>,
+}
+
+/// What the truth has the C-arm meet first on a path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Met {
+    /// A drape (over the patient or hanging from the table).
+    Drape,
+    /// The patient.
+    Patient,
+    /// The table (its top, mattress or column).
+    Table,
+    /// Equipment, staff, the room.
+    Other,
+}
+
+impl Met {
+    fn of(name: &str) -> Self {
+        if name.starts_with("drape") {
+            Self::Drape
+        } else if name == "patient" {
+            Self::Patient
+        } else if name.starts_with("table") {
+            Self::Table
+        } else {
+            Self::Other
+        }
+    }
 }
 
 /// Checks the move along `route` (its waypoints from the start, as the console sends it) as the
@@ -40,15 +72,33 @@ pub fn check(
 ) -> anyhow::Result<MoveCheck> {
     let config = VtrConfig::default();
     let seen = autocbct::vtr::hook::check_path(cloud, &sim.suite, route, &config)?;
-    let truly_hit = route.windows(2).any(|w| {
+    // The truth leg by leg; the first obstacle met is the earliest hit of the first leg that
+    // hits anything.
+    let mut first_hit: Option<String> = None;
+    for w in route.windows(2) {
         let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
         let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
-        truth.obstacles.iter().any(|o| o.hit)
-    });
+        first_hit = truth
+            .obstacles
+            .iter()
+            .filter(|o| o.hit)
+            .min_by(|a, b| {
+                let t = |o: &autocbct::sim::truth::ObstacleHit| o.first_hit_s.unwrap_or(0.0);
+                t(a).total_cmp(&t(b))
+            })
+            .map(|o| o.name.clone());
+        if first_hit.is_some() {
+            break;
+        }
+    }
+    let refused = seen.verdict == Verdict::Collision;
     Ok(MoveCheck {
-        refused: seen.verdict == Verdict::Collision,
-        truly_hit,
+        refused,
+        truly_hit: first_hit.is_some(),
         staged: route.len() > 2,
+        // What the hook's refusal says: its first region's suggestion.
+        said: seen.regions.first().filter(|_| refused).map(|g| g.what),
+        first: first_hit.as_deref().map(Met::of),
     })
 }
 
@@ -117,6 +167,50 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
             all[2], all[0], all[3]
         )?;
     }
+    // What each refusal names, against what the truth has the C-arm meet first.
+    let refusals: Vec<&MoveCheck> = r
+        .runs
+        .iter()
+        .flat_map(|run| run.moves.iter().flatten())
+        .filter(|m| m.refused)
+        .collect();
+    if !refusals.is_empty() {
+        writeln!(
+            md,
+            "What the refusal tells the technologist is in the way (the largest region where the path first collides), against what the truth has the C-arm meet first on the path:\n"
+        )?;
+        writeln!(
+            md,
+            "| the refusal names | refusals | truth: the drape first | the patient first | the table first | other first | clear in the truth |"
+        )?;
+        writeln!(md, "|---|---|---|---|---|---|---|")?;
+        for (said, label) in [
+            (
+                Obstruction::HangingFromTable,
+                "something hanging from the table's side",
+            ),
+            (Obstruction::PatientOrTable, "the patient or the table"),
+            (Obstruction::Object, "an object, with its place"),
+        ] {
+            let these: Vec<&&MoveCheck> =
+                refusals.iter().filter(|m| m.said == Some(said)).collect();
+            let n = |f: Option<Met>| these.iter().filter(|m| m.first == f).count();
+            writeln!(
+                md,
+                "| {label} | {} | {} | {} | {} | {} | {} |",
+                these.len(),
+                n(Some(Met::Drape)),
+                n(Some(Met::Patient)),
+                n(Some(Met::Table)),
+                n(Some(Met::Other)),
+                n(None)
+            )?;
+        }
+        writeln!(
+            md,
+            "\nThe drape lies over the patient as well as hanging at the table's sides: where the C meets it over the patient, the refusal names the patient or the table.\n"
+        )?;
+    }
     if all[5] > 0 {
         writeln!(
             md,
@@ -136,7 +230,7 @@ mod tests {
         let m = |refused, truly_hit| MoveCheck {
             refused,
             truly_hit,
-            staged: false,
+            ..MoveCheck::default()
         };
         let checks = [
             m(true, true),

@@ -165,8 +165,7 @@ mod tests {
         });
         run.moves[1] = Some(super::super::eval_moves::MoveCheck {
             refused: true,
-            truly_hit: false,
-            staged: false,
+            ..Default::default()
         });
         let r = Report {
             suite: "lab".into(),

@@ -3,6 +3,8 @@
 
 use glam::Vec3;
 
+use super::result::Obstruction;
+
 /// Where a point lies, in the patient's terms (left or right, toward the stand or the feet).
 pub(super) fn side(p: Vec3) -> String {
     let lr = if p.x > 0.15 {
@@ -22,48 +24,65 @@ pub(super) fn side(p: Vec3) -> String {
     format!("{lr}, {end}")
 }
 
-/// The suggestion for a region centred at `c`, hit by `links`, with the table top's frame
-/// (`room_from_top`: z up, x across toward the patient's left, the mattress at z = 0) when the
-/// table has one. What hangs below the top beside its long edges is named as such (a drape or a
-/// cable: in the draped room, most refused moves are the C's arc meeting the drape's
-/// overhang), what lies on or just under the top as the patient or the table, and anything
-/// else as an object with its place.
+/// What a region centred at `c` is, with the table top's frame (`room_from_top`: z up, x across
+/// toward the patient's left, the mattress at z = 0) when the table has one: what lies 10–60 cm
+/// below the top and 20–60 cm out from its axis hangs from it (in the draped room, most refused
+/// moves are the C's arc meeting the drape's overhang); what lies within 35 cm of the axis from
+/// 25 cm under the top to 50 cm over it is the patient or the table (the patient region is 40 cm
+/// high, the drape over it); anything else an object.
+pub(super) fn classify(c: Vec3, room_from_top: Option<&nalgebra::Isometry3<f64>>) -> Obstruction {
+    let Some(l) = on_top(c, room_from_top) else {
+        return Obstruction::Object;
+    };
+    if (-0.6..-0.1).contains(&l.z) && (0.2..0.6).contains(&l.x.abs()) {
+        Obstruction::HangingFromTable
+    } else if l.z < 0.5 && l.z > -0.25 && l.x.abs() < 0.35 {
+        Obstruction::PatientOrTable
+    } else {
+        Obstruction::Object
+    }
+}
+
+/// `c` in the table top's frame.
+fn on_top(
+    c: Vec3,
+    room_from_top: Option<&nalgebra::Isometry3<f64>>,
+) -> Option<nalgebra::Point3<f64>> {
+    room_from_top.map(|t| {
+        t.inverse_transform_point(&nalgebra::Point3::new(
+            f64::from(c.x),
+            f64::from(c.y),
+            f64::from(c.z),
+        ))
+    })
+}
+
+/// The suggestion for a region centred at `c`, hit by `links`, as [`classify`] sees it.
 pub(super) fn suggest(
     c: Vec3,
     room_from_top: Option<&nalgebra::Isometry3<f64>>,
     links: &[String],
 ) -> String {
     let who = say_links(links);
-    let top = room_from_top.map(|t| {
-        t.inverse_transform_point(&nalgebra::Point3::new(
-            f64::from(c.x),
-            f64::from(c.y),
-            f64::from(c.z),
-        ))
-    });
-    if let Some(l) = top
-        && (-0.6..-0.1).contains(&l.z)
-        && (0.2..0.6).contains(&l.x.abs())
-    {
-        let which = if l.x > 0.0 { "left" } else { "right" };
-        return format!(
-            "Something hangs from the table's side on the patient's {which}, about {:.0} cm below the top (a drape or a cable), in the path of the {who}: fold it or clip it up onto the table, then try again.",
-            -l.z * 100.0
-        );
-    }
-    if top.is_some_and(|l| l.z < 0.35 && l.z > -0.25 && l.x.abs() < 0.35) {
-        format!(
+    match (classify(c, room_from_top), on_top(c, room_from_top)) {
+        (Obstruction::HangingFromTable, Some(l)) => {
+            let which = if l.x > 0.0 { "left" } else { "right" };
+            format!(
+                "Something hangs from the table's side on the patient's {which}, about {:.0} cm below the top (a drape or a cable), in the path of the {who}: fold it or clip it up onto the table, then try again.",
+                -l.z * 100.0
+            )
+        }
+        (Obstruction::PatientOrTable, _) => format!(
             "The {who} would touch the patient or the table {}: move the patient's arms in, or lower the table, then run the test again.",
             side(c)
-        )
-    } else {
-        format!(
+        ),
+        _ => format!(
             "An object {} ({:.2}, {:.2}, {:.2}) is in the path of the {who}: move it away, then run the test again.",
             side(c),
             c.x,
             c.y,
             c.z
-        )
+        ),
     }
 }
 
@@ -132,5 +151,13 @@ mod tests {
         }
         // Without a table top, everything is an object.
         assert!(suggest(Vec3::new(0.48, 0.2, 0.5), None, &links).starts_with("An object"));
+        assert_eq!(
+            classify(Vec3::new(0.48, 0.2, 0.5), Some(&t)),
+            Obstruction::HangingFromTable
+        );
+        assert_eq!(
+            classify(Vec3::new(0.48, 0.2, 0.5), None),
+            Obstruction::Object
+        );
     }
 }

@@ -32,4 +32,6 @@ pub mod surface;
 pub mod trajectory;
 mod workspace;
 
-pub use run::{Region, Verdict, VtrConfig, VtrError, VtrResult, protocol_trajectory, run};
+pub use run::{
+    Obstruction, Region, Verdict, VtrConfig, VtrError, VtrResult, protocol_trajectory, run,
+};

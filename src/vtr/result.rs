@@ -99,6 +99,24 @@ pub struct Region {
     pub exact_distance_m: f32,
     /// What the operator can do.
     pub suggestion: String,
+    /// What it is, as far as its place tells.
+    #[serde(default)]
+    pub what: Obstruction,
+}
+
+/// What a collision region is, as far as its place beside the table tells (the cloud carries
+/// no labels).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Obstruction {
+    /// Below the table top beside its long edges: something hanging from it, a drape or a
+    /// cable.
+    HangingFromTable,
+    /// On the top or just under it: the patient or the table.
+    PatientOrTable,
+    /// Anything else: equipment, a person, the room.
+    #[default]
+    Object,
 }
 
 /// One step of the sweep.

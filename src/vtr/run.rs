@@ -7,11 +7,11 @@ use glam::{Affine3A, IVec3, Vec3};
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
-use super::advice::suggest;
+use super::advice::{classify, suggest};
 use super::confirm;
 use super::grid::{Bits, GridSpec, despeckle, dilate, distance_field, occupancy};
 pub use super::result::{
-    CLEARANCE_CAP_M, Region, Step, Verdict, VtrConfig, VtrError, VtrResult, VtrTimings,
+    CLEARANCE_CAP_M, Obstruction, Region, Step, Verdict, VtrConfig, VtrError, VtrResult, VtrTimings,
 };
 use super::surface::LinkSamples;
 pub use super::trajectory::protocol_trajectory;
@@ -508,6 +508,7 @@ fn run_on(
                 time_range_s: [steps[s0].0, steps[s1].0],
                 angle_range_deg,
                 suggestion: suggest(centroid, room_from_top.as_ref(), &link_names),
+                what: classify(centroid, room_from_top.as_ref()),
                 links: link_names,
                 confirmed,
                 exact_distance_m: exact,
