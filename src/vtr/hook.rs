@@ -540,8 +540,6 @@ mod tests {
         assert_eq!(out.colors[4], [4, 5, 6]);
     }
 
-    /// A piece of a path is checked without taking out what lies near the C-arm where the piece
-    /// begins: the cloud had the C-arm taken out where the cameras saw it.
     /// Something on the table, out of the C-arm's reach where the cameras saw it, that the
     /// table's travel brings into the C-arm: the check drops what no piece of the path can reach
     /// before it runs them, and must not drop this.
@@ -633,6 +631,8 @@ mod tests {
         assert_eq!(r.verdict, Verdict::Clear, "{:?}", r.regions.first());
     }
 
+    /// A piece of a path is checked without taking out what lies near the C-arm where the piece
+    /// begins: the cloud had the C-arm taken out where the cameras saw it.
     #[test]
     fn a_piece_keeps_what_the_c_arm_has_come_near() {
         let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
