@@ -24,17 +24,26 @@ pub(super) fn side(p: Vec3) -> String {
     format!("{lr}, {end}")
 }
 
-/// What a region centred at `c` is, with the table top's frame (`room_from_top`: z up, x across
-/// toward the patient's left, the mattress at z = 0) when the table has one: what lies 10–60 cm
-/// below the top and 20–60 cm out from its axis hangs from it (in the draped room, most refused
-/// moves are the C's arc meeting the drape's overhang); what lies within 35 cm of the axis from
-/// 25 cm under the top to 50 cm over it is the patient or the table (the patient region is 40 cm
-/// high, the drape over it); anything else an object.
-pub(super) fn classify(c: Vec3, room_from_top: Option<&nalgebra::Isometry3<f64>>) -> Obstruction {
-    let Some(l) = on_top(c, room_from_top) else {
+/// What a region centred at `c`, reaching up to `top_z_m` (room frame), is, with the table
+/// top's frame (`room_from_top`: z up, x across toward the patient's left, the mattress at
+/// z = 0) when the table has one. What reaches up to 10–60 cm below the top, 25–60 cm out from
+/// its axis (beside the top's long edges: the table's column stands within 22 cm), hangs from it
+/// (in the draped room most refused moves are the C's arc meeting the drape's overhang, which
+/// it can meet 60–90 cm down). What lies within 35 cm of the axis from 25 cm under the top to
+/// 50 cm over it is the patient or the table (the patient region is 40 cm high, the drape over
+/// it). Anything else is an object.
+pub(super) fn classify(
+    c: Vec3,
+    top_z_m: f32,
+    room_from_top: Option<&nalgebra::Isometry3<f64>>,
+) -> Obstruction {
+    let (Some(l), Some(up)) = (
+        on_top(c, room_from_top),
+        on_top(Vec3::new(c.x, c.y, top_z_m), room_from_top),
+    ) else {
         return Obstruction::Object;
     };
-    if (-0.6..-0.1).contains(&l.z) && (0.2..0.6).contains(&l.x.abs()) {
+    if l.z < -0.1 && (-0.6..-0.1).contains(&up.z) && (0.25..0.6).contains(&l.x.abs()) {
         Obstruction::HangingFromTable
     } else if l.z < 0.5 && l.z > -0.25 && l.x.abs() < 0.35 {
         Obstruction::PatientOrTable
@@ -57,14 +66,19 @@ fn on_top(
     })
 }
 
-/// The suggestion for a region centred at `c`, hit by `links`, as [`classify`] sees it.
+/// The suggestion for a region centred at `c`, reaching up to `top_z_m`, hit by `links`, as
+/// [`classify`] sees it.
 pub(super) fn suggest(
     c: Vec3,
+    top_z_m: f32,
     room_from_top: Option<&nalgebra::Isometry3<f64>>,
     links: &[String],
 ) -> String {
     let who = say_links(links);
-    match (classify(c, room_from_top), on_top(c, room_from_top)) {
+    match (
+        classify(c, top_z_m, room_from_top),
+        on_top(c, room_from_top),
+    ) {
         (Obstruction::HangingFromTable, Some(l)) => {
             let which = if l.x > 0.0 { "left" } else { "right" };
             format!(
@@ -121,17 +135,17 @@ mod tests {
         // The top 0.9 m up, moved 10 cm to the patient's left: a region 40 cm below it and
         // 38 cm out on the left hangs from the table.
         let t = top_at(0.1, 0.9);
-        let s = suggest(Vec3::new(0.48, 0.2, 0.5), Some(&t), &links);
+        let s = suggest(Vec3::new(0.48, 0.2, 0.5), 0.5, Some(&t), &links);
         assert!(
             s.contains("hangs from the table's side on the patient's left"),
             "{s}"
         );
         assert!(s.contains("about 40 cm below the top"), "{s}");
         assert!(s.contains("in the path of the C-arm's arc:"), "{s}");
-        let s = suggest(Vec3::new(-0.28, 0.2, 0.6), Some(&t), &links);
+        let s = suggest(Vec3::new(-0.28, 0.2, 0.6), 0.6, Some(&t), &links);
         assert!(s.contains("on the patient's right"), "{s}");
         // On the top: the patient or the table.
-        let s = suggest(Vec3::new(0.1, 0.0, 1.0), Some(&t), &links);
+        let s = suggest(Vec3::new(0.1, 0.0, 1.0), 1.0, Some(&t), &links);
         assert!(
             s.starts_with("The C-arm's arc would touch the patient or the table"),
             "{s}"
@@ -139,6 +153,7 @@ mod tests {
         assert!(
             suggest(
                 Vec3::new(0.1, 0.0, 1.0),
+                1.0,
                 Some(&t),
                 &["detector".into(), "source".into(), "arm_2".into()]
             )
@@ -146,17 +161,27 @@ mod tests {
         );
         // Under the top's middle (the column) and far beside the table: objects.
         for c in [Vec3::new(0.1, 0.0, 0.4), Vec3::new(1.2, 0.0, 0.5)] {
-            let s = suggest(c, Some(&t), &links);
+            let s = suggest(c, c.z, Some(&t), &links);
             assert!(s.starts_with("An object"), "{c}: {s}");
         }
         // Without a table top, everything is an object.
-        assert!(suggest(Vec3::new(0.48, 0.2, 0.5), None, &links).starts_with("An object"));
+        assert!(suggest(Vec3::new(0.48, 0.2, 0.5), 0.5, None, &links).starts_with("An object"));
         assert_eq!(
-            classify(Vec3::new(0.48, 0.2, 0.5), Some(&t)),
+            classify(Vec3::new(0.48, 0.2, 0.5), 0.5, Some(&t)),
             Obstruction::HangingFromTable
         );
         assert_eq!(
-            classify(Vec3::new(0.48, 0.2, 0.5), None),
+            classify(Vec3::new(0.48, 0.2, 0.5), 0.5, None),
+            Obstruction::Object
+        );
+        // Met 70 cm down, where the drape's overhang hangs from 15 cm below the top: it hangs.
+        // The same place with nothing seen higher than 65 cm down stands on its own.
+        let deep = Vec3::new(0.48, 0.2, 0.2);
+        assert_eq!(classify(deep, 0.75, Some(&t)), Obstruction::HangingFromTable);
+        assert_eq!(classify(deep, 0.25, Some(&t)), Obstruction::Object);
+        // Beside the table's column (within 22 cm of the axis), under the top: not hanging.
+        assert_eq!(
+            classify(Vec3::new(0.32, 0.0, 0.5), 0.8, Some(&t)),
             Obstruction::Object
         );
     }
