@@ -177,7 +177,10 @@ mod tests {
         // Met 70 cm down, where the drape's overhang hangs from 15 cm below the top: it hangs.
         // The same place with nothing seen higher than 65 cm down stands on its own.
         let deep = Vec3::new(0.48, 0.2, 0.2);
-        assert_eq!(classify(deep, 0.75, Some(&t)), Obstruction::HangingFromTable);
+        assert_eq!(
+            classify(deep, 0.75, Some(&t)),
+            Obstruction::HangingFromTable
+        );
         assert_eq!(classify(deep, 0.25, Some(&t)), Obstruction::Object);
         // Beside the table's column (within 22 cm of the axis), under the top: not hanging.
         assert_eq!(
