@@ -27,6 +27,7 @@ pub mod grid;
 pub mod hook;
 mod reach;
 pub mod result;
+mod ride;
 pub mod run;
 pub mod surface;
 pub mod trajectory;
