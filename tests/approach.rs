@@ -120,6 +120,7 @@ fn the_console_moves_the_c_arm_first_and_arrives_on_the_groin() {
     );
     panel.sim_speed = 10.0;
     panel.move_to_target();
+    panel.finish_route_check();
     assert!(
         matches!(panel.status, MoveStatus::Moving { .. }),
         "{:?}",

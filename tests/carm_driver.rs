@@ -4,7 +4,8 @@ use std::sync::Arc;
 
 use autocbct::carm::driver::sim::SimDriver;
 use autocbct::carm::driver::{
-    CArmDriver, CollisionHook, DriverError, Interlocked, JointLimit, MoveRequest, TrajectoryRequest,
+    CArmDriver, CollisionHook, DriverError, Interlocked, JointLimit, Motion, MoveRequest,
+    TrajectoryRequest,
 };
 use autocbct::carm::{BuiltinCArm, Suite};
 
@@ -120,4 +121,90 @@ fn motions_take_real_time_at_the_joint_speeds() {
     assert!(sim.state().moving, "30° at 15°/s cannot be done in 1.9 s");
     sim.advance(2.0);
     assert!(!sim.state().moving);
+}
+
+/// Refuses a path that turns the base more than 0.2 rad, and counts its checks.
+struct LongSweep {
+    yaw: usize,
+    checks: std::sync::atomic::AtomicUsize,
+}
+impl CollisionHook for LongSweep {
+    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String> {
+        self.checks
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if (to[self.yaw] - from[self.yaw]).abs() > 0.2 + 1e-9 {
+            Err("the C-arm's base would turn into the anaesthesia cart".into())
+        } else {
+            Ok(())
+        }
+    }
+}
+
+#[test]
+fn a_motion_checked_ahead_is_sent_as_checked_only_while_its_check_still_stands() {
+    let (_, _, limits) = driver();
+    let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+    let sim = SimDriver::manual(limits.clone(), suite.flatten(&suite.home()));
+    let clock = sim.clock();
+    let mut d = Interlocked::new(Box::new(sim));
+    let yaw = limits.iter().position(|l| l.name == "base_yaw").unwrap();
+    let hook = Arc::new(LongSweep {
+        yaw,
+        checks: Default::default(),
+    });
+    d.set_hook(Some(hook.clone()));
+    let checks = || hook.checks.load(std::sync::atomic::Ordering::SeqCst);
+    let to = |v: f64| {
+        Motion::Move(MoveRequest {
+            targets: vec![("base_yaw".into(), v)],
+            ..Default::default()
+        })
+    };
+    let settle = |d: &Interlocked| {
+        clock.advance(30.0);
+        assert!(!d.state().moving);
+        d.state().positions[yaw]
+    };
+    // Checked on another thread, then sent without a second check.
+    let pending = d.prepare(to(0.2)).unwrap();
+    let checked = std::thread::spawn(move || pending.run()).join().unwrap();
+    assert!(checked.verdict().is_ok());
+    d.send_checked(checked).unwrap();
+    assert_eq!(checks(), 1);
+    assert!((settle(&d) - 0.2).abs() < 1e-9);
+    // A refused check is not sent.
+    let checked = d.prepare(to(0.5)).unwrap().run();
+    assert!(checked.verdict().is_err());
+    let err = d.send_checked(checked).unwrap_err();
+    assert!(matches!(err, DriverError::Collision(_)), "{err}");
+    assert!(!d.state().moving);
+    assert!((settle(&d) - 0.2).abs() < 1e-9, "nothing moved");
+    // Checked from 0.2 (a 0.15 rad turn, clear), but the base was turned back to 0 meanwhile:
+    // from there the same target is a 0.35 rad turn, and the new check refuses it.
+    let checked = d.prepare(to(0.35)).unwrap().run();
+    assert!(checked.verdict().is_ok());
+    d.move_to(&MoveRequest {
+        targets: vec![("base_yaw".into(), 0.0)],
+        ..Default::default()
+    })
+    .unwrap();
+    assert!(settle(&d).abs() < 1e-9);
+    let before = checks();
+    let err = d.send_checked(checked).unwrap_err();
+    assert_eq!(checks(), before + 1, "checked again");
+    assert!(err.to_string().contains("anaesthesia cart"), "{err}");
+    assert!(settle(&d).abs() < 1e-9, "nothing moved");
+    // A check made under another hook does not stand: the hook installed now decides.
+    let checked = d.prepare(to(0.1)).unwrap().run();
+    assert!(checked.verdict().is_ok());
+    d.set_hook(Some(Arc::new(Wall)));
+    assert!(d.send_checked(checked).is_ok(), "Wall lets 0.1 through");
+    settle(&d);
+    let checked = d.prepare(to(0.31)).unwrap().run();
+    assert!(checked.verdict().is_err(), "Wall refuses 0.31");
+    d.set_hook(None);
+    assert!(
+        d.send_checked(checked).is_ok(),
+        "with no hook installed, nothing refuses it"
+    );
 }

@@ -59,6 +59,15 @@ fn step_until(
     }
 }
 
+/// Steps until the route check that "Move to target" started is done (the move then sent or
+/// refused), and one frame more for the workflow bar to show it.
+fn wait_for_the_route_check(h: &mut Harness<'static, ConsoleApp>) {
+    step_until(h, "the route check", Duration::from_secs(60), |app| {
+        !app.carm_panel().unwrap().is_checking()
+    });
+    h.run_steps(1);
+}
+
 /// Steps until the workflow's first step, the patient model, is done.
 fn wait_for_the_patient_model(h: &mut Harness<'static, ConsoleApp>, what: &str) {
     step_until(h, what, Duration::from_secs(120), |app| {
@@ -594,6 +603,122 @@ fn move_the_table_by_hand(h: &mut Harness<'static, ConsoleApp>, joint: &str, by_
     });
 }
 
+/// A collision hook that holds every check until the test opens its gate, then lets it pass.
+#[derive(Default)]
+struct GatedHook {
+    open: std::sync::Mutex<bool>,
+    opened: std::sync::Condvar,
+}
+
+impl GatedHook {
+    fn open(&self) {
+        *self.open.lock().unwrap() = true;
+        self.opened.notify_all();
+    }
+}
+
+impl autocbct::carm::driver::CollisionHook for GatedHook {
+    fn check_path(&self, _from: &[f64], _to: &[f64]) -> Result<(), String> {
+        let open = self.open.lock().unwrap();
+        let (open, _) = self
+            .opened
+            .wait_timeout_while(open, Duration::from_secs(120), |o| !*o)
+            .unwrap();
+        if *open {
+            Ok(())
+        } else {
+            Err("the test never opened the gate".into())
+        }
+    }
+}
+
+/// "Move to target" checks the route on a background thread: meanwhile the console keeps
+/// drawing the cameras and says the route is being checked, nothing moves, and Stop drops the
+/// move before it is sent. Pressed again, the move goes once the check passes.
+#[test]
+fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = lab_radial_console();
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    let gate = std::sync::Arc::new(GatedHook::default());
+    let start = {
+        let c = h.state_mut().carm_panel().unwrap();
+        c.sim_speed = 10.0;
+        c.set_collision_hook(Some(gate.clone()));
+        c.state()
+    };
+    let frameset = |app: &mut ConsoleApp| {
+        app.live()
+            .and_then(|l| l.latest())
+            .map(|s| s.frameset.index)
+    };
+    let before = frameset(h.state_mut());
+
+    h.get_by_label("Move to target").click();
+    step_until(
+        &mut h,
+        "a new frameset while the route is checked",
+        Duration::from_secs(60),
+        |app| frameset(app) != before,
+    );
+    h.run_steps(2);
+    let app = h.state_mut();
+    assert_eq!(app.carm_panel().unwrap().status, MoveStatus::Checking);
+    assert!(
+        !app.carm_panel().unwrap().is_moving(),
+        "nothing is sent while the route is checked"
+    );
+    let (states, details) = app.workflow_states();
+    assert_eq!(states[2], StepState::Busy);
+    assert!(details[2].contains("checking the route"), "{}", details[2]);
+    h.get_by_label("Checking the route against the room; nothing moves yet");
+    assert!(
+        h.get_by_label("Move to target")
+            .accesskit_node()
+            .is_disabled(),
+        "one check at a time"
+    );
+    let index = frameset(h.state_mut()).unwrap();
+    hold_frame(&mut h, index);
+    h.run_steps(2);
+    h.snapshot_options("flow-checking-route", &live_console_tolerance());
+    results.extend_harness(&mut h);
+
+    // Stop while the route is checked: the move is dropped, and is not sent when the check
+    // passes.
+    h.get_by_label("Stop").click();
+    h.run_steps(1);
+    gate.open();
+    h.run_steps(5);
+    std::thread::sleep(Duration::from_millis(200));
+    h.run_steps(5);
+    let c = h.state_mut().carm_panel().unwrap();
+    assert!(
+        matches!(&c.status, MoveStatus::Stopped(why) if why.contains("before the move was sent")),
+        "{:?}",
+        c.status
+    );
+    assert!(!c.is_checking());
+    assert!(!c.is_moving());
+    assert_eq!(
+        c.state(),
+        start,
+        "the C-arm and the table stayed where they were"
+    );
+
+    // Pressed again, the (now open) check passes and the move is sent.
+    h.get_by_label("Move to target").click();
+    wait_for_the_route_check(&mut h);
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    assert!(matches!(status, MoveStatus::Moving { .. }), "{status:?}");
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+}
+
 /// The target is a point on the patient, not in the room. Picked before someone moves the
 /// table by hand, it moves with the table, and the C-arm goes to where the patient now is.
 /// Moved by hand after the arrival, the table takes the patient off the isocenter: the console
@@ -825,7 +950,7 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
     h.get_by_label("Move to target").click();
-    h.run_steps(1);
+    wait_for_the_route_check(&mut h);
     let status = h.state_mut().carm_panel().unwrap().status.clone();
     assert!(
         matches!(status, MoveStatus::Moving { .. }),
@@ -912,9 +1037,10 @@ fn the_move_check_agrees_with_the_truth(
     );
     panel.sim_speed = 10.0;
     h.get_by_label("Move to target").click();
-    // Two frames: the workflow bar, drawn before the panel took the click, shows the verdict on
-    // the next.
-    h.run_steps(2);
+    // Two frames after the check: the workflow bar, drawn before the panel took the verdict,
+    // shows it on the next.
+    wait_for_the_route_check(&mut h);
+    h.run_steps(1);
     if let Some((name, results)) = snapshot {
         h.snapshot_options(name, &live_console_tolerance());
         results.extend_harness(&mut h);

@@ -173,6 +173,10 @@ impl ConsoleApp {
                 (StepState::Done, "isocenter on the target".into())
             }
             (Some(_), Some(MoveStatus::Moving { .. })) => (StepState::Busy, "moving".into()),
+            (Some(_), Some(MoveStatus::Checking)) => (
+                StepState::Busy,
+                "checking the route against the room".into(),
+            ),
             (Some(_), Some(MoveStatus::Refused(why))) => (StepState::Blocked(why), String::new()),
             (Some(_), Some(MoveStatus::OffTarget(why))) => (StepState::Blocked(why), String::new()),
             (Some(_), Some(MoveStatus::Stopped(why))) => {

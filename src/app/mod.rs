@@ -520,7 +520,7 @@ impl eframe::App for ConsoleApp {
         }
         if let Some(c) = &mut self.carm {
             c.tick(dt, &mut self.scene);
-            if c.is_moving() {
+            if c.is_moving() || c.is_checking() {
                 ui.ctx().request_repaint();
             }
         }

@@ -237,7 +237,8 @@ impl ConsoleApp {
         let (Some(snap), Some(Ok((target, radius95_m)))) = (snap, located) else {
             return;
         };
-        if following.sent || following.seen == Some(snap.frameset.index) {
+        // The route being checked goes to the target as it was when "Move to target" was pressed.
+        if following.sent || carm.is_checking() || following.seen == Some(snap.frameset.index) {
             return;
         }
         following.seen = Some(snap.frameset.index);
@@ -303,6 +304,8 @@ mod tests {
         assert!(!p.is_moving(), "nothing was sent to the C-arm");
         p.set_hold(None);
         p.move_to_target();
+        assert_eq!(p.status, MoveStatus::Checking);
+        p.finish_route_check();
         assert!(
             matches!(p.status, MoveStatus::Moving { .. }),
             "{:?}",

@@ -16,7 +16,8 @@ use nalgebra::Point3;
 use crate::carm::driver::client::TcpLink;
 use crate::carm::driver::sim::{SimClock, SimDriver};
 use crate::carm::driver::{
-    CArmDriver, DriverError, Interlocked, JointLimit, MoveRequest, TrajectoryRequest,
+    CArmDriver, CheckedMotion, DriverError, Interlocked, JointLimit, Motion, MoveRequest,
+    TrajectoryRequest,
 };
 use crate::carm::plan::{Plan, PlanError, PlanOptions};
 use crate::carm::protocol::{self, Protocol};
@@ -27,7 +28,10 @@ use crate::vtr::clearance::TableClearance;
 
 use super::suite_view::SuiteView;
 
+mod route_check;
 mod ui;
+
+use route_check::RouteCheck;
 
 /// What the ± figure beside a target means, for its hover text.
 const TARGET_RADIUS_HINT: &str = "± is the 95 % radius of the fitted body's uncertainty at the target. The evaluation report (autocbct eval) checks it against the truth on the simulated suites: it bounds the error in most runs, but it is wider than the typical error, and a larger radius says little about which placement is the worse one. Read it as a bound.";
@@ -51,6 +55,9 @@ pub struct Target {
 pub enum MoveStatus {
     /// Nothing asked yet.
     Idle,
+    /// "Move to target" was pressed: the route is being checked against the room; nothing is
+    /// sent yet.
+    Checking,
     /// Moving to the target; the id of the motion and its start distance.
     Moving {
         /// The motion.
@@ -103,6 +110,8 @@ pub struct CArmPanel {
     /// The scan run in progress, if one was started.
     pub scan: Option<u64>,
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
+    /// The route being checked before it is sent.
+    checking: Option<RouteCheck>,
     /// The console watches the patient for movement at an arrival (set by the console each
     /// frame): the "Watching the patient for movement" line under "In position".
     pub watching_patient: bool,
@@ -147,6 +156,7 @@ impl CArmPanel {
             preview: None,
             scan: None,
             hook: None,
+            checking: None,
             watching_patient: false,
         }
     }
@@ -190,6 +200,8 @@ impl CArmPanel {
         }
         self.target = target;
         self.replan();
+        // A route checked for the old target is not sent.
+        self.checking = None;
         if !matches!(self.status, MoveStatus::Moving { .. }) {
             self.status = MoveStatus::Idle;
         }
@@ -295,8 +307,13 @@ impl CArmPanel {
         Some((self.isocenter()? - plan.target_after).norm())
     }
 
-    /// Starts the move to the planned position.
+    /// Starts the move to the planned position: plans it, and checks its route against the room
+    /// on a background thread ([`MoveStatus::Checking`]); [`Self::tick`] sends it when the
+    /// check is done ([`Self::finish_route_check`] waits for it instead).
     pub fn move_to_target(&mut self) {
+        if self.checking.is_some() {
+            return;
+        }
         self.replan();
         if let Some(why) = &self.hold {
             self.status = MoveStatus::Refused(format!("Not sent: {why}"));
@@ -313,44 +330,91 @@ impl CArmPanel {
                 return;
             }
         };
-        let names = self.suite.joint_names();
         let start_distance_m = self.distance_to_target().unwrap_or(0.0);
         // The order of motion that keeps the C-arm clear of the table; the collision hook
         // checks the route against the room before the driver takes it.
         let approach::ClearPlan {
             plan, order, route, ..
         } = planned;
-        let sent = if order == Order::Together {
-            let targets = names
-                .into_iter()
-                .zip(self.suite.flatten(&plan.state))
-                .collect();
-            self.driver.move_to(&MoveRequest {
+        let motion = self.motion_for(&plan.state, order, &route);
+        let started = self
+            .driver
+            .prepare(motion)
+            .map_err(|e| e.to_string())
+            .and_then(|p| RouteCheck::spawn(p, order, route.clone(), start_distance_m));
+        match started {
+            Ok(check) => {
+                self.checking = Some(check);
+                self.status = MoveStatus::Checking;
+            }
+            Err(why) => {
+                self.last_route = Some((order, route));
+                self.status = MoveStatus::Refused(why);
+            }
+        }
+    }
+
+    /// The driver's motion for a planned route: one move when all joints go together, else a
+    /// trajectory through the route's waypoints, each leg at a share of the joints' speeds.
+    fn motion_for(&self, to: &SuiteState, order: Order, route: &[SuiteState]) -> Motion {
+        let names = self.suite.joint_names();
+        if order == Order::Together {
+            let targets = names.into_iter().zip(self.suite.flatten(to)).collect();
+            return Motion::Move(MoveRequest {
                 targets,
                 override_collision: false,
+            });
+        }
+        // Each joint's velocity limit as the driver states it (the suite's where it names none),
+        // in the suite's order.
+        let own = JointLimit::of_suite(&self.suite);
+        let velocity: Vec<f64> = own
+            .iter()
+            .map(|o| {
+                let stated = self.driver.joints().iter().find(|j| j.name == o.name);
+                stated.map_or(o.velocity, |j| j.velocity)
             })
-        } else {
-            // Each joint's velocity limit as the driver states it (the suite's where it names
-            // none), in the suite's order.
-            let own = JointLimit::of_suite(&self.suite);
-            let velocity: Vec<f64> = own
+            .collect();
+        let times = approach::leg_times(route, &velocity, approach::LEG_VELOCITY_SHARE);
+        Motion::Trajectory(TrajectoryRequest {
+            times_s: times[1..].to_vec(),
+            waypoints: route[1..]
                 .iter()
-                .map(|o| {
-                    let stated = self.driver.joints().iter().find(|j| j.name == o.name);
-                    stated.map_or(o.velocity, |j| j.velocity)
-                })
-                .collect();
-            let times = approach::leg_times(&route, &velocity, approach::LEG_VELOCITY_SHARE);
-            self.driver.run_trajectory(&TrajectoryRequest {
-                times_s: times[1..].to_vec(),
-                waypoints: route[1..]
-                    .iter()
-                    .map(|s| names.iter().cloned().zip(self.suite.flatten(s)).collect())
-                    .collect(),
-                override_collision: false,
-            })
-        };
+                .map(|s| names.iter().cloned().zip(self.suite.flatten(s)).collect())
+                .collect(),
+            override_collision: false,
+        })
+    }
+
+    /// True while "Move to target"'s route is being checked.
+    pub fn is_checking(&self) -> bool {
+        self.checking.is_some()
+    }
+
+    /// Waits for the route check "Move to target" started, and sends the move if it passed (what
+    /// [`Self::tick`] does once the check is done; for scripted use). Nothing happens when no
+    /// check runs.
+    pub fn finish_route_check(&mut self) {
+        if let Some(check) = self.checking.take() {
+            let done = check.wait();
+            self.send_route(check, done);
+        }
+    }
+
+    /// Sends a checked route through the interlocks (unless a hold came up meanwhile).
+    fn send_route(&mut self, check: RouteCheck, done: Result<CheckedMotion, String>) {
+        let RouteCheck {
+            order,
+            route,
+            start_distance_m,
+            ..
+        } = check;
         self.last_route = Some((order, route));
+        if let Some(why) = &self.hold {
+            self.status = MoveStatus::Refused(format!("Not sent: {why}"));
+            return;
+        }
+        let sent = done.and_then(|c| self.driver.send_checked(c).map_err(|e| e.to_string()));
         match sent {
             Ok(id) => {
                 self.status = MoveStatus::Moving {
@@ -359,7 +423,7 @@ impl CArmPanel {
                 };
                 self.moved_s = 0.0;
             }
-            Err(e) => self.status = MoveStatus::Refused(e.to_string()),
+            Err(why) => self.status = MoveStatus::Refused(why),
         }
     }
 
@@ -401,8 +465,11 @@ impl CArmPanel {
         self.hook = hook;
     }
 
-    /// Stops all motion.
+    /// Stops all motion, and drops a route being checked (it is not sent).
     pub fn stop(&mut self) {
+        if self.checking.take().is_some() {
+            self.status = MoveStatus::Stopped("Stop pressed before the move was sent".into());
+        }
         if let Err(e) = self.driver.stop() {
             self.message = Some(format!("Stop could not be sent: {e}"));
         }
@@ -431,6 +498,11 @@ impl CArmPanel {
                 }
                 Err(e) => self.message = Some(format!("Connection failed: {e}")),
             }
+        }
+        if let Some(done) = self.checking.as_ref().and_then(|c| c.poll())
+            && let Some(check) = self.checking.take()
+        {
+            self.send_route(check, done);
         }
         let s = self.driver.state();
         if let MoveStatus::Moving { id, .. } = self.status {

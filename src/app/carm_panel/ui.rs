@@ -66,9 +66,13 @@ impl CArmPanel {
             ui.colored_label(c, note);
         }
         ui.horizontal(|ui| {
-            let can_move = matches!(self.plan, Some(Ok(_))) && !s.moving && self.hold.is_none();
+            let can_move = matches!(self.plan, Some(Ok(_)))
+                && !s.moving
+                && self.hold.is_none()
+                && !self.is_checking();
             let disabled_why = match &self.hold {
                 Some(why) => format!("Held: {why}"),
+                None if self.is_checking() => "The route is being checked".to_owned(),
                 None => "Pick a reachable target first".to_owned(),
             };
             if ui
@@ -131,6 +135,12 @@ impl CArmPanel {
                     egui::Color32::from_rgb(230, 180, 60),
                     format!("Off target: {why}"),
                 );
+            }
+            MoveStatus::Checking => {
+                ui.horizontal(|ui| {
+                    ui.spinner();
+                    ui.label("Checking the route against the room; nothing moves yet");
+                });
             }
             MoveStatus::Idle => {}
         }

@@ -12,12 +12,14 @@
 //! stops the motion.
 
 pub mod client;
+pub mod interlock;
 pub mod motion;
 pub mod server;
 pub mod sim;
 pub mod wire;
 
-use std::sync::Arc;
+pub use interlock::{CheckedMotion, Interlocked, Motion, PendingCheck};
+
 use std::sync::mpsc::Receiver;
 
 /// A joint's limits as the driver enforces them.
@@ -198,100 +200,4 @@ pub fn resolve_targets(
         out[i] = *v;
     }
     Ok(out)
-}
-
-/// A driver with the safety interlocks in front of it.
-pub struct Interlocked {
-    inner: Box<dyn CArmDriver>,
-    hook: Option<Arc<dyn CollisionHook>>,
-    /// Overrides the operator confirmed, for the audit log.
-    pub overrides: Vec<String>,
-}
-
-impl Interlocked {
-    /// Wraps a driver.
-    pub fn new(inner: Box<dyn CArmDriver>) -> Self {
-        Self {
-            inner,
-            hook: None,
-            overrides: Vec::new(),
-        }
-    }
-
-    /// Installs (or removes) the collision hook.
-    pub fn set_hook(&mut self, hook: Option<Arc<dyn CollisionHook>>) {
-        self.hook = hook;
-    }
-
-    fn guard(
-        &mut self,
-        what: &str,
-        result: Result<(), String>,
-        override_collision: bool,
-    ) -> Result<(), DriverError> {
-        match result {
-            Ok(()) => Ok(()),
-            Err(reason) if override_collision => {
-                let entry =
-                    format!("operator override of a collision warning for {what}: {reason}");
-                log::warn!("{entry}");
-                self.overrides.push(entry);
-                Ok(())
-            }
-            Err(reason) => Err(DriverError::Collision(reason)),
-        }
-    }
-}
-
-impl CArmDriver for Interlocked {
-    fn describe(&self) -> String {
-        self.inner.describe()
-    }
-
-    fn joints(&self) -> &[JointLimit] {
-        self.inner.joints()
-    }
-
-    fn state(&self) -> CArmState {
-        self.inner.state()
-    }
-
-    fn move_to(&mut self, req: &MoveRequest) -> Result<u64, DriverError> {
-        let state = self.inner.state();
-        if let Some(f) = state.fault.as_deref().filter(|f| f.starts_with("link")) {
-            return Err(DriverError::Link(f.to_owned()));
-        }
-        let target = resolve_targets(self.inner.joints(), &state.positions, &req.targets)?;
-        if let Some(hook) = self.hook.clone() {
-            let r = hook.check_path(&state.positions, &target);
-            self.guard("a move", r, req.override_collision)?;
-        }
-        self.inner.move_to(req)
-    }
-
-    fn run_trajectory(&mut self, req: &TrajectoryRequest) -> Result<u64, DriverError> {
-        let state = self.inner.state();
-        let mut full = Vec::new();
-        let mut prev = state.positions.clone();
-        for w in &req.waypoints {
-            let t = resolve_targets(self.inner.joints(), &prev, w)?;
-            prev = t.clone();
-            full.push(t);
-        }
-        if let Some(hook) = self.hook.clone() {
-            let mut path = vec![state.positions.clone()];
-            path.extend(full);
-            let r = hook.check_trajectory(&path);
-            self.guard("a scan run", r, req.override_collision)?;
-        }
-        self.inner.run_trajectory(req)
-    }
-
-    fn stop(&mut self) -> Result<(), DriverError> {
-        self.inner.stop()
-    }
-
-    fn subscribe(&mut self) -> Receiver<CArmState> {
-        self.inner.subscribe()
-    }
 }

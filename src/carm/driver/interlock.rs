@@ -1,0 +1,262 @@
+//! The safety interlocks in front of any driver: joint limits, a lost link, and the collision
+//! hook, which every move and trajectory must pass before the driver sees it.
+//!
+//! The collision check takes a few hundred milliseconds on a dense room cloud, too long for the
+//! console's thread. So a motion is checked in two steps: [`Interlocked::prepare`] resolves it
+//! against the state now and hands back a [`PendingCheck`], which can run on any thread and
+//! yields a [`CheckedMotion`]; [`Interlocked::send_checked`] then sends it. A `CheckedMotion` can
+//! only come out of a check (its fields are private), and it is sent as checked only while it
+//! still describes what would be sent: the C-arm and the table where the check started them,
+//! the same collision hook, and a check begun at most [`MAX_CHECK_AGE`] ago. Otherwise the
+//! motion is checked again, there and then, before anything is sent. [`CArmDriver::move_to`]
+//! and [`CArmDriver::run_trajectory`] are the two steps on one thread.
+
+use std::sync::Arc;
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+use super::{
+    CArmDriver, CArmState, CollisionHook, DriverError, JointLimit, MoveRequest, TrajectoryRequest,
+    resolve_targets,
+};
+
+/// A check older than this is made again before its motion is sent: the room it was checked
+/// against may have changed since (the console's cloud is renewed with every frameset).
+pub const MAX_CHECK_AGE: Duration = Duration::from_secs(2);
+
+/// How far (m or rad, per joint) the C-arm or the table may be from where a check started it
+/// for the check to still stand.
+const SAME_START: f64 = 1e-5;
+
+/// A motion to send: a move or a timed trajectory.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Motion {
+    /// A move to joint targets.
+    Move(MoveRequest),
+    /// A timed trajectory.
+    Trajectory(TrajectoryRequest),
+}
+
+impl Motion {
+    fn what(&self) -> &'static str {
+        match self {
+            Motion::Move(_) => "a move",
+            Motion::Trajectory(_) => "a scan run",
+        }
+    }
+
+    fn override_collision(&self) -> bool {
+        match self {
+            Motion::Move(m) => m.override_collision,
+            Motion::Trajectory(t) => t.override_collision,
+        }
+    }
+}
+
+/// A motion resolved against the state it starts from, ready to be checked (on any thread).
+pub struct PendingCheck {
+    motion: Motion,
+    /// Full joint vectors: the start, then each target.
+    path: Vec<Vec<f64>>,
+    hook: Option<Arc<dyn CollisionHook>>,
+    started: Instant,
+}
+
+impl std::fmt::Debug for PendingCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PendingCheck")
+            .field("motion", &self.motion)
+            .field("waypoints", &self.path.len())
+            .finish()
+    }
+}
+
+impl PendingCheck {
+    /// Runs the collision check (the slow part).
+    pub fn run(self) -> CheckedMotion {
+        let verdict = match &self.hook {
+            Some(h) => h.check_trajectory(&self.path),
+            None => Ok(()),
+        };
+        CheckedMotion {
+            pending: self,
+            verdict,
+        }
+    }
+}
+
+/// A motion with the collision hook's verdict on it.
+pub struct CheckedMotion {
+    pending: PendingCheck,
+    verdict: Result<(), String>,
+}
+
+impl std::fmt::Debug for CheckedMotion {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CheckedMotion")
+            .field("motion", &self.pending.motion)
+            .field("verdict", &self.verdict)
+            .finish()
+    }
+}
+
+impl CheckedMotion {
+    /// The hook's verdict: `Err` describes the collision.
+    pub fn verdict(&self) -> Result<(), &str> {
+        self.verdict.as_ref().map(|_| ()).map_err(|e| e.as_str())
+    }
+
+    /// The motion checked.
+    pub fn motion(&self) -> &Motion {
+        &self.pending.motion
+    }
+}
+
+/// A driver with the safety interlocks in front of it.
+pub struct Interlocked {
+    inner: Box<dyn CArmDriver>,
+    hook: Option<Arc<dyn CollisionHook>>,
+    /// Overrides the operator confirmed, for the audit log.
+    pub overrides: Vec<String>,
+}
+
+impl Interlocked {
+    /// Wraps a driver.
+    pub fn new(inner: Box<dyn CArmDriver>) -> Self {
+        Self {
+            inner,
+            hook: None,
+            overrides: Vec::new(),
+        }
+    }
+
+    /// Installs (or removes) the collision hook.
+    pub fn set_hook(&mut self, hook: Option<Arc<dyn CollisionHook>>) {
+        self.hook = hook;
+    }
+
+    /// Resolves a motion against the state now (the joint limits, a link that is down) and
+    /// returns its collision check, to run on any thread.
+    pub fn prepare(&self, motion: Motion) -> Result<PendingCheck, DriverError> {
+        let state = self.inner.state();
+        link_up(&state)?;
+        let limits = self.inner.joints();
+        let mut path = vec![state.positions.clone()];
+        match &motion {
+            Motion::Move(m) => path.push(resolve_targets(limits, &state.positions, &m.targets)?),
+            Motion::Trajectory(t) => {
+                for w in &t.waypoints {
+                    let prev = path.last().map_or(&state.positions, |p| p);
+                    let next = resolve_targets(limits, prev, w)?;
+                    path.push(next);
+                }
+            }
+        }
+        Ok(PendingCheck {
+            motion,
+            path,
+            hook: self.hook.clone(),
+            started: Instant::now(),
+        })
+    }
+
+    /// Sends a checked motion: as it was checked while the check still stands (see the module's
+    /// doc), otherwise after checking it again now. A collision refuses it unless the operator
+    /// overrode the warning, which is logged.
+    pub fn send_checked(&mut self, checked: CheckedMotion) -> Result<u64, DriverError> {
+        let checked = if self.still_stands(&checked) {
+            checked
+        } else {
+            log::info!(
+                "{} was checked against a room or a start that has changed: checking it again",
+                checked.pending.motion.what()
+            );
+            self.prepare(checked.pending.motion)?.run()
+        };
+        link_up(&self.inner.state())?;
+        let CheckedMotion { pending, verdict } = checked;
+        self.guard(
+            pending.motion.what(),
+            verdict,
+            pending.motion.override_collision(),
+        )?;
+        match &pending.motion {
+            Motion::Move(m) => self.inner.move_to(m),
+            Motion::Trajectory(t) => self.inner.run_trajectory(t),
+        }
+    }
+
+    /// True when the check still describes what would be sent now.
+    fn still_stands(&self, checked: &CheckedMotion) -> bool {
+        let p = &checked.pending;
+        let same_hook = match (&p.hook, &self.hook) {
+            (None, None) => true,
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        };
+        let now = self.inner.state().positions;
+        let same_start = p.path.first().is_some_and(|s| {
+            s.len() == now.len() && s.iter().zip(&now).all(|(a, b)| (a - b).abs() <= SAME_START)
+        });
+        same_hook && same_start && p.started.elapsed() <= MAX_CHECK_AGE
+    }
+
+    fn guard(
+        &mut self,
+        what: &str,
+        result: Result<(), String>,
+        override_collision: bool,
+    ) -> Result<(), DriverError> {
+        match result {
+            Ok(()) => Ok(()),
+            Err(reason) if override_collision => {
+                let entry =
+                    format!("operator override of a collision warning for {what}: {reason}");
+                log::warn!("{entry}");
+                self.overrides.push(entry);
+                Ok(())
+            }
+            Err(reason) => Err(DriverError::Collision(reason)),
+        }
+    }
+}
+
+/// `Err` when the state says the controller link is down.
+fn link_up(state: &CArmState) -> Result<(), DriverError> {
+    match state.fault.as_deref().filter(|f| f.starts_with("link")) {
+        Some(f) => Err(DriverError::Link(f.to_owned())),
+        None => Ok(()),
+    }
+}
+
+impl CArmDriver for Interlocked {
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+
+    fn joints(&self) -> &[JointLimit] {
+        self.inner.joints()
+    }
+
+    fn state(&self) -> CArmState {
+        self.inner.state()
+    }
+
+    fn move_to(&mut self, req: &MoveRequest) -> Result<u64, DriverError> {
+        let checked = self.prepare(Motion::Move(req.clone()))?.run();
+        self.send_checked(checked)
+    }
+
+    fn run_trajectory(&mut self, req: &TrajectoryRequest) -> Result<u64, DriverError> {
+        let checked = self.prepare(Motion::Trajectory(req.clone()))?.run();
+        self.send_checked(checked)
+    }
+
+    fn stop(&mut self) -> Result<(), DriverError> {
+        self.inner.stop()
+    }
+
+    fn subscribe(&mut self) -> Receiver<CArmState> {
+        self.inner.subscribe()
+    }
+}
