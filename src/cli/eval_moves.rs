@@ -206,10 +206,16 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
                 n(None)
             )?;
         }
-        writeln!(
-            md,
-            "\nThe drape lies over the patient as well as hanging at the table's sides: where the C meets it over the patient, the refusal names the patient or the table.\n"
-        )?;
+        let drape_over_patient = refusals
+            .iter()
+            .any(|m| m.said == Some(Obstruction::PatientOrTable) && m.first == Some(Met::Drape));
+        writeln!(md)?;
+        if drape_over_patient {
+            writeln!(
+                md,
+                "The drape lies over the patient as well as hanging at the table's sides: where the C meets it over the patient, the refusal names the patient or the table.\n"
+            )?;
+        }
     }
     if all[5] > 0 {
         writeln!(
