@@ -13,6 +13,12 @@ use crate::render3d::{Geometry, Scene};
 pub const CARM_PREFIX: &str = "40-carm/";
 /// Layer name prefix of the table's links.
 pub const TABLE_PREFIX: &str = "41-table/";
+/// Layer name prefix of the ghost: the C-arm and the table drawn translucent where they would be
+/// at a refused move's first contact.
+pub const GHOST_PREFIX: &str = "45-ghost/";
+
+/// The ghost's tint: translucent red.
+const GHOST_TINT: [f32; 4] = [1.0, 0.45, 0.4, 0.35];
 
 fn robot_layers(
     scene: &mut Scene,
@@ -74,6 +80,33 @@ impl SuiteView {
         }
         for (name, link, vis) in &self.table {
             scene.set_transform(name, iso_to_mat4(&(pose.table[*link] * vis)));
+        }
+    }
+
+    /// Draws the C-arm and the table a second time, translucent red, at `state` (a refused
+    /// move's first contact), or removes that ghost (`None`). The ghost shares the links'
+    /// geometry.
+    pub fn show_ghost(&self, scene: &mut Scene, suite: &Suite, state: Option<&SuiteState>) {
+        let Some(state) = state else {
+            scene.remove_prefix(GHOST_PREFIX);
+            return;
+        };
+        let pose = suite.pose(state);
+        let links = self
+            .carm
+            .iter()
+            .map(|l| (l, &pose.carm))
+            .chain(self.table.iter().map(|l| (l, &pose.table)));
+        for ((name, link, vis), poses) in links {
+            let ghost = format!("{GHOST_PREFIX}{name}");
+            if scene.get(&ghost).is_none() {
+                let Some(geometry) = scene.get(name).map(|l| l.geometry.clone()) else {
+                    continue;
+                };
+                scene.set(&ghost, geometry);
+                scene.set_tint(&ghost, GHOST_TINT);
+            }
+            scene.set_transform(&ghost, iso_to_mat4(&(poses[*link] * vis)));
         }
     }
 

@@ -16,7 +16,7 @@ use super::camera_use::doubted_text;
 use crate::carm::protocol::Protocol;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
-use crate::render3d::{Scene, primitives};
+use crate::render3d::{Geometry, Scene, primitives};
 use crate::vtr::{Verdict, VtrConfig, VtrResult, protocol_trajectory};
 
 /// The layer of the collision voxels.
@@ -379,15 +379,23 @@ impl VtrPanel {
 
 /// The hit voxels as red boxes.
 fn draw_regions(scene: &mut Scene, r: &VtrResult) {
-    if r.hit_voxels.is_empty() {
-        scene.remove(COLLISION_LAYER);
-        return;
-    }
     // The hit voxels are those of the confirmed regions (each with the step it is first hit at).
-    let half = glam::Vec3::from(r.voxel_m) * 0.5;
+    let centres: Vec<[f32; 3]> = r.hit_voxels.iter().map(|(c, _)| *c).collect();
+    match red_cells(&centres, r.voxel_m) {
+        Some(g) => scene.set(COLLISION_LAYER, g),
+        None => scene.remove(COLLISION_LAYER),
+    }
+}
+
+/// Cells met by the C-arm as red boxes (at most 40 000), or `None` when there are none.
+pub(super) fn red_cells(centres_m: &[[f32; 3]], cell_m: [f32; 3]) -> Option<Geometry> {
+    if centres_m.is_empty() {
+        return None;
+    }
+    let half = glam::Vec3::from(cell_m) * 0.5;
     let mut pos = Vec::new();
     let mut tris = Vec::new();
-    for (c, _first_step) in r.hit_voxels.iter().take(40_000) {
+    for c in centres_m.iter().take(40_000) {
         let c = glam::Vec3::from(*c);
         let (p, t) = primitives::box_triangles(c - half, c + half);
         let base = pos.len() as u32;
@@ -398,8 +406,5 @@ fn draw_regions(scene: &mut Scene, r: &VtrResult) {
         );
     }
     let colors = vec![[235, 40, 40, 255]; pos.len()];
-    scene.set(
-        COLLISION_LAYER,
-        primitives::smooth_mesh(&pos, &tris, &colors),
-    );
+    Some(primitives::smooth_mesh(&pos, &tris, &colors))
 }

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use super::ride::{CArmZone, farthest_carried_m, ride};
 pub use super::ride::{HANGING_BELOW_TOP_M, HANGING_REACH_M, TOP_HALF_WIDTH_M, ride_with_table};
 use super::run::{Verdict, VtrConfig, VtrError, VtrResult, run, run_subtracted};
-use crate::carm::driver::CollisionHook;
+use crate::carm::driver::{CollisionHook, Refusal};
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 
@@ -51,23 +51,44 @@ impl CollisionHook for VtrHook {
     }
 
     fn check_trajectory(&self, waypoints: &[Vec<f64>]) -> Result<(), String> {
+        self.check_trajectory_located(waypoints)
+            .map_err(|r| r.reason)
+    }
+
+    fn check_trajectory_located(&self, waypoints: &[Vec<f64>]) -> Result<(), Refusal> {
         let Some(cloud) = self.cloud.read().ok().and_then(|c| c.clone()) else {
-            return Err("no room cloud yet: the path cannot be checked".into());
+            return Err(Refusal::because(
+                "no room cloud yet: the path cannot be checked".into(),
+            ));
         };
         let waypoints: Vec<SuiteState> =
             waypoints.iter().map(|w| self.suite.unflatten(w)).collect();
         let r = check_path(&cloud, &self.suite, &waypoints, &self.config)
-            .map_err(|e| format!("the path cannot be checked: {e}"))?;
+            .map_err(|e| Refusal::because(format!("the path cannot be checked: {e}")))?;
         match r.verdict {
             Verdict::Clear => Ok(()),
-            Verdict::Collision => Err(format!(
-                "the path collides: {}",
-                r.regions
-                    .first()
-                    .map(|g| g.suggestion.clone())
-                    .unwrap_or_default()
-            )),
+            Verdict::Collision => Err(located(&r)),
         }
+    }
+}
+
+/// A colliding result as the driver's refusal: the largest region's advice, the cells met, and
+/// the joints at the step where the first of them is met.
+fn located(r: &VtrResult) -> Refusal {
+    let first_step = r.hit_voxels.iter().map(|(_, s)| *s).min();
+    Refusal {
+        reason: format!(
+            "the path collides: {}",
+            r.regions
+                .first()
+                .map(|g| g.suggestion.clone())
+                .unwrap_or_default()
+        ),
+        cells_m: r.hit_voxels.iter().map(|(c, _)| *c).collect(),
+        cell_m: r.voxel_m,
+        contact: first_step
+            .and_then(|s| r.steps.get(s))
+            .map(|s| s.joints.clone()),
     }
 }
 
@@ -482,5 +503,90 @@ mod tests {
             Verdict::Collision,
             "a piece keeps them and meets them"
         );
+    }
+
+    /// A refusal says where: the cells met lie on what is in the way, and the contact is where
+    /// the C-arm first comes near it, partway along the move.
+    #[test]
+    fn a_refusal_says_where_the_path_meets_the_room_and_where_the_c_arm_is_then() {
+        let suite = Arc::new(Suite::builtin(BuiltinCArm::Floor).unwrap());
+        let from = suite.home();
+        let mut to = from.clone();
+        assert!(suite.set(&mut to, "propeller", 100f64.to_radians()));
+        // A 20 cm block of points where the detector is three quarters of the way through the
+        // turn, well clear of the C-arm at the start.
+        let mid = super::super::trajectory::interpolate(&from, &to, 0.75);
+        let pose = super::super::trajectory::link_pose(&suite, &mid);
+        let samples = super::super::surface::cached(&suite.carm.robot, 0.02);
+        let (sum, n) = samples
+            .iter()
+            .filter(|s| s.name == "detector")
+            .flat_map(|s| s.points.iter().map(|p| pose[s.link].transform_point3(*p)))
+            .fold((glam::Vec3::ZERO, 0.0), |(a, n), p| (a + p, n + 1.0));
+        let centre = sum / n;
+        let block: Vec<glam::Vec3> = (0..21 * 21 * 21)
+            .map(|i| {
+                let k = glam::Vec3::new((i % 21) as f32, (i / 21 % 21) as f32, (i / 441) as f32);
+                centre + (k - 10.0) * 0.01
+            })
+            .collect();
+        let (hook, slot) = VtrHook::new(suite.clone(), VtrConfig::default());
+        *slot.write().unwrap() = Some(Arc::new(PointCloud {
+            positions_m: block.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            ..PointCloud::default()
+        }));
+        let (f, t) = (suite.flatten(&from), suite.flatten(&to));
+        let r = hook
+            .check_trajectory_located(&[f.clone(), t.clone()])
+            .expect_err("the block is in the detector's way");
+        assert!(r.reason.starts_with("the path collides"), "{}", r.reason);
+        // The cells met lie on the block.
+        let cell = glam::Vec3::from(r.cell_m).length();
+        assert!(r.cells_m.len() >= 10, "{} cells", r.cells_m.len());
+        for c in &r.cells_m {
+            let c = glam::Vec3::from(*c);
+            let d = block.iter().map(|p| p.distance(c)).fold(f32::MAX, f32::min);
+            assert!(d <= cell, "a cell met {d:.3} m from the block");
+        }
+        // The contact: where the truth has the C-arm first meet the block.
+        let contact = r.contact.expect("the contact's joints");
+        let p = suite
+            .joint_names()
+            .iter()
+            .position(|n| n == "propeller")
+            .unwrap();
+        let along = (contact[p] - f[p]) / (t[p] - f[p]);
+        // The truth, on the C-arm's surface samples against the block's box: the first fraction
+        // of the way at which a sample comes within the margin.
+        let (lo, hi) = (centre - 0.1, centre + 0.1);
+        let margin = VtrConfig::default().margin_m;
+        let truth = (0..=600)
+            .map(|k| f64::from(k) / 600.0)
+            .find(|&x| {
+                let pose = super::super::trajectory::link_pose(
+                    &suite,
+                    &super::super::trajectory::interpolate(&from, &to, x),
+                );
+                samples.iter().any(|s| {
+                    s.points.iter().any(|q| {
+                        let w = pose[s.link].transform_point3(*q);
+                        (w.clamp(lo, hi) - w).length() <= margin
+                    })
+                })
+            })
+            .expect("the truth meets the block");
+        eprintln!(
+            "first contact {along:.3} of the way (truth {truth:.3}), {} cells",
+            r.cells_m.len()
+        );
+        // The sweep marks a cell met on its coarse pass (the cells within reach of the C-arm's
+        // samples), so the contact it names may come early: here 5.5° of the 100° (0.243
+        // against 0.298). Allowed: up to 8° early, 1° late.
+        assert!(
+            along <= truth + 0.01 && along >= truth - 0.08,
+            "first contact {along:.3} of the way, the truth's {truth:.3}"
+        );
+        // The plain check gives the same reason.
+        assert_eq!(hook.check_trajectory(&[f, t]).unwrap_err(), r.reason);
     }
 }

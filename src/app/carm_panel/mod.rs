@@ -16,7 +16,7 @@ use nalgebra::Point3;
 use crate::carm::driver::client::TcpLink;
 use crate::carm::driver::sim::{SimClock, SimDriver};
 use crate::carm::driver::{
-    CArmDriver, CheckedMotion, DriverError, Interlocked, JointLimit, Motion, MoveRequest,
+    CArmDriver, CheckedMotion, DriverError, Interlocked, JointLimit, Motion, MoveRequest, Refusal,
     TrajectoryRequest,
 };
 use crate::carm::plan::{Plan, PlanError, PlanOptions};
@@ -32,6 +32,9 @@ mod route_check;
 mod ui;
 
 use route_check::RouteCheck;
+
+/// The layer of the cells a refused move would meet.
+pub const MOVE_COLLISION_LAYER: &str = "34-move-collision";
 
 /// What the ± figure beside a target means, for its hover text.
 const TARGET_RADIUS_HINT: &str = "± is the 95 % radius of the fitted body's uncertainty at the target. The evaluation report (autocbct eval) checks it against the truth on the simulated suites: it bounds the error in most runs, but it is wider than the typical error, and a larger radius says little about which placement is the worse one. Read it as a bound.";
@@ -112,6 +115,10 @@ pub struct CArmPanel {
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
     /// The route being checked before it is sent.
     checking: Option<RouteCheck>,
+    /// Where the refused move would have met the room, while its refusal stands, and whether
+    /// the 3D view shows it yet.
+    refused_at: Option<Refusal>,
+    refusal_drawn: bool,
     /// The console watches the patient for movement at an arrival (set by the console each
     /// frame): the "Watching the patient for movement" line under "In position".
     pub watching_patient: bool,
@@ -157,6 +164,8 @@ impl CArmPanel {
             scan: None,
             hook: None,
             checking: None,
+            refused_at: None,
+            refusal_drawn: true,
             watching_patient: false,
         }
     }
@@ -414,7 +423,14 @@ impl CArmPanel {
             self.status = MoveStatus::Refused(format!("Not sent: {why}"));
             return;
         }
+        let refusal = done.as_ref().ok().and_then(|c| c.refusal().cloned());
         let sent = done.and_then(|c| self.driver.send_checked(c).map_err(|e| e.to_string()));
+        // Shown only when the refusal stands as checked (the driver may have checked again).
+        self.refused_at = match (&sent, refusal) {
+            (Err(why), Some(r)) if why.ends_with(&r.reason) && !r.cells_m.is_empty() => Some(r),
+            _ => None,
+        };
+        self.refusal_drawn = false;
         match sent {
             Ok(id) => {
                 self.status = MoveStatus::Moving {
@@ -524,6 +540,30 @@ impl CArmPanel {
             .view
             .get_or_insert_with(|| SuiteView::new(scene, &self.suite));
         view.update(scene, &self.suite, &state);
+        // The refused move's contact, while its refusal stands.
+        if self.refused_at.is_some() && !matches!(self.status, MoveStatus::Refused(_)) {
+            self.refused_at = None;
+            self.refusal_drawn = false;
+        }
+        if !self.refusal_drawn {
+            self.refusal_drawn = true;
+            let r = self.refused_at.as_ref();
+            match r.and_then(|r| super::vtr_panel::red_cells(&r.cells_m, r.cell_m)) {
+                Some(g) => scene.set(MOVE_COLLISION_LAYER, g),
+                None => scene.remove(MOVE_COLLISION_LAYER),
+            }
+            let contact = r
+                .and_then(|r| r.contact.as_deref())
+                .map(|j| self.suite.unflatten(j));
+            view.show_ghost(scene, &self.suite, contact.as_ref());
+        }
+    }
+
+    /// Where the refused move would have met the room, while its refusal stands: the cells met
+    /// and the joints at the first contact (drawn red in the 3D view, the C-arm and the table
+    /// as a translucent ghost).
+    pub fn refused_at(&self) -> Option<&Refusal> {
+        self.refused_at.as_ref()
     }
 
     /// True while something moves (the UI keeps repainting).

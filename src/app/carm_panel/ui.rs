@@ -129,6 +129,14 @@ impl CArmPanel {
             }
             MoveStatus::Refused(why) => {
                 ui.colored_label(egui::Color32::from_rgb(235, 90, 80), why);
+                if self.refused_at().is_some() {
+                    ui.label(
+                        egui::RichText::new(
+                            "Red in the 3D view: what the route would meet first, with the C-arm and the table drawn where they would be then. Nothing moved.",
+                        )
+                        .weak(),
+                    );
+                }
             }
             MoveStatus::OffTarget(why) => {
                 ui.colored_label(

@@ -16,8 +16,8 @@ use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use super::{
-    CArmDriver, CArmState, CollisionHook, DriverError, JointLimit, MoveRequest, TrajectoryRequest,
-    resolve_targets,
+    CArmDriver, CArmState, CollisionHook, DriverError, JointLimit, MoveRequest, Refusal,
+    TrajectoryRequest, resolve_targets,
 };
 
 /// A check older than this is made again before its motion is sent: the room it was checked
@@ -75,7 +75,7 @@ impl PendingCheck {
     /// Runs the collision check (the slow part).
     pub fn run(self) -> CheckedMotion {
         let verdict = match &self.hook {
-            Some(h) => h.check_trajectory(&self.path),
+            Some(h) => h.check_trajectory_located(&self.path),
             None => Ok(()),
         };
         CheckedMotion {
@@ -88,7 +88,7 @@ impl PendingCheck {
 /// A motion with the collision hook's verdict on it.
 pub struct CheckedMotion {
     pending: PendingCheck,
-    verdict: Result<(), String>,
+    verdict: Result<(), Refusal>,
 }
 
 impl std::fmt::Debug for CheckedMotion {
@@ -103,7 +103,15 @@ impl std::fmt::Debug for CheckedMotion {
 impl CheckedMotion {
     /// The hook's verdict: `Err` describes the collision.
     pub fn verdict(&self) -> Result<(), &str> {
-        self.verdict.as_ref().map(|_| ()).map_err(|e| e.as_str())
+        self.verdict
+            .as_ref()
+            .map(|_| ())
+            .map_err(|e| e.reason.as_str())
+    }
+
+    /// The hook's refusal, with where the collision is when the hook says.
+    pub fn refusal(&self) -> Option<&Refusal> {
+        self.verdict.as_ref().err()
     }
 
     /// The motion checked.
@@ -177,7 +185,7 @@ impl Interlocked {
         let CheckedMotion { pending, verdict } = checked;
         self.guard(
             pending.motion.what(),
-            verdict,
+            verdict.map_err(|r| r.reason),
             pending.motion.override_collision(),
         )?;
         match &pending.motion {

@@ -156,6 +156,32 @@ pub trait CArmDriver: Send {
     fn subscribe(&mut self) -> Receiver<CArmState>;
 }
 
+/// A collision hook's refusal: why, and where, when the hook knows, so that the console can
+/// show it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Refusal {
+    /// Why, in the operator's words.
+    pub reason: String,
+    /// Where the path first meets the room: the centres of the cells met, room frame, metres
+    /// (empty when the hook does not say).
+    pub cells_m: Vec<[f32; 3]>,
+    /// The cells' size, metres.
+    pub cell_m: [f32; 3],
+    /// The full joint vector (the driver's order) at the first contact, when the hook knows it:
+    /// where the C-arm and the table would be.
+    pub contact: Option<Vec<f64>>,
+}
+
+impl Refusal {
+    /// A refusal that says why only.
+    pub fn because(reason: String) -> Self {
+        Self {
+            reason,
+            ..Self::default()
+        }
+    }
+}
+
 /// Checks a planned motion for collisions (the virtual test run plugs in here).
 pub trait CollisionHook: Send + Sync {
     /// `from` and `to` are full joint vectors in the driver's order; `Err` describes the
@@ -167,6 +193,11 @@ pub trait CollisionHook: Send + Sync {
             self.check_path(&w[0], &w[1])?;
         }
         Ok(())
+    }
+    /// [`Self::check_trajectory`], saying where the collision is when the hook knows (the
+    /// console draws it).
+    fn check_trajectory_located(&self, waypoints: &[Vec<f64>]) -> Result<(), Refusal> {
+        self.check_trajectory(waypoints).map_err(Refusal::because)
     }
 }
 
