@@ -1067,7 +1067,7 @@ fn the_move_check_agrees_with_the_truth(
         order.describe()
     );
     match &status {
-        MoveStatus::Moving { .. } => assert!(
+        MoveStatus::Moving { .. } | MoveStatus::Arrived => assert!(
             truly_hit.is_empty(),
             "{scenario}: the move to {roi} was sent, but its path hits {truly_hit:?}"
         ),
@@ -1077,10 +1077,64 @@ fn the_move_check_agrees_with_the_truth(
                 !truly_hit.is_empty(),
                 "{scenario}: the move to {roi} was refused ({why}), but its path is clear"
             );
+            where_the_refusal_says_it_meets(h.state_mut(), &sim, &route, &truly_hit);
         }
         other => panic!("{scenario}: the move to {roi} ended as {other:?}"),
     }
     (status, order)
+}
+
+/// A refusal shows where: the cells met are drawn red and the C-arm and the table as a ghost
+/// at the first contact, which is checked against the truth's first contact on the route
+/// (`truly_hit`: obstacle, leg, fraction of the leg, links).
+fn where_the_refusal_says_it_meets(
+    app: &mut ConsoleApp,
+    sim: &autocbct::sim::SimulatedSuite,
+    route: &[autocbct::carm::SuiteState],
+    truly_hit: &[(String, usize, Option<f64>, Vec<String>)],
+) {
+    use autocbct::app::carm_panel::MOVE_COLLISION_LAYER;
+    use autocbct::app::suite_view::GHOST_PREFIX;
+    let refusal = app
+        .carm_panel()
+        .unwrap()
+        .refused_at()
+        .cloned()
+        .expect("the refusal says where");
+    assert!(app.scene().get(MOVE_COLLISION_LAYER).is_some(), "drawn red");
+    assert!(
+        app.scene()
+            .layers()
+            .any(|(n, _)| n.starts_with(GHOST_PREFIX)),
+        "the ghost is drawn"
+    );
+    let contact = sim
+        .suite
+        .unflatten(refusal.contact.as_deref().expect("the contact's joints"));
+    let (leg, f) = truly_hit
+        .iter()
+        .filter_map(|(_, leg, f, _)| Some((*leg, (*f)?)))
+        .min_by(|a, b| a.partial_cmp(b).unwrap())
+        .expect("the truth's first contact");
+    let truth = autocbct::vtr::trajectory::interpolate(&route[leg], &route[leg + 1], f);
+    let iso = |s: &autocbct::carm::SuiteState| {
+        sim.suite
+            .beam(&sim.suite.pose(s))
+            .map(|b| b.isocenter)
+            .unwrap()
+    };
+    let apart_m = (iso(&contact) - iso(&truth)).norm();
+    eprintln!(
+        "the refusal's contact: isocenter {:.1} cm from the truth's first contact (leg {leg}, {f:.2} of it), {} cells",
+        apart_m * 100.0,
+        refusal.cells_m.len()
+    );
+    // Measured: 0.1 cm on draped's head top (the drape met 0.19 of the way).
+    assert!(
+        apart_m < 0.05,
+        "the ghost stands {:.1} cm from the truth's first contact",
+        apart_m * 100.0
+    );
 }
 
 /// The move's collision check against the truth of the path, both ways. With the C-arm at
@@ -1103,7 +1157,10 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
         .seed;
     let mut results = egui_kittest::SnapshotResults::new();
     let (sent, _) = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest", None);
-    assert!(matches!(sent, MoveStatus::Moving { .. }), "{sent:?}");
+    assert!(
+        matches!(sent, MoveStatus::Moving { .. } | MoveStatus::Arrived),
+        "{sent:?}"
+    );
     let draped = autocbct::sim::Scenario::by_name_or_path("draped")
         .unwrap()
         .seed;
@@ -1125,7 +1182,10 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
         "Right femoral artery",
         Some(("flow-turned-approach", &mut results)),
     );
-    assert!(matches!(turned, MoveStatus::Moving { .. }), "{turned:?}");
+    assert!(
+        matches!(turned, MoveStatus::Moving { .. } | MoveStatus::Arrived),
+        "{turned:?}"
+    );
     assert_eq!(order, autocbct::vtr::approach::Order::CArmFirst);
     results.unwrap();
 }

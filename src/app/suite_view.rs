@@ -17,8 +17,8 @@ pub const TABLE_PREFIX: &str = "41-table/";
 /// at a refused move's first contact.
 pub const GHOST_PREFIX: &str = "45-ghost/";
 
-/// The ghost's tint: translucent red.
-const GHOST_TINT: [f32; 4] = [1.0, 0.45, 0.4, 0.35];
+/// The ghost's tint: translucent amber (the cells met are solid red).
+const GHOST_TINT: [f32; 4] = [1.0, 0.8, 0.35, 0.3];
 
 fn robot_layers(
     scene: &mut Scene,
@@ -83,7 +83,7 @@ impl SuiteView {
         }
     }
 
-    /// Draws the C-arm and the table a second time, translucent red, at `state` (a refused
+    /// Draws the C-arm and the table a second time, translucent amber, at `state` (a refused
     /// move's first contact), or removes that ghost (`None`). The ghost shares the links'
     /// geometry.
     pub fn show_ghost(&self, scene: &mut Scene, suite: &Suite, state: Option<&SuiteState>) {

@@ -560,8 +560,8 @@ impl CArmPanel {
     }
 
     /// Where the refused move would have met the room, while its refusal stands: the cells met
-    /// and the joints at the first contact (drawn red in the 3D view, the C-arm and the table
-    /// as a translucent ghost).
+    /// and the joints at the first contact (the cells drawn red in the 3D view, the C-arm and
+    /// the table as a translucent ghost).
     pub fn refused_at(&self) -> Option<&Refusal> {
         self.refused_at.as_ref()
     }

@@ -132,7 +132,7 @@ impl CArmPanel {
                 if self.refused_at().is_some() {
                     ui.label(
                         egui::RichText::new(
-                            "Red in the 3D view: what the route would meet first, with the C-arm and the table drawn where they would be then. Nothing moved.",
+                            "In the 3D view, red: what the route would meet first; translucent: the C-arm and the table where they would be then. Nothing moved.",
                         )
                         .weak(),
                     );
