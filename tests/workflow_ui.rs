@@ -59,6 +59,22 @@ fn step_until(
     }
 }
 
+/// Presses "Move to target" and lets the route check it starts finish before the next frame:
+/// the check runs on its own thread, and waiting for it without drawing frames keeps the frames
+/// that follow (and their screenshots) the same on every machine.
+fn press_move_to_target(h: &mut Harness<'static, ConsoleApp>) {
+    h.get_by_label("Move to target").click();
+    h.step();
+    let start = Instant::now();
+    while !h.state_mut().carm_panel().unwrap().route_check_ready() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "timed out waiting for the route check"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Steps until the route check that "Move to target" started is done (the move then sent or
 /// refused), and one frame more for the workflow bar to show it.
 fn wait_for_the_route_check(h: &mut Harness<'static, ConsoleApp>) {
@@ -90,7 +106,7 @@ fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
     h.get_by_label("Right radial artery").click();
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    h.get_by_label("Move to target").click();
+    press_move_to_target(h);
     step_until(h, "the arrival", Duration::from_secs(120), arrived);
     step_until(h, "the virtual test run", Duration::from_secs(180), |app| {
         app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
@@ -222,7 +238,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     results.extend_harness(&mut h);
 
     // 3. "Move to target"; 4. the C-arm arrives.
-    h.get_by_label("Move to target").click();
+    press_move_to_target(&mut h);
     step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
     let moved_s = h.state_mut().carm_panel().unwrap().moved_s;
     h.run_steps(1);
@@ -288,7 +304,7 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     h.get_by_label("Head top").click();
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    h.get_by_label("Move to target").click();
+    press_move_to_target(&mut h);
     step_until(
         &mut h,
         "the arrival in the cluttered room",
@@ -573,7 +589,7 @@ fn isocenter_off_the_radial_artery_cm(app: &mut ConsoleApp) -> Option<f64> {
 /// Presses "Move to target", waits for the arrival and a frameset made there, and checks that
 /// the isocenter is within 3 cm of the right radial artery's truth (X–Y).
 fn move_and_arrive_on_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
-    h.get_by_label("Move to target").click();
+    press_move_to_target(h);
     step_until(h, "the arrival", Duration::from_secs(120), arrived);
     step_until(
         h,
@@ -601,6 +617,136 @@ fn move_the_table_by_hand(h: &mut Harness<'static, ConsoleApp>, joint: &str, by_
     step_until(h, "the table to stop", Duration::from_secs(60), |app| {
         !app.carm_panel().unwrap().is_moving()
     });
+}
+
+/// The move is checked before it is sent, but the room can change while it runs. On the
+/// cluttered room (seed 1000) the IV pole is taken out, and the move to the right radial artery
+/// is clear and sent; then the pole is wheeled back in. The truth has the C-arm's route meet the
+/// pole 39 % of the way along. The console's watch sees it on the way ahead and stops the
+/// C-arm, says why, and shows where; the truth of the way the C-arm travelled has it clear of
+/// the pole.
+#[test]
+fn the_c_arm_stops_when_something_comes_back_into_its_way() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = console_on_seed("cluttered", 1000);
+    wait_for_the_patient_model(&mut h, "the cluttered patient model");
+    h.get_by_label("IV pole").click();
+    step_until(
+        &mut h,
+        "a frameset without the pole",
+        Duration::from_secs(120),
+        |app| app.live().and_then(|l| l.in_sync()).is_some(),
+    );
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    let start = h.state_mut().carm_panel().unwrap().state();
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    assert!(
+        matches!(status, MoveStatus::Moving { .. }),
+        "without the pole the way is clear: {status:?}"
+    );
+    let route = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .last_route
+        .clone()
+        .unwrap()
+        .1;
+    // Someone wheels the pole back in as the C-arm sets off (the next frameset shows it).
+    {
+        let live = h.state_mut().live().unwrap();
+        let pole = live
+            .sim
+            .as_ref()
+            .and_then(|s| s.equipment.iter().position(|e| e.starts_with("IV pole")))
+            .expect("the cluttered room has an IV pole");
+        live.set_equipment(pole, true);
+    }
+    // Each frameset's check is let finish before the next frameset (here a check of the next
+    // 2 s of the way takes well under the 0.25 s between framesets; under a loaded test run it
+    // may not, and the test is about what the watch does, not how fast the machine is).
+    let start_wait = Instant::now();
+    while matches!(
+        h.state_mut().carm_panel().unwrap().status,
+        MoveStatus::Moving { .. }
+    ) {
+        while h.state_mut().move_watch().running() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        h.step();
+        assert!(
+            start_wait.elapsed() < Duration::from_secs(180),
+            "timed out waiting for the stop"
+        );
+    }
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let MoveStatus::Stopped(why) = &status else {
+        panic!("the C-arm was not stopped: {status:?}");
+    };
+    assert!(why.contains("the way ahead"), "{why}");
+    assert!(why.contains("An object"), "{why}");
+    step_until(
+        &mut h,
+        "the C-arm to come to rest",
+        Duration::from_secs(60),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
+    let app = h.state_mut();
+    assert!(
+        app.carm_panel().unwrap().refused_at().is_some(),
+        "the stop shows where"
+    );
+    assert!(status_says(app, "The C-arm was stopped"));
+    let stopped = app.carm_panel().unwrap().state();
+    // The truth, with the pole in the room: the whole route meets it, the way travelled does not.
+    let s = autocbct::sim::Scenario::by_name_or_path("cluttered").unwrap();
+    let sim = autocbct::sim::SimulatedSuite::new(s, 1000).unwrap();
+    let pole = |from: &autocbct::carm::SuiteState, to: &autocbct::carm::SuiteState, margin| {
+        let path = autocbct::sim::truth::path_states(from, to);
+        autocbct::sim::truth::collisions_along(&sim, &path, margin)
+            .obstacles
+            .into_iter()
+            .find(|o| o.name.starts_with("IV pole"))
+            .expect("the IV pole's truth")
+    };
+    assert!(
+        route.windows(2).any(|w| pole(&w[0], &w[1], 0.02).hit),
+        "the route meets the pole"
+    );
+    let travelled = {
+        let ahead = autocbct::app::move_watch::remaining(&route, &stopped);
+        let passed = route.len() - (ahead.len() - 1);
+        let mut t = route[..passed].to_vec();
+        t.push(stopped.clone());
+        t
+    };
+    let mut closest = f64::INFINITY;
+    for w in travelled.windows(2) {
+        let p = pole(&w[0], &w[1], 0.0);
+        assert!(!p.hit, "the C-arm touched the pole before it stopped");
+        closest = closest.min(p.min_distance_m.unwrap_or(f64::INFINITY));
+    }
+    let moved_deg = start
+        .carm
+        .iter()
+        .zip(&stopped.carm)
+        .map(|(a, b)| (b - a).abs().to_degrees())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "stopped after {moved_deg:.1}° of C-arm travel, {:.1} cm from the pole at the closest (the truth measures within 10 cm), after {} checks of the way ahead; {why}",
+        closest * 100.0,
+        h.state_mut().move_watch().checks
+    );
+    h.run_steps(2);
+    h.snapshot_options("flow-stopped-on-the-way", &live_console_tolerance());
+    results.extend_harness(&mut h);
+    results.unwrap();
 }
 
 /// A collision hook that holds every check until the test opens its gate, then lets it pass.
@@ -712,7 +858,7 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
     );
 
     // Pressed again, the (now open) check passes and the move is sent.
-    h.get_by_label("Move to target").click();
+    press_move_to_target(&mut h);
     wait_for_the_route_check(&mut h);
     let status = h.state_mut().carm_panel().unwrap().status.clone();
     assert!(matches!(status, MoveStatus::Moving { .. }), "{status:?}");
@@ -949,7 +1095,7 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
     h.get_by_label("Head top").click();
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    h.get_by_label("Move to target").click();
+    press_move_to_target(&mut h);
     wait_for_the_route_check(&mut h);
     let status = h.state_mut().carm_panel().unwrap().status.clone();
     assert!(
@@ -1036,7 +1182,7 @@ fn the_move_check_agrees_with_the_truth(
         panel.current_plan()
     );
     panel.sim_speed = 10.0;
-    h.get_by_label("Move to target").click();
+    press_move_to_target(&mut h);
     // Two frames after the check: the workflow bar, drawn before the panel took the verdict,
     // shows it on the next.
     wait_for_the_route_check(&mut h);

@@ -34,6 +34,8 @@ pub struct Flow {
     last_move: Option<u64>,
     equipment_seen: Vec<bool>,
     pub(super) following: super::target_follow::Following,
+    /// The watch over the way ahead while the C-arm moves.
+    pub watch: super::move_watch::MoveWatch,
     /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
     pub interactions: usize,
     /// The scan run was sent.
@@ -121,6 +123,11 @@ impl ConsoleApp {
         if let Some(c) = &mut self.carm {
             c.move_to_target();
         }
+    }
+
+    /// The watch over the way ahead while the C-arm moves.
+    pub fn move_watch(&mut self) -> &mut super::move_watch::MoveWatch {
+        &mut self.flow.watch
     }
 
     /// Runs the test again.
@@ -227,6 +234,45 @@ impl ConsoleApp {
         (steps.clone().map(|(s, _)| s), steps.map(|(_, d)| d))
     }
 
+    /// While a move runs: offers each new frameset's room cloud to the move watch, and stops the
+    /// motion when the watch finds the way ahead no longer clear.
+    fn watch_the_way(&mut self) {
+        let Some(carm) = &mut self.carm else { return };
+        let MoveStatus::Moving { id, .. } = carm.status else {
+            self.flow.watch.reset();
+            return;
+        };
+        if let Some((checked, verdict)) = self.flow.watch.poll()
+            && checked == id
+            && let Err(refusal) = verdict
+        {
+            let why = format!(
+                "the cameras saw the way ahead close: {}",
+                refusal.reason.trim_start_matches("the path collides: ")
+            );
+            self.status
+                .push(Severity::Warning, format!("The C-arm was stopped: {why}"));
+            carm.stop_for(why, Some(refusal));
+            self.flow.watch.reset();
+            return;
+        }
+        if let (Some(snap), Some((_, route))) = (
+            self.live.as_ref().and_then(|l| l.latest()),
+            carm.last_route.as_ref(),
+        ) && let Some(captured) = &snap.captured
+        {
+            self.flow.watch.offer(
+                id,
+                snap.frameset.index,
+                snap.obstacle_cloud.clone(),
+                captured,
+                route,
+                carm.suite_arc(),
+                VtrConfig::default(),
+            );
+        }
+    }
+
     /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation.
     pub(super) fn flow_tick(&mut self, dt: f64) {
         self.follow_tick();
@@ -243,6 +289,8 @@ impl ConsoleApp {
         {
             *w = synced.as_ref().map(|s| s.obstacle_cloud.clone());
         }
+        self.watch_the_way();
+        let Some(carm) = &mut self.carm else { return };
         if let MoveStatus::Moving { id, .. } = carm.status
             && self.flow.last_move != Some(id)
         {

@@ -13,6 +13,7 @@ pub mod carm_panel;
 pub mod files;
 pub mod flow;
 pub mod live;
+pub mod move_watch;
 pub mod patient;
 pub mod patient_watch;
 pub mod selftest_scene;

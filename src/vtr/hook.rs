@@ -74,7 +74,7 @@ impl CollisionHook for VtrHook {
 
 /// A colliding result as the driver's refusal: the largest region's advice, the cells met, and
 /// the joints at the step where the first of them is met.
-fn located(r: &VtrResult) -> Refusal {
+pub(crate) fn located(r: &VtrResult) -> Refusal {
     let first_step = r.hit_voxels.iter().map(|(_, s)| *s).min();
     Refusal {
         reason: format!(

@@ -115,10 +115,12 @@ pub struct CArmPanel {
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
     /// The route being checked before it is sent.
     checking: Option<RouteCheck>,
-    /// Where the refused move would have met the room, while its refusal stands, and whether
-    /// the 3D view shows it yet.
-    refused_at: Option<Refusal>,
+    /// Where the refused (or stopped) move would have met the room, with the status it was
+    /// shown for (it stands while that does), and whether the 3D view shows it yet.
+    refused_at: Option<(Refusal, MoveStatus)>,
     refusal_drawn: bool,
+    /// The last stop was the console's (the move watch), not the operator's.
+    console_stop: bool,
     /// The console watches the patient for movement at an arrival (set by the console each
     /// frame): the "Watching the patient for movement" line under "In position".
     pub watching_patient: bool,
@@ -166,6 +168,7 @@ impl CArmPanel {
             checking: None,
             refused_at: None,
             refusal_drawn: true,
+            console_stop: false,
             watching_patient: false,
         }
     }
@@ -400,11 +403,18 @@ impl CArmPanel {
         self.checking.is_some()
     }
 
+    /// True when no route check runs, or the one that runs is done (the next [`Self::tick`]
+    /// sends its move). Scripted tests wait for this without drawing frames, so that the frames
+    /// after "Move to target" do not depend on how fast the machine checks.
+    pub fn route_check_ready(&mut self) -> bool {
+        self.checking.as_mut().is_none_or(|c| c.ready())
+    }
+
     /// Waits for the route check "Move to target" started, and sends the move if it passed (what
     /// [`Self::tick`] does once the check is done; for scripted use). Nothing happens when no
     /// check runs.
     pub fn finish_route_check(&mut self) {
-        if let Some(check) = self.checking.take() {
+        if let Some(mut check) = self.checking.take() {
             let done = check.wait();
             self.send_route(check, done);
         }
@@ -425,21 +435,22 @@ impl CArmPanel {
         }
         let refusal = done.as_ref().ok().and_then(|c| c.refusal().cloned());
         let sent = done.and_then(|c| self.driver.send_checked(c).map_err(|e| e.to_string()));
-        // Shown only when the refusal stands as checked (the driver may have checked again).
-        self.refused_at = match (&sent, refusal) {
-            (Err(why), Some(r)) if why.ends_with(&r.reason) && !r.cells_m.is_empty() => Some(r),
-            _ => None,
-        };
-        self.refusal_drawn = false;
         match sent {
             Ok(id) => {
+                self.console_stop = false;
                 self.status = MoveStatus::Moving {
                     id,
                     start_distance_m,
                 };
                 self.moved_s = 0.0;
             }
-            Err(why) => self.status = MoveStatus::Refused(why),
+            Err(why) => {
+                // Shown only when the refusal stands as checked (the driver may have checked
+                // again).
+                let located = refusal.filter(|r| why.ends_with(&r.reason));
+                self.status = MoveStatus::Refused(why);
+                self.show_where(located);
+            }
         }
     }
 
@@ -481,8 +492,27 @@ impl CArmPanel {
         self.hook = hook;
     }
 
+    /// Stops the motion because the way ahead is no longer clear (the move watch): says why,
+    /// and shows where, as a refusal does.
+    pub fn stop_for(&mut self, why: String, refusal: Option<Refusal>) {
+        self.stop();
+        self.console_stop = true;
+        self.status = MoveStatus::Stopped(why);
+        self.show_where(refusal);
+    }
+
+    /// Shows where a refused or stopped move would meet the room (when the refusal says), for
+    /// as long as the status now stands.
+    fn show_where(&mut self, refusal: Option<Refusal>) {
+        self.refused_at = refusal
+            .filter(|r| !r.cells_m.is_empty())
+            .map(|r| (r, self.status.clone()));
+        self.refusal_drawn = false;
+    }
+
     /// Stops all motion, and drops a route being checked (it is not sent).
     pub fn stop(&mut self) {
+        self.console_stop = false;
         if self.checking.take().is_some() {
             self.status = MoveStatus::Stopped("Stop pressed before the move was sent".into());
         }
@@ -515,7 +545,7 @@ impl CArmPanel {
                 Err(e) => self.message = Some(format!("Connection failed: {e}")),
             }
         }
-        if let Some(done) = self.checking.as_ref().and_then(|c| c.poll())
+        if let Some(done) = self.checking.as_mut().and_then(|c| c.poll())
             && let Some(check) = self.checking.take()
         {
             self.send_route(check, done);
@@ -541,13 +571,17 @@ impl CArmPanel {
             .get_or_insert_with(|| SuiteView::new(scene, &self.suite));
         view.update(scene, &self.suite, &state);
         // The refused move's contact, while its refusal stands.
-        if self.refused_at.is_some() && !matches!(self.status, MoveStatus::Refused(_)) {
+        if self
+            .refused_at
+            .as_ref()
+            .is_some_and(|(_, shown_for)| *shown_for != self.status)
+        {
             self.refused_at = None;
             self.refusal_drawn = false;
         }
         if !self.refusal_drawn {
             self.refusal_drawn = true;
-            let r = self.refused_at.as_ref();
+            let r = self.refused_at.as_ref().map(|(r, _)| r);
             match r.and_then(|r| super::vtr_panel::red_cells(&r.cells_m, r.cell_m)) {
                 Some(g) => scene.set(MOVE_COLLISION_LAYER, g),
                 None => scene.remove(MOVE_COLLISION_LAYER),
@@ -563,7 +597,7 @@ impl CArmPanel {
     /// and the joints at the first contact (the cells drawn red in the 3D view, the C-arm and
     /// the table as a translucent ghost).
     pub fn refused_at(&self) -> Option<&Refusal> {
-        self.refused_at.as_ref()
+        self.refused_at.as_ref().map(|(r, _)| r)
     }
 
     /// True while something moves (the UI keeps repainting).

@@ -13,6 +13,8 @@ use crate::vtr::approach::Order;
 /// A route being checked, with what the panel needs to send it.
 pub(super) struct RouteCheck {
     rx: Receiver<CheckedMotion>,
+    /// The check's outcome, once taken from the thread and not yet sent.
+    done: Option<Result<CheckedMotion, String>>,
     /// The route's order of motion.
     pub order: Order,
     /// Its waypoints, from the state it starts at.
@@ -39,24 +41,37 @@ impl RouteCheck {
             .map_err(|e| format!("the route check could not be started: {e}"))?;
         Ok(Self {
             rx,
+            done: None,
             order,
             route,
             start_distance_m,
         })
     }
 
-    /// The checked motion, once the check is done.
-    pub fn poll(&self) -> Option<Result<CheckedMotion, String>> {
-        match self.rx.try_recv() {
-            Ok(c) => Some(Ok(c)),
-            Err(TryRecvError::Empty) => None,
-            Err(TryRecvError::Disconnected) => Some(Err(ENDED.into())),
+    /// True once the check is done (its outcome is kept for [`Self::poll`]).
+    pub fn ready(&mut self) -> bool {
+        if self.done.is_none() {
+            self.done = match self.rx.try_recv() {
+                Ok(c) => Some(Ok(c)),
+                Err(TryRecvError::Empty) => None,
+                Err(TryRecvError::Disconnected) => Some(Err(ENDED.into())),
+            };
         }
+        self.done.is_some()
+    }
+
+    /// The checked motion, once the check is done.
+    pub fn poll(&mut self) -> Option<Result<CheckedMotion, String>> {
+        self.ready();
+        self.done.take()
     }
 
     /// Waits for the checked motion.
-    pub fn wait(&self) -> Result<CheckedMotion, String> {
-        self.rx.recv().map_err(|_| ENDED.into())
+    pub fn wait(&mut self) -> Result<CheckedMotion, String> {
+        match self.done.take() {
+            Some(d) => d,
+            None => self.rx.recv().map_err(|_| ENDED.into()),
+        }
     }
 }
 

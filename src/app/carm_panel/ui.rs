@@ -21,6 +21,11 @@ impl CArmPanel {
         let (state_text, color) = match &s.fault {
             Some(f) if f.starts_with("link") => (f.clone(), egui::Color32::from_rgb(235, 90, 80)),
             _ if s.moving => ("Moving".to_owned(), egui::Color32::from_rgb(90, 170, 240)),
+            // The driver reports every stop as the operator's.
+            Some(_) if self.console_stop => (
+                "Idle (stopped by the console)".to_owned(),
+                egui::Color32::from_rgb(230, 180, 60),
+            ),
             Some(f) => (format!("Idle ({f})"), egui::Color32::from_rgb(230, 180, 60)),
             None => ("Idle".to_owned(), ui.visuals().text_color()),
         };
@@ -129,14 +134,6 @@ impl CArmPanel {
             }
             MoveStatus::Refused(why) => {
                 ui.colored_label(egui::Color32::from_rgb(235, 90, 80), why);
-                if self.refused_at().is_some() {
-                    ui.label(
-                        egui::RichText::new(
-                            "In the 3D view, red: what the route would meet first; translucent: the C-arm and the table where they would be then. Nothing moved.",
-                        )
-                        .weak(),
-                    );
-                }
             }
             MoveStatus::OffTarget(why) => {
                 ui.colored_label(
@@ -145,12 +142,23 @@ impl CArmPanel {
                 );
             }
             MoveStatus::Checking => {
-                ui.horizontal(|ui| {
+                // Wrapped: a line that does not wrap would widen the side panel for good.
+                ui.horizontal_wrapped(|ui| {
                     ui.spinner();
                     ui.label("Checking the route against the room; nothing moves yet");
                 });
             }
             MoveStatus::Idle => {}
+        }
+        if self.refused_at().is_some() {
+            let nothing_moved = matches!(self.status, MoveStatus::Refused(_));
+            ui.label(
+                egui::RichText::new(format!(
+                    "In the 3D view, red: what the route would meet first; translucent: the C-arm and the table where they would be then.{}",
+                    if nothing_moved { " Nothing moved." } else { "" }
+                ))
+                .weak(),
+            );
         }
         if let Some(why) = &self.hold {
             ui.colored_label(

@@ -1,0 +1,248 @@
+//! Watching the way while the C-arm moves. The move was checked against the room before it
+//! was sent; the room can change while it runs (someone wheels a pole back in, a person steps
+//! into the C's sweep). So every new frameset's room cloud, captured with the C-arm and the
+//! table where they were then, is checked against what remains of the route, on a named
+//! background thread, one check at a time; a collision on the way stops the motion, and says
+//! what and where. Each check covers the next [`HORIZON_S`] of the way (at the joints' full
+//! speeds, so no less than that much of the motion), which keeps it short: the whole of a
+//! route that carries the table took half a second to check, too slow to stop for what came
+//! into the way right ahead.
+//!
+//! A check takes a few hundred milliseconds after the frameset's own latency, and the C-arm
+//! keeps moving meanwhile: the watch catches what comes into the way ahead of the C-arm, not
+//! what is struck the moment it appears. It is a second line behind the staff's eyes and the
+//! controller's own sensors, not a replacement for them.
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
+
+use crate::carm::driver::Refusal;
+use crate::carm::system::{Suite, SuiteState};
+use crate::cloud::PointCloud;
+use crate::vtr::{Verdict, VtrConfig};
+
+/// How far ahead each check looks: what the joints can cover in this long at their full speeds.
+pub const HORIZON_S: f64 = 2.0;
+
+/// The watch over one move at a time.
+#[derive(Default)]
+pub struct MoveWatch {
+    job: Option<(u64, Receiver<Result<(), Refusal>>)>,
+    /// A finished check's verdict, taken from the job and not yet polled.
+    done: Option<(u64, Result<(), Refusal>)>,
+    /// The frameset last checked, for the move it was checked for.
+    last: Option<(u64, u64)>,
+    /// Checks finished for the move watched (the panel's figure).
+    pub checks: usize,
+    watched: Option<u64>,
+}
+
+impl MoveWatch {
+    /// Offers the frameset `index`'s room cloud, captured at `captured`, while the move
+    /// `move_id` runs along `route` (its waypoints from where it started). Starts a check of the
+    /// rest of the route when none runs and this frameset was not checked yet.
+    #[allow(clippy::too_many_arguments)]
+    pub fn offer(
+        &mut self,
+        move_id: u64,
+        index: u64,
+        cloud: Arc<PointCloud>,
+        captured: &SuiteState,
+        route: &[SuiteState],
+        suite: Arc<Suite>,
+        config: VtrConfig,
+    ) {
+        if self.watched != Some(move_id) {
+            self.watched = Some(move_id);
+            self.checks = 0;
+            self.job = None;
+            self.done = None;
+        }
+        if self.job.is_some() || self.done.is_some() || self.last == Some((move_id, index)) {
+            return;
+        }
+        self.last = Some((move_id, index));
+        let velocity: Vec<f64> = crate::carm::driver::JointLimit::of_suite(&suite)
+            .iter()
+            .map(|l| l.velocity)
+            .collect();
+        let waypoints = within(&remaining(route, captured), &velocity, HORIZON_S);
+        let (tx, rx) = sync_channel(1);
+        let spawned = std::thread::Builder::new()
+            .name("move-watch".into())
+            .spawn(move || {
+                let verdict =
+                    match crate::vtr::hook::check_path(&cloud, &suite, &waypoints, &config) {
+                        Ok(r) if r.verdict == Verdict::Clear => Ok(()),
+                        Ok(r) => Err(crate::vtr::hook::located(&r)),
+                        Err(e) => Err(Refusal::because(format!(
+                            "the way ahead cannot be checked: {e}"
+                        ))),
+                    };
+                // The watch may have moved on (the move ended): nobody waits.
+                let _ = tx.send(verdict);
+            });
+        match spawned {
+            Ok(_) => self.job = Some((move_id, rx)),
+            Err(e) => log::error!("the move watch could not start a check: {e}"),
+        }
+    }
+
+    /// A finished check: the move it was for and its verdict.
+    pub fn poll(&mut self) -> Option<(u64, Result<(), Refusal>)> {
+        self.collect();
+        self.done.take()
+    }
+
+    /// Moves a finished check's verdict out of its job.
+    fn collect(&mut self) {
+        let Some((id, rx)) = self.job.as_ref() else {
+            return;
+        };
+        let verdict = match rx.try_recv() {
+            Ok(v) => v,
+            Err(TryRecvError::Empty) => return,
+            Err(TryRecvError::Disconnected) => Err(Refusal::because(
+                "the check of the way ahead ended without a verdict".into(),
+            )),
+        };
+        self.done = Some((*id, verdict));
+        self.job = None;
+        self.checks += 1;
+    }
+
+    /// Stops watching (the move ended); a check still running is dropped.
+    pub fn reset(&mut self) {
+        self.job = None;
+        self.done = None;
+        self.watched = None;
+    }
+
+    /// True while a check runs (a finished one's verdict waits for [`Self::poll`]).
+    pub fn running(&mut self) -> bool {
+        self.collect();
+        self.job.is_some()
+    }
+}
+
+/// What remains of `route` from `at`: `at`, then the waypoints after the leg it lies nearest
+/// to (in joint space; at a waypoint, the leg that starts there).
+pub fn remaining(route: &[SuiteState], at: &SuiteState) -> Vec<SuiteState> {
+    let flat = |s: &SuiteState| -> Vec<f64> { s.carm.iter().chain(&s.table).copied().collect() };
+    let p = flat(at);
+    let mut best = (f64::INFINITY, route.len().saturating_sub(1));
+    for (i, w) in route.windows(2).enumerate() {
+        let (a, b) = (flat(&w[0]), flat(&w[1]));
+        let ab: Vec<f64> = a.iter().zip(&b).map(|(x, y)| y - x).collect();
+        let len2: f64 = ab.iter().map(|d| d * d).sum();
+        let f = if len2 > 0.0 {
+            let dot: f64 = p
+                .iter()
+                .zip(&a)
+                .zip(&ab)
+                .map(|((p, a), d)| (p - a) * d)
+                .sum();
+            (dot / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let d2: f64 = p
+            .iter()
+            .zip(&a)
+            .zip(&ab)
+            .map(|((p, a), d)| (p - (a + f * d)).powi(2))
+            .sum();
+        // Ties go to the later leg: at a waypoint, the leg that starts there remains.
+        if d2 <= best.0 + 1e-12 {
+            best = (d2, i);
+        }
+    }
+    let mut out = vec![at.clone()];
+    out.extend(route.iter().skip(best.1 + 1).cloned());
+    if out.len() < 2 {
+        // At (or past) the end: what remains is to stay.
+        out.push(at.clone());
+    }
+    out
+}
+
+/// The part of the way `ahead` (from where the C-arm is) its joints can cover within
+/// `horizon_s` at `velocity_per_s` (the suite's joint order, the C-arm's then the table's): the
+/// waypoints within reach, then the point on the next leg where the horizon ends.
+pub fn within(ahead: &[SuiteState], velocity_per_s: &[f64], horizon_s: f64) -> Vec<SuiteState> {
+    let mut out = ahead.iter().take(1).cloned().collect::<Vec<_>>();
+    let mut left_s = horizon_s;
+    for w in ahead.windows(2) {
+        let leg_s = w[0]
+            .carm
+            .iter()
+            .chain(&w[0].table)
+            .zip(w[1].carm.iter().chain(&w[1].table))
+            .zip(velocity_per_s)
+            .map(|((a, b), v)| (b - a).abs() / v.max(1e-9))
+            .fold(0.0, f64::max);
+        if leg_s <= left_s {
+            out.push(w[1].clone());
+            left_s -= leg_s;
+        } else {
+            out.push(crate::vtr::trajectory::interpolate(
+                &w[0],
+                &w[1],
+                left_s / leg_s,
+            ));
+            break;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(c: f64, t: f64) -> SuiteState {
+        SuiteState {
+            carm: vec![c],
+            table: vec![t],
+        }
+    }
+
+    #[test]
+    fn what_remains_of_a_route_starts_where_the_c_arm_was_seen() {
+        // The C-arm first (0 -> 1), then the table (0 -> 1).
+        let route = [s(0.0, 0.0), s(1.0, 0.0), s(1.0, 1.0)];
+        assert_eq!(
+            remaining(&route, &s(0.4, 0.0)),
+            vec![s(0.4, 0.0), s(1.0, 0.0), s(1.0, 1.0)]
+        );
+        assert_eq!(
+            remaining(&route, &s(1.0, 0.0)),
+            vec![s(1.0, 0.0), s(1.0, 1.0)],
+            "at the waypoint, the table's leg remains"
+        );
+        assert_eq!(
+            remaining(&route, &s(1.0, 0.3)),
+            vec![s(1.0, 0.3), s(1.0, 1.0)]
+        );
+        assert_eq!(
+            remaining(&route, &s(1.0, 1.0)),
+            vec![s(1.0, 1.0), s(1.0, 1.0)],
+            "arrived: nothing left to sweep"
+        );
+        // Two joints at 0.5 and 0.25 per second: the C-arm's leg takes 2 s, the table's 4 s.
+        let speeds = [0.5, 0.25];
+        assert_eq!(within(&route, &speeds, 6.0), route.to_vec());
+        assert_eq!(
+            within(&route, &speeds, 3.0),
+            vec![s(0.0, 0.0), s(1.0, 0.0), s(1.0, 0.25)],
+            "the horizon ends a quarter of the way along the table's leg"
+        );
+        assert_eq!(within(&route, &speeds, 1.0), vec![s(0.0, 0.0), s(0.5, 0.0)]);
+        // One leg, all joints together.
+        let together = [s(0.0, 0.0), s(1.0, 1.0)];
+        assert_eq!(
+            remaining(&together, &s(0.5, 0.5)),
+            vec![s(0.5, 0.5), s(1.0, 1.0)]
+        );
+    }
+}
