@@ -1,8 +1,11 @@
-//! `autocbct bench move`: what "Move to target" costs before the C-arm starts, on the console's
-//! thread. Planning the move (the head-end plan, and where it meets the table's model the
-//! turned approaches and the orders of motion), then the collision hook's check of the route
-//! against the room cloud, in pieces of 2 cm of table travel where the table moves. Both run
-//! when the technologist presses the button; the console waits for them.
+//! `autocbct bench move`: what "Move to target" costs before the C-arm starts, and what watching
+//! the way costs while it moves. Planning the move (the head-end plan, and where it meets the
+//! table's model the turned approaches and the orders of motion) runs on the console's thread
+//! when the technologist presses the button; the collision hook's check of the route against the
+//! room cloud (in pieces of 2 cm of table travel where the table moves) then runs in the
+//! background while the console says "Checking the route". During the move, the move watch
+//! checks the next 2 s of the way on every new frameset: timed here from the start of the
+//! route's last leg (for a staged route, where the table travels: the dearer check).
 
 use std::time::Duration;
 
@@ -28,7 +31,13 @@ const TARGETS: [(&str, &str, &str); 3] = [
 pub fn moves(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
     let names: Vec<String> = TARGETS
         .iter()
-        .flat_map(|(_, _, n)| [format!("move-plan-{n}"), format!("move-check-{n}")])
+        .flat_map(|(_, _, n)| {
+            [
+                format!("move-plan-{n}"),
+                format!("move-check-{n}"),
+                format!("move-watch-{n}"),
+            ]
+        })
         .collect();
     if !names.iter().any(|n| wanted(n)) {
         return Ok(Vec::new());
@@ -100,6 +109,30 @@ pub fn moves(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
                 3,
                 || {
                     let _ = autocbct::vtr::hook::check_path(&cloud, suite, &planned.route, &config);
+                },
+            );
+            println!("{}", r.row());
+            out.push(r);
+        }
+        let watch_name = format!("move-watch-{name}");
+        if wanted(&watch_name) {
+            use autocbct::app::move_watch::{HORIZON_S, remaining, within};
+            let velocity: Vec<f64> = autocbct::carm::driver::JointLimit::of_suite(suite)
+                .iter()
+                .map(|l| l.velocity)
+                .collect();
+            let from = &planned.route[planned.route.len().saturating_sub(2)];
+            let ahead = within(&remaining(&planned.route, from), &velocity, HORIZON_S);
+            let r = bench::measure(
+                &watch_name,
+                &format!(
+                    "the move watch's check of the next {HORIZON_S:.0} s of the way from the last leg's start"
+                ),
+                None,
+                Duration::from_secs(4),
+                3,
+                || {
+                    let _ = autocbct::vtr::hook::check_path(&cloud, suite, &ahead, &config);
                 },
             );
             println!("{}", r.row());
