@@ -15,10 +15,7 @@ use nalgebra::Point3;
 
 use crate::carm::driver::client::TcpLink;
 use crate::carm::driver::sim::{SimClock, SimDriver};
-use crate::carm::driver::{
-    CArmDriver, CheckedMotion, DriverError, Interlocked, JointLimit, Motion, MoveRequest, Refusal,
-    TrajectoryRequest,
-};
+use crate::carm::driver::{CArmDriver, DriverError, Interlocked, JointLimit, MoveRequest, Refusal};
 use crate::carm::plan::{Plan, PlanError, PlanOptions};
 use crate::carm::protocol::{self, Protocol};
 use crate::carm::{BuiltinCArm, Suite, SuiteState};
@@ -28,6 +25,7 @@ use crate::vtr::clearance::TableClearance;
 
 use super::suite_view::SuiteView;
 
+mod refusal;
 mod route_check;
 mod ui;
 
@@ -319,141 +317,6 @@ impl CArmPanel {
         Some((self.isocenter()? - plan.target_after).norm())
     }
 
-    /// Starts the move to the planned position: plans it, and checks its route against the room
-    /// on a background thread ([`MoveStatus::Checking`]); [`Self::tick`] sends it when the
-    /// check is done ([`Self::finish_route_check`] waits for it instead).
-    pub fn move_to_target(&mut self) {
-        if self.checking.is_some() {
-            return;
-        }
-        self.replan();
-        if let Some(why) = &self.hold {
-            self.status = MoveStatus::Refused(format!("Not sent: {why}"));
-            return;
-        }
-        let planned = match &self.plan {
-            Some(Ok(c)) => c.clone(),
-            Some(Err(e)) => {
-                self.status = MoveStatus::Refused(e.to_string());
-                return;
-            }
-            None => {
-                self.status = MoveStatus::Refused("no target picked".into());
-                return;
-            }
-        };
-        let start_distance_m = self.distance_to_target().unwrap_or(0.0);
-        // The order of motion that keeps the C-arm clear of the table; the collision hook
-        // checks the route against the room before the driver takes it.
-        let approach::ClearPlan {
-            plan, order, route, ..
-        } = planned;
-        let motion = self.motion_for(&plan.state, order, &route);
-        let started = self
-            .driver
-            .prepare(motion)
-            .map_err(|e| e.to_string())
-            .and_then(|p| RouteCheck::spawn(p, order, route.clone(), start_distance_m));
-        match started {
-            Ok(check) => {
-                self.checking = Some(check);
-                self.status = MoveStatus::Checking;
-            }
-            Err(why) => {
-                self.last_route = Some((order, route));
-                self.status = MoveStatus::Refused(why);
-            }
-        }
-    }
-
-    /// The driver's motion for a planned route: one move when all joints go together, else a
-    /// trajectory through the route's waypoints, each leg at a share of the joints' speeds.
-    fn motion_for(&self, to: &SuiteState, order: Order, route: &[SuiteState]) -> Motion {
-        let names = self.suite.joint_names();
-        if order == Order::Together {
-            let targets = names.into_iter().zip(self.suite.flatten(to)).collect();
-            return Motion::Move(MoveRequest {
-                targets,
-                override_collision: false,
-            });
-        }
-        // Each joint's velocity limit as the driver states it (the suite's where it names none),
-        // in the suite's order.
-        let own = JointLimit::of_suite(&self.suite);
-        let velocity: Vec<f64> = own
-            .iter()
-            .map(|o| {
-                let stated = self.driver.joints().iter().find(|j| j.name == o.name);
-                stated.map_or(o.velocity, |j| j.velocity)
-            })
-            .collect();
-        let times = approach::leg_times(route, &velocity, approach::LEG_VELOCITY_SHARE);
-        Motion::Trajectory(TrajectoryRequest {
-            times_s: times[1..].to_vec(),
-            waypoints: route[1..]
-                .iter()
-                .map(|s| names.iter().cloned().zip(self.suite.flatten(s)).collect())
-                .collect(),
-            override_collision: false,
-        })
-    }
-
-    /// True while "Move to target"'s route is being checked.
-    pub fn is_checking(&self) -> bool {
-        self.checking.is_some()
-    }
-
-    /// True when no route check runs, or the one that runs is done (the next [`Self::tick`]
-    /// sends its move). Scripted tests wait for this without drawing frames, so that the frames
-    /// after "Move to target" do not depend on how fast the machine checks.
-    pub fn route_check_ready(&mut self) -> bool {
-        self.checking.as_mut().is_none_or(|c| c.ready())
-    }
-
-    /// Waits for the route check "Move to target" started, and sends the move if it passed (what
-    /// [`Self::tick`] does once the check is done; for scripted use). Nothing happens when no
-    /// check runs.
-    pub fn finish_route_check(&mut self) {
-        if let Some(mut check) = self.checking.take() {
-            let done = check.wait();
-            self.send_route(check, done);
-        }
-    }
-
-    /// Sends a checked route through the interlocks (unless a hold came up meanwhile).
-    fn send_route(&mut self, check: RouteCheck, done: Result<CheckedMotion, String>) {
-        let RouteCheck {
-            order,
-            route,
-            start_distance_m,
-            ..
-        } = check;
-        self.last_route = Some((order, route));
-        if let Some(why) = &self.hold {
-            self.status = MoveStatus::Refused(format!("Not sent: {why}"));
-            return;
-        }
-        let refusal = done.as_ref().ok().and_then(|c| c.refusal().cloned());
-        let sent = done.and_then(|c| self.driver.send_checked(c).map_err(|e| e.to_string()));
-        match sent {
-            Ok(id) => {
-                self.console_stop = false;
-                self.status = MoveStatus::Moving {
-                    id,
-                    start_distance_m,
-                };
-                self.moved_s = 0.0;
-            }
-            Err(why) => {
-                // Shown only when the refusal stands as checked (the driver may have checked
-                // again).
-                let located = refusal.filter(|r| why.ends_with(&r.reason));
-                self.status = MoveStatus::Refused(why);
-                self.show_where(located);
-            }
-        }
-    }
-
     /// Commands joints directly (service use and scripted tests); the interlocks apply.
     pub fn command_joints(&mut self, targets: Vec<(String, f64)>) -> Result<u64, DriverError> {
         self.driver.move_to(&MoveRequest {
@@ -490,24 +353,6 @@ impl CArmPanel {
     ) {
         self.driver.set_hook(hook.clone());
         self.hook = hook;
-    }
-
-    /// Stops the motion because the way ahead is no longer clear (the move watch): says why,
-    /// and shows where, as a refusal does.
-    pub fn stop_for(&mut self, why: String, refusal: Option<Refusal>) {
-        self.stop();
-        self.console_stop = true;
-        self.status = MoveStatus::Stopped(why);
-        self.show_where(refusal);
-    }
-
-    /// Shows where a refused or stopped move would meet the room (when the refusal says), for
-    /// as long as the status now stands.
-    fn show_where(&mut self, refusal: Option<Refusal>) {
-        self.refused_at = refusal
-            .filter(|r| !r.cells_m.is_empty())
-            .map(|r| (r, self.status.clone()));
-        self.refusal_drawn = false;
     }
 
     /// Stops all motion, and drops a route being checked (it is not sent).
@@ -570,34 +415,7 @@ impl CArmPanel {
             .view
             .get_or_insert_with(|| SuiteView::new(scene, &self.suite));
         view.update(scene, &self.suite, &state);
-        // The refused move's contact, while its refusal stands.
-        if self
-            .refused_at
-            .as_ref()
-            .is_some_and(|(_, shown_for)| *shown_for != self.status)
-        {
-            self.refused_at = None;
-            self.refusal_drawn = false;
-        }
-        if !self.refusal_drawn {
-            self.refusal_drawn = true;
-            let r = self.refused_at.as_ref().map(|(r, _)| r);
-            match r.and_then(|r| super::vtr_panel::red_cells(&r.cells_m, r.cell_m)) {
-                Some(g) => scene.set(MOVE_COLLISION_LAYER, g),
-                None => scene.remove(MOVE_COLLISION_LAYER),
-            }
-            let contact = r
-                .and_then(|r| r.contact.as_deref())
-                .map(|j| self.suite.unflatten(j));
-            view.show_ghost(scene, &self.suite, contact.as_ref());
-        }
-    }
-
-    /// Where the refused move would have met the room, while its refusal stands: the cells met
-    /// and the joints at the first contact (the cells drawn red in the 3D view, the C-arm and
-    /// the table as a translucent ghost).
-    pub fn refused_at(&self) -> Option<&Refusal> {
-        self.refused_at.as_ref().map(|(r, _)| r)
+        self.draw_refusal(scene);
     }
 
     /// True while something moves (the UI keeps repainting).
