@@ -248,10 +248,7 @@ impl ConsoleApp {
         {
             // A collision found, or a check that could not be made (a cloud the cameras broke):
             // either way the way ahead is not vouched for.
-            let why = match refusal.reason.strip_prefix("the path collides: ") {
-                Some(what) => format!("the cameras saw the way ahead close: {what}"),
-                None => refusal.reason.clone(),
-            };
+            let why = refusal.reason.clone();
             self.status
                 .push(Severity::Warning, format!("The C-arm was stopped: {why}"));
             carm.stop_for(why, Some(refusal));

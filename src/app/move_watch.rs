@@ -14,12 +14,15 @@
 //! controller's own sensors, not a replacement for them.
 
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
 
 use crate::carm::driver::Refusal;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
+use crate::util::job::Job;
 use crate::vtr::{Verdict, VtrConfig};
+
+/// How a stop's reason begins when the watch found something in the way.
+const WAY_AHEAD_CLOSED: &str = "the cameras saw the way ahead close: ";
 
 /// How far ahead each check looks: what the joints can cover in this long at their full speeds.
 pub const HORIZON_S: f64 = 2.0;
@@ -27,9 +30,8 @@ pub const HORIZON_S: f64 = 2.0;
 /// The watch over one move at a time.
 #[derive(Default)]
 pub struct MoveWatch {
-    job: Option<(u64, Receiver<Result<(), Refusal>>)>,
-    /// A finished check's verdict, taken from the job and not yet polled.
-    done: Option<(u64, Result<(), Refusal>)>,
+    /// The check running (or done and not yet polled), with the move it is for.
+    job: Option<(u64, Job<Result<(), Refusal>>)>,
     /// The frameset last checked, for the move it was checked for.
     last: Option<(u64, u64)>,
     /// Checks finished for the move watched (the panel's figure).
@@ -56,9 +58,8 @@ impl MoveWatch {
             self.watched = Some(move_id);
             self.checks = 0;
             self.job = None;
-            self.done = None;
         }
-        if self.job.is_some() || self.done.is_some() || self.last == Some((move_id, index)) {
+        if self.job.is_some() || self.last == Some((move_id, index)) {
             return;
         }
         self.last = Some((move_id, index));
@@ -67,68 +68,51 @@ impl MoveWatch {
             .map(|l| l.velocity)
             .collect();
         let waypoints = within(&remaining(route, captured), &velocity, HORIZON_S);
-        let (tx, rx) = sync_channel(1);
-        let spawned = std::thread::Builder::new()
-            .name("move-watch".into())
-            .spawn(move || {
-                let verdict =
-                    match crate::vtr::hook::check_path(&cloud, &suite, &waypoints, &config) {
-                        Ok(r) if r.verdict == Verdict::Clear => Ok(()),
-                        Ok(r) => Err(crate::vtr::hook::located(&r)),
-                        Err(e) => Err(Refusal::because(format!(
-                            "the way ahead cannot be checked: {e}"
-                        ))),
-                    };
-                // The watch may have moved on (the move ended): nobody waits.
-                let _ = tx.send(verdict);
-            });
+        let spawned = Job::spawn("move-watch", move || {
+            match crate::vtr::hook::check_path(&cloud, &suite, &waypoints, &config) {
+                Ok(r) if r.verdict == Verdict::Clear => Ok(()),
+                Ok(r) => Err(crate::vtr::hook::located(&r, WAY_AHEAD_CLOSED)),
+                Err(e) => Err(Refusal::because(format!(
+                    "the way ahead cannot be checked: {e}"
+                ))),
+            }
+        });
         match spawned {
-            Ok(_) => self.job = Some((move_id, rx)),
+            Ok(job) => self.job = Some((move_id, job)),
             Err(e) => log::error!("the move watch could not start a check: {e}"),
         }
     }
 
     /// A finished check: the move it was for and its verdict.
     pub fn poll(&mut self) -> Option<(u64, Result<(), Refusal>)> {
-        self.collect();
-        self.done.take()
-    }
-
-    /// Moves a finished check's verdict out of its job.
-    fn collect(&mut self) {
-        let Some((id, rx)) = self.job.as_ref() else {
-            return;
-        };
-        let verdict = match rx.try_recv() {
-            Ok(v) => v,
-            Err(TryRecvError::Empty) => return,
-            Err(TryRecvError::Disconnected) => Err(Refusal::because(
+        let (id, job) = self.job.as_mut()?;
+        let verdict = job.take()?.unwrap_or_else(|_| {
+            Err(Refusal::because(
                 "the check of the way ahead ended without a verdict".into(),
-            )),
-        };
-        self.done = Some((*id, verdict));
+            ))
+        });
+        let id = *id;
         self.job = None;
         self.checks += 1;
+        Some((id, verdict))
     }
 
     /// Stops watching (the move ended); a check still running is dropped.
     pub fn reset(&mut self) {
         self.job = None;
-        self.done = None;
         self.watched = None;
     }
 
     /// True while a check runs (a finished one's verdict waits for [`Self::poll`]).
     pub fn running(&mut self) -> bool {
-        self.collect();
-        self.job.is_some()
+        self.job.as_mut().is_some_and(|(_, job)| !job.ready())
     }
 }
 
 /// What remains of `route` from `at`: `at`, then the waypoints after the leg it lies nearest
 /// to (in joint space; at a waypoint, the leg that starts there).
 pub fn remaining(route: &[SuiteState], at: &SuiteState) -> Vec<SuiteState> {
-    let flat = |s: &SuiteState| -> Vec<f64> { s.carm.iter().chain(&s.table).copied().collect() };
+    let flat = |s: &SuiteState| -> Vec<f64> { s.joints().collect() };
     let p = flat(at);
     let mut best = (f64::INFINITY, route.len().saturating_sub(1));
     for (i, w) in route.windows(2).enumerate() {
@@ -174,10 +158,8 @@ pub fn within(ahead: &[SuiteState], velocity_per_s: &[f64], horizon_s: f64) -> V
     let mut left_s = horizon_s;
     for w in ahead.windows(2) {
         let leg_s = w[0]
-            .carm
-            .iter()
-            .chain(&w[0].table)
-            .zip(w[1].carm.iter().chain(&w[1].table))
+            .joints()
+            .zip(w[1].joints())
             .zip(velocity_per_s)
             .map(|((a, b), v)| (b - a).abs() / v.max(1e-9))
             .fold(0.0, f64::max);

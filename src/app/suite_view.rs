@@ -66,6 +66,8 @@ pub struct SuiteView {
 impl SuiteView {
     /// Adds the suite's meshes to the scene (replacing any earlier suite).
     pub fn new(scene: &mut Scene, suite: &Suite) -> Self {
+        // A ghost of the suite shown before (its links may have other names).
+        scene.remove_prefix(GHOST_PREFIX);
         Self {
             carm: robot_layers(scene, &suite.carm.robot, CARM_PREFIX),
             table: robot_layers(scene, &suite.table.robot, TABLE_PREFIX),

@@ -152,6 +152,13 @@ pub struct SuiteState {
     pub table: Vec<f64>,
 }
 
+impl SuiteState {
+    /// Every joint value, the C-arm's then the table's ([`Suite::joint_names`] order).
+    pub fn joints(&self) -> impl Iterator<Item = f64> + '_ {
+        self.carm.iter().chain(&self.table).copied()
+    }
+}
+
 /// The room poses of every link of both robots.
 #[derive(Clone, Debug, Default)]
 pub struct SuitePose {
@@ -292,7 +299,7 @@ impl Suite {
 
     /// The state as a flat list in [`Suite::joint_names`] order.
     pub fn flatten(&self, s: &SuiteState) -> Vec<f64> {
-        s.carm.iter().chain(&s.table).copied().collect()
+        s.joints().collect()
     }
 
     /// The inverse of [`Suite::flatten`].

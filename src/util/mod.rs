@@ -1,10 +1,12 @@
 //! Small helpers shared by several modules: atomic file writes, checksums and the median here;
-//! a seeded random source, exact fast rounding and bilinear colour sampling in the submodules.
+//! a seeded random source, exact fast rounding, bilinear colour sampling and background jobs in
+//! the submodules.
 //!
 //! Every output the program writes goes through [`write_atomically`], so a crash or a full disk
 //! never leaves a half-written file where a good one is expected.
 
 pub mod bilinear;
+pub mod job;
 pub mod rng;
 pub mod round;
 

@@ -190,11 +190,9 @@ pub fn leg_times(route: &[SuiteState], velocity: &[f64], share: f64) -> Vec<f64>
     let mut t = 0.0;
     let mut out = vec![0.0];
     for w in route.windows(2) {
-        let a: Vec<f64> = w[0].carm.iter().chain(&w[0].table).copied().collect();
-        let b: Vec<f64> = w[1].carm.iter().chain(&w[1].table).copied().collect();
-        let leg = a
-            .iter()
-            .zip(&b)
+        let leg = w[0]
+            .joints()
+            .zip(w[1].joints())
             .zip(velocity)
             .map(|((p, q), v)| (q - p).abs() / (v * share).max(1e-9))
             .fold(1.0, f64::max);

@@ -67,18 +67,18 @@ impl CollisionHook for VtrHook {
             .map_err(|e| Refusal::because(format!("the path cannot be checked: {e}")))?;
         match r.verdict {
             Verdict::Clear => Ok(()),
-            Verdict::Collision => Err(located(&r)),
+            Verdict::Collision => Err(located(&r, "the path collides: ")),
         }
     }
 }
 
-/// A colliding result as the driver's refusal: the largest region's advice, the cells met, and
+/// A colliding result as a refusal: `lead` and the largest region's advice, the cells met, and
 /// the joints at the step where the first of them is met.
-pub(crate) fn located(r: &VtrResult) -> Refusal {
+pub(crate) fn located(r: &VtrResult, lead: &str) -> Refusal {
     let first_step = r.hit_voxels.iter().map(|(_, s)| *s).min();
     Refusal {
         reason: format!(
-            "the path collides: {}",
+            "{lead}{}",
             r.regions
                 .first()
                 .map(|g| g.suggestion.clone())

@@ -165,7 +165,8 @@ impl CArmPanel {
             hook: None,
             checking: None,
             refused_at: None,
-            refusal_drawn: true,
+            // Drawn on the first tick: clears what a panel before this one showed.
+            refusal_drawn: false,
             console_stop: false,
             watching_patient: false,
         }

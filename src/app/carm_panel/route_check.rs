@@ -5,13 +5,12 @@
 //! stands when it comes back ([`crate::carm::driver::interlock`]); the panel only carries it
 //! there, and sends it unless a hold came up meanwhile.
 
-use std::sync::mpsc::{Receiver, TryRecvError, sync_channel};
-
 use super::{CArmPanel, MoveStatus};
 use crate::carm::SuiteState;
 use crate::carm::driver::{
     CArmDriver, CheckedMotion, JointLimit, Motion, MoveRequest, PendingCheck, TrajectoryRequest,
 };
+use crate::util::job::Job;
 use crate::vtr::approach::{self, Order};
 
 impl CArmPanel {
@@ -153,9 +152,7 @@ impl CArmPanel {
 
 /// A route being checked, with what the panel needs to send it.
 pub(super) struct RouteCheck {
-    rx: Receiver<CheckedMotion>,
-    /// The check's outcome, once taken from the thread and not yet sent.
-    done: Option<Result<CheckedMotion, String>>,
+    job: Job<CheckedMotion>,
     /// The route's order of motion.
     pub order: Order,
     /// Its waypoints, from the state it starts at.
@@ -172,17 +169,10 @@ impl RouteCheck {
         route: Vec<SuiteState>,
         start_distance_m: f64,
     ) -> Result<Self, String> {
-        let (tx, rx) = sync_channel(1);
-        std::thread::Builder::new()
-            .name("route-check".into())
-            .spawn(move || {
-                // The panel may have dropped the check (Stop, a new target): nobody waits.
-                let _ = tx.send(pending.run());
-            })
+        let job = Job::spawn("route-check", move || pending.run())
             .map_err(|e| format!("the route check could not be started: {e}"))?;
         Ok(Self {
-            rx,
-            done: None,
+            job,
             order,
             route,
             start_distance_m,
@@ -191,28 +181,17 @@ impl RouteCheck {
 
     /// True once the check is done (its outcome is kept for [`Self::poll`]).
     pub fn ready(&mut self) -> bool {
-        if self.done.is_none() {
-            self.done = match self.rx.try_recv() {
-                Ok(c) => Some(Ok(c)),
-                Err(TryRecvError::Empty) => None,
-                Err(TryRecvError::Disconnected) => Some(Err(ENDED.into())),
-            };
-        }
-        self.done.is_some()
+        self.job.ready()
     }
 
     /// The checked motion, once the check is done.
     pub fn poll(&mut self) -> Option<Result<CheckedMotion, String>> {
-        self.ready();
-        self.done.take()
+        Some(self.job.take()?.map_err(|_| ENDED.into()))
     }
 
     /// Waits for the checked motion.
     pub fn wait(&mut self) -> Result<CheckedMotion, String> {
-        match self.done.take() {
-            Some(d) => d,
-            None => self.rx.recv().map_err(|_| ENDED.into()),
-        }
+        self.job.wait().map_err(|_| ENDED.into())
     }
 }
 
