@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::flow::*;
+
 use std::time::{Duration, Instant};
 
 use autocbct::app::ConsoleApp;
@@ -14,91 +16,6 @@ use autocbct::app::workflow::StepState;
 use autocbct::app::{ConsoleOptions, files::ScriptedPicker};
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT as _, Queryable};
-
-/// How many pixels a screenshot of the live console may differ in from its record. The inline
-/// pipeline runs as many framesets as the machine manages before the picture is taken, so the
-/// sensor noise, the cloud, the frame number and the timings on screen differ between runs and
-/// machines: the screenshots are a record, the assertions are the test. CI measured 20 956
-/// differing pixels on `flow-off-target` (of 1 260 000) where this machine had passed under
-/// 20 000; a changed layout still differs in far more pixels than this.
-fn live_console_tolerance() -> egui_kittest::SnapshotOptions {
-    egui_kittest::SnapshotOptions::new().max_failed_pixels(40_000)
-}
-
-fn ort_available() -> bool {
-    if std::env::var_os("AUTOCBCT_REQUIRE_ORT").is_some() || autocbct::ml::runtime::locate().is_ok()
-    {
-        return true;
-    }
-    eprintln!(
-        "SKIPPED: ONNX Runtime is not available here (set AUTOCBCT_REQUIRE_ORT to fail instead)"
-    );
-    false
-}
-
-/// Steps the UI until `done` holds, sleeping between frames so background work (the test run)
-/// can finish; panics after `timeout`.
-fn step_until(
-    h: &mut Harness<'static, ConsoleApp>,
-    what: &str,
-    timeout: Duration,
-    done: impl Fn(&mut ConsoleApp) -> bool,
-) {
-    let start = Instant::now();
-    loop {
-        h.step();
-        if done(h.state_mut()) {
-            return;
-        }
-        assert!(
-            start.elapsed() < timeout,
-            "timed out waiting for {what}; status: {:?}",
-            h.state_mut().workflow_states()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Presses "Move to target" and lets the route check it starts finish before the next frame:
-/// the check runs on its own thread, and waiting for it without drawing frames keeps the frames
-/// that follow (and their screenshots) the same on every machine.
-fn press_move_to_target(h: &mut Harness<'static, ConsoleApp>) {
-    h.get_by_label("Move to target").click();
-    h.step();
-    let start = Instant::now();
-    while !h.state_mut().carm_panel().unwrap().route_check_ready() {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "timed out waiting for the route check"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-/// Steps until the route check that "Move to target" started is done (the move then sent or
-/// refused), and one frame more for the workflow bar to show it.
-fn wait_for_the_route_check(h: &mut Harness<'static, ConsoleApp>) {
-    step_until(h, "the route check", Duration::from_secs(60), |app| {
-        !app.carm_panel().unwrap().is_checking()
-    });
-    h.run_steps(1);
-}
-
-/// Steps until the workflow's first step, the patient model, is done.
-fn wait_for_the_patient_model(h: &mut Harness<'static, ConsoleApp>, what: &str) {
-    step_until(h, what, Duration::from_secs(120), |app| {
-        app.workflow_states().0[0] == StepState::Done
-    });
-}
-
-fn arrived(app: &mut ConsoleApp) -> bool {
-    app.carm_panel()
-        .is_some_and(|c| c.status == MoveStatus::Arrived)
-}
-
-fn start_scan_enabled(h: &Harness<'static, ConsoleApp>) -> bool {
-    !h.get_by_label("Start scan").accesskit_node().is_disabled()
-}
 
 /// Picks the right radial artery, moves the C-arm there (at 10× the simulated speed) and waits
 /// for the virtual test run that the arrival starts.
@@ -111,30 +28,6 @@ fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
     step_until(h, "the virtual test run", Duration::from_secs(180), |app| {
         app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
     });
-}
-
-/// Holds the source on frame `index` and waits for it on screen. How many frames the inline
-/// pipeline has run by the end of a background test run depends on the machine's speed, and
-/// each frame's sensor noise changes every pixel of the camera tiles: held, the tiles are the
-/// same on every machine.
-fn hold_frame(h: &mut Harness<'static, ConsoleApp>, index: u64) {
-    h.state_mut()
-        .live()
-        .expect("a live source")
-        .hold_frame(index);
-    step_until(h, "the held frame", Duration::from_secs(60), |app| {
-        app.live()
-            .and_then(|l| l.latest().cloned())
-            .is_some_and(|s| s.frameset.index == index)
-    });
-}
-
-/// Whether a message of the status log contains `text`.
-fn status_says(app: &mut ConsoleApp, text: &str) -> bool {
-    app.status()
-        .messages()
-        .iter()
-        .any(|m| m.text.contains(text))
 }
 
 /// Ticks `confirmation`, checks that Start scan is then enabled, starts the scan, and returns
@@ -159,28 +52,6 @@ fn confirm_and_start_the_scan(
 /// The console on the default scenario (lab-radial, its own seed), the pipeline inline.
 fn lab_radial_console() -> Harness<'static, ConsoleApp> {
     console_on("lab-radial")
-}
-
-/// The console on a scenario (a built-in name or a file) with its own seed, the pipeline
-/// inline.
-fn console_on(scenario: &str) -> Harness<'static, ConsoleApp> {
-    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
-        .unwrap()
-        .seed;
-    console_on_seed(scenario, seed)
-}
-
-/// The console on a scenario with a given seed, the pipeline inline.
-fn console_on_seed(scenario: &str, seed: u64) -> Harness<'static, ConsoleApp> {
-    let options = ConsoleOptions {
-        source: Some(SourceSpec::Sim {
-            scenario: scenario.into(),
-            seed,
-        }),
-        inline_pipeline: true,
-        ..Default::default()
-    };
-    common::console_harness([1400.0, 900.0], options, ScriptedPicker::default())
 }
 
 /// The console on lab-radial with the patient sliding `by_m` (across, along the table) from
@@ -625,130 +496,6 @@ fn move_the_table_by_hand(h: &mut Harness<'static, ConsoleApp>, joint: &str, by_
 /// pole 39 % of the way along. The console's watch sees it on the way ahead and stops the
 /// C-arm, says why, and shows where; the truth of the way the C-arm travelled has it clear of
 /// the pole.
-#[test]
-fn the_c_arm_stops_when_something_comes_back_into_its_way() {
-    if !common::gpu_available("workflow") || !ort_available() {
-        return;
-    }
-    let mut results = egui_kittest::SnapshotResults::new();
-    let mut h = console_on_seed("cluttered", 1000);
-    wait_for_the_patient_model(&mut h, "the cluttered patient model");
-    h.get_by_label("IV pole").click();
-    step_until(
-        &mut h,
-        "a frameset without the pole",
-        Duration::from_secs(120),
-        |app| app.live().and_then(|l| l.in_sync()).is_some(),
-    );
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    let start = h.state_mut().carm_panel().unwrap().state();
-    press_move_to_target(&mut h);
-    wait_for_the_route_check(&mut h);
-    let status = h.state_mut().carm_panel().unwrap().status.clone();
-    assert!(
-        matches!(status, MoveStatus::Moving { .. }),
-        "without the pole the way is clear: {status:?}"
-    );
-    let route = h
-        .state_mut()
-        .carm_panel()
-        .unwrap()
-        .last_route
-        .clone()
-        .unwrap()
-        .1;
-    // Someone wheels the pole back in as the C-arm sets off (the next frameset shows it).
-    {
-        let live = h.state_mut().live().unwrap();
-        let pole = live
-            .sim
-            .as_ref()
-            .and_then(|s| s.equipment.iter().position(|e| e.starts_with("IV pole")))
-            .expect("the cluttered room has an IV pole");
-        live.set_equipment(pole, true);
-    }
-    // Each frameset's check is let finish before the next frameset (here a check of the next
-    // 2 s of the way takes well under the 0.25 s between framesets; under a loaded test run it
-    // may not, and the test is about what the watch does, not how fast the machine is).
-    let start_wait = Instant::now();
-    while matches!(
-        h.state_mut().carm_panel().unwrap().status,
-        MoveStatus::Moving { .. }
-    ) {
-        while h.state_mut().move_watch().running() {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        h.step();
-        assert!(
-            start_wait.elapsed() < Duration::from_secs(180),
-            "timed out waiting for the stop"
-        );
-    }
-    let status = h.state_mut().carm_panel().unwrap().status.clone();
-    let MoveStatus::Stopped(why) = &status else {
-        panic!("the C-arm was not stopped: {status:?}");
-    };
-    assert!(why.contains("the way ahead"), "{why}");
-    assert!(why.contains("An object"), "{why}");
-    step_until(
-        &mut h,
-        "the C-arm to come to rest",
-        Duration::from_secs(60),
-        |app| !app.carm_panel().unwrap().is_moving(),
-    );
-    let app = h.state_mut();
-    assert!(
-        app.carm_panel().unwrap().refused_at().is_some(),
-        "the stop shows where"
-    );
-    assert!(status_says(app, "The C-arm was stopped"));
-    let stopped = app.carm_panel().unwrap().state();
-    // The truth, with the pole in the room: the whole route meets it, the way travelled does not.
-    let s = autocbct::sim::Scenario::by_name_or_path("cluttered").unwrap();
-    let sim = autocbct::sim::SimulatedSuite::new(s, 1000).unwrap();
-    let pole = |from: &autocbct::carm::SuiteState, to: &autocbct::carm::SuiteState, margin| {
-        let path = autocbct::sim::truth::path_states(from, to);
-        autocbct::sim::truth::collisions_along(&sim, &path, margin)
-            .obstacles
-            .into_iter()
-            .find(|o| o.name.starts_with("IV pole"))
-            .expect("the IV pole's truth")
-    };
-    assert!(
-        route.windows(2).any(|w| pole(&w[0], &w[1], 0.02).hit),
-        "the route meets the pole"
-    );
-    let travelled = {
-        let ahead = autocbct::app::move_watch::remaining(&route, &stopped);
-        let passed = route.len() - (ahead.len() - 1);
-        let mut t = route[..passed].to_vec();
-        t.push(stopped.clone());
-        t
-    };
-    let mut closest = f64::INFINITY;
-    for w in travelled.windows(2) {
-        let p = pole(&w[0], &w[1], 0.0);
-        assert!(!p.hit, "the C-arm touched the pole before it stopped");
-        closest = closest.min(p.min_distance_m.unwrap_or(f64::INFINITY));
-    }
-    let moved_deg = start
-        .carm
-        .iter()
-        .zip(&stopped.carm)
-        .map(|(a, b)| (b - a).abs().to_degrees())
-        .fold(0.0, f64::max);
-    eprintln!(
-        "stopped after {moved_deg:.1}° of C-arm travel, {:.1} cm from the pole at the closest (the truth measures within 10 cm), after {} checks of the way ahead; {why}",
-        closest * 100.0,
-        h.state_mut().move_watch().checks
-    );
-    h.run_steps(2);
-    h.snapshot_options("flow-stopped-on-the-way", &live_console_tolerance());
-    results.extend_harness(&mut h);
-    results.unwrap();
-}
-
 /// A collision hook that holds every check until the test opens its gate, then lets it pass.
 #[derive(Default)]
 struct GatedHook {

@@ -13,6 +13,7 @@ use super::status::Severity;
 use super::vtr_panel::VtrAction;
 use super::workflow::StepState;
 use crate::body::RoiId;
+use crate::carm::driver::Refusal;
 use crate::carm::system::SuiteState;
 use crate::cloud::PointCloud;
 use crate::vtr::hook::VtrHook;
@@ -234,38 +235,57 @@ impl ConsoleApp {
         (steps.clone().map(|(s, _)| s), steps.map(|(_, d)| d))
     }
 
-    /// While a move runs: offers each new frameset's room cloud to the move watch, and stops the
-    /// motion when the watch finds the way ahead no longer clear.
-    fn watch_the_way(&mut self) {
+    /// While a move or a scan run goes: offers each new frameset's room cloud to the move
+    /// watch, and stops the motion when the watch finds the way ahead no longer clear, or has
+    /// seen no new frameset for [`super::move_watch::BLIND_S`].
+    fn watch_the_way(&mut self, dt: f64) {
         let Some(carm) = &mut self.carm else { return };
-        let MoveStatus::Moving { id, .. } = carm.status else {
+        let Some((id, route)) = carm.watched_motion().map(|(id, r)| (id, r.to_vec())) else {
             self.flow.watch.reset();
             return;
         };
-        if let Some((checked, verdict)) = self.flow.watch.poll()
-            && checked == id
-            && let Err(refusal) = verdict
-        {
-            // A collision found, or a check that could not be made (a cloud the cameras broke):
-            // either way the way ahead is not vouched for.
+        let what = if carm.scan == Some(id) {
+            "scan"
+        } else {
+            "C-arm"
+        };
+        let latest = self.live.as_ref().and_then(|l| l.latest()).cloned();
+        let verdict = match self.flow.watch.poll() {
+            Some((checked, Err(refusal))) if checked == id => Some(refusal),
+            _ => None,
+        };
+        let blind = self
+            .flow
+            .watch
+            .blind(id, latest.as_ref().map(|s| s.frameset.index), dt);
+        // A collision found, or a check that could not be made (a cloud the cameras broke), or
+        // no new frameset to check: either way the way ahead is not vouched for.
+        let stop = verdict.or_else(|| {
+            blind.map(|silent_s| {
+                let paused = self.live.as_ref().is_some_and(|l| l.is_paused());
+                Refusal::because(format!(
+                    "the cameras showed nothing new for {silent_s:.1} s{}, so the way ahead was not watched",
+                    if paused { " (the source is paused)" } else { "" }
+                ))
+            })
+        });
+        if let Some(refusal) = stop {
             let why = refusal.reason.clone();
             self.status
-                .push(Severity::Warning, format!("The C-arm was stopped: {why}"));
+                .push(Severity::Warning, format!("The {what} was stopped: {why}"));
             carm.stop_for(why, Some(refusal));
             self.flow.watch.reset();
             return;
         }
-        if let (Some(snap), Some((_, route))) = (
-            self.live.as_ref().and_then(|l| l.latest()),
-            carm.last_route.as_ref(),
-        ) && let Some(captured) = &snap.captured
+        if let Some(snap) = latest
+            && let Some(captured) = &snap.captured
         {
             self.flow.watch.offer(
                 id,
                 snap.frameset.index,
                 snap.obstacle_cloud.clone(),
                 captured,
-                route,
+                &route,
                 carm.suite_arc(),
                 VtrConfig::default(),
             );
@@ -288,7 +308,7 @@ impl ConsoleApp {
         {
             *w = synced.as_ref().map(|s| s.obstacle_cloud.clone());
         }
-        self.watch_the_way();
+        self.watch_the_way(dt);
         let Some(carm) = &mut self.carm else { return };
         if let MoveStatus::Moving { id, .. } = carm.status
             && self.flow.last_move != Some(id)
@@ -314,8 +334,11 @@ impl ConsoleApp {
             }
             self.flow.equipment_seen = l.equipment_on.clone();
         }
+        // Not while the C-arm moves (a scan run): the run waits, and leaves the cores to the
+        // move watch.
         if self.flow.vtr_pending
             && !self.flow.vtr.running()
+            && !carm.is_moving()
             && let Some(snap) = &synced
             && let Some(protocol) = carm.protocol().cloned()
         {

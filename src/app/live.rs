@@ -140,6 +140,11 @@ impl LiveInput {
         self.worker.send(Command::Pause(self.paused));
     }
 
+    /// True while the source is paused (or held on a frame).
+    pub fn is_paused(&self) -> bool {
+        self.paused
+    }
+
     /// Holds the source on frame `index`: it jumps there and stays paused, the pipeline running
     /// on that frame again each tick (Play resumes from it). A review of one moment, and what
     /// the screenshot tests use so that the tiles' sensor noise does not depend on how many

@@ -8,6 +8,15 @@
 //! route that carries the table took half a second to check, too slow to stop for what came
 //! into the way right ahead.
 //!
+//! The same watch runs over a scan run (the spin the virtual test run cleared): a person who
+//! steps into the C's sweep during the spin stops it.
+//!
+//! A watch that sees nothing cannot vouch for the way: when no new frameset has come for
+//! [`BLIND_S`] of the console's time while the C-arm moves (the cameras went silent, the feed
+//! froze, the source was paused), the motion is stopped and says why. [`BLIND_S`] is the
+//! horizon of one check: by then the C-arm may be on a part of the way no check has seen since
+//! the room last changed.
+//!
 //! A check takes a few hundred milliseconds after the frameset's own latency, and the C-arm
 //! keeps moving meanwhile: the watch catches what comes into the way ahead of the C-arm, not
 //! what is struck the moment it appears. It is a second line behind the staff's eyes and the
@@ -27,6 +36,10 @@ const WAY_AHEAD_CLOSED: &str = "the cameras saw the way ahead close: ";
 /// How far ahead each check looks: what the joints can cover in this long at their full speeds.
 pub const HORIZON_S: f64 = 2.0;
 
+/// How long the C-arm may move without a new frameset before it is stopped, seconds of the
+/// console's clock: one check's horizon.
+pub const BLIND_S: f64 = HORIZON_S;
+
 /// The watch over one move at a time.
 #[derive(Default)]
 pub struct MoveWatch {
@@ -37,6 +50,8 @@ pub struct MoveWatch {
     /// Checks finished for the move watched (the panel's figure).
     pub checks: usize,
     watched: Option<u64>,
+    /// The newest frameset seen during the move watched, and the console's seconds since.
+    heard: Option<(u64, f64)>,
 }
 
 impl MoveWatch {
@@ -54,11 +69,7 @@ impl MoveWatch {
         suite: Arc<Suite>,
         config: VtrConfig,
     ) {
-        if self.watched != Some(move_id) {
-            self.watched = Some(move_id);
-            self.checks = 0;
-            self.job = None;
-        }
+        self.watch(move_id);
         if self.job.is_some() || self.last == Some((move_id, index)) {
             return;
         }
@@ -83,6 +94,32 @@ impl MoveWatch {
         }
     }
 
+    /// Starts watching `move_id` when it is not the move watched: its checks and its silence
+    /// count from now.
+    fn watch(&mut self, move_id: u64) {
+        if self.watched != Some(move_id) {
+            self.watched = Some(move_id);
+            self.checks = 0;
+            self.job = None;
+            self.heard = None;
+        }
+    }
+
+    /// Counts the console's `dt_s` while the move `move_id` runs, with the newest frameset's
+    /// index (`None`: none yet). Returns how long no new frameset has come, once that exceeds
+    /// [`BLIND_S`]: the watch is blind and the motion must stop.
+    pub fn blind(&mut self, move_id: u64, newest: Option<u64>, dt_s: f64) -> Option<f64> {
+        self.watch(move_id);
+        let silent_s = match (self.heard, newest) {
+            // The first frame of the move: the frameset it started with is the last heard.
+            (None, _) => 0.0,
+            (Some((seen, _)), Some(index)) if index != seen => 0.0,
+            (Some((_, s)), _) => s + dt_s,
+        };
+        self.heard = Some((newest.unwrap_or(u64::MAX), silent_s));
+        (silent_s > BLIND_S).then_some(silent_s)
+    }
+
     /// A finished check: the move it was for and its verdict.
     pub fn poll(&mut self) -> Option<(u64, Result<(), Refusal>)> {
         let (id, job) = self.job.as_mut()?;
@@ -101,6 +138,7 @@ impl MoveWatch {
     pub fn reset(&mut self) {
         self.job = None;
         self.watched = None;
+        self.heard = None;
     }
 
     /// True while a check runs (a finished one's verdict waits for [`Self::poll`]).
@@ -181,6 +219,40 @@ pub fn within(ahead: &[SuiteState], velocity_per_s: &[f64], horizon_s: f64) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_watch_is_blind_once_no_new_frameset_came_for_its_horizon() {
+        let mut w = MoveWatch::default();
+        assert_eq!(w.blind(1, Some(10), 0.25), None, "the move starts");
+        // New framesets every frame: never blind, however long the move.
+        for i in 11..40 {
+            assert_eq!(w.blind(1, Some(i), 0.25), None);
+        }
+        // The feed freezes on 39: blind once more than BLIND_S has passed.
+        let mut frames = 0;
+        let silent = loop {
+            frames += 1;
+            if let Some(s) = w.blind(1, Some(39), 0.25) {
+                break s;
+            }
+            assert!(frames < 100);
+        };
+        assert_eq!(frames, (BLIND_S / 0.25) as usize + 1);
+        assert!(silent > BLIND_S && silent <= BLIND_S + 0.25, "{silent}");
+        // A new frameset ends the silence; a new move starts counting afresh.
+        assert_eq!(w.blind(1, Some(40), 0.25), None);
+        for _ in 0..4 {
+            assert_eq!(
+                w.blind(2, None, 0.25),
+                None,
+                "no frameset yet is silence too"
+            );
+        }
+        assert!(
+            (0..8).any(|_| w.blind(2, None, 0.25).is_some()),
+            "and it ends in a stop"
+        );
+    }
 
     fn s(c: f64, t: f64) -> SuiteState {
         SuiteState {

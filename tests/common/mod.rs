@@ -7,6 +7,8 @@
 
 #![allow(dead_code)]
 
+pub mod flow;
+
 use autocbct::app::{ConsoleApp, ConsoleOptions, files::ScriptedPicker};
 use eframe::egui_wgpu;
 use egui_kittest::Harness;

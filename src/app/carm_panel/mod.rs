@@ -110,6 +110,8 @@ pub struct CArmPanel {
     pub preview: Option<SuiteState>,
     /// The scan run in progress, if one was started.
     pub scan: Option<u64>,
+    /// The scan run's waypoints (the protocol's trajectory), for the move watch.
+    scan_route: Vec<SuiteState>,
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
     /// The route being checked before it is sent.
     checking: Option<RouteCheck>,
@@ -162,6 +164,7 @@ impl CArmPanel {
             moved_s: 0.0,
             preview: None,
             scan: None,
+            scan_route: Vec::new(),
             hook: None,
             checking: None,
             refused_at: None,
@@ -344,7 +347,19 @@ impl CArmPanel {
         };
         let id = self.driver.run_trajectory(&req)?;
         self.scan = Some(id);
+        self.scan_route = trajectory.iter().map(|(_, s)| s.clone()).collect();
         Ok(id)
+    }
+
+    /// The motion the console watches while it runs, with its id: a move to the target (its
+    /// route from where it started) or a scan run (its trajectory's waypoints).
+    pub fn watched_motion(&self) -> Option<(u64, &[SuiteState])> {
+        if let MoveStatus::Moving { id, .. } = self.status {
+            return self.last_route.as_ref().map(|(_, r)| (id, r.as_slice()));
+        }
+        let id = self.scan?;
+        let s = self.driver.state();
+        (s.moving && s.move_id == Some(id)).then_some((id, self.scan_route.as_slice()))
     }
 
     /// Installs the collision check every move and scan run must pass.

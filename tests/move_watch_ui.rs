@@ -1,0 +1,338 @@
+//! The move watch, scripted through the real console: while the C-arm moves to its target or
+//! runs a scan, each new frameset's room cloud is checked against the way ahead, and the motion
+//! is stopped when something comes into it (checked against the simulator's truth of the way
+//! travelled), or when the cameras show nothing new for the watch's horizon.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use autocbct::app::carm_panel::MoveStatus;
+use autocbct::app::move_watch::BLIND_S;
+use autocbct::carm::SuiteState;
+use common::flow::*;
+use egui_kittest::kittest::Queryable;
+
+/// The simulator's truth for the IV pole of the cluttered room with `seed`, along the straight
+/// joint-space path `from` → `to`: whether the C-arm or the table come within `margin_m`, and
+/// how close they come.
+fn iv_pole_truth(
+    seed: u64,
+) -> impl Fn(&SuiteState, &SuiteState, f64) -> autocbct::sim::truth::ObstacleHit {
+    let s = autocbct::sim::Scenario::by_name_or_path("cluttered").unwrap();
+    let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
+    move |from, to, margin_m| {
+        let path = autocbct::sim::truth::path_states(from, to);
+        autocbct::sim::truth::collisions_along(&sim, &path, margin_m)
+            .obstacles
+            .into_iter()
+            .find(|o| o.name.starts_with("IV pole"))
+            .expect("the IV pole's truth")
+    }
+}
+
+/// The way travelled along `route` to where the C-arm stopped: the waypoints passed, then the
+/// stop.
+fn travelled(route: &[SuiteState], stopped: &SuiteState) -> Vec<SuiteState> {
+    let ahead = autocbct::app::move_watch::remaining(route, stopped);
+    let passed = route.len() - (ahead.len() - 1);
+    let mut t = route[..passed].to_vec();
+    t.push(stopped.clone());
+    t
+}
+
+/// Steps while `running` holds, letting each frameset's check of the way ahead finish before
+/// the next frameset (a check of the next 2 s takes well under the 0.25 s between framesets
+/// here; under a loaded test run it may not, and the tests are about what the watch does, not
+/// how fast the machine is).
+fn step_with_the_watch(
+    h: &mut egui_kittest::Harness<'static, autocbct::app::ConsoleApp>,
+    running: impl Fn(&mut autocbct::app::ConsoleApp) -> bool,
+) {
+    let start = Instant::now();
+    while running(h.state_mut()) {
+        while h.state_mut().move_watch().running() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        h.step();
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "timed out waiting for the stop"
+        );
+    }
+}
+
+/// Takes the cluttered room's IV pole out (a scenario control) and waits for a frameset
+/// without it; returns the pole's equipment index.
+fn take_the_iv_pole_out(
+    h: &mut egui_kittest::Harness<'static, autocbct::app::ConsoleApp>,
+) -> usize {
+    h.get_by_label("IV pole").click();
+    step_until(
+        h,
+        "a frameset without the pole",
+        Duration::from_secs(120),
+        |app| app.live().and_then(|l| l.in_sync()).is_some(),
+    );
+    h.state_mut()
+        .live()
+        .unwrap()
+        .sim
+        .as_ref()
+        .and_then(|s| s.equipment.iter().position(|e| e.starts_with("IV pole")))
+        .expect("the cluttered room has an IV pole")
+}
+
+#[test]
+fn the_c_arm_stops_when_something_comes_back_into_its_way() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = console_on_seed("cluttered", 1000);
+    wait_for_the_patient_model(&mut h, "the cluttered patient model");
+    let pole = take_the_iv_pole_out(&mut h);
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    let start = h.state_mut().carm_panel().unwrap().state();
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    assert!(
+        matches!(status, MoveStatus::Moving { .. }),
+        "without the pole the way is clear: {status:?}"
+    );
+    let route = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .last_route
+        .clone()
+        .unwrap()
+        .1;
+    // Someone wheels the pole back in as the C-arm sets off (the next frameset shows it).
+    h.state_mut().live().unwrap().set_equipment(pole, true);
+    step_with_the_watch(&mut h, |app| {
+        matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
+    });
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let MoveStatus::Stopped(why) = &status else {
+        panic!("the C-arm was not stopped: {status:?}");
+    };
+    assert!(why.contains("the way ahead"), "{why}");
+    assert!(why.contains("An object"), "{why}");
+    step_until(
+        &mut h,
+        "the C-arm to come to rest",
+        Duration::from_secs(60),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
+    let app = h.state_mut();
+    assert!(
+        app.carm_panel().unwrap().refused_at().is_some(),
+        "the stop shows where"
+    );
+    assert!(status_says(app, "The C-arm was stopped"));
+    let stopped = app.carm_panel().unwrap().state();
+    // The truth, with the pole in the room: the whole route meets it, the way travelled does not.
+    let truth = iv_pole_truth(1000);
+    assert!(
+        route.windows(2).any(|w| truth(&w[0], &w[1], 0.02).hit),
+        "the route meets the pole"
+    );
+    let mut closest = f64::INFINITY;
+    for w in travelled(&route, &stopped).windows(2) {
+        let p = truth(&w[0], &w[1], 0.0);
+        assert!(!p.hit, "the C-arm touched the pole before it stopped");
+        closest = closest.min(p.min_distance_m.unwrap_or(f64::INFINITY));
+    }
+    let moved_deg = start
+        .carm
+        .iter()
+        .zip(&stopped.carm)
+        .map(|(a, b)| (b - a).abs().to_degrees())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "stopped after {moved_deg:.1}° of C-arm travel, {:.1} cm from the pole at the closest (the truth measures within 10 cm), after {} checks of the way ahead; {why}",
+        closest * 100.0,
+        h.state_mut().move_watch().checks
+    );
+    h.run_steps(2);
+    h.snapshot_options("flow-stopped-on-the-way", &live_console_tolerance());
+    results.extend_harness(&mut h);
+    results.unwrap();
+}
+
+/// The scan run is watched as a move is: cleared by its test run without the IV pole, the head
+/// spin is stopped when the pole is wheeled back into its sweep, before it reaches the pole.
+#[test]
+fn a_scan_stops_when_the_iv_pole_comes_back_into_its_sweep() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    let mut results = egui_kittest::SnapshotResults::new();
+    // Seed 6: the head protocol's sweep meets only the IV pole (see workflow_ui).
+    let mut h = console_on_seed("cluttered", 6);
+    wait_for_the_patient_model(&mut h, "the cluttered patient model");
+    let pole = take_the_iv_pole_out(&mut h);
+    h.get_by_label("Head top").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    press_move_to_target(&mut h);
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(&mut h, "the test run", Duration::from_secs(180), |app| {
+        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
+    });
+    assert!(
+        h.state_mut().vtr_panel().clear(),
+        "clear without the pole: {:?}",
+        h.state_mut().workflow_states()
+    );
+    h.run_steps(2);
+    assert!(start_scan_enabled(&h), "Start scan is enabled");
+    let sweep: Vec<SuiteState> = h
+        .state_mut()
+        .vtr_panel()
+        .outcome
+        .as_ref()
+        .unwrap()
+        .trajectory
+        .iter()
+        .map(|(_, s)| s.clone())
+        .collect();
+    // The spin at its own speed (8 s for 200°), and the pole wheeled back in as it starts.
+    h.state_mut().carm_panel().unwrap().sim_speed = 1.0;
+    h.get_by_label("Start scan").click();
+    h.step();
+    assert!(status_says(h.state_mut(), "Scan head-cbct-200 started"));
+    h.state_mut().live().unwrap().set_equipment(pole, true);
+    step_with_the_watch(&mut h, |app| {
+        app.carm_panel().unwrap().watched_motion().is_some()
+    });
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let MoveStatus::Stopped(why) = &status else {
+        panic!("the scan was not stopped: {status:?}");
+    };
+    assert!(why.contains("the way ahead"), "{why}");
+    step_until(
+        &mut h,
+        "the C-arm at rest",
+        Duration::from_secs(60),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
+    assert!(status_says(h.state_mut(), "The scan was stopped"));
+    assert!(
+        h.state_mut().carm_panel().unwrap().refused_at().is_some(),
+        "the stop shows where"
+    );
+    let stopped = h.state_mut().carm_panel().unwrap().state();
+    let truth = iv_pole_truth(6);
+    assert!(
+        sweep.windows(2).any(|w| truth(&w[0], &w[1], 0.02).hit),
+        "the sweep meets the pole"
+    );
+    for w in travelled(&sweep, &stopped).windows(2) {
+        assert!(
+            !truth(&w[0], &w[1], 0.0).hit,
+            "the C-arm touched the pole before the scan stopped"
+        );
+    }
+    let spun_deg = sweep[0]
+        .carm
+        .iter()
+        .zip(&stopped.carm)
+        .map(|(a, b)| (b - a).abs().to_degrees())
+        .fold(0.0, f64::max);
+    // Where along the sweep the truth first has the C-arm within 2 cm of the pole.
+    let contact_deg = sweep.windows(2).find_map(|w| {
+        let f = truth(&w[0], &w[1], 0.02).first_hit_s?;
+        let at = autocbct::vtr::trajectory::interpolate(&w[0], &w[1], f);
+        Some(
+            sweep[0]
+                .carm
+                .iter()
+                .zip(&at.carm)
+                .map(|(a, b)| (b - a).abs().to_degrees())
+                .fold(0.0, f64::max),
+        )
+    });
+    let contact_deg = contact_deg.expect("the truth says where the sweep meets the pole");
+    assert!(
+        spun_deg < contact_deg,
+        "stopped after {spun_deg:.1}°, the pole is met at {contact_deg:.1}°"
+    );
+    eprintln!(
+        "the scan stopped after {spun_deg:.1}° of its 200°; the truth meets the pole (2 cm) at {contact_deg:.1}°; {why}"
+    );
+    h.run_steps(2);
+    h.snapshot_options("flow-scan-stopped", &live_console_tolerance());
+    results.extend_harness(&mut h);
+    results.unwrap();
+}
+
+/// A watch that sees nothing cannot vouch for the way: the camera feed freezes (the source is
+/// held on one frame) while the C-arm moves, and the motion stops once no new frameset has come
+/// for the watch's horizon.
+#[test]
+fn a_move_stops_when_the_camera_feed_freezes() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    let mut h = console_on("lab-radial");
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    // The simulated clock at the wall's speed: the move takes longer than the watch's horizon.
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    assert!(
+        matches!(
+            h.state_mut().carm_panel().unwrap().status,
+            MoveStatus::Moving { .. }
+        ),
+        "the move was sent"
+    );
+    let frozen = h
+        .state_mut()
+        .live()
+        .unwrap()
+        .latest()
+        .unwrap()
+        .frameset
+        .index;
+    h.state_mut().live().unwrap().hold_frame(frozen);
+    let mut frames = 0;
+    while matches!(
+        h.state_mut().carm_panel().unwrap().status,
+        MoveStatus::Moving { .. }
+    ) {
+        h.step();
+        frames += 1;
+        assert!(frames < 40, "the C-arm kept moving on a frozen feed");
+    }
+    // kittest's frames are 0.25 s of the console's clock; the first may still bring the
+    // frameset that was being made when the feed froze.
+    let blind_frames = (BLIND_S / 0.25) as usize + 1;
+    assert!(
+        (blind_frames..=blind_frames + 2).contains(&frames),
+        "stopped after {frames} frames of 0.25 s"
+    );
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let MoveStatus::Stopped(why) = &status else {
+        panic!("the C-arm was not stopped: {status:?}");
+    };
+    assert!(why.contains("showed nothing new"), "{why}");
+    assert!(why.contains("the source is paused"), "{why}");
+    assert!(status_says(h.state_mut(), "The C-arm was stopped"));
+    step_until(
+        &mut h,
+        "the C-arm at rest",
+        Duration::from_secs(60),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
+    assert_ne!(
+        h.state_mut().carm_panel().unwrap().status,
+        MoveStatus::Arrived
+    );
+    eprintln!("stopped {frames} frames after the feed froze: {why}");
+}
