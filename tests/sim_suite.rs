@@ -108,7 +108,7 @@ fn the_rooms_start_with_the_equipment_clear_of_the_c_arm() {
     let sim = suite("cluttered", 3);
     let mut start = sim.initial_state.clone();
     autocbct::carm::plan::apply_protocol_start(&sim.suite, &mut start, &sim.protocol).unwrap();
-    let spin = collisions(&sim, &start, 0.02);
+    let spin = collisions(&sim, &start, &sim.protocol, 0.02);
     assert!(
         spin.obstacles
             .iter()

@@ -73,7 +73,7 @@ fn random_cluttered(seed: u64, margin_m: f64) -> (SimulatedSuite, autocbct::carm
     }
     for _ in 0..50 {
         let (sim, start) = setup(s.clone(), seed);
-        let at_start = collisions(&sim, &start, margin_m + 0.03);
+        let at_start = collisions(&sim, &start, &sim.protocol, margin_m + 0.03);
         let touching: Vec<usize> = at_start
             .obstacles
             .iter()
@@ -136,7 +136,7 @@ fn score_cluttered_seed(seed: u64, cfg: &VtrConfig) -> SeedScore {
     let c = render(sim, start);
     let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
     let r = run(&c.cloud, &c.sim.suite, &traj, cfg).unwrap();
-    let truth = collisions(&c.sim, &c.start, f64::from(cfg.margin_m));
+    let truth = collisions(&c.sim, &c.start, &c.sim.protocol, f64::from(cfg.margin_m));
     let meshes = world_meshes(&c);
     // Recall: every obstacle that truly comes within the margin is touched by a region.
     let mut scenario_found = 0;
@@ -274,7 +274,7 @@ fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
     let c = case(s, 2);
     let traj = protocol_trajectory(&c.sim.suite, &c.start, &c.sim.protocol);
     let r = run(&c.cloud, &c.sim.suite, &traj, &VtrConfig::default()).unwrap();
-    let truth = collisions(&c.sim, &c.start, 0.02);
+    let truth = collisions(&c.sim, &c.start, &c.sim.protocol, 0.02);
     let truly: Vec<&str> = truth
         .obstacles
         .iter()
@@ -301,7 +301,7 @@ fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
     s.equipment[0].position_m = [-0.70, 0.0];
     s.equipment[0].jitter_m = 0.0;
     let c = case(s, 1);
-    let truth = collisions(&c.sim, &c.start, 0.02);
+    let truth = collisions(&c.sim, &c.start, &c.sim.protocol, 0.02);
     assert!(
         truth
             .obstacles

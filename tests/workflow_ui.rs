@@ -885,7 +885,9 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
     let s = autocbct::sim::Scenario::by_name_or_path("lab-head").unwrap();
     let seed = s.seed;
     let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
-    let truth = autocbct::sim::truth::collisions(&sim, &start, 0.02);
+    // The truth of the protocol the console's test run swept, the panel's.
+    let protocol = app.carm_panel().unwrap().protocol().unwrap().clone();
+    let truth = autocbct::sim::truth::collisions(&sim, &start, &protocol, 0.02);
     let truly_hit: Vec<_> = truth.obstacles.iter().filter(|o| o.hit).collect();
     let clear = app.vtr_panel().clear();
     eprintln!(

@@ -471,7 +471,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     if fp > 0 {
         writeln!(
             md,
-            "- The test run raised {fp} false alarm(s): it confirms a region when one of its measured points (the room cloud's, or the table model's sampled at 4 mm) comes within the margin plus 3 mm of the C-arm's mesh, the 3 mm allowing for depth noise, while the truth counts only obstacles within the margin itself. So obstacles a few millimetres beyond the margin are flagged: conservative by design."
+            "- The test run raised {fp} false alarm(s): it confirms a region when one of its measured points (the room cloud's, or the table model's sampled at 4 mm) comes within the margin plus 5 mm of the C-arm's mesh, the 5 mm allowing for depth noise and the silhouettes of thin things the cameras trim, while the truth counts only obstacles within the margin itself. So obstacles a few millimetres beyond the margin are flagged: conservative by design."
         )?;
     }
     writeln!(

@@ -339,7 +339,7 @@ fn run_one(
             let t1 = Instant::now();
             let v = autocbct::vtr::run(&cloud, suite, &traj, &autocbct::vtr::VtrConfig::default())?;
             let compute_ms = t1.elapsed().as_secs_f64() * 1e3;
-            let truth = autocbct::sim::truth::collisions(sim, at, 0.02);
+            let truth = autocbct::sim::truth::collisions(sim, at, protocols[2], 0.02);
             result.vtr = Some(eval_report::VtrRun {
                 detected: v.verdict == autocbct::vtr::Verdict::Collision,
                 truly_hit: truth.obstacles.iter().any(|o| o.hit),

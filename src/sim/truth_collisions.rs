@@ -8,6 +8,7 @@ use glam::Vec3;
 
 use super::suite::SimulatedSuite;
 use super::world::ObjectKind;
+use crate::carm::protocol::Protocol;
 use crate::carm::system::SuiteState;
 
 /// One obstacle's truth for the protocol's sweep.
@@ -39,9 +40,13 @@ pub struct CollisionTruth {
     pub obstacles: Vec<ObstacleHit>,
 }
 
-/// The protocol's joint states: at most 1° of propeller (or roll) between consecutive steps.
-pub fn protocol_states(sim: &SimulatedSuite, start: &SuiteState) -> Vec<(f64, SuiteState)> {
-    let p = &sim.protocol;
+/// A protocol's joint states from `start`: at most 1° of propeller (or roll) between
+/// consecutive steps.
+pub fn protocol_states(
+    sim: &SimulatedSuite,
+    start: &SuiteState,
+    p: &Protocol,
+) -> Vec<(f64, SuiteState)> {
     let span = ["propeller", "roll"]
         .iter()
         .filter_map(|j| p.range(j))
@@ -63,10 +68,16 @@ pub fn protocol_states(sim: &SimulatedSuite, start: &SuiteState) -> Vec<(f64, Su
 /// A parry mesh with its room-frame bounding box.
 type MeshWithBounds = (parry3d::shape::TriMesh, Vec3, Vec3);
 
-/// Computes the true collisions of the scenario's protocol from `start` (the C-arm positioned,
-/// the protocol's start joints applied), at the given margin.
-pub fn collisions(sim: &SimulatedSuite, start: &SuiteState, margin_m: f64) -> CollisionTruth {
-    collisions_along(sim, &protocol_states(sim, start), margin_m)
+/// Computes the true collisions of `protocol`'s sweep from `start` (the C-arm positioned, the
+/// protocol's start joints applied), at the given margin. The protocol is named, not taken from
+/// the scenario: a test run of one protocol must be judged against the truth of that one.
+pub fn collisions(
+    sim: &SimulatedSuite,
+    start: &SuiteState,
+    protocol: &Protocol,
+    margin_m: f64,
+) -> CollisionTruth {
+    collisions_along(sim, &protocol_states(sim, start, protocol), margin_m)
 }
 
 /// The joint states of a move from `from` to `to` as the controller makes it (every joint

@@ -21,9 +21,14 @@ use super::surface::LinkMeshes;
 /// surface is measured, not just its voxels).
 pub(super) const TABLE_FINE_M: f32 = 0.004;
 
-/// What a measured point may be nearer than it looks (the depth noise), metres: a point this far
-/// beyond the margin still confirms a region.
-pub(super) const POINT_TOLERANCE_M: f32 = 0.003;
+/// What a measured point may be nearer than it looks, metres: a point this far beyond the margin
+/// still confirms a region. It allows for the depth noise and for what the cameras do not see of
+/// thin things: the flying-pixel filter trims a thin object's silhouette, so the IV pole's
+/// hooks (12 mm across) were measured 6 mm farther than they are. With 3 mm the evaluation's
+/// test runs missed two such poles the truth had 1.7–1.8 cm from the C-arc; with 5 mm they
+/// found all 21 collisions of the 60 runs, with no false alarm there or in 60 runs on other
+/// seeds (2000–2059).
+pub(super) const POINT_TOLERANCE_M: f32 = 0.005;
 
 /// The smallest exact distance from the links' meshes, over up to 25 of the poses, to up to a
 /// hundred of the points (a region's voxel centres); it stops as soon as one is within `enough`.
