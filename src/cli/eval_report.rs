@@ -61,6 +61,9 @@ pub struct VtrRun {
     pub detected: bool,
     /// The truth has an obstacle within the margin of the sweep.
     pub truly_hit: bool,
+    /// The truth's smallest clearance between the C-arm and an obstacle over the sweep, metres
+    /// (`None`: nothing within the margin plus 10 cm).
+    pub truth_clearance_m: Option<f64>,
     /// Compute time, milliseconds.
     pub compute_ms: f64,
     /// The protocol's rotation, seconds.
@@ -468,10 +471,32 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
             )?;
         }
     }
+    // The truth's clearance in the runs the test run got wrong: how far from the margin they are.
+    let clearances = |wrong: &dyn Fn(&VtrRun) -> bool| -> String {
+        let mut c: Vec<String> = r
+            .runs
+            .iter()
+            .filter_map(|run| run.vtr.as_ref().filter(|v| wrong(v)))
+            .map(|v| match v.truth_clearance_m {
+                Some(m) => format!("{:.1}", m * 100.0),
+                None => "over 12".into(),
+            })
+            .collect();
+        c.sort();
+        c.join(", ")
+    };
     if fp > 0 {
         writeln!(
             md,
-            "- The test run raised {fp} false alarm(s): it confirms a region when one of its measured points (the room cloud's, or the table model's sampled at 4 mm) comes within the margin plus 5 mm of the C-arm's mesh, the 5 mm allowing for depth noise and the silhouettes of thin things the cameras trim, while the truth counts only obstacles within the margin itself. So obstacles a few millimetres beyond the margin are flagged: conservative by design."
+            "- The test run raised {fp} false alarm(s): it confirms a region when one of its measured points (the room cloud's, or the table model's sampled at 4 mm) comes within the margin plus 5 mm of the C-arm's mesh, the 5 mm allowing for depth noise and the silhouettes of thin things the cameras trim, while the truth counts only obstacles within the margin itself. So obstacles a few millimetres beyond the margin are flagged: conservative by design. In those runs the truth has the C-arm pass {} cm from the nearest obstacle (the margin: 2 cm).",
+            clearances(&|v| v.detected && !v.truly_hit)
+        )?;
+    }
+    if fneg > 0 {
+        writeln!(
+            md,
+            "- The test run missed {fneg} collision(s) of the truth: there the truth has the C-arm come {} cm from an obstacle (the margin: 2 cm).",
+            clearances(&|v| !v.detected && v.truly_hit)
         )?;
     }
     writeln!(

@@ -11,7 +11,7 @@
 //! target in the X–Y plane (cm; `inf` when the planner refused the move, empty when the target
 //! was not found), whether the depth refinement placed it and the 95 % radius the console
 //! stated with it (cm); the test run's outcome (a collision reported, one in the truth; compute
-//! ms); the radial artery's error for each variant of the ablation; and per target, whether
+//! ms; the truth's smallest clearance of the sweep, cm, empty beyond 12 cm); the radial artery's error for each variant of the ablation; and per target, whether
 //! the collision hook refused the move and whether its path collides in the truth.
 
 use std::fmt::Write as _;
@@ -26,7 +26,7 @@ const HEADER: &str = "scenario,seed,table_height_offset_cm,table_longitudinal_of
 propeller_start_deg,s1_pck10,s1_pck15,s1_px,s2_mean_cm,\
 rf_error_xy_cm,rf_from_depth,rf_radius95_cm,rw_error_xy_cm,rw_from_depth,rw_radius95_cm,\
 head_top_error_xy_cm,head_top_from_depth,head_top_radius95_cm,\
-vtr_detected,vtr_truly_hit,vtr_ms";
+vtr_detected,vtr_truly_hit,vtr_ms,vtr_truth_clearance_cm";
 
 /// A length in metres as centimetres with two decimals; empty when there is none, `inf`
 /// when the planner refused the move.
@@ -73,13 +73,14 @@ fn row(run: &RunResult) -> String {
         Some(v) => {
             let _ = write!(
                 line,
-                ",{},{},{:.1}",
+                ",{},{},{:.1},{}",
                 u8::from(v.detected),
                 u8::from(v.truly_hit),
-                v.compute_ms
+                v.compute_ms,
+                cm(v.truth_clearance_m)
             );
         }
-        None => line.push_str(",,,"),
+        None => line.push_str(",,,,"),
     }
     for rw in run.ablation_rw_m.iter().skip(1) {
         line.push(',');
@@ -177,7 +178,7 @@ mod tests {
         let text = csv(&r);
         let lines: Vec<&str> = text.lines().collect();
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 21 + ABLATION.len() - 1 + 6);
+        assert_eq!(columns, 22 + ABLATION.len() - 1 + 6);
         assert!(
             lines[0]
                 .split(',')

@@ -343,6 +343,11 @@ fn run_one(
             result.vtr = Some(eval_report::VtrRun {
                 detected: v.verdict == autocbct::vtr::Verdict::Collision,
                 truly_hit: truth.obstacles.iter().any(|o| o.hit),
+                truth_clearance_m: truth
+                    .obstacles
+                    .iter()
+                    .filter_map(|o| o.min_distance_m)
+                    .reduce(f64::min),
                 compute_ms,
                 physical_s: traj.last().map_or(0.0, |(t, _)| *t),
             });
