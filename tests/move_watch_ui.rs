@@ -11,7 +11,7 @@ use autocbct::app::carm_panel::MoveStatus;
 use autocbct::app::move_watch::BLIND_S;
 use autocbct::carm::SuiteState;
 use common::flow::*;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT as _, Queryable};
 
 /// The simulator's truth for the IV pole of the cluttered room with `seed`, along the straight
 /// joint-space path `from` → `to`: whether the C-arm or the table come within `margin_m`, and
@@ -335,4 +335,23 @@ fn a_move_stops_when_the_camera_feed_freezes() {
         MoveStatus::Arrived
     );
     eprintln!("stopped {frames} frames after the feed froze: {why}");
+    // Still paused, the move is held (the room cloud it would be checked against is old), and
+    // says why; playing again releases it.
+    let hold = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .hold()
+        .map(str::to_owned)
+        .expect("held while the source is paused");
+    assert!(hold.contains("paused") && hold.contains("Play"), "{hold}");
+    h.run_steps(1);
+    assert!(
+        h.get_by_label("Move to target")
+            .accesskit_node()
+            .is_disabled()
+    );
+    h.state_mut().live().unwrap().play();
+    h.run_steps(2);
+    assert_eq!(h.state_mut().carm_panel().unwrap().hold(), None, "released");
 }

@@ -36,6 +36,8 @@ fn confirm_and_start_the_scan(
     h: &mut Harness<'static, ConsoleApp>,
     confirmation: &str,
 ) -> Vec<String> {
+    // A source held for a screenshot plays again: the scan needs the cameras.
+    h.state_mut().live().unwrap().play();
     h.get_by_label(confirmation).click();
     h.run_steps(2);
     assert!(start_scan_enabled(h), "confirmed, Start scan is enabled");
@@ -460,6 +462,8 @@ fn isocenter_off_the_radial_artery_cm(app: &mut ConsoleApp) -> Option<f64> {
 /// Presses "Move to target", waits for the arrival and a frameset made there, and checks that
 /// the isocenter is within 3 cm of the right radial artery's truth (X–Y).
 fn move_and_arrive_on_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
+    // A source held for a screenshot plays again: the move needs the cameras.
+    h.state_mut().live().unwrap().play();
     press_move_to_target(h);
     step_until(h, "the arrival", Duration::from_secs(120), arrived);
     step_until(
@@ -604,7 +608,9 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
         "the C-arm and the table stayed where they were"
     );
 
-    // Pressed again, the (now open) check passes and the move is sent.
+    // Pressed again, with the source playing (held this long, it holds the move), the (now
+    // open) check passes and the move is sent.
+    h.state_mut().live().unwrap().play();
     press_move_to_target(&mut h);
     wait_for_the_route_check(&mut h);
     let status = h.state_mut().carm_panel().unwrap().status.clone();

@@ -39,6 +39,9 @@ pub struct Flow {
     pub watch: super::move_watch::MoveWatch,
     /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
     pub interactions: usize,
+    /// How long the camera source has been paused, seconds of the console's clock (0 while it
+    /// runs).
+    pub(super) paused_s: f64,
     /// The scan run was sent.
     pub scan_sent: bool,
     /// The collision regions the operator accepted when overriding the test run (room-frame
@@ -319,6 +322,10 @@ impl ConsoleApp {
 
     /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation.
     pub(super) fn flow_tick(&mut self, dt: f64) {
+        self.flow.paused_s = match &self.live {
+            Some(l) if l.is_paused() => self.flow.paused_s + dt,
+            _ => 0.0,
+        };
         self.follow_tick();
         let Some(carm) = &mut self.carm else { return };
         let state = carm.state();
@@ -445,6 +452,7 @@ impl ConsoleApp {
             .carm
             .as_ref()
             .is_some_and(|c| c.status == MoveStatus::Arrived);
+        self.flow.vtr.held = self.scan_held();
         match self.flow.vtr.ui(ui, can_scan) {
             VtrAction::None => {}
             VtrAction::RunAgain => self.run_test_again(),
@@ -452,8 +460,20 @@ impl ConsoleApp {
         }
     }
 
+    /// Why the scan run is held apart from the test run's outcome: the camera source paused
+    /// for more than [`super::target_follow::SILENT_S`] (the room the test run saw may have
+    /// changed since, and the move watch would see nothing of the spin).
+    fn scan_held(&self) -> Option<String> {
+        super::target_follow::paused_hold(self.flow.paused_s)
+    }
+
     /// Sends the protocol's rotation to the C-arm through the interlocks.
     pub fn start_scan(&mut self, override_collision: bool) {
+        if let Some(why) = self.scan_held() {
+            self.status
+                .push(Severity::Warning, format!("Start scan is held: {why}"));
+            return;
+        }
         let Some(o) = self.flow.vtr.outcome.clone() else {
             self.status
                 .push(Severity::Warning, "Start scan: no virtual test run yet");

@@ -140,6 +140,13 @@ impl LiveInput {
         self.worker.send(Command::Pause(self.paused));
     }
 
+    /// Resumes the cameras (nothing happens when they run).
+    pub fn play(&mut self) {
+        if self.paused {
+            self.toggle_pause();
+        }
+    }
+
     /// True while the source is paused (or held on a frame).
     pub fn is_paused(&self) -> bool {
         self.paused

@@ -78,14 +78,8 @@ impl FrameTimer {
 /// Draws the status bar.
 pub fn status_bar(ui: &mut egui::Ui, log: &StatusLog, timer: &FrameTimer, source: &SourceStatus) {
     ui.horizontal(|ui| {
-        if let Some(m) = log.latest() {
-            let (icon, color) = match m.severity {
-                Severity::Info => ("", ui.visuals().text_color()),
-                Severity::Warning => ("Warning: ", egui::Color32::from_rgb(230, 180, 60)),
-                Severity::Error => ("Error: ", egui::Color32::from_rgb(235, 90, 80)),
-            };
-            ui.colored_label(color, format!("{icon}{}", m.text));
-        }
+        // The source's figures first, from the right; the message in what is left, cut short
+        // with the whole of it on hover (a long refusal ran over the figures).
         ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
             if let Some(fps) = timer.fps() {
                 ui.label(egui::RichText::new(format!("{fps:.0} frames/s")).weak())
@@ -97,6 +91,18 @@ pub fn status_bar(ui: &mut egui::Ui, log: &StatusLog, timer: &FrameTimer, source
             if !source.stages.is_empty() {
                 ui.label(egui::RichText::new(&source.stages).weak().small())
                     .on_hover_text("The perception pipeline's stage times for the newest frameset");
+            }
+            if let Some(m) = log.latest() {
+                let (icon, color) = match m.severity {
+                    Severity::Info => ("", ui.visuals().text_color()),
+                    Severity::Warning => ("Warning: ", egui::Color32::from_rgb(230, 180, 60)),
+                    Severity::Error => ("Error: ", egui::Color32::from_rgb(235, 90, 80)),
+                };
+                let text = format!("{icon}{}", m.text);
+                ui.with_layout(egui::Layout::left_to_right(egui::Align::Center), |ui| {
+                    ui.add(egui::Label::new(egui::RichText::new(&text).color(color)).truncate())
+                        .on_hover_text(&text);
+                });
             }
         });
     });

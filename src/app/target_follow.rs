@@ -48,6 +48,16 @@ pub const SETTLE_FRAMESETS: usize = 10;
 /// The cameras' frames may be this old before the move is held, seconds.
 pub const SILENT_S: f64 = 2.0;
 
+/// Why the C-arm is held once the camera source has been paused for more than [`SILENT_S`]
+/// (`paused_s`, seconds of the console's clock).
+pub fn paused_hold(paused_s: f64) -> Option<String> {
+    (paused_s > SILENT_S).then(|| {
+        format!(
+            "the camera source has been paused for {paused_s:.0} s: press Play (Space), so that the cameras see the room before the C-arm moves"
+        )
+    })
+}
+
 /// The following's own state, in the workflow's.
 #[derive(Clone, Debug, Default)]
 pub struct Following {
@@ -127,10 +137,20 @@ fn joints_on_table(
     )
 }
 
-/// Why "Move to target" is held, if it is: the cameras silent for more than [`SILENT_S`]
+/// Why "Move to target" is held, if it is: the camera source paused for more than [`SILENT_S`]
+/// of the console's clock (`paused_s`; the room cloud the move would be checked against is that
+/// old, and nothing would watch the way), the cameras silent for more than [`SILENT_S`]
 /// (`silent_s`, None while paused), or, before a move was sent since the pick (`sent`), the
 /// patient model not locating the target (`lost`, why).
-pub fn hold_reason(silent_s: Option<f64>, sent: bool, lost: Option<String>) -> Option<String> {
+pub fn hold_reason(
+    paused_s: f64,
+    silent_s: Option<f64>,
+    sent: bool,
+    lost: Option<String>,
+) -> Option<String> {
+    if let Some(why) = paused_hold(paused_s) {
+        return Some(why);
+    }
     match silent_s {
         Some(s) if s > SILENT_S => Some(format!(
             "the cameras have sent no frame for {s:.0} s, so the target cannot be confirmed"
@@ -194,7 +214,12 @@ impl ConsoleApp {
             Some(Err(e)) => Some(e.clone()),
             Some(Ok(_)) => None,
         };
-        carm.set_hold(hold_reason(live.silent_for_s(), following.sent, lost));
+        carm.set_hold(hold_reason(
+            self.flow.paused_s,
+            live.silent_for_s(),
+            following.sent,
+            lost,
+        ));
         if carm.status == MoveStatus::Arrived
             && let (Some(target), Some(iso)) = (carm.target_room(), carm.isocenter())
             && (target - iso).norm() > DRIFT_M
@@ -314,17 +339,26 @@ mod tests {
     }
 
     #[test]
-    fn the_move_is_held_while_the_cameras_are_silent_or_the_model_lost_the_target() {
+    fn the_move_is_held_while_the_cameras_are_paused_or_silent_or_the_model_lost_the_target() {
         let lost = || Some("Right radial artery is not located on the patient model".to_owned());
-        assert_eq!(hold_reason(Some(0.3), false, None), None);
-        assert_eq!(hold_reason(None, false, None), None, "paused: a held frame");
-        let silent = hold_reason(Some(3.4), true, None).expect("held");
+        assert_eq!(hold_reason(0.0, Some(0.3), false, None), None);
+        assert_eq!(
+            hold_reason(1.5, None, true, None),
+            None,
+            "paused a moment ago: the cloud is as recent as a live one"
+        );
+        let paused = hold_reason(2.5, None, true, None).expect("held");
+        assert!(
+            paused.contains("paused for 2 s") && paused.contains("Play"),
+            "{paused}"
+        );
+        let silent = hold_reason(0.0, Some(3.4), true, None).expect("held");
         assert!(silent.contains("no frame for 3 s"), "{silent}");
-        assert_eq!(hold_reason(Some(0.3), false, lost()), lost());
+        assert_eq!(hold_reason(0.0, Some(0.3), false, lost()), lost());
         // After the move was sent the target is on the table, and the model may lose it under
         // the C-arm.
-        assert_eq!(hold_reason(Some(0.3), true, lost()), None);
-        assert!(hold_reason(Some(2.5), true, lost()).is_some_and(|w| w.contains("no frame")));
+        assert_eq!(hold_reason(0.0, Some(0.3), true, lost()), None);
+        assert!(hold_reason(0.0, Some(2.5), true, lost()).is_some_and(|w| w.contains("no frame")));
     }
 
     #[test]

@@ -70,6 +70,9 @@ pub struct VtrPanel {
     pub partial_confirmed: bool,
     /// How many runs finished.
     pub runs: usize,
+    /// Why "Start scan" is held apart from the run's own outcome (the camera source paused),
+    /// set by the console every frame.
+    pub held: Option<String>,
 }
 
 impl VtrPanel {
@@ -328,17 +331,28 @@ impl VtrPanel {
         let partial = self.partial();
         let scan = ui
             .add_enabled(
-                can_scan && clear && (!partial || self.partial_confirmed) && !self.running(),
+                can_scan
+                    && clear
+                    && (!partial || self.partial_confirmed)
+                    && !self.running()
+                    && self.held.is_none(),
                 egui::Button::new(egui::RichText::new("Start scan").strong()),
             )
             .on_hover_text("Send the protocol's rotation to the C-arm")
-            .on_disabled_hover_text(if !can_scan {
-                "The C-arm is not at the target"
-            } else if clear && partial {
-                "The test run lacked a camera or used one in doubt: confirm below"
-            } else {
-                "Disabled while a collision stands or the test run has not run"
+            .on_disabled_hover_text(match &self.held {
+                Some(why) => format!("Held: {why}"),
+                None if !can_scan => "The C-arm is not at the target".into(),
+                None if clear && partial => {
+                    "The test run lacked a camera or used one in doubt: confirm below".into()
+                }
+                None => "Disabled while a collision stands or the test run has not run".into(),
             });
+        if can_scan && let Some(why) = &self.held {
+            ui.colored_label(
+                egui::Color32::from_rgb(230, 180, 60),
+                format!("Start scan is held: {why}"),
+            );
+        }
         if scan.clicked() {
             action = VtrAction::StartScan(false);
         }

@@ -75,7 +75,9 @@ pub fn strip(ui: &mut egui::Ui, states: &[StepState; 5], details: &[String; 5]) 
                 StepState::Blocked(w) => w.clone(),
                 _ => details[i].clone(),
             };
-            ui.label(egui::RichText::new(why).small());
+            // Cut short at the window's edge, the whole of it on hover.
+            ui.add(egui::Label::new(egui::RichText::new(&why).small()).truncate())
+                .on_hover_text(why);
         }
     });
 }

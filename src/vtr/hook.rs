@@ -72,18 +72,25 @@ impl CollisionHook for VtrHook {
     }
 }
 
+/// How the test run's advice ends, and how a refused or stopped motion's ends instead: the
+/// operator goes on with "Move to target", which checks the way again (and the test runs again
+/// on arrival).
+const TEST_RUN_AGAIN: (&str, &str) = (
+    ", then run the test again.",
+    ", then press Move to target again.",
+);
+
 /// A colliding result as a refusal: `lead` and the largest region's advice, the cells met, and
 /// the joints at the step where the first of them is met.
 pub(crate) fn located(r: &VtrResult, lead: &str) -> Refusal {
     let first_step = r.hit_voxels.iter().map(|(_, s)| *s).min();
+    let advice = r
+        .regions
+        .first()
+        .map(|g| g.suggestion.replace(TEST_RUN_AGAIN.0, TEST_RUN_AGAIN.1))
+        .unwrap_or_default();
     Refusal {
-        reason: format!(
-            "{lead}{}",
-            r.regions
-                .first()
-                .map(|g| g.suggestion.clone())
-                .unwrap_or_default()
-        ),
+        reason: format!("{lead}{advice}"),
         cells_m: r.hit_voxels.iter().map(|(c, _)| *c).collect(),
         cell_m: r.voxel_m,
         contact: first_step
