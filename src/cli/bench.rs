@@ -76,6 +76,7 @@ pub fn run(filter: &str) -> anyhow::Result<()> {
     results.extend(cloud(&wanted)?);
     results.extend(vtr(&wanted)?);
     results.extend(super::bench_moves::moves(&wanted)?);
+    results.extend(super::bench_moves::frameset_period(&wanted)?);
     if wanted("patient-3d")
         && let Some(r) = patient_3d()?
     {

@@ -18,6 +18,47 @@ use autocbct::vtr::VtrConfig;
 use autocbct::vtr::approach;
 use autocbct::vtr::clearance::TableClearance;
 
+/// How often the move watch gets a new frameset: the perception worker's whole step (the
+/// simulator's render, the room cloud, the keypoints, the patient model, the collision cloud)
+/// on a scenario, one step after another as the worker runs them. The watch stops the motion
+/// when none has come for [`autocbct::app::move_watch::BLIND_S`].
+pub fn frameset_period(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    let mut out = Vec::new();
+    for scenario in ["lab-radial", "cluttered"] {
+        let name = format!("move-watch-frameset-{scenario}");
+        if !wanted(&name) {
+            continue;
+        }
+        let seed = autocbct::sim::Scenario::by_name_or_path(scenario)?.seed;
+        let mut p =
+            autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Sim {
+                scenario: scenario.into(),
+                seed,
+            })
+            .map_err(|e| anyhow::anyhow!("opening {scenario}: {e}"))?;
+        let r = bench::measure(
+            &name,
+            "the perception worker's step: render, cloud, keypoints, patient model (both cores)",
+            Some(Duration::from_secs_f64(
+                autocbct::app::move_watch::BLIND_S / 4.0,
+            )),
+            Duration::from_secs(8),
+            8,
+            || {
+                let _ = p.step();
+            },
+        );
+        println!(
+            "{}   ({:.1} framesets in the watch's {:.0} s)",
+            r.row(),
+            autocbct::app::move_watch::BLIND_S / r.median.as_secs_f64(),
+            autocbct::app::move_watch::BLIND_S
+        );
+        out.push(r);
+    }
+    Ok(out)
+}
+
 /// The targets timed: the ROI, its protocol, and the benchmark's name.
 const TARGETS: [(&str, &str, &str); 3] = [
     ("femoral_artery_right", "femoral-dsa", "rf"),
