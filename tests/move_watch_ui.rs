@@ -355,3 +355,103 @@ fn a_move_stops_when_the_camera_feed_freezes() {
     h.run_steps(2);
     assert_eq!(h.state_mut().carm_panel().unwrap().hold(), None, "released");
 }
+
+/// A scan run the operator sent over the test run's warning is not stopped for what they
+/// accepted: the head spin with the IV pole in its sweep (cluttered, seed 6), overridden, runs
+/// to its end while the watch checks the way, since everything it meets lies in the regions the
+/// test run showed.
+#[test]
+fn an_overridden_scan_is_not_stopped_for_the_regions_the_operator_accepted() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    // A tall window: the override sits below the list of the test run's regions.
+    let mut h = common::console_harness(
+        [1400.0, 1500.0],
+        autocbct::app::ConsoleOptions {
+            source: Some(autocbct::app::source::SourceSpec::Sim {
+                scenario: "cluttered".into(),
+                seed: 6,
+            }),
+            inline_pipeline: true,
+            ..Default::default()
+        },
+        autocbct::app::files::ScriptedPicker::default(),
+    );
+    wait_for_the_patient_model(&mut h, "the cluttered patient model");
+    h.get_by_label("Head top").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    press_move_to_target(&mut h);
+    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(&mut h, "the test run", Duration::from_secs(180), |app| {
+        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
+    });
+    assert!(
+        h.state_mut().vtr_panel().collision_stands(),
+        "the IV pole is in the sweep"
+    );
+    h.state_mut().carm_panel().unwrap().sim_speed = 1.0;
+    h.get_by_label("I have checked the room: override the collision warning")
+        .click();
+    h.run_steps(1);
+    h.get_by_label("Start scan despite the warning").click();
+    h.step();
+    assert!(
+        status_says(h.state_mut(), "OVERRIDE"),
+        "{:?}",
+        h.state_mut()
+            .status()
+            .messages()
+            .iter()
+            .map(|m| m.text.clone())
+            .collect::<Vec<_>>()
+    );
+    assert!(
+        h.state_mut()
+            .carm_panel()
+            .unwrap()
+            .watched_motion()
+            .is_some(),
+        "the scan runs, watched"
+    );
+    let mut checks = 0;
+    let start = Instant::now();
+    while h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .watched_motion()
+        .is_some()
+    {
+        while h.state_mut().move_watch().running() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        checks = checks.max(h.state_mut().move_watch().checks);
+        h.step();
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "the scan never ended"
+        );
+    }
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    assert!(
+        !matches!(status, MoveStatus::Stopped(_)),
+        "the overridden scan was stopped: {status:?}"
+    );
+    let end = h.state_mut().carm_panel().unwrap().state();
+    let propeller = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .suite()
+        .get(&end, "propeller")
+        .unwrap()
+        .to_degrees();
+    assert!(
+        (propeller - 100.0).abs() < 1.0,
+        "the spin ended at {propeller:.1}°"
+    );
+    assert!(checks >= 3, "the watch checked the way {checks} times");
+    eprintln!("the overridden spin ran to {propeller:.1}° under {checks} checks of the watch");
+}

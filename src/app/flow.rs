@@ -45,26 +45,8 @@ pub struct Flow {
     /// The scan run was sent.
     pub scan_sent: bool,
     /// The collision regions the operator accepted when overriding the test run (room-frame
-    /// boxes, metres): the move watch does not stop that scan run for what lies in them.
-    accepted_m: Vec<([f32; 3], [f32; 3])>,
-}
-
-/// How far beyond an accepted region's box a cell the move watch meets still counts as that
-/// region, metres (the watch's cloud is a later frameset's, its cells another grid's).
-const ACCEPTED_GROWTH_M: f32 = 0.03;
-
-impl Flow {
-    /// True when every cell the watch met lies in a region the operator accepted.
-    fn accepted(&self, refusal: &Refusal) -> bool {
-        let grow = |k: usize| ACCEPTED_GROWTH_M + refusal.cell_m[k];
-        !self.accepted_m.is_empty()
-            && !refusal.cells_m.is_empty()
-            && refusal.cells_m.iter().all(|c| {
-                self.accepted_m.iter().any(|(lo, hi)| {
-                    (0..3).all(|k| c[k] >= lo[k] - grow(k) && c[k] <= hi[k] + grow(k))
-                })
-            })
-    }
+    /// boxes, metres): the move watch does not stop that scan run for what meets them.
+    accepted_m: Arc<Vec<super::move_watch::Box3>>,
 }
 
 /// True when two poses agree to within 10 µm / 10 µrad per joint.
@@ -274,12 +256,8 @@ impl ConsoleApp {
             "C-arm"
         };
         let latest = self.live.as_ref().and_then(|l| l.latest()).cloned();
-        let scan = carm.scan == Some(id);
         let verdict = match self.flow.watch.poll() {
-            // An overridden scan run is not stopped for what the operator accepted.
-            Some((checked, Err(refusal))) if checked == id => {
-                (!(scan && self.flow.accepted(&refusal))).then_some(refusal)
-            }
+            Some((checked, Err(refusal))) if checked == id => Some(refusal),
             _ => None,
         };
         let blind = self
@@ -316,6 +294,12 @@ impl ConsoleApp {
                 &route,
                 carm.suite_arc(),
                 VtrConfig::default(),
+                // An overridden scan run is not stopped for what the operator accepted.
+                if carm.scan == Some(id) {
+                    self.flow.accepted_m.clone()
+                } else {
+                    Arc::default()
+                },
             );
         }
     }
@@ -524,7 +508,7 @@ impl ConsoleApp {
                 ),
             );
         }
-        self.flow.accepted_m = if override_collision {
+        self.flow.accepted_m = Arc::new(if override_collision {
             o.result
                 .regions
                 .iter()
@@ -532,7 +516,7 @@ impl ConsoleApp {
                 .collect()
         } else {
             Vec::new()
-        };
+        });
         match carm.run_scan(&o.trajectory, override_collision) {
             Ok(id) => {
                 self.flow.scan_sent = true;
@@ -545,40 +529,5 @@ impl ConsoleApp {
                 .status
                 .push(Severity::Error, format!("The scan was refused: {e}")),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn an_overridden_scan_is_not_stopped_for_the_regions_the_operator_accepted_only() {
-        let refusal = |cells: &[[f32; 3]]| Refusal {
-            reason: "in the way".into(),
-            cells_m: cells.to_vec(),
-            cell_m: [0.01; 3],
-            contact: None,
-        };
-        let mut flow = Flow::default();
-        let in_region = refusal(&[[0.10, 0.0, 0.0], [0.2, 0.05, 0.0]]);
-        assert!(
-            !flow.accepted(&in_region),
-            "nothing accepted: every stop stands"
-        );
-        flow.accepted_m = vec![([0.1, -0.05, -0.05], [0.2, 0.05, 0.05])];
-        assert!(flow.accepted(&in_region));
-        assert!(
-            flow.accepted(&refusal(&[[0.23, 0.0, 0.0]])),
-            "within the growth of the box"
-        );
-        assert!(
-            !flow.accepted(&refusal(&[[0.15, 0.0, 0.0], [0.5, 0.0, 0.0]])),
-            "one cell outside the accepted region: the stop stands"
-        );
-        assert!(
-            !flow.accepted(&Refusal::because("a broken cloud".into())),
-            "a refusal that says nowhere is never accepted"
-        );
     }
 }

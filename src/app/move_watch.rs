@@ -40,6 +40,27 @@ pub const HORIZON_S: f64 = 2.0;
 /// console's clock: one check's horizon.
 pub const BLIND_S: f64 = HORIZON_S;
 
+/// A room-frame box, metres: its lowest and its highest corner.
+pub type Box3 = ([f32; 3], [f32; 3]);
+
+/// How far apart a region the watch meets and one the operator accepted may lie and still be
+/// the same thing, metres: the watch's cloud is a later frameset's, seen with the C-arm
+/// elsewhere, so more of an object can show than the test run saw.
+pub const ACCEPTED_GAP_M: f32 = 0.03;
+
+/// True when every one of the `met` boxes (a check's confirmed regions) meets, within
+/// [`ACCEPTED_GAP_M`], one of the `accepted` boxes: the regions of the test run the operator
+/// overrode.
+pub fn all_accepted(met: impl IntoIterator<Item = Box3>, accepted: &[Box3]) -> bool {
+    let meets = |(lo, hi): &Box3, (alo, ahi): &Box3| {
+        (0..3).all(|k| lo[k] <= ahi[k] + ACCEPTED_GAP_M && hi[k] >= alo[k] - ACCEPTED_GAP_M)
+    };
+    !accepted.is_empty()
+        && met
+            .into_iter()
+            .all(|m| accepted.iter().any(|a| meets(&m, a)))
+}
+
 /// The watch over one move at a time.
 #[derive(Default)]
 pub struct MoveWatch {
@@ -57,7 +78,8 @@ pub struct MoveWatch {
 impl MoveWatch {
     /// Offers the frameset `index`'s room cloud, captured at `captured`, while the move
     /// `move_id` runs along `route` (its waypoints from where it started). Starts a check of the
-    /// rest of the route when none runs and this frameset was not checked yet.
+    /// rest of the route when none runs and this frameset was not checked yet. What meets only
+    /// the `accepted` regions (an overridden scan run's) does not stop the motion.
     #[allow(clippy::too_many_arguments)]
     pub fn offer(
         &mut self,
@@ -68,6 +90,7 @@ impl MoveWatch {
         route: &[SuiteState],
         suite: Arc<Suite>,
         config: VtrConfig,
+        accepted: Arc<Vec<Box3>>,
     ) {
         self.watch(move_id);
         if self.job.is_some() || self.last == Some((move_id, index)) {
@@ -81,7 +104,18 @@ impl MoveWatch {
         let waypoints = within(&remaining(route, captured), &velocity, HORIZON_S);
         let spawned = Job::spawn("move-watch", move || {
             match crate::vtr::hook::check_path(&cloud, &suite, &waypoints, &config) {
-                Ok(r) if r.verdict == Verdict::Clear => Ok(()),
+                Ok(r)
+                    if r.verdict == Verdict::Clear
+                        || all_accepted(
+                            r.regions
+                                .iter()
+                                .filter(|g| g.confirmed)
+                                .map(|g| (g.min_m, g.max_m)),
+                            &accepted,
+                        ) =>
+                {
+                    Ok(())
+                }
                 Ok(r) => Err(crate::vtr::hook::located(&r, WAY_AHEAD_CLOSED)),
                 Err(e) => Err(Refusal::because(format!(
                     "the way ahead cannot be checked: {e}"
@@ -219,6 +253,26 @@ pub fn within(ahead: &[SuiteState], velocity_per_s: &[f64], horizon_s: f64) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_overridden_scan_is_stopped_only_for_what_meets_no_accepted_region() {
+        let accepted = [([0.1, -0.05, -0.05], [0.2, 0.05, 0.05])];
+        let inside = ([0.12, 0.0, 0.0], [0.15, 0.02, 0.02]);
+        // More of the same object, seen once the C-arm moved out of the cameras' way.
+        let grown = ([0.18, 0.0, 0.0], [0.4, 0.02, 0.02]);
+        let near = ([0.22, 0.0, 0.0], [0.3, 0.02, 0.02]);
+        let elsewhere = ([0.5, 0.0, 0.0], [0.6, 0.1, 0.1]);
+        assert!(
+            !all_accepted([inside], &[]),
+            "nothing accepted: every stop stands"
+        );
+        assert!(all_accepted([inside, grown], &accepted));
+        assert!(all_accepted([near], &accepted), "within the gap");
+        assert!(
+            !all_accepted([inside, elsewhere], &accepted),
+            "something else in the way: the stop stands"
+        );
+    }
 
     #[test]
     fn the_watch_is_blind_once_no_new_frameset_came_for_its_horizon() {
