@@ -264,6 +264,15 @@ fn a_scan_stops_when_the_iv_pole_comes_back_into_its_sweep() {
     eprintln!(
         "the scan stopped after {spun_deg:.1}° of its 200°; the truth meets the pole (2 cm) at {contact_deg:.1}°; {why}"
     );
+    // The pole's return made the test run due; it runs once the C-arm stands. Waited for, and
+    // the source held on one frame, the screenshot does not depend on the machine's speed.
+    step_until(
+        &mut h,
+        "the test run after the stop",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().outcome.is_some() && !app.vtr_panel().running(),
+    );
+    hold_frame(&mut h, 40);
     h.run_steps(2);
     h.snapshot_options("flow-scan-stopped", &live_console_tolerance());
     results.extend_harness(&mut h);

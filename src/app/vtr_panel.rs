@@ -253,71 +253,78 @@ impl VtrPanel {
                         ),
                     );
                 }
-                let what = if o.physical_s > 0.0 {
-                    format!("a {:.0} s rotation", o.physical_s)
-                } else {
-                    "a fixed view (no rotation)".to_owned()
-                };
-                ui.label(
-                    egui::RichText::new(format!("computed in {:.0} ms for {what}", o.compute_ms))
-                        .small()
-                        .weak(),
-                );
-                if let Some((t, angle)) = r.first_collision {
-                    ui.label(match angle {
-                        Some(a) => format!("first contact at {t:.1} s, propeller {a:.0}°"),
-                        None => format!("first contact at {t:.1} s"),
-                    });
-                }
-                let end = o.physical_s.max(1e-3);
-                if o.physical_s > 0.0 {
-                    ui.horizontal(|ui| {
-                        let label = if self.playing { "Pause" } else { "Play" };
-                        if ui
-                            .button(label)
-                            .on_hover_text("Play or pause the animated sweep")
-                            .clicked()
-                        {
-                            if !self.playing && self.t_s >= end {
-                                self.t_s = 0.0;
-                            }
-                            self.playing = !self.playing;
-                        }
-                        let mut t = self.t_s;
-                        if ui
-                            .add(
-                                egui::Slider::new(&mut t, 0.0..=end)
-                                    .suffix(" s")
-                                    .text("Sweep time"),
-                            )
-                            .changed()
-                        {
-                            self.t_s = t;
-                            self.playing = false;
-                        }
-                    });
-                }
-                for g in r.regions.iter().filter(|g| g.confirmed) {
-                    ui.group(|ui| {
-                        let angles = g
-                            .angle_range_deg
-                            .map(|[a, b]| format!("{a:.0}° to {b:.0}°"))
-                            .unwrap_or_else(|| {
-                                format!("{:.1}–{:.1} s", g.time_range_s[0], g.time_range_s[1])
-                            });
-                        ui.colored_label(
-                            egui::Color32::from_rgb(235, 90, 80),
-                            format!(
-                                "Region {}: {} hits it at {angles}",
-                                g.id,
-                                g.links.join(", ")
-                            ),
-                        );
-                        ui.label(egui::RichText::new(&g.suggestion).small());
-                    });
-                }
             }
         }
+        if self.outcome.is_some() {
+            action = self.controls(ui, can_scan);
+        }
+        if let Some(o) = &self.outcome {
+            let r = &o.result;
+            let what = if o.physical_s > 0.0 {
+                format!("a {:.0} s rotation", o.physical_s)
+            } else {
+                "a fixed view (no rotation)".to_owned()
+            };
+            ui.label(
+                egui::RichText::new(format!("computed in {:.0} ms for {what}", o.compute_ms))
+                    .small()
+                    .weak(),
+            );
+            if let Some((t, angle)) = r.first_collision {
+                ui.label(match angle {
+                    Some(a) => format!("first contact at {t:.1} s, propeller {a:.0}°"),
+                    None => format!("first contact at {t:.1} s"),
+                });
+            }
+            let end = o.physical_s.max(1e-3);
+            if o.physical_s > 0.0 {
+                ui.horizontal(|ui| {
+                    let label = if self.playing { "Pause" } else { "Play" };
+                    if ui
+                        .button(label)
+                        .on_hover_text("Play or pause the animated sweep")
+                        .clicked()
+                    {
+                        if !self.playing && self.t_s >= end {
+                            self.t_s = 0.0;
+                        }
+                        self.playing = !self.playing;
+                    }
+                    let mut t = self.t_s;
+                    if ui
+                        .add(
+                            egui::Slider::new(&mut t, 0.0..=end)
+                                .suffix(" s")
+                                .text("Sweep time"),
+                        )
+                        .changed()
+                    {
+                        self.t_s = t;
+                        self.playing = false;
+                    }
+                });
+            }
+            // The regions in a list of their own, a few at a time (eight of them once ran the
+            // panel far past the window's bottom).
+            egui::ScrollArea::vertical()
+                .id_salt("vtr-regions")
+                .max_height(REGION_LIST_MAX_H)
+                .show(ui, |ui| {
+                    for g in r.regions.iter().filter(|g| g.confirmed) {
+                        region_card(ui, g);
+                    }
+                });
+        }
+        if self.outcome.is_none() {
+            action = self.controls(ui, can_scan);
+        }
+        action
+    }
+
+    /// "Run test again", "Start scan" and the override: right under the verdict, so that they
+    /// stay in sight above the details and the list of regions.
+    fn controls(&mut self, ui: &mut egui::Ui, can_scan: bool) -> VtrAction {
+        let mut action = VtrAction::None;
         ui.horizontal(|ui| {
             if ui
                 .add_enabled(!self.running(), egui::Button::new("Run test again"))
@@ -389,6 +396,28 @@ impl VtrPanel {
         }
         action
     }
+}
+
+/// How tall the list of collision regions grows before it scrolls, points (about two regions).
+const REGION_LIST_MAX_H: f32 = 150.0;
+
+/// One collision region: where in the sweep, which link, and what to do.
+fn region_card(ui: &mut egui::Ui, g: &crate::vtr::Region) {
+    ui.group(|ui| {
+        let angles = g
+            .angle_range_deg
+            .map(|[a, b]| format!("{a:.0}° to {b:.0}°"))
+            .unwrap_or_else(|| format!("{:.1}–{:.1} s", g.time_range_s[0], g.time_range_s[1]));
+        ui.colored_label(
+            egui::Color32::from_rgb(235, 90, 80),
+            format!(
+                "Region {}: {} hits it at {angles}",
+                g.id,
+                g.links.join(", ")
+            ),
+        );
+        ui.label(egui::RichText::new(&g.suggestion).small());
+    });
 }
 
 /// The hit voxels as red boxes.
