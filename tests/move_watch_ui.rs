@@ -374,19 +374,7 @@ fn an_overridden_scan_is_not_stopped_for_the_regions_the_operator_accepted() {
     if !common::gpu_available("move_watch") || !ort_available() {
         return;
     }
-    // A tall window: the override sits below the list of the test run's regions.
-    let mut h = common::console_harness(
-        [1400.0, 1500.0],
-        autocbct::app::ConsoleOptions {
-            source: Some(autocbct::app::source::SourceSpec::Sim {
-                scenario: "cluttered".into(),
-                seed: 6,
-            }),
-            inline_pipeline: true,
-            ..Default::default()
-        },
-        autocbct::app::files::ScriptedPicker::default(),
-    );
+    let mut h = console_on_seed("cluttered", 6);
     wait_for_the_patient_model(&mut h, "the cluttered patient model");
     h.get_by_label("Head top").click();
     h.run_steps(1);
