@@ -508,10 +508,12 @@ impl ConsoleApp {
                 ),
             );
         }
+        // The regions the panel listed (the confirmed ones): what the operator saw and accepted.
         self.flow.accepted_m = Arc::new(if override_collision {
             o.result
                 .regions
                 .iter()
+                .filter(|g| g.confirmed)
                 .map(|g| (g.min_m, g.max_m))
                 .collect()
         } else {

@@ -9,7 +9,9 @@
 //! into the way right ahead.
 //!
 //! The same watch runs over a scan run (the spin the virtual test run cleared): a person who
-//! steps into the C's sweep during the spin stops it.
+//! steps into the C's sweep during the spin stops it. A scan run the operator sent over the
+//! test run's warning is stopped only for what meets none of the regions they accepted
+//! ([`all_accepted`]); what touches one of them counts as it, a limit of any override.
 //!
 //! A watch that sees nothing cannot vouch for the way: when no new frameset has come for
 //! [`BLIND_S`] of the console's time while the C-arm moves (the cameras went silent, the feed
