@@ -163,6 +163,21 @@ fn the_c_arm_stops_when_something_comes_back_into_its_way() {
     results.unwrap();
 }
 
+/// Picks the head top, moves there (at 10× the simulated speed) and waits for the test run the
+/// arrival starts.
+fn to_the_head_top_and_its_test_run(
+    h: &mut egui_kittest::Harness<'static, autocbct::app::ConsoleApp>,
+) {
+    h.get_by_label("Head top").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    press_move_to_target(h);
+    step_until(h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(h, "the test run", Duration::from_secs(180), |app| {
+        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
+    });
+}
+
 /// The scan run is watched as a move is: cleared by its test run without the IV pole, the head
 /// spin is stopped when the pole is wheeled back into its sweep, before it reaches the pole.
 #[test]
@@ -175,14 +190,7 @@ fn a_scan_stops_when_the_iv_pole_comes_back_into_its_sweep() {
     let mut h = console_on_seed("cluttered", 6);
     wait_for_the_patient_model(&mut h, "the cluttered patient model");
     let pole = take_the_iv_pole_out(&mut h);
-    h.get_by_label("Head top").click();
-    h.run_steps(1);
-    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    press_move_to_target(&mut h);
-    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(&mut h, "the test run", Duration::from_secs(180), |app| {
-        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
-    });
+    to_the_head_top_and_its_test_run(&mut h);
     assert!(
         h.state_mut().vtr_panel().clear(),
         "clear without the pole: {:?}",
@@ -376,14 +384,7 @@ fn an_overridden_scan_is_not_stopped_for_the_regions_the_operator_accepted() {
     }
     let mut h = console_on_seed("cluttered", 6);
     wait_for_the_patient_model(&mut h, "the cluttered patient model");
-    h.get_by_label("Head top").click();
-    h.run_steps(1);
-    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    press_move_to_target(&mut h);
-    step_until(&mut h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(&mut h, "the test run", Duration::from_secs(180), |app| {
-        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
-    });
+    to_the_head_top_and_its_test_run(&mut h);
     assert!(
         h.state_mut().vtr_panel().collision_stands(),
         "the IV pole is in the sweep"
