@@ -451,5 +451,14 @@ fn an_overridden_scan_is_not_stopped_for_the_regions_the_operator_accepted() {
         "the spin ended at {propeller:.1}°"
     );
     assert!(checks >= 3, "the watch checked the way {checks} times");
+    h.run_steps(1);
+    assert_eq!(
+        h.state_mut().carm_panel().unwrap().scan_progress(),
+        Some(autocbct::app::carm_panel::ScanProgress::Done)
+    );
+    assert!(
+        status_says(h.state_mut(), "Scan head-cbct-200 done"),
+        "the status bar says the spin ended"
+    );
     eprintln!("the overridden spin ran to {propeller:.1}° under {checks} checks of the watch");
 }

@@ -8,7 +8,7 @@ use std::sync::{Arc, RwLock};
 
 use super::ConsoleApp;
 use super::body_map::protocol_for;
-use super::carm_panel::MoveStatus;
+use super::carm_panel::{MoveStatus, ScanProgress};
 use super::status::Severity;
 use super::vtr_panel::VtrAction;
 use super::workflow::StepState;
@@ -44,6 +44,8 @@ pub struct Flow {
     pub(super) paused_s: f64,
     /// The scan run was sent.
     pub scan_sent: bool,
+    /// The scan run sent was running at the last frame.
+    scan_running: bool,
     /// The collision regions the operator accepted when overriding the test run (room-frame
     /// boxes, metres): the move watch does not stop that scan run for what meets them.
     accepted_m: Arc<Vec<super::move_watch::Box3>>,
@@ -229,7 +231,11 @@ impl ConsoleApp {
             (
                 StepState::Done,
                 if self.flow.scan_sent {
-                    "scan sent".into()
+                    self.carm
+                        .as_ref()
+                        .and_then(|c| c.scan_progress())
+                        .map_or("scan sent", |p| p.words())
+                        .into()
                 } else {
                     "press Start scan".into()
                 },
@@ -326,6 +332,17 @@ impl ConsoleApp {
         }
         self.watch_the_way(dt);
         let Some(carm) = &mut self.carm else { return };
+        let progress = carm.scan_progress();
+        if self.flow.scan_running && progress == Some(ScanProgress::Done) {
+            self.status.push(
+                Severity::Info,
+                format!(
+                    "Scan {} done",
+                    carm.protocol().map_or("", |p| p.name.as_str())
+                ),
+            );
+        }
+        self.flow.scan_running = progress == Some(ScanProgress::Running);
         if let MoveStatus::Moving { id, .. } = carm.status
             && self.flow.last_move != Some(id)
         {

@@ -77,6 +77,28 @@ pub enum MoveStatus {
     OffTarget(String),
 }
 
+/// How a scan run sent stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScanProgress {
+    /// The C-arm runs it.
+    Running,
+    /// It ended at its last waypoint.
+    Done,
+    /// It stopped before its end (Stop, the move watch, a fault).
+    StoppedEarly,
+}
+
+impl ScanProgress {
+    /// In the workflow strip's words.
+    pub fn words(self) -> &'static str {
+        match self {
+            Self::Running => "scan running",
+            Self::Done => "scan done",
+            Self::StoppedEarly => "the scan stopped before its end",
+        }
+    }
+}
+
 /// The panel's state.
 pub struct CArmPanel {
     suite: Arc<Suite>,
@@ -349,6 +371,19 @@ impl CArmPanel {
         self.scan = Some(id);
         self.scan_route = trajectory.iter().map(|(_, s)| s.clone()).collect();
         Ok(id)
+    }
+
+    /// How the last scan run sent stands; `None` before one was sent.
+    pub fn scan_progress(&self) -> Option<ScanProgress> {
+        let id = self.scan?;
+        let s = self.driver.state();
+        Some(if s.moving && s.move_id == Some(id) {
+            ScanProgress::Running
+        } else if s.arrived == Some(id) {
+            ScanProgress::Done
+        } else {
+            ScanProgress::StoppedEarly
+        })
     }
 
     /// The motion the console watches while it runs, with its id: a move to the target (its
