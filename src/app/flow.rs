@@ -44,8 +44,8 @@ pub struct Flow {
     pub(super) paused_s: f64,
     /// The scan run was sent.
     pub scan_sent: bool,
-    /// The scan run sent was running at the last frame.
-    scan_running: bool,
+    /// The scan run whose end the status bar has said.
+    scan_done_said: Option<u64>,
     /// The collision regions the operator accepted when overriding the test run (room-frame
     /// boxes, metres): the move watch does not stop that scan run for what meets them.
     accepted_m: Arc<Vec<super::move_watch::Box3>>,
@@ -332,8 +332,10 @@ impl ConsoleApp {
         }
         self.watch_the_way(dt);
         let Some(carm) = &mut self.carm else { return };
-        let progress = carm.scan_progress();
-        if self.flow.scan_running && progress == Some(ScanProgress::Done) {
+        // Once per scan run, also one that ended before a frame saw it run (a fixed view).
+        if carm.scan_progress() == Some(ScanProgress::Done) && carm.scan != self.flow.scan_done_said
+        {
+            self.flow.scan_done_said = carm.scan;
             self.status.push(
                 Severity::Info,
                 format!(
@@ -342,7 +344,6 @@ impl ConsoleApp {
                 ),
             );
         }
-        self.flow.scan_running = progress == Some(ScanProgress::Running);
         if let MoveStatus::Moving { id, .. } = carm.status
             && self.flow.last_move != Some(id)
         {
