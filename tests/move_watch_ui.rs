@@ -229,6 +229,10 @@ fn a_scan_stops_when_the_iv_pole_comes_back_into_its_sweep() {
         |app| !app.carm_panel().unwrap().is_moving(),
     );
     assert!(status_says(h.state_mut(), "The scan was stopped"));
+    assert_eq!(
+        h.state_mut().carm_panel().unwrap().scan_progress(),
+        Some(autocbct::app::carm_panel::ScanProgress::StoppedEarly)
+    );
     assert!(
         h.state_mut().carm_panel().unwrap().refused_at().is_some(),
         "the stop shows where"

@@ -134,6 +134,10 @@ pub struct CArmPanel {
     pub scan: Option<u64>,
     /// The scan run's waypoints (the protocol's trajectory), for the move watch.
     scan_route: Vec<SuiteState>,
+    /// How the scan run ended, once it did.
+    scan_end: Option<(u64, ScanProgress)>,
+    /// The scan run the driver was seen running.
+    scan_seen_running: Option<u64>,
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
     /// The route being checked before it is sent.
     checking: Option<RouteCheck>,
@@ -187,6 +191,8 @@ impl CArmPanel {
             preview: None,
             scan: None,
             scan_route: Vec::new(),
+            scan_end: None,
+            scan_seen_running: None,
             hook: None,
             checking: None,
             refused_at: None,
@@ -373,17 +379,31 @@ impl CArmPanel {
         Ok(id)
     }
 
-    /// How the last scan run sent stands; `None` before one was sent.
+    /// How the last scan run sent stands; `None` before one was sent. Its end is kept (a later
+    /// move's arrival does not make a finished scan one that stopped early).
     pub fn scan_progress(&self) -> Option<ScanProgress> {
         let id = self.scan?;
-        let s = self.driver.state();
-        Some(if s.moving && s.move_id == Some(id) {
-            ScanProgress::Running
-        } else if s.arrived == Some(id) {
-            ScanProgress::Done
-        } else {
-            ScanProgress::StoppedEarly
+        Some(match self.scan_end {
+            Some((ended, how)) if ended == id => how,
+            _ => ScanProgress::Running,
         })
+    }
+
+    /// Notes the scan run's end once the driver reports it: at its last waypoint (done), or
+    /// no longer moving after it was seen to run (stopped early). A link may report the run a
+    /// moment after it was sent; until then it counts as running.
+    fn note_scan_end(&mut self, s: &crate::carm::driver::CArmState) {
+        let Some(id) = self.scan else { return };
+        if self.scan_end.is_some_and(|(ended, _)| ended == id) {
+            return;
+        }
+        if s.arrived == Some(id) && !(s.moving && s.move_id == Some(id)) {
+            self.scan_end = Some((id, ScanProgress::Done));
+        } else if s.moving && s.move_id == Some(id) {
+            self.scan_seen_running = Some(id);
+        } else if self.scan_seen_running == Some(id) {
+            self.scan_end = Some((id, ScanProgress::StoppedEarly));
+        }
     }
 
     /// The motion the console watches while it runs, with its id: a move to the target (its
@@ -447,6 +467,7 @@ impl CArmPanel {
             self.send_route(check, done);
         }
         let s = self.driver.state();
+        self.note_scan_end(&s);
         if let MoveStatus::Moving { id, .. } = self.status {
             self.moved_s += dt
                 * if self.clock.is_some() {
