@@ -252,15 +252,11 @@ impl ConsoleApp {
     /// seen no new frameset for [`super::move_watch::BLIND_S`].
     fn watch_the_way(&mut self, dt: f64) {
         let Some(carm) = &mut self.carm else { return };
-        let Some((id, route)) = carm.watched_motion().map(|(id, r)| (id, r.to_vec())) else {
+        let Some(id) = carm.watched_motion().map(|(id, _)| id) else {
             self.flow.watch.reset();
             return;
         };
-        let what = if carm.scan == Some(id) {
-            "scan"
-        } else {
-            "C-arm"
-        };
+        let scan = carm.scan == Some(id);
         let latest = self.live.as_ref().and_then(|l| l.latest()).cloned();
         let verdict = match self.flow.watch.poll() {
             Some((checked, Err(refusal))) if checked == id => Some(refusal),
@@ -283,25 +279,32 @@ impl ConsoleApp {
         });
         if let Some(refusal) = stop {
             let why = refusal.reason.clone();
-            self.status
-                .push(Severity::Warning, format!("The {what} was stopped: {why}"));
+            self.status.push(
+                Severity::Warning,
+                format!(
+                    "The {} was stopped: {why}",
+                    if scan { "scan" } else { "C-arm" }
+                ),
+            );
             carm.stop_for(why, Some(refusal));
             self.flow.watch.reset();
             return;
         }
+        // The route is borrowed only here, where a check may start (not copied every frame).
         if let Some(snap) = latest
             && let Some(captured) = &snap.captured
+            && let Some((_, route)) = carm.watched_motion()
         {
             self.flow.watch.offer(
                 id,
                 snap.frameset.index,
                 snap.obstacle_cloud.clone(),
                 captured,
-                &route,
+                route,
                 carm.suite_arc(),
                 VtrConfig::default(),
                 // An overridden scan run is not stopped for what the operator accepted.
-                if carm.scan == Some(id) {
+                if scan {
                     self.flow.accepted_m.clone()
                 } else {
                     Arc::default()
