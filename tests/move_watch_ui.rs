@@ -1,7 +1,8 @@
 //! The move watch, scripted through the real console: while the C-arm moves to its target or
 //! runs a scan, each new frameset's room cloud is checked against the way ahead, and the motion
 //! is stopped when something comes into it (checked against the simulator's truth of the way
-//! travelled), or when the cameras show nothing new for the watch's horizon.
+//! travelled), when the cameras show nothing new for the watch's horizon, or when a camera
+//! stops watching.
 
 mod common;
 
@@ -375,6 +376,62 @@ fn a_move_stops_when_the_camera_feed_freezes() {
     h.state_mut().live().unwrap().play();
     h.run_steps(2);
     assert_eq!(h.state_mut().carm_panel().unwrap().hold(), None, "released");
+}
+
+/// A watch that sees less than it did cannot vouch for the way either: cam1 is knocked while
+/// the C-arm moves, the calibration watch leaves it out, and the motion stops, naming it. Sent
+/// again, the move goes on with the two cameras left (it began without cam1) and arrives.
+#[test]
+fn a_move_stops_when_a_camera_is_knocked_on_the_way() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    let mut h = console_on("lab-radial");
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let moving = |app: &mut autocbct::app::ConsoleApp| {
+        matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
+    };
+    assert!(moving(h.state_mut()), "the move was sent");
+    h.get_by_label("Knock cam1").click();
+    let mut frames = 0;
+    while moving(h.state_mut()) {
+        h.step();
+        frames += 1;
+        assert!(frames < 12, "the C-arm kept moving without cam1");
+    }
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let MoveStatus::Stopped(why) = &status else {
+        panic!("the C-arm was not stopped: {status:?}");
+    };
+    assert!(
+        why.starts_with("cam1 stopped watching the way (it moved since calibration"),
+        "{why}"
+    );
+    assert!(why.contains("press Move to target again"), "{why}");
+    assert!(status_says(h.state_mut(), "The C-arm was stopped: cam1"));
+    eprintln!("stopped {frames} frames after the knock: {why}");
+    step_until(
+        &mut h,
+        "the C-arm at rest",
+        Duration::from_secs(60),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
+    // Sent again: checked and watched with cam0 and cam2, which it began with.
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    assert!(moving(h.state_mut()), "the move was sent again");
+    step_until(&mut h, "the arrival", Duration::from_secs(180), |app| {
+        arrived(app) || matches!(app.carm_panel().unwrap().status, MoveStatus::Stopped(_))
+    });
+    assert!(
+        arrived(h.state_mut()),
+        "{:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
 }
 
 /// A scan run the operator sent over the test run's warning is not stopped for what they

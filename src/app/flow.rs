@@ -266,17 +266,35 @@ impl ConsoleApp {
             .flow
             .watch
             .blind(id, latest.as_ref().map(|s| s.frameset.index), dt);
-        // A collision found, or a check that could not be made (a cloud the cameras broke), or
-        // no new frameset to check: either way the way ahead is not vouched for.
-        let stop = verdict.or_else(|| {
-            blind.map(|silent_s| {
-                let paused = self.live.as_ref().is_some_and(|l| l.is_paused());
-                Refusal::because(format!(
-                    "the cameras showed nothing new for {silent_s:.1} s{}, so the way ahead was not watched",
-                    if paused { " (the source is paused)" } else { "" }
-                ))
-            })
+        let lost: Vec<(String, bool)> = latest.as_ref().map_or_else(Vec::new, |snap| {
+            self.flow
+                .watch
+                .lost(id, &snap.cameras_in_cloud())
+                .into_iter()
+                .map(|name| {
+                    let moved = snap.camera_moved(&name);
+                    (name, moved)
+                })
+                .collect()
         });
+        // A collision found, or a check that could not be made (a cloud the cameras broke), or
+        // no new frameset to check, or fewer cameras to check it with than when the motion
+        // began: either way the way ahead is not vouched for.
+        let stop = verdict
+            .or_else(|| {
+                blind.map(|silent_s| {
+                    let paused = self.live.as_ref().is_some_and(|l| l.is_paused());
+                    Refusal::because(format!(
+                        "the cameras showed nothing new for {silent_s:.1} s{}, so the way ahead was not watched",
+                        if paused { " (the source is paused)" } else { "" }
+                    ))
+                })
+            })
+            .or_else(|| {
+                (!lost.is_empty()).then(|| {
+                    Refusal::because(super::move_watch::cameras_lost_reason(&lost))
+                })
+            });
         if let Some(refusal) = stop {
             let why = refusal.reason.clone();
             self.status.push(

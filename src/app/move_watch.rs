@@ -19,6 +19,12 @@
 //! horizon of one check: by then the C-arm may be on a part of the way no check has seen since
 //! the room last changed.
 //!
+//! Nor can a watch that sees less than it did: a camera that stops contributing to the room
+//! cloud while the C-arm moves (the calibration watch found it moved and left it out, or its
+//! images stopped coming) stops the motion too ([`MoveWatch::lost`]), since what only that
+//! camera saw of the way is no longer watched. A camera already out when the motion began
+//! does not: the check before it, and the test run, were made without it, and said so.
+//!
 //! A check takes a few hundred milliseconds after the frameset's own latency, and the C-arm
 //! keeps moving meanwhile: the watch catches what comes into the way ahead of the C-arm, not
 //! what is struck the moment it appears. It is a second line behind the staff's eyes and the
@@ -75,6 +81,38 @@ pub struct MoveWatch {
     watched: Option<u64>,
     /// The newest frameset seen during the move watched, and the console's seconds since.
     heard: Option<(u64, f64)>,
+    /// The cameras in the room cloud when the move watched began.
+    cameras: Option<Vec<String>>,
+}
+
+/// Why the motion stops when cameras stopped watching the way: each camera lost with whether
+/// it was left out as moved since calibration (otherwise its images stopped coming).
+pub fn cameras_lost_reason(lost: &[(String, bool)]) -> String {
+    let names: Vec<&str> = lost.iter().map(|(n, _)| n.as_str()).collect();
+    let why: Vec<String> = lost
+        .iter()
+        .map(|(n, moved)| {
+            let what = if *moved {
+                "moved since calibration and was left out"
+            } else {
+                "sent no images"
+            };
+            if lost.len() == 1 {
+                format!("it {what}")
+            } else {
+                format!("{n} {what}")
+            }
+        })
+        .collect();
+    let (list, pronoun) = match names.split_last() {
+        Some((last, [])) => ((*last).to_owned(), "it"),
+        Some((last, rest)) => (format!("{} and {last}", rest.join(", ")), "they"),
+        None => (String::from("no camera"), "it"),
+    };
+    format!(
+        "{list} stopped watching the way ({}), so what only {pronoun} saw of the way ahead was no longer watched: check that part of the room, then press Move to target again to go on with the cameras left",
+        why.join("; ")
+    )
 }
 
 impl MoveWatch {
@@ -138,7 +176,21 @@ impl MoveWatch {
             self.checks = 0;
             self.job = None;
             self.heard = None;
+            self.cameras = None;
         }
+    }
+
+    /// The cameras in the room cloud when the move `move_id` began that are no longer, given
+    /// those in the newest frameset's cloud (`watching`); the first call of a move notes them
+    /// and returns none.
+    pub fn lost(&mut self, move_id: u64, watching: &[String]) -> Vec<String> {
+        self.watch(move_id);
+        let began = self.cameras.get_or_insert_with(|| watching.to_vec());
+        began
+            .iter()
+            .filter(|c| !watching.contains(c))
+            .cloned()
+            .collect()
     }
 
     /// Counts the console's `dt_s` while the move `move_id` runs, with the newest frameset's
@@ -175,6 +227,7 @@ impl MoveWatch {
         self.job = None;
         self.watched = None;
         self.heard = None;
+        self.cameras = None;
     }
 
     /// True while a check runs (a finished one's verdict waits for [`Self::poll`]).
@@ -307,6 +360,38 @@ mod tests {
         assert!(
             (0..8).any(|_| w.blind(2, None, 0.25).is_some()),
             "and it ends in a stop"
+        );
+    }
+
+    #[test]
+    fn a_camera_that_stops_watching_during_the_move_is_lost_and_named() {
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let mut w = MoveWatch::default();
+        // cam1 was already out when the move began: the check was made without it.
+        assert!(w.lost(1, &names(&["cam0", "cam2"])).is_empty());
+        assert!(w.lost(1, &names(&["cam0", "cam2"])).is_empty());
+        // cam1 comes back and goes again: not lost, it was not watching when the move began.
+        assert!(w.lost(1, &names(&["cam0", "cam1", "cam2"])).is_empty());
+        assert!(w.lost(1, &names(&["cam0", "cam2"])).is_empty());
+        assert_eq!(w.lost(1, &names(&["cam2"])), names(&["cam0"]));
+        // A new move notes its own cameras.
+        assert!(w.lost(2, &names(&["cam2"])).is_empty());
+        assert_eq!(w.lost(2, &[]), names(&["cam2"]));
+        w.reset();
+        assert!(
+            w.lost(2, &[]).is_empty(),
+            "reset: the move is watched afresh"
+        );
+
+        let one = cameras_lost_reason(&[("cam1".into(), true)]);
+        assert_eq!(
+            one,
+            "cam1 stopped watching the way (it moved since calibration and was left out), so what only it saw of the way ahead was no longer watched: check that part of the room, then press Move to target again to go on with the cameras left"
+        );
+        let two = cameras_lost_reason(&[("cam0".into(), false), ("cam1".into(), true)]);
+        assert!(
+            two.starts_with("cam0 and cam1 stopped watching the way (cam0 sent no images; cam1 moved since calibration and was left out), so what only they saw"),
+            "{two}"
         );
     }
 

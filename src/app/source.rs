@@ -78,6 +78,29 @@ pub struct Snapshot {
     pub camera_checks: Arc<Vec<crate::calib::watch::CameraCheck>>,
 }
 
+impl Snapshot {
+    /// The cameras whose views make this frameset's room cloud: those with a view in the
+    /// frameset and a calibration, less those left out as moved since calibration.
+    pub fn cameras_in_cloud(&self) -> Vec<String> {
+        self.frameset
+            .views
+            .iter()
+            .map(|v| &v.camera)
+            .filter(|name| self.cameras.iter().any(|c| &c.name == *name))
+            .filter(|name| !self.camera_moved(name))
+            .cloned()
+            .collect()
+    }
+
+    /// True when the last check found this camera moved since calibration (its view is left
+    /// out).
+    pub fn camera_moved(&self, camera: &str) -> bool {
+        self.camera_checks
+            .iter()
+            .any(|c| c.camera == camera && c.verdict == crate::calib::watch::Verdict::Moved)
+    }
+}
+
 /// A simulated source's fixed facts.
 #[derive(Clone, Debug)]
 pub struct SimInfo {
