@@ -236,3 +236,87 @@ fn fewer_markers_state_a_larger_uncertainty_that_covers_the_error() {
         assert!(dt < 3.0 * s_two, "{}: {dt:.4} m", cam.name);
     }
 }
+
+/// While the C-arm spins and the table travels, the console checks the cameras on every
+/// frameset (the move watch relies on them): the C-arm then hides markers from the cameras, and
+/// the check must never take that for a camera that moved, which would stop the motion for
+/// nothing. A camera knocked on the way is caught on the next frameset, and only that one.
+#[test]
+fn checked_on_every_frameset_of_a_motion_the_cameras_hold_until_one_is_knocked() {
+    use autocbct::app::camera_watch::CameraWatch;
+    use autocbct::calib::watch::Verdict;
+    use autocbct::carm::protocol::{self, Protocol};
+    let scenario = Scenario::by_name_or_path("cluttered").unwrap();
+    let seed = scenario.seed;
+    let mut sim = SimulatedSuite::new(scenario, seed).unwrap();
+    let spin = Protocol::by_name(&protocol::builtin_dir(), "head-cbct-200").unwrap();
+    let mut states: Vec<_> = autocbct::sim::truth::protocol_states(&sim, &sim.initial_state, &spin)
+        .into_iter()
+        .step_by(4)
+        .map(|(_, s)| s)
+        .collect();
+    // Then the table carries the patient 30 cm toward the stand and 10 cm down.
+    let last = states.last().unwrap().clone();
+    let mut moved = last.clone();
+    let get = |s: &autocbct::carm::SuiteState, j: &str| {
+        let names = sim.suite.joint_names();
+        let i = names.iter().position(|n| n == j).unwrap();
+        s.joints().nth(i).unwrap()
+    };
+    sim.suite.set(
+        &mut moved,
+        "table_longitudinal",
+        get(&last, "table_longitudinal") + 0.3,
+    );
+    sim.suite
+        .set(&mut moved, "table_height", get(&last, "table_height") - 0.1);
+    states.extend(
+        autocbct::sim::truth::path_states(&last, &moved)
+            .into_iter()
+            .step_by(5)
+            .map(|(_, s)| s),
+    );
+    let cameras = sim.cameras.clone();
+    let mut watch = CameraWatch::new(sim.markers.clone());
+    let mut verdicts = std::collections::BTreeMap::<String, [usize; 3]>::new();
+    let knock_at = states.len() - 3;
+    for (i, state) in states.iter().enumerate() {
+        if i == knock_at {
+            sim.nudge_camera(1, 2.0);
+        }
+        let (fs, _) = sim.frame(i as u64, state);
+        let table_top = sim.suite.patient_surface(&sim.suite.pose(state));
+        watch.recheck();
+        watch.update(&fs, &cameras, table_top.as_ref());
+        for c in watch.checks().iter() {
+            let knocked = i >= knock_at && c.camera == "cam1";
+            if knocked {
+                assert_eq!(c.verdict, Verdict::Moved, "frameset {i}: {c:?}");
+            } else {
+                assert_ne!(
+                    c.verdict,
+                    Verdict::Moved,
+                    "frameset {i} of {}, {state:?}: {c:?}",
+                    states.len()
+                );
+                let n = verdicts.entry(c.camera.clone()).or_default();
+                n[match c.verdict {
+                    Verdict::Holds => 0,
+                    Verdict::NotChecked => 1,
+                    Verdict::Moved => 2,
+                }] += 1;
+            }
+        }
+    }
+    eprintln!(
+        "{} framesets; per camera [holds, not checked]: {verdicts:?}",
+        states.len()
+    );
+    // The check sees enough markers to say "holds" on most framesets of the motion.
+    for (camera, [holds, not_checked, _]) in &verdicts {
+        assert!(
+            holds > not_checked,
+            "{camera}: {holds} holds, {not_checked} not checked"
+        );
+    }
+}

@@ -1,5 +1,7 @@
-//! The perception worker's watch on the calibration: every [`CHECK_EVERY`] framesets it checks
-//! each camera against the calibration markers it sees ([`crate::calib::watch`]), and a camera
+//! The perception worker's watch on the calibration: every [`CHECK_EVERY`] framesets, and on
+//! every frameset while the C-arm or the table moves (so that the move watch does not rely on a
+//! camera knocked on the way), it checks each camera against the calibration markers it sees
+//! ([`crate::calib::watch`]), and a camera
 //! that has moved is left out of the room cloud and the patient model until it is recalibrated.
 //! The status bar and the camera tiles say so.
 

@@ -148,6 +148,8 @@ pub struct Pipeline {
     patient: Result<PatientTracking, String>,
     suite: Option<Arc<Suite>>,
     obstacle_cloud: Option<(u64, Arc<PointCloud>)>,
+    /// The joints the previous frameset was captured at.
+    last_captured: Option<SuiteState>,
     generation: u64,
     /// The cameras' calibration: what the views are fused and triangulated with.
     calibration: Vec<Camera>,
@@ -189,6 +191,7 @@ impl Pipeline {
                     label,
                     patient,
                     obstacle_cloud: None,
+                    last_captured: None,
                     generation: 0,
                 })
             }
@@ -256,6 +259,7 @@ impl Pipeline {
                     patient,
                     suite: suite.ok(),
                     obstacle_cloud: None,
+                    last_captured: None,
                     generation: 0,
                 })
             }
@@ -370,6 +374,14 @@ impl Pipeline {
             .as_ref()
             .zip(captured.as_ref())
             .and_then(|(suite, s)| suite.patient_surface(&suite.pose(s)));
+        // While the C-arm or the table moves, every frameset: the move watch must not rely
+        // on a camera knocked on the way (a check costs about 11 ms, `bench camera-watch`).
+        if captured.is_some() && captured != self.last_captured {
+            if self.last_captured.is_some() {
+                self.watch.recheck();
+            }
+            self.last_captured = captured.clone();
+        }
         self.watch.update(&frameset, &cameras, table_top.as_ref());
         let trusted = self.watch.trusted(&frameset);
         let t1 = Instant::now();

@@ -59,6 +59,41 @@ pub fn frameset_period(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<Benc
     Ok(out)
 }
 
+/// What one check of the cameras against their calibration markers costs (the perception
+/// worker runs it every [`autocbct::app::camera_watch::CHECK_EVERY`] framesets, and on every
+/// frameset while the C-arm moves): marker detection in each colour view, the three views in
+/// parallel, on the lab-radial scenario's first frameset.
+pub fn camera_watch(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<BenchResult>> {
+    if !wanted("camera-watch") {
+        return Ok(None);
+    }
+    let s = autocbct::sim::Scenario::by_name_or_path("lab-radial")?;
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let (frameset, _) = sim.frame(0, &sim.initial_state);
+    let table_top = sim
+        .suite
+        .patient_surface(&sim.suite.pose(&sim.initial_state));
+    let mut watch = autocbct::app::camera_watch::CameraWatch::new(sim.markers.clone());
+    let r = bench::measure(
+        "camera-watch",
+        &format!(
+            "markers checked in {} colour views, in parallel",
+            frameset.views.len()
+        ),
+        None,
+        Duration::from_secs(4),
+        10,
+        || {
+            watch.recheck();
+            watch.update(&frameset, &sim.cameras, table_top.as_ref());
+        },
+    );
+    println!("{}", r.row());
+    Ok(Some(r))
+}
+
 /// The targets timed: the ROI, its protocol, and the benchmark's name.
 const TARGETS: [(&str, &str, &str); 3] = [
     ("femoral_artery_right", "femoral-dsa", "rf"),
