@@ -220,7 +220,9 @@ impl ConsoleApp {
             });
             (
                 StepState::Blocked(format!(
-                    "{n} collision region(s): clear them and run the test again"
+                    "{}: clear {} and run the test again",
+                    crate::util::count(n, "collision region"),
+                    if n == 1 { "it" } else { "them" }
                 )),
                 String::new(),
             )
@@ -448,7 +450,10 @@ impl ConsoleApp {
                 ),
                 Verdict::Collision => self.status.push(
                     Severity::Warning,
-                    format!("Virtual test run: {n} collision region(s); Start scan is held"),
+                    format!(
+                        "Virtual test run: {}; Start scan is held",
+                        crate::util::count(n, "collision region")
+                    ),
                 ),
             }
         }
@@ -542,8 +547,11 @@ impl ConsoleApp {
             self.status.push(
                 Severity::Warning,
                 format!(
-                    "OVERRIDE: the operator confirmed the scan despite {} collision region(s) of the virtual test run; the cameras watch the run for anything else in its way",
-                    o.result.regions.iter().filter(|g| g.confirmed).count()
+                    "OVERRIDE: the operator confirmed the scan despite {} of the virtual test run; the cameras watch the run for anything else in its way",
+                    crate::util::count(
+                        o.result.regions.iter().filter(|g| g.confirmed).count(),
+                        "collision region"
+                    )
                 ),
             );
         }

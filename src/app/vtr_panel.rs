@@ -228,8 +228,11 @@ impl VtrPanel {
                     Verdict::Collision => (
                         egui::Color32::from_rgb(235, 90, 80),
                         format!(
-                            "{} collision region(s) in the {} sweep",
-                            r.regions.iter().filter(|g| g.confirmed).count(),
+                            "{} in the {} sweep",
+                            crate::util::count(
+                                r.regions.iter().filter(|g| g.confirmed).count(),
+                                "collision region"
+                            ),
                             o.protocol
                         ),
                     ),

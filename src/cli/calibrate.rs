@@ -184,8 +184,8 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     }
     if !failures.is_empty() {
         bail!(
-            "{} camera(s) could not be calibrated:\n  {}",
-            failures.len(),
+            "{} could not be calibrated:\n  {}",
+            autocbct::util::count(failures.len(), "camera"),
             failures.join("\n  ")
         );
     }

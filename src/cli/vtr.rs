@@ -162,8 +162,8 @@ fn print_summary(r: &VtrResult, protocol: &str) {
                 * 1e3
         ),
         Some((t, angle)) => println!(
-            "{protocol}: COLLISION, {} region(s), the first at {t:.2} s{}",
-            r.regions.len(),
+            "{protocol}: COLLISION, {}, the first at {t:.2} s{}",
+            autocbct::util::count(r.regions.len(), "region"),
             angle.map_or(String::new(), |a| format!(" ({a:.0}°)"))
         ),
     }

@@ -1,4 +1,5 @@
-//! Small helpers shared by several modules: atomic file writes, checksums and the median here;
+//! Small helpers shared by several modules: atomic file writes, checksums, the median and counted
+//! nouns here;
 //! a seeded random source, exact fast rounding, bilinear colour sampling and background jobs in
 //! the submodules.
 //!
@@ -12,6 +13,16 @@ pub mod round;
 
 use std::io::Write as _;
 use std::path::Path;
+
+/// A count with its noun, singular for one and with an `s` otherwise: "1 collision region",
+/// "6 collision regions" (for the nouns the console counts, which all take an `s`).
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
 
 /// Writes `path` through a temporary file in the same folder and renames it into place.
 ///
