@@ -113,6 +113,13 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_count_of_one_is_singular() {
+        assert_eq!(count(0, "camera"), "0 cameras");
+        assert_eq!(count(1, "collision region"), "1 collision region");
+        assert_eq!(count(8, "collision region"), "8 collision regions");
+    }
+
+    #[test]
     fn atomic_write_leaves_old_file_on_error() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("out.txt");
