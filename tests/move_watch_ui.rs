@@ -378,6 +378,65 @@ fn a_move_stops_when_the_camera_feed_freezes() {
     assert_eq!(h.state_mut().carm_panel().unwrap().hold(), None, "released");
 }
 
+/// The silence is counted in real seconds, whatever the pace of the console's frames: with
+/// frames 1 s apart (a console drawing slowly), a move on a frozen feed stops after three of
+/// them, where frames of 0.25 s take nine; and the pause that froze it holds the next move as
+/// soon as it has lasted 2 s.
+#[test]
+fn the_silence_is_counted_in_real_seconds_between_the_console_s_frames() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    let mut h = console_on("lab-radial");
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let moving = |app: &mut autocbct::app::ConsoleApp| {
+        matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
+    };
+    assert!(moving(h.state_mut()), "the move was sent");
+    let frozen = h
+        .state_mut()
+        .live()
+        .unwrap()
+        .latest()
+        .unwrap()
+        .frameset
+        .index;
+    h.state_mut().live().unwrap().hold_frame(frozen);
+    let mut t = h.ctx.input(|i| i.time);
+    let mut frames = 0;
+    while moving(h.state_mut()) {
+        t += 1.0;
+        h.input_mut().time = Some(t);
+        h.step();
+        frames += 1;
+        assert!(frames < 12, "the C-arm kept moving on a frozen feed");
+    }
+    // The first frame may still bring the frameset that was being made when the feed froze.
+    assert!(
+        (3..=4).contains(&frames),
+        "stopped after {frames} frames of 1 s"
+    );
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    let MoveStatus::Stopped(why) = &status else {
+        panic!("the C-arm was not stopped: {status:?}");
+    };
+    assert!(why.contains("showed nothing new"), "{why}");
+    let hold = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .hold()
+        .map(str::to_owned);
+    assert!(
+        hold.as_deref().is_some_and(|h| h.contains("paused")),
+        "paused for {frames} s: {hold:?}"
+    );
+}
+
 /// A watch that sees less than it did cannot vouch for the way either: cam1 is knocked while
 /// the C-arm moves, the calibration watch leaves it out, and the motion stops, naming it. Sent
 /// again, the move goes on with the two cameras left (it began without cam1) and arrives.

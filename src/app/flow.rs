@@ -39,8 +39,8 @@ pub struct Flow {
     pub watch: super::move_watch::MoveWatch,
     /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
     pub interactions: usize,
-    /// How long the camera source has been paused, seconds of the console's clock (0 while it
-    /// runs).
+    /// How long the camera source has been paused, real seconds summed over the console's
+    /// frames (0 while it runs).
     pub(super) paused_s: f64,
     /// The scan run was sent.
     pub scan_sent: bool,
@@ -252,7 +252,7 @@ impl ConsoleApp {
     /// While a move or a scan run goes: offers each new frameset's room cloud to the move
     /// watch, and stops the motion when the watch finds the way ahead no longer clear, or has
     /// seen no new frameset for [`super::move_watch::BLIND_S`].
-    fn watch_the_way(&mut self, dt: f64) {
+    fn watch_the_way(&mut self, wall_dt: f64) {
         let Some(carm) = &mut self.carm else { return };
         let Some(id) = carm.watched_motion().map(|(id, _)| id) else {
             self.flow.watch.reset();
@@ -267,7 +267,7 @@ impl ConsoleApp {
         let blind = self
             .flow
             .watch
-            .blind(id, latest.as_ref().map(|s| s.frameset.index), dt);
+            .blind(id, latest.as_ref().map(|s| s.frameset.index), wall_dt);
         let lost: Vec<(String, bool)> = latest.as_ref().map_or_else(Vec::new, |snap| {
             self.flow
                 .watch
@@ -333,10 +333,12 @@ impl ConsoleApp {
         }
     }
 
-    /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation.
-    pub(super) fn flow_tick(&mut self, dt: f64) {
+    /// One UI frame of the workflow: hook cloud, arrival, re-runs, animation. `dt` is the
+    /// animation's step (capped), `wall_dt` the real seconds since the last frame (for how long
+    /// the source was paused or silent).
+    pub(super) fn flow_tick(&mut self, dt: f64, wall_dt: f64) {
         self.flow.paused_s = match &self.live {
-            Some(l) if l.is_paused() => self.flow.paused_s + dt,
+            Some(l) if l.is_paused() => self.flow.paused_s + wall_dt,
             _ => 0.0,
         };
         self.follow_tick();
@@ -353,7 +355,7 @@ impl ConsoleApp {
         {
             *w = synced.as_ref().map(|s| s.obstacle_cloud.clone());
         }
-        self.watch_the_way(dt);
+        self.watch_the_way(wall_dt);
         let Some(carm) = &mut self.carm else { return };
         // Once per scan run, also one that ended before a frame saw it run (a fixed view).
         if carm.scan_progress() == Some(ScanProgress::Done) && carm.scan != self.flow.scan_done_said

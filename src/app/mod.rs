@@ -514,6 +514,11 @@ impl eframe::App for ConsoleApp {
             b.update_scene(&mut self.scene);
         }
         let dt = f64::from(ui.input(|i| i.stable_dt).min(0.25));
+        // The real time since the last frame, for what counts how long something lasted (the
+        // source paused, the cameras silent while the C-arm moves): `stable_dt` is a guess
+        // after a frame that asked for no immediate repaint (1/60 s, three times too short at
+        // the 20 frames/s of a paused console), and the capped `dt` undercounts a stalled frame.
+        let wall_dt = f64::from(ui.input(|i| i.unstable_dt)).max(0.0);
         if ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::Escape))
             && let Some(c) = &mut self.carm
         {
@@ -541,7 +546,7 @@ impl eframe::App for ConsoleApp {
         {
             l.toggle_pause();
         }
-        self.flow_tick(dt);
+        self.flow_tick(dt, wall_dt);
         if self.flow.vtr.running() || self.flow.vtr.playing {
             ui.ctx().request_repaint();
         }

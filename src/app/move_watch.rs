@@ -14,7 +14,7 @@
 //! ([`all_accepted`]); what touches one of them counts as it, a limit of any override.
 //!
 //! A watch that sees nothing cannot vouch for the way: when no new frameset has come for
-//! [`BLIND_S`] of the console's time while the C-arm moves (the cameras went silent, the feed
+//! [`BLIND_S`] while the C-arm moves (real seconds, summed over the console's frames) (the cameras went silent, the feed
 //! froze, the source was paused), the motion is stopped and says why. [`BLIND_S`] is the
 //! horizon of one check: by then the C-arm may be on a part of the way no check has seen since
 //! the room last changed.
@@ -44,8 +44,8 @@ const WAY_AHEAD_CLOSED: &str = "the cameras saw the way ahead close: ";
 /// How far ahead each check looks: what the joints can cover in this long at their full speeds.
 pub const HORIZON_S: f64 = 2.0;
 
-/// How long the C-arm may move without a new frameset before it is stopped, seconds of the
-/// console's clock: one check's horizon.
+/// How long the C-arm may move without a new frameset before it is stopped, real seconds
+/// summed over the console's frames: one check's horizon.
 pub const BLIND_S: f64 = HORIZON_S;
 
 /// A room-frame box, metres: its lowest and its highest corner.
@@ -193,7 +193,7 @@ impl MoveWatch {
             .collect()
     }
 
-    /// Counts the console's `dt_s` while the move `move_id` runs, with the newest frameset's
+    /// Counts `dt_s`, the real seconds since the console's last frame, while the move `move_id` runs, with the newest frameset's
     /// index (`None`: none yet). Returns how long no new frameset has come, once that exceeds
     /// [`BLIND_S`]: the watch is blind and the motion must stop.
     pub fn blind(&mut self, move_id: u64, newest: Option<u64>, dt_s: f64) -> Option<f64> {

@@ -49,7 +49,7 @@ pub const SETTLE_FRAMESETS: usize = 10;
 pub const SILENT_S: f64 = 2.0;
 
 /// Why the C-arm is held once the camera source has been paused for more than [`SILENT_S`]
-/// (`paused_s`, seconds of the console's clock).
+/// (`paused_s`, real seconds summed over the console's frames).
 pub fn paused_hold(paused_s: f64) -> Option<String> {
     (paused_s > SILENT_S).then(|| {
         format!(
@@ -138,7 +138,7 @@ fn joints_on_table(
 }
 
 /// Why "Move to target" is held, if it is: the camera source paused for more than [`SILENT_S`]
-/// of the console's clock (`paused_s`; the room cloud the move would be checked against is that
+/// (`paused_s`; the room cloud the move would be checked against is that
 /// old, and nothing would watch the way), the cameras silent for more than [`SILENT_S`]
 /// (`silent_s`, None while paused), or, before a move was sent since the pick (`sent`), the
 /// patient model not locating the target (`lost`, why).
