@@ -113,9 +113,7 @@ fn the_c_arm_stops_when_something_comes_back_into_its_way() {
         .1;
     // Someone wheels the pole back in as the C-arm sets off (the next frameset shows it).
     h.state_mut().live().unwrap().set_equipment(pole, true);
-    step_with_the_watch(&mut h, |app| {
-        matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
-    });
+    step_with_the_watch(&mut h, moving);
     let status = h.state_mut().carm_panel().unwrap().status.clone();
     let MoveStatus::Stopped(why) = &status else {
         panic!("the C-arm was not stopped: {status:?}");
@@ -292,6 +290,31 @@ fn a_scan_stops_when_the_iv_pole_comes_back_into_its_sweep() {
     results.unwrap();
 }
 
+/// True while the C-arm panel says the move runs.
+fn moving(app: &mut autocbct::app::ConsoleApp) -> bool {
+    matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
+}
+
+/// The lab-radial console with the move to the right radial artery sent (at the simulator's
+/// real speed it takes longer than the watch's horizon).
+fn moving_to_the_radial_artery() -> egui_kittest::Harness<'static, autocbct::app::ConsoleApp> {
+    let mut h = console_on("lab-radial");
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    assert!(moving(h.state_mut()), "the move was sent");
+    h
+}
+
+/// Holds the source on its newest frameset: the feed freezes.
+fn freeze_the_feed(h: &mut egui_kittest::Harness<'static, autocbct::app::ConsoleApp>) {
+    let live = h.state_mut().live().unwrap();
+    let frozen = live.latest().unwrap().frameset.index;
+    live.hold_frame(frozen);
+}
+
 /// A watch that sees nothing cannot vouch for the way: the camera feed freezes (the source is
 /// held on one frame) while the C-arm moves, and the motion stops once no new frameset has come
 /// for the watch's horizon.
@@ -300,34 +323,10 @@ fn a_move_stops_when_the_camera_feed_freezes() {
     if !common::gpu_available("move_watch") || !ort_available() {
         return;
     }
-    let mut h = console_on("lab-radial");
-    wait_for_the_patient_model(&mut h, "the patient model");
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    // The simulated clock at the wall's speed: the move takes longer than the watch's horizon.
-    press_move_to_target(&mut h);
-    wait_for_the_route_check(&mut h);
-    assert!(
-        matches!(
-            h.state_mut().carm_panel().unwrap().status,
-            MoveStatus::Moving { .. }
-        ),
-        "the move was sent"
-    );
-    let frozen = h
-        .state_mut()
-        .live()
-        .unwrap()
-        .latest()
-        .unwrap()
-        .frameset
-        .index;
-    h.state_mut().live().unwrap().hold_frame(frozen);
+    let mut h = moving_to_the_radial_artery();
+    freeze_the_feed(&mut h);
     let mut frames = 0;
-    while matches!(
-        h.state_mut().carm_panel().unwrap().status,
-        MoveStatus::Moving { .. }
-    ) {
+    while moving(h.state_mut()) {
         h.step();
         frames += 1;
         assert!(frames < 40, "the C-arm kept moving on a frozen feed");
@@ -387,25 +386,8 @@ fn the_silence_is_counted_in_real_seconds_between_the_console_s_frames() {
     if !common::gpu_available("move_watch") || !ort_available() {
         return;
     }
-    let mut h = console_on("lab-radial");
-    wait_for_the_patient_model(&mut h, "the patient model");
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    press_move_to_target(&mut h);
-    wait_for_the_route_check(&mut h);
-    let moving = |app: &mut autocbct::app::ConsoleApp| {
-        matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
-    };
-    assert!(moving(h.state_mut()), "the move was sent");
-    let frozen = h
-        .state_mut()
-        .live()
-        .unwrap()
-        .latest()
-        .unwrap()
-        .frameset
-        .index;
-    h.state_mut().live().unwrap().hold_frame(frozen);
+    let mut h = moving_to_the_radial_artery();
+    freeze_the_feed(&mut h);
     let mut t = h.ctx.input(|i| i.time);
     let mut frames = 0;
     while moving(h.state_mut()) {
@@ -445,16 +427,7 @@ fn a_move_stops_when_a_camera_is_knocked_on_the_way() {
     if !common::gpu_available("move_watch") || !ort_available() {
         return;
     }
-    let mut h = console_on("lab-radial");
-    wait_for_the_patient_model(&mut h, "the patient model");
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    press_move_to_target(&mut h);
-    wait_for_the_route_check(&mut h);
-    let moving = |app: &mut autocbct::app::ConsoleApp| {
-        matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
-    };
-    assert!(moving(h.state_mut()), "the move was sent");
+    let mut h = moving_to_the_radial_artery();
     h.get_by_label("Knock cam1").click();
     let mut frames = 0;
     while moving(h.state_mut()) {
