@@ -452,6 +452,8 @@ fn a_move_stops_when_a_camera_is_knocked_on_the_way() {
         Duration::from_secs(60),
         |app| !app.carm_panel().unwrap().is_moving(),
     );
+    h.run_steps(2);
+    h.snapshot_options("flow-stopped-camera-lost", &live_console_tolerance());
     // Sent again: checked and watched with cam0 and cam2, which it began with.
     press_move_to_target(&mut h);
     wait_for_the_route_check(&mut h);
