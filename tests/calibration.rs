@@ -320,3 +320,51 @@ fn checked_on_every_frameset_of_a_motion_the_cameras_hold_until_one_is_knocked()
         );
     }
 }
+
+/// The console's recalibration of one camera, refused where it cannot vouch for the pose: in a
+/// room without markers, and for a camera that sends no view. Each refusal names the camera,
+/// says why, and leaves the calibration as it was.
+#[test]
+fn the_console_refuses_to_recalibrate_without_markers_or_without_a_view() {
+    use autocbct::app::source::{Command, Pipeline, SourceSpec};
+    let dir = tempfile::tempdir().unwrap();
+    let base =
+        std::fs::read_to_string(autocbct::doctor::assets_dir().join("scenarios/lab-radial.toml"))
+            .unwrap();
+    let path = dir.path().join("lab-radial-no-markers.toml");
+    std::fs::write(&path, format!("markers = false\n{base}")).unwrap();
+    let scenario = path.to_string_lossy().into_owned();
+    let seed = Scenario::by_name_or_path(&scenario).unwrap().seed;
+    let mut p = Pipeline::open(&SourceSpec::Sim { scenario, seed }).unwrap();
+    let before = p.step().cameras;
+    for (camera, why) in [
+        ("cam1", "no calibration markers are known for this room"),
+        ("cam9", "has no view of it"),
+    ] {
+        p.apply(Command::Recalibrate(camera.into()));
+        let mut snap = p.step();
+        for _ in 0..autocbct::app::recalibrate::FRAMESETS {
+            if snap.recalibrating.is_none() {
+                break;
+            }
+            snap = p.step();
+        }
+        assert_eq!(
+            snap.recalibrating, None,
+            "{camera}: the recalibration ended"
+        );
+        let (_, outcome) = snap.recalibrated.clone().expect("an outcome");
+        assert_eq!(outcome.camera, camera);
+        let message = outcome.message();
+        assert!(
+            message.starts_with(&format!("{camera} could not be recalibrated: "))
+                && message.contains(why)
+                && message.ends_with("it stays left out"),
+            "{message}"
+        );
+        assert_eq!(
+            snap.cameras, before,
+            "{camera}: the calibration is as it was"
+        );
+    }
+}

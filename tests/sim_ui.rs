@@ -229,7 +229,7 @@ fn a_tile_warns_when_its_camera_is_left_out_of_the_triangulation() {
         .wgpu()
         .build_ui(move |ui| {
             tiles.update(ui.ctx(), &fs);
-            tiles.ui(ui, &overlays, &[], &usage);
+            tiles.ui(ui, &overlays, &[], &usage, Default::default());
         });
     h.run_steps(2);
     assert!(

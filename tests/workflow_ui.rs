@@ -17,19 +17,6 @@ use autocbct::app::{ConsoleOptions, files::ScriptedPicker};
 use egui_kittest::Harness;
 use egui_kittest::kittest::{NodeT as _, Queryable};
 
-/// Picks the right radial artery, moves the C-arm there (at 10× the simulated speed) and waits
-/// for the virtual test run that the arrival starts.
-fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
-    h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
-    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
-    press_move_to_target(h);
-    step_until(h, "the arrival", Duration::from_secs(120), arrived);
-    step_until(h, "the virtual test run", Duration::from_secs(180), |app| {
-        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
-    });
-}
-
 /// Ticks `confirmation`, checks that Start scan is then enabled, starts the scan, and returns
 /// the status log's messages.
 fn confirm_and_start_the_scan(

@@ -35,6 +35,11 @@ impl CameraWatch {
         }
     }
 
+    /// The markers checked against.
+    pub fn markers(&self) -> &[Marker] {
+        &self.markers
+    }
+
     /// Checks again at the next frameset (after a scene change).
     pub fn recheck(&mut self) {
         self.checked_at = None;

@@ -34,6 +34,7 @@ pub struct Flow {
     was_arrived: bool,
     last_move: Option<u64>,
     equipment_seen: Vec<bool>,
+    recalibrations_seen: u64,
     pub(super) following: super::target_follow::Following,
     /// The watch over the way ahead while the C-arm moves.
     pub watch: super::move_watch::MoveWatch,
@@ -384,6 +385,16 @@ impl ConsoleApp {
             self.flow.vtr.invalidate(&mut self.scene);
         }
         self.flow.was_arrived = arrived;
+        // A camera recalibrated: the test run made without it runs again with it.
+        if let Some(l) = &self.live
+            && l.recalibrations != self.flow.recalibrations_seen
+        {
+            self.flow.recalibrations_seen = l.recalibrations;
+            if arrived && self.flow.vtr.outcome.is_some() {
+                self.flow.vtr.invalidate(&mut self.scene);
+                self.flow.vtr_pending = true;
+            }
+        }
         if let Some(l) = &self.live
             && l.equipment_on != self.flow.equipment_seen
         {

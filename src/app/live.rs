@@ -31,6 +31,11 @@ pub struct LiveInput {
     pub overlays: Vec<Vec<super::tiles::Overlay>>,
     sent_generation: u64,
     received_at: Option<std::time::Instant>,
+    recalibration_asked: Option<String>,
+    recalibrated_seen: u64,
+    recalibrated_new: Option<Arc<super::recalibrate::Outcome>>,
+    /// Recalibrations that put a new pose in use.
+    pub recalibrations: u64,
 }
 
 impl LiveInput {
@@ -60,6 +65,10 @@ impl LiveInput {
             overlays: Vec::new(),
             sent_generation: 0,
             received_at: None,
+            recalibration_asked: None,
+            recalibrated_seen: 0,
+            recalibrated_new: None,
+            recalibrations: 0,
         })
     }
 
@@ -119,6 +128,14 @@ impl LiveInput {
                 .as_deref()
                 .map(|p| super::patient::overlays(p, &names))
                 .unwrap_or_default();
+            if let Some((n, outcome)) = &snap.recalibrated
+                && *n > self.recalibrated_seen
+            {
+                self.recalibrated_seen = *n;
+                self.recalibration_asked = None;
+                self.recalibrations += u64::from(outcome.result.is_ok());
+                self.recalibrated_new = Some(outcome.clone());
+            }
             self.shown = Some(index);
             self.latest = Some(snap);
             self.received_at = Some(std::time::Instant::now());
@@ -132,6 +149,25 @@ impl LiveInput {
         self.latest
             .as_ref()
             .filter(|s| s.generation == self.sent_generation)
+    }
+
+    /// Recalibrates `camera` on the markers it sees now (its tile's button): the worker fits
+    /// its pose over the next framesets and puts it in use, or says why not.
+    pub fn recalibrate(&mut self, camera: &str) {
+        self.worker.send(Command::Recalibrate(camera.to_owned()));
+        self.recalibration_asked = Some(camera.to_owned());
+    }
+
+    /// The camera being recalibrated: asked for and not yet ended.
+    pub fn recalibrating(&self) -> Option<String> {
+        self.recalibration_asked
+            .clone()
+            .or_else(|| self.latest.as_ref().and_then(|s| s.recalibrating.clone()))
+    }
+
+    /// A recalibration's end that was not reported yet (each is taken once).
+    pub fn take_recalibrated(&mut self) -> Option<Arc<super::recalibrate::Outcome>> {
+        self.recalibrated_new.take()
     }
 
     /// Pauses or resumes the cameras.

@@ -16,6 +16,7 @@ pub mod live;
 pub mod move_watch;
 pub mod patient;
 pub mod patient_watch;
+pub mod recalibrate;
 pub mod selftest_scene;
 pub mod source;
 pub mod status;
@@ -566,6 +567,20 @@ impl eframe::App for ConsoleApp {
             status::status_bar(ui, &self.status, &self.frame_times, &source);
         });
         if let Some(l) = &mut self.live {
+            if let Some(o) = l.take_recalibrated() {
+                let severity = if o.result.is_ok() {
+                    Severity::Info
+                } else {
+                    Severity::Warning
+                };
+                self.status.push(severity, o.message());
+            }
+            let running = l.recalibrating();
+            let held = self
+                .carm
+                .as_ref()
+                .is_some_and(|c| c.is_moving())
+                .then_some("not while the C-arm moves: its markers and its view change");
             egui::Panel::bottom("camera_tiles")
                 .resizable(true)
                 .show(ui, |ui| {
@@ -578,7 +593,13 @@ impl eframe::App for ConsoleApp {
                         .and_then(|s| s.patient.as_ref())
                         .map(|p| p.camera_use.clone())
                         .unwrap_or_default();
-                    l.tiles.ui(ui, &l.overlays, &checks, &usage);
+                    let offer = tiles::RecalibrationOffer {
+                        running: running.as_deref(),
+                        held,
+                    };
+                    if let Some(camera) = l.tiles.ui(ui, &l.overlays, &checks, &usage, offer) {
+                        l.recalibrate(&camera);
+                    }
                 });
         }
         if self.live.is_some() {

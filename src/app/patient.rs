@@ -97,6 +97,14 @@ impl PatientTracking {
         })
     }
 
+    /// A new calibration: the tracker triangulates with these cameras from now on, its temporal
+    /// history forgotten. The cameras' use over the last framesets is kept: which views the
+    /// triangulation left out then still says how each camera saw the patient (a camera left
+    /// out as moved was not offered, so it has no part in it).
+    pub fn set_cameras(&mut self, cameras: Vec<Camera>) {
+        self.tracker.set_cameras(cameras);
+    }
+
     /// The body model.
     pub fn body(&self) -> &Arc<Body> {
         &self.body

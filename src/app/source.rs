@@ -76,6 +76,10 @@ pub struct Snapshot {
     /// The last check of each camera against its calibration; the views of cameras that moved
     /// are left out of `cloud`, `obstacle_cloud` and `patient`.
     pub camera_checks: Arc<Vec<crate::calib::watch::CameraCheck>>,
+    /// The camera being recalibrated, if one is.
+    pub recalibrating: Option<String>,
+    /// The last recalibration's end, numbered from 1 (a new number: a new end to report).
+    pub recalibrated: Option<(u64, Arc<super::recalibrate::Outcome>)>,
 }
 
 impl Snapshot {
@@ -130,6 +134,8 @@ pub enum Command {
     /// Knocks a simulated camera: turns it by this many degrees, its calibration unchanged (a
     /// scenario control, to see the console catch it).
     NudgeCamera(usize, f64),
+    /// Recalibrates the named camera on the markers it sees ([`super::recalibrate`]).
+    Recalibrate(String),
 }
 
 enum Source {
@@ -154,6 +160,9 @@ pub struct Pipeline {
     /// The cameras' calibration: what the views are fused and triangulated with.
     calibration: Vec<Camera>,
     watch: CameraWatch,
+    recalibrating: Option<super::recalibrate::Recalibrating>,
+    /// The last recalibration's end, numbered from 1.
+    recalibrated: Option<(u64, Arc<super::recalibrate::Outcome>)>,
 }
 
 /// How often (framesets) the dense obstacle cloud is fused again.
@@ -192,6 +201,8 @@ impl Pipeline {
                     patient,
                     obstacle_cloud: None,
                     last_captured: None,
+                    recalibrating: None,
+                    recalibrated: None,
                     generation: 0,
                 })
             }
@@ -260,6 +271,8 @@ impl Pipeline {
                     suite: suite.ok(),
                     obstacle_cloud: None,
                     last_captured: None,
+                    recalibrating: None,
+                    recalibrated: None,
                     generation: 0,
                 })
             }
@@ -327,6 +340,9 @@ impl Pipeline {
             }
             Command::Pause(p) => self.paused = p,
             Command::Seek(i) => self.next = i,
+            Command::Recalibrate(camera) => {
+                self.recalibrating = Some(super::recalibrate::Recalibrating::new(&camera));
+            }
             Command::NudgeCamera(i, deg) => {
                 self.generation += 1;
                 if let Source::Sim(s) = &mut self.source {
@@ -374,6 +390,11 @@ impl Pipeline {
             .as_ref()
             .zip(captured.as_ref())
             .and_then(|(suite, s)| suite.patient_surface(&suite.pose(s)));
+        let cameras = if self.recalibration_step(&frameset, table_top.as_ref()) {
+            self.calibration.clone()
+        } else {
+            cameras
+        };
         // While the C-arm or the table moves, every frameset: the move watch must not rely
         // on a camera knocked on the way (a check costs about 11 ms, `bench camera-watch`).
         if captured.is_some() && captured != self.last_captured {
@@ -441,7 +462,47 @@ impl Pipeline {
             patient,
             patient_error,
             camera_checks: self.watch.checks(),
+            recalibrating: self.recalibrating.as_ref().map(|r| r.camera.clone()),
+            recalibrated: self.recalibrated.clone(),
         }
+    }
+
+    /// Feeds a recalibration under way this frameset's view; once it has enough, fits the new
+    /// pose and puts it in use (the room cloud, the patient model, the watch). Returns true when
+    /// the calibration changed.
+    fn recalibration_step(
+        &mut self,
+        frameset: &FrameSet,
+        room_from_table_top: Option<&nalgebra::Isometry3<f64>>,
+    ) -> bool {
+        let Some(r) = &mut self.recalibrating else {
+            return false;
+        };
+        let result = match r.add(frameset) {
+            Ok(false) => return false,
+            Ok(true) => {
+                let corners =
+                    crate::calib::watch::marker_corners(self.watch.markers(), room_from_table_top);
+                r.fit(&self.calibration, &corners)
+            }
+            Err(e) => Err(e),
+        };
+        let camera = r.camera.clone();
+        self.recalibrating = None;
+        let changed = if let Ok(fit) = &result {
+            self.calibration = super::recalibrate::replaced(&self.calibration, &fit.camera);
+            if let Ok(p) = &mut self.patient {
+                p.set_cameras(self.calibration.clone());
+            }
+            self.watch.recheck();
+            self.obstacle_cloud = None;
+            true
+        } else {
+            false
+        };
+        let n = self.recalibrated.as_ref().map_or(1, |(n, _)| n + 1);
+        self.recalibrated = Some((n, Arc::new(super::recalibrate::Outcome { camera, result })));
+        changed
     }
 }
 

@@ -48,6 +48,15 @@ pub enum Overlay {
     },
 }
 
+/// What the tiles may offer a camera that moved: its recalibration.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RecalibrationOffer<'a> {
+    /// The camera being recalibrated (no other may start meanwhile).
+    pub running: Option<&'a str>,
+    /// Why no recalibration may start now.
+    pub held: Option<&'a str>,
+}
+
 /// The tiles' textures.
 #[derive(Default)]
 pub struct Tiles {
@@ -101,7 +110,9 @@ impl Tiles {
         overlays: &[Vec<Overlay>],
         checks: &[CameraCheck],
         usage: &[(String, CameraUse)],
-    ) {
+        offer: RecalibrationOffer<'_>,
+    ) -> Option<String> {
+        let mut recalibrate = None;
         ui.horizontal(|ui| {
             ui.label(egui::RichText::new("Cameras").strong());
             let mut mode = self.mode.unwrap_or(TileMode::Color);
@@ -113,7 +124,7 @@ impl Tiles {
         });
         if self.textures.is_empty() {
             ui.label(egui::RichText::new("No camera images").weak());
-            return;
+            return None;
         }
         let n = self.textures.len() as f32;
         let avail = ui.available_width();
@@ -197,6 +208,9 @@ impl Tiles {
                     ));
                     // A camera the watch left out has no part in the triangulation to report.
                     let moved = check.is_some_and(|c| c.verdict == Verdict::Moved);
+                    if moved && recalibration_button(ui, name, offer) {
+                        recalibrate = Some(name.clone());
+                    }
                     let used = usage.iter().find(|(n, _)| n == name && !moved);
                     if let Some((text, warn)) = used.and_then(|(_, u)| caption(u)) {
                         let text = egui::RichText::new(text).small();
@@ -218,5 +232,34 @@ impl Tiles {
                 });
             }
         });
+        recalibrate
     }
+}
+
+/// The recalibrate button under a moved camera's tile (a spinner while it runs); true when
+/// pressed.
+fn recalibration_button(ui: &mut egui::Ui, name: &str, offer: RecalibrationOffer<'_>) -> bool {
+    if offer.running == Some(name) {
+        ui.horizontal(|ui| {
+            ui.spinner();
+            ui.label(egui::RichText::new(format!("Recalibrating {name} on its markers")).small());
+        });
+        return false;
+    }
+    let enabled = offer.running.is_none() && offer.held.is_none();
+    let r = ui
+        .add_enabled(
+            enabled,
+            egui::Button::new(egui::RichText::new(format!("Recalibrate {name}")).small()),
+        )
+        .on_hover_text(
+            "Fits this camera's pose again to the calibration markers it sees now (as `autocbct \
+             calibrate` does on a recording), and uses it again once the markers pin it down",
+        );
+    let r = match (offer.running, offer.held) {
+        (Some(other), _) => r.on_disabled_hover_text(format!("{other} is being recalibrated")),
+        (None, Some(why)) => r.on_disabled_hover_text(why),
+        (None, None) => r,
+    };
+    r.clicked()
 }

@@ -56,6 +56,19 @@ pub fn step_until(
     }
 }
 
+/// Picks the right radial artery, moves the C-arm there (at 10× the simulated speed) and waits
+/// for the virtual test run that the arrival starts.
+pub fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    press_move_to_target(h);
+    step_until(h, "the arrival", Duration::from_secs(120), arrived);
+    step_until(h, "the virtual test run", Duration::from_secs(180), |app| {
+        app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
+    });
+}
+
 /// Presses "Move to target" and lets the route check it starts finish before the next frame:
 /// the check runs on its own thread, and waiting for it without drawing frames keeps the frames
 /// that follow (and their screenshots) the same on every machine.

@@ -1,0 +1,111 @@
+//! Recalibrating a camera from the console: cam1 is knocked, the calibration watch leaves it
+//! out and the test run at the target is made without it; the service engineer presses
+//! **Recalibrate cam1** on its tile, the camera comes back with a pose checked against the
+//! simulator's truth of where the knock turned it, and the test run is made again with it.
+
+mod common;
+
+use std::time::Duration;
+
+use autocbct::calib::watch::Verdict;
+use common::flow::*;
+use egui_kittest::kittest::Queryable;
+
+#[test]
+fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
+    if !common::gpu_available("recalibration") || !ort_available() {
+        return;
+    }
+    let mut results = egui_kittest::SnapshotResults::new();
+    let mut h = console_on("lab-radial");
+    wait_for_the_patient_model(&mut h, "the patient model");
+    let cam1 = |app: &mut autocbct::app::ConsoleApp| {
+        let snap = app.live().unwrap().latest().cloned().unwrap();
+        let camera = snap.cameras.iter().find(|c| c.name == "cam1").cloned();
+        let verdict = snap
+            .camera_checks
+            .iter()
+            .find(|c| c.camera == "cam1")
+            .map(|c| c.verdict);
+        (camera.unwrap(), verdict, snap.cameras_in_cloud())
+    };
+    let (calibrated, _, _) = cam1(h.state_mut());
+    h.get_by_label("Knock cam1").click();
+    step_until(&mut h, "the knock caught", Duration::from_secs(60), |app| {
+        cam1(app).1 == Some(Verdict::Moved)
+    });
+    h.run_steps(1);
+    assert!(
+        !cam1(h.state_mut()).2.contains(&"cam1".to_owned()),
+        "left out"
+    );
+    move_to_the_radial_artery(&mut h);
+    let runs = h.state_mut().vtr_panel().runs;
+    assert_eq!(
+        h.state_mut()
+            .vtr_panel()
+            .outcome
+            .as_ref()
+            .unwrap()
+            .cameras_left_out,
+        ["cam1"]
+    );
+    h.run_steps(1);
+    assert!(
+        !start_scan_enabled(&h),
+        "a run without cam1 waits for a confirmation"
+    );
+    h.get_by_label("Recalibrate cam1").click();
+    step_until(
+        &mut h,
+        "the recalibration",
+        Duration::from_secs(60),
+        |app| status_says(app, "cam1 recalibrated"),
+    );
+    h.run_steps(2);
+    let (recalibrated, verdict, in_cloud) = cam1(h.state_mut());
+    assert_eq!(verdict, Some(Verdict::Holds), "checked again, it holds");
+    assert!(
+        in_cloud.contains(&"cam1".to_owned()),
+        "used again: {in_cloud:?}"
+    );
+    // The truth: the knock turned cam1 by 2° about its image's vertical axis.
+    let mut truth = calibrated.room_from_cam;
+    truth.rotation *=
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), 2f64.to_radians());
+    let (off_m, off_deg) = autocbct::calib::rig::moved(&truth, &recalibrated.room_from_cam);
+    let (was_m, was_deg) = autocbct::calib::rig::moved(&truth, &calibrated.room_from_cam);
+    eprintln!(
+        "recalibrated cam1 {:.1} mm and {:.3}° from its true pose (the old calibration: {:.1} mm, {:.2}°)",
+        off_m * 1e3,
+        off_deg,
+        was_m * 1e3,
+        was_deg
+    );
+    assert!(off_m < 0.01 && off_deg < 0.2, "{off_m} m, {off_deg}°");
+    assert_eq!(recalibrated.intrinsics, calibrated.intrinsics);
+    // The test run made without cam1 is made again with it: clear, nothing to confirm.
+    step_until(
+        &mut h,
+        "the test run with cam1",
+        Duration::from_secs(180),
+        |app| app.vtr_panel().runs > runs && !app.vtr_panel().running(),
+    );
+    let left_out = h
+        .state_mut()
+        .vtr_panel()
+        .outcome
+        .as_ref()
+        .unwrap()
+        .cameras_left_out
+        .clone();
+    assert!(left_out.is_empty(), "{left_out:?}");
+    h.run_steps(2);
+    assert!(
+        start_scan_enabled(&h),
+        "the clear run with every camera enables Start scan"
+    );
+    h.snapshot_options("tiles-camera-recalibrated", &live_console_tolerance());
+    results.extend_harness(&mut h);
+    results.unwrap();
+}
