@@ -1,7 +1,8 @@
 //! Recalibrating a camera from the console: cam1 is knocked, the calibration watch leaves it
 //! out and the test run at the target is made without it; the service engineer presses
 //! **Recalibrate cam1** on its tile, the camera comes back with a pose checked against the
-//! simulator's truth of where the knock turned it, and the test run is made again with it.
+//! simulator's truth of where the knock turned it, and the test run is made again with it. The
+//! calibration in use is then saved from the File menu (refused while a camera is left out).
 
 mod common;
 
@@ -17,7 +18,22 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
         return;
     }
     let mut results = egui_kittest::SnapshotResults::new();
-    let mut h = console_on("lab-radial");
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().join("cameras.toml");
+    let options = autocbct::app::ConsoleOptions {
+        source: Some(autocbct::app::source::SourceSpec::Sim {
+            scenario: "lab-radial".into(),
+            seed: autocbct::sim::Scenario::by_name_or_path("lab-radial")
+                .unwrap()
+                .seed,
+        }),
+        inline_pipeline: true,
+        ..Default::default()
+    };
+    let picker = autocbct::app::files::ScriptedPicker {
+        answers: [saved.clone()].into(),
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, picker);
     wait_for_the_patient_model(&mut h, "the patient model");
     let cam1 = |app: &mut autocbct::app::ConsoleApp| {
         let snap = app.live().unwrap().latest().cloned().unwrap();
@@ -39,6 +55,13 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
         !cam1(h.state_mut()).2.contains(&"cam1".to_owned()),
         "left out"
     );
+    // Its old pose is not saved as if it held.
+    h.state_mut().save_calibration();
+    assert!(status_says(
+        h.state_mut(),
+        "The calibration was not saved: cam1 moved since calibration; recalibrate first"
+    ));
+    assert!(!saved.exists());
     move_to_the_radial_artery(&mut h);
     let runs = h.state_mut().vtr_panel().runs;
     assert_eq!(
@@ -106,6 +129,20 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
         "the clear run with every camera enables Start scan"
     );
     h.snapshot_options("tiles-camera-recalibrated", &live_console_tolerance());
+    // Saved from the File menu, the file holds the new pose.
+    h.get_by_label("File").click();
+    h.run_steps(2);
+    h.get_by_label("Save calibration…").click();
+    h.run_steps(2);
+    assert!(status_says(
+        h.state_mut(),
+        "Calibration of 3 cameras written to"
+    ));
+    let file = autocbct::calib::files::read_cameras(&saved).unwrap();
+    let written = file.iter().find(|c| c.camera.name == "cam1").unwrap();
+    let (d_m, d_deg) =
+        autocbct::calib::rig::moved(&written.camera.room_from_cam, &recalibrated.room_from_cam);
+    assert!(d_m < 1e-9 && d_deg < 1e-6, "{d_m} m, {d_deg}°");
     results.extend_harness(&mut h);
     results.unwrap();
 }

@@ -6,6 +6,13 @@ use std::path::PathBuf;
 pub trait FilePicker: Send {
     /// Shows an open dialog; `filters` are (description, extensions). `None` when cancelled.
     fn pick_file(&mut self, title: &str, filters: &[(&str, &[&str])]) -> Option<PathBuf>;
+    /// Shows a save dialog proposing `file_name`. `None` when cancelled.
+    fn save_file(
+        &mut self,
+        title: &str,
+        file_name: &str,
+        filters: &[(&str, &[&str])],
+    ) -> Option<PathBuf>;
 }
 
 /// Native dialogs through rfd (the XDG desktop portal, or zenity).
@@ -20,6 +27,21 @@ impl FilePicker for NativePicker {
         }
         dialog.pick_file()
     }
+
+    fn save_file(
+        &mut self,
+        title: &str,
+        file_name: &str,
+        filters: &[(&str, &[&str])],
+    ) -> Option<PathBuf> {
+        let mut dialog = rfd::FileDialog::new()
+            .set_title(title)
+            .set_file_name(file_name);
+        for (name, ext) in filters {
+            dialog = dialog.add_filter(*name, ext);
+        }
+        dialog.save_file()
+    }
 }
 
 /// Answers dialogs from a prepared list (tests, scripted runs).
@@ -31,6 +53,15 @@ pub struct ScriptedPicker {
 
 impl FilePicker for ScriptedPicker {
     fn pick_file(&mut self, _title: &str, _filters: &[(&str, &[&str])]) -> Option<PathBuf> {
+        self.answers.pop_front()
+    }
+
+    fn save_file(
+        &mut self,
+        _title: &str,
+        _file_name: &str,
+        _filters: &[(&str, &[&str])],
+    ) -> Option<PathBuf> {
         self.answers.pop_front()
     }
 }

@@ -303,6 +303,17 @@ impl ConsoleApp {
                     self.pick_cloud();
                     ui.close();
                 }
+                if ui
+                    .add_enabled(self.live.is_some(), egui::Button::new("Save calibration…"))
+                    .on_hover_text(
+                        "The cameras' poses in use (a recalibrated camera's new one) as cameras.toml, \
+                         the format `autocbct calibrate` writes",
+                    )
+                    .clicked()
+                {
+                    self.save_calibration();
+                    ui.close();
+                }
                 ui.separator();
                 if ui.button("Quit").clicked() {
                     ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
@@ -358,6 +369,63 @@ impl ConsoleApp {
             ui.strong("AutoCBCT");
             ui.label(egui::RichText::new("operator console").weak());
         });
+    }
+
+    /// Asks where to save the cameras' calibration in use and writes it (cameras.toml). Refused,
+    /// saying why, while a camera is left out as moved: its pose is the one it no longer has.
+    pub fn save_calibration(&mut self) {
+        let Some(snap) = self.live.as_ref().and_then(|l| l.latest()).cloned() else {
+            self.status.push(
+                Severity::Warning,
+                "No calibration to save: no source is open",
+            );
+            return;
+        };
+        let moved: Vec<&str> = snap
+            .cameras
+            .iter()
+            .map(|c| c.name.as_str())
+            .filter(|n| snap.camera_moved(n))
+            .collect();
+        if !moved.is_empty() {
+            self.status.push(
+                Severity::Warning,
+                format!(
+                    "The calibration was not saved: {} moved since calibration; recalibrate first",
+                    moved.join(", ")
+                ),
+            );
+            return;
+        }
+        let Some(path) = self.picker.save_file(
+            "Save calibration",
+            "cameras.toml",
+            &[("Camera calibration", &["toml"])],
+        ) else {
+            return;
+        };
+        let cameras: Vec<_> = snap
+            .cameras
+            .iter()
+            .map(|c| crate::calib::files::CalibratedCamera {
+                camera: c.clone(),
+                rms_px: None,
+            })
+            .collect();
+        match crate::calib::files::write_cameras(&path, &cameras) {
+            Ok(()) => self.status.push(
+                Severity::Info,
+                format!(
+                    "Calibration of {} written to {}",
+                    crate::util::count(cameras.len(), "camera"),
+                    path.display()
+                ),
+            ),
+            Err(e) => self.status.push(
+                Severity::Error,
+                format!("The calibration was not saved: {e}"),
+            ),
+        }
     }
 
     fn pick_cloud(&mut self) {
