@@ -204,6 +204,53 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
         "{stderr}"
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
+    // A calibration file gives the bag its poses; one that lacks a camera is refused by name.
+    let calib = dir.path().join("cameras.toml");
+    let rec = autocbct::sensors::recording::read(&fixture, 20_000_000).unwrap();
+    let cameras: Vec<_> = rec
+        .cameras
+        .iter()
+        .map(|c| autocbct::calib::files::CalibratedCamera {
+            camera: autocbct::geometry::camera::Camera {
+                name: c.name.clone(),
+                intrinsics: c.intrinsics.unwrap(),
+                room_from_cam: nalgebra::Isometry3::translation(0.0, 2.0, 2.5),
+            },
+            rms_px: None,
+        })
+        .collect();
+    autocbct::calib::files::write_cameras(&calib, &cameras[1..]).unwrap();
+    let out = autocbct()
+        .args(["track", "--input"])
+        .arg(&fixture)
+        .arg("--calib")
+        .arg(&calib)
+        .arg("--out")
+        .arg(dir.path().join("t.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("cameras.toml")
+            && stderr.contains("camera cam_a/camera of the recording is not in the calibration"),
+        "{stderr}"
+    );
+    autocbct::calib::files::write_cameras(&calib, &cameras).unwrap();
+    let out = autocbct()
+        .args(["track", "--input"])
+        .arg(&fixture)
+        .arg("--calib")
+        .arg(&calib)
+        .arg("--out")
+        .arg(dir.path().join("t.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("which table?") && !stderr.contains("calibrate"),
+        "calibrated, the bag gets as far as asking for its table: {stderr}"
+    );
     if !ort_expected() {
         eprintln!("SKIPPED the tracking half: ONNX Runtime is not installed here");
         return;

@@ -120,3 +120,92 @@ fn a_ros2_realsense_bag_from_the_official_writer_is_read() {
     assert_eq!(v.rgb.get(3, 2), [30, 20, 10]);
     assert_eq!(v.depth.get(5, 7), 1000 + 5 + 70);
 }
+
+/// A RealSense bag has the cameras' intrinsics but not their poses in the room; a calibration
+/// file (`cameras.toml`) gives them, matched by name. A camera the file lacks, or one whose
+/// images are not the size it was calibrated for, is refused by name, and the recording is left
+/// as it was.
+#[test]
+fn a_calibration_file_gives_a_bag_its_poses_and_a_mismatch_is_named() {
+    use autocbct::geometry::camera::Camera;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/realsense_ros2.mcap");
+    let rec = recording::read(&path, TOL).unwrap();
+    assert!(rec.cameras.iter().all(|c| c.camera().is_none()), "no poses");
+    let calibration: Vec<Camera> = rec
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| Camera {
+            name: c.name.clone(),
+            intrinsics: c.intrinsics.unwrap(),
+            room_from_cam: nalgebra::Isometry3::translation(i as f64, 2.0, 2.5),
+        })
+        .collect();
+    let mut calibrated = rec.clone();
+    calibrated.use_calibration(&calibration).unwrap();
+    for (c, want) in calibrated.cameras.iter().zip(&calibration) {
+        assert_eq!(c.camera().as_ref(), Some(want));
+    }
+    let mut lacking = rec.clone();
+    let err = lacking.use_calibration(&calibration[..2]).unwrap_err();
+    assert_eq!(
+        err,
+        "camera cam_c/camera of the recording is not in the calibration (which has cam_a/camera, cam_b/camera)"
+    );
+    assert!(
+        lacking.cameras.iter().all(|c| c.camera().is_none()),
+        "left as it was"
+    );
+    let mut small = calibration.clone();
+    small[1].intrinsics.width = 32;
+    small[1].intrinsics.height = 24;
+    let err = rec.clone().use_calibration(&small).unwrap_err();
+    assert_eq!(
+        err,
+        "camera cam_b/camera: the calibration is for 32×24 images, the recording's are 64×48"
+    );
+}
+
+/// The console opens a bag with its calibration file (`--calib`), and without one says how to
+/// make it.
+#[test]
+fn the_console_opens_a_bag_with_its_calibration_file() {
+    use autocbct::app::source::{Pipeline, SourceSpec};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/realsense_ros2.mcap");
+    let err = Pipeline::open(&SourceSpec::Recording {
+        path: path.clone(),
+        calibration: None,
+    })
+    .err()
+    .expect("no poses");
+    assert!(
+        err.contains("realsense_ros2.mcap") && err.contains("--calib cameras.toml"),
+        "{err}"
+    );
+    let rec = recording::read(&path, TOL).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let calib = dir.path().join("cameras.toml");
+    let cameras: Vec<_> = rec
+        .cameras
+        .iter()
+        .map(|c| autocbct::calib::files::CalibratedCamera {
+            camera: autocbct::geometry::camera::Camera {
+                name: c.name.clone(),
+                intrinsics: c.intrinsics.unwrap(),
+                room_from_cam: nalgebra::Isometry3::translation(0.0, 2.0, 2.5),
+            },
+            rms_px: None,
+        })
+        .collect();
+    autocbct::calib::files::write_cameras(&calib, &cameras).unwrap();
+    let mut p = Pipeline::open(&SourceSpec::Recording {
+        path,
+        calibration: Some(calib),
+    })
+    .unwrap();
+    let snap = p.step();
+    assert_eq!(
+        snap.cameras,
+        cameras.into_iter().map(|c| c.camera).collect::<Vec<_>>()
+    );
+}

@@ -360,7 +360,13 @@ impl ConsoleApp {
                         .picker
                         .pick_file("Open recording", &[("MCAP recording", &["mcap"])])
                     {
-                        self.open_source(source::SourceSpec::Recording(path), false);
+                        self.open_source(
+                            source::SourceSpec::Recording {
+                                path,
+                                calibration: None,
+                            },
+                            false,
+                        );
                     }
                     ui.close();
                 }

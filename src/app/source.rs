@@ -33,8 +33,14 @@ pub enum SourceSpec {
         /// Seed.
         seed: u64,
     },
-    /// An MCAP recording.
-    Recording(PathBuf),
+    /// An MCAP recording, its cameras' poses from a calibration file (`cameras.toml`) when one is
+    /// given, from the recording itself otherwise.
+    Recording {
+        /// The recording.
+        path: PathBuf,
+        /// The calibration file.
+        calibration: Option<PathBuf>,
+    },
 }
 
 /// Per-stage timings of one snapshot, milliseconds.
@@ -206,8 +212,17 @@ impl Pipeline {
                     generation: 0,
                 })
             }
-            SourceSpec::Recording(path) => {
-                let rec = recording::read(path, 20_000_000).map_err(|e| e.to_string())?;
+            SourceSpec::Recording { path, calibration } => {
+                let mut rec = recording::read(path, 20_000_000).map_err(|e| e.to_string())?;
+                if let Some(file) = calibration {
+                    let cameras: Vec<Camera> = crate::calib::files::read_cameras(file)
+                        .map_err(|e| e.to_string())?
+                        .into_iter()
+                        .map(|c| c.camera)
+                        .collect();
+                    rec.use_calibration(&cameras)
+                        .map_err(|e| format!("{} with {}: {e}", path.display(), file.display()))?;
+                }
                 if rec.framesets.is_empty() {
                     return Err(format!(
                         "{}: no complete framesets{}",
@@ -222,7 +237,8 @@ impl Pipeline {
                 let cameras: Vec<Camera> = rec.cameras.iter().filter_map(|c| c.camera()).collect();
                 if cameras.len() != rec.cameras.len() {
                     return Err(format!(
-                        "{}: some cameras have no pose in the recording; calibrate them first (autocbct calibrate)",
+                        "{}: some cameras have no pose in the recording; calibrate them first (`autocbct calibrate --input {} --out cameras.toml`) and open it with `--calib cameras.toml`",
+                        path.display(),
                         path.display()
                     ));
                 }

@@ -16,9 +16,13 @@ pub fn run(
     scenario: Option<String>,
     seed: Option<u64>,
     input: Option<PathBuf>,
+    calib: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let source = match (&input, &scenario, &cloud) {
-        (Some(path), _, _) => Some(SourceSpec::Recording(path.clone())),
+        (Some(path), _, _) => Some(SourceSpec::Recording {
+            path: path.clone(),
+            calibration: calib,
+        }),
         (None, None, Some(_)) => None,
         (None, name, _) => {
             let name = name.as_deref().unwrap_or(DEFAULT_SCENARIO);

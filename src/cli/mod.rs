@@ -37,9 +37,14 @@ pub struct Cli {
     #[arg(long)]
     seed: Option<u64>,
 
-    /// ... or an MCAP recording with calibrated cameras.
+    /// ... or an MCAP recording with calibrated cameras ...
     #[arg(long, value_name = "FILE", conflicts_with = "scenario")]
     input: Option<PathBuf>,
+
+    /// ... whose cameras' poses are taken from this calibration (`cameras.toml`, as `autocbct
+    /// calibrate` writes it) when the recording lacks them or holds old ones.
+    #[arg(long, value_name = "FILE", requires = "input")]
+    calib: Option<PathBuf>,
 
     #[command(subcommand)]
     command: Option<Command>,
@@ -157,7 +162,9 @@ fn print_detection_noise(noise_px: Option<f64>) {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        None | Some(Command::Console) => console::run(cli.cloud, cli.scenario, cli.seed, cli.input),
+        None | Some(Command::Console) => {
+            console::run(cli.cloud, cli.scenario, cli.seed, cli.input, cli.calib)
+        }
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),

@@ -22,6 +22,10 @@ pub struct TrackArgs {
     /// The recording (MCAP) with calibrated cameras.
     #[arg(long)]
     input: PathBuf,
+    /// The cameras' poses from this calibration (`cameras.toml`, as `autocbct calibrate` writes
+    /// it) instead of the recording's own.
+    #[arg(long)]
+    calib: Option<PathBuf>,
     /// The output JSON.
     #[arg(long)]
     out: PathBuf,
@@ -47,7 +51,16 @@ pub struct TrackArgs {
 
 /// Runs the tracker over a recording.
 pub fn run(args: TrackArgs) -> anyhow::Result<()> {
-    let rec = autocbct::sensors::recording::read(&args.input, 20_000_000)?;
+    let mut rec = autocbct::sensors::recording::read(&args.input, 20_000_000)?;
+    if let Some(file) = &args.calib {
+        let cameras: Vec<_> = autocbct::calib::files::read_cameras(file)?
+            .into_iter()
+            .map(|c| c.camera)
+            .collect();
+        rec.use_calibration(&cameras).map_err(|e| {
+            anyhow::anyhow!("{} with {}: {e}", args.input.display(), file.display())
+        })?;
+    }
     if let Some(e) = &rec.report.error {
         eprintln!(
             "warning: {}: the reading stopped early, tracking what was read: {e}",
@@ -57,7 +70,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
     let cameras: Vec<_> = rec.cameras.iter().filter_map(|c| c.camera()).collect();
     if cameras.len() != rec.cameras.len() || cameras.len() < 2 {
         bail!(
-            "{}: {} cameras with intrinsics and pose (of {}); tracking needs at least two calibrated cameras (autocbct calibrate)",
+            "{}: {} cameras with intrinsics and pose (of {}); tracking needs at least two calibrated cameras (`autocbct calibrate --out cameras.toml`, then `--calib cameras.toml`)",
             args.input.display(),
             cameras.len(),
             rec.cameras.len()

@@ -16,6 +16,7 @@
 //! truncated or corrupt file stops the reading with an error that names the file, and every
 //! frame before the damage is still returned.
 
+mod calibration;
 mod reader;
 mod writer;
 
