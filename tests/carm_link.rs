@@ -255,3 +255,87 @@ fn a_silent_client_trips_the_watchdog_and_the_motion_stops() {
     let t = stopped_after.expect("the watchdog stopped the motion");
     assert!(t > 0.9 && t < 2.0, "watchdog after {t:.2} s");
 }
+
+/// A console that vanishes mid-move leaves nothing watching the way: the server stops the motion
+/// its connection commanded the moment the connection closes (not a second later by the
+/// watchdog, and not at the target).
+#[test]
+fn the_server_stops_the_motion_when_the_commanding_connection_closes() {
+    let server = start_server("tok", 1.0);
+    let mut s = TcpStream::connect(&server.addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut reader = BufReader::new(s.try_clone().unwrap());
+    writeln!(
+        s,
+        r#"{{"type":"hello","v":1,"id":1,"token":"tok","client":"vanishing"}}"#
+    )
+    .unwrap();
+    writeln!(
+        s,
+        r#"{{"type":"move","v":1,"id":2,"targets":{{"propeller":2.0}}}}"#
+    )
+    .unwrap();
+    let mut line = String::new();
+    let start = Instant::now();
+    loop {
+        line.clear();
+        assert!(
+            reader.read_line(&mut line).unwrap() > 0,
+            "the server closed"
+        );
+        let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+        if v["type"] == "state" && v["moving"] == true {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "the move never started"
+        );
+    }
+    s.shutdown(std::net::Shutdown::Both).unwrap();
+    drop((s, reader));
+    let watcher = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
+    assert!(
+        wait_for(&watcher, Duration::from_secs(5), |st| {
+            st.seq > 0 && !st.moving
+        }),
+        "the motion went on without its console"
+    );
+    let st = watcher.state();
+    let fault = st.fault.clone().unwrap_or_default();
+    assert!(fault.starts_with("link closed"), "{fault:?}");
+    let p = watcher
+        .joints()
+        .iter()
+        .position(|j| j.name == "propeller")
+        .unwrap();
+    assert!(
+        st.positions[p] < 1.9,
+        "it reached {:.2} rad",
+        st.positions[p]
+    );
+}
+
+/// The console's side of the same: a link dropped while the C-arm moves sends `stop` before it
+/// closes, so even a controller that ignored the closed connection would stop.
+#[test]
+fn a_link_dropped_mid_move_sends_stop_first() {
+    let server = start_server("tok", 1.0);
+    let mut link = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
+    link.move_to(&MoveRequest {
+        targets: vec![("propeller".into(), 2.0)],
+        ..Default::default()
+    })
+    .expect("move accepted");
+    assert!(wait_for(&link, Duration::from_secs(5), |st| st.moving));
+    drop(link);
+    let watcher = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
+    assert!(
+        wait_for(&watcher, Duration::from_secs(5), |st| {
+            st.seq > 0 && !st.moving
+        }),
+        "the motion went on without its console"
+    );
+    let fault = watcher.state().fault.unwrap_or_default();
+    assert_eq!(fault, "stopped by the operator");
+}

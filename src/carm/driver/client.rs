@@ -296,7 +296,20 @@ impl TcpLink {
 }
 
 impl Drop for TcpLink {
+    /// A link dropped while the C-arm moves sends `stop` first (without waiting for the reply):
+    /// the console that watched the motion is going. The server also stops a motion whose
+    /// commanding connection closes; this covers controllers that do not.
     fn drop(&mut self) {
+        let moving = self
+            .shared
+            .lock()
+            .is_ok_and(|s| s.lost.is_none() && s.state.moving);
+        if moving {
+            let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+            if let Err(e) = write_line(&self.writer, &Request::Stop { v: VERSION, id }) {
+                log::warn!("controller link: the closing stop could not be sent: {e}");
+            }
+        }
         self.closing.store(true, Ordering::Relaxed);
         if let Ok(s) = self.writer.lock() {
             s.shutdown(std::net::Shutdown::Both).ok();

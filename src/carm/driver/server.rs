@@ -4,7 +4,8 @@
 //! never interleave. The first message must be `hello` with the shared token; a wrong token is
 //! refused and the connection closed. Every line that cannot be read or obeyed gets an `error`
 //! reply and the server goes on serving. A watchdog stops the motion when an authenticated client
-//! is silent for [`WATCHDOG_S`] while something moves.
+//! is silent for [`WATCHDOG_S`] while something moves, and a motion a client commanded is stopped
+//! the moment that client's connection closes: nothing watches its way any more.
 
 use std::io::{BufRead, BufReader, Read as _, Write as _};
 use std::net::{TcpListener, TcpStream};
@@ -112,6 +113,8 @@ fn connection(
     let mut reader = BufReader::new(stream);
     let mut buf = Vec::new();
     let mut last_heard = Instant::now();
+    // The last motion this connection commanded, stopped if it still runs when the link closes.
+    let mut commanded: Option<u64> = None;
     let result = loop {
         if shutdown.load(Ordering::Relaxed) {
             break Ok(());
@@ -222,9 +225,28 @@ fn connection(
             continue;
         }
         let reply = handle(&driver, req);
-        send(&writer, &reply)?;
+        if let Reply::Ack {
+            move_id: Some(m), ..
+        } = &reply
+        {
+            commanded = Some(*m);
+        }
+        if let Err(e) = send(&writer, &reply) {
+            break Err(e);
+        }
     };
     closed.store(true, Ordering::Relaxed);
+    if let Some(m) = commanded
+        && let Ok(d) = driver.lock()
+    {
+        let s = d.state();
+        if s.moving && s.move_id == Some(m) {
+            d.stop_because(
+                "link closed: the console that commanded the motion is gone; motion stopped",
+            );
+            log::warn!("controller link: the commanding connection closed; motion {m} stopped");
+        }
+    }
     result
 }
 
