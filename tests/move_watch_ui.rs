@@ -2,7 +2,7 @@
 //! runs a scan, each new frameset's room cloud is checked against the way ahead, and the motion
 //! is stopped when something comes into it (checked against the simulator's truth of the way
 //! travelled), when the cameras show nothing new for the watch's horizon, or when a camera
-//! stops watching.
+//! stops watching. Closing the console ends the watch: it asks first, and stops the motion.
 
 mod common;
 
@@ -466,6 +466,61 @@ fn a_move_stops_when_a_camera_is_knocked_on_the_way() {
         "{:?}",
         h.state_mut().carm_panel().unwrap().status
     );
+}
+
+/// Closing the console ends its watch over the way: the source is not changed under the motion,
+/// and a close asked for while the C-arm moves is held and the operator asked; the motion goes on, watched, while the question stands, and
+/// "Stop the C-arm and quit" stops it before the console closes.
+#[test]
+fn closing_the_console_while_the_c_arm_moves_asks_first_and_stops_it_and_the_source_stays() {
+    if !common::gpu_available("move_watch") || !ort_available() {
+        return;
+    }
+    let mut h = moving_to_the_radial_artery();
+    // Nor is the source changed under it.
+    let label = h.state_mut().live().unwrap().label().to_owned();
+    h.state_mut().open_source(
+        autocbct::app::source::SourceSpec::Sim {
+            scenario: "cluttered".into(),
+            seed: 6,
+        },
+        true,
+    );
+    assert!(status_says(
+        h.state_mut(),
+        "The source was not changed: the C-arm is moving"
+    ));
+    assert_eq!(h.state_mut().live().unwrap().label(), label);
+    request_close(&mut h);
+    assert!(close_held(&h), "the close was not held");
+    assert!(h.state_mut().is_asking_to_close());
+    h.run_steps(2);
+    assert!(
+        moving(h.state_mut()),
+        "the C-arm goes on, watched, while the question stands"
+    );
+    h.snapshot_options("quit-while-moving", &live_console_tolerance());
+    h.get_by_label("Stop the C-arm and quit").click();
+    h.step();
+    assert!(!h.state_mut().is_asking_to_close());
+    assert!(status_says(
+        h.state_mut(),
+        "The C-arm was stopped: the console was closed while it moved"
+    ));
+    step_until(
+        &mut h,
+        "the C-arm at rest",
+        Duration::from_secs(60),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
+    assert!(
+        !arrived(h.state_mut()),
+        "{:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
+    // What eframe does after the Close the dialog sent: the close goes through.
+    request_close(&mut h);
+    assert!(!close_held(&h), "the confirmed quit was held again");
 }
 
 /// A scan run the operator sent over the test run's warning is not stopped for what they

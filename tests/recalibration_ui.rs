@@ -2,7 +2,8 @@
 //! out and the test run at the target is made without it; the service engineer presses
 //! **Recalibrate cam1** on its tile, the camera comes back with a pose checked against the
 //! simulator's truth of where the knock turned it, and the test run is made again with it. The
-//! calibration in use is then saved from the File menu (refused while a camera is left out).
+//! calibration in use is then saved from the File menu (refused while a camera is left out);
+//! until it is saved, closing the console is held and the operator asked.
 
 mod common;
 
@@ -31,7 +32,7 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
         ..Default::default()
     };
     let picker = autocbct::app::files::ScriptedPicker {
-        answers: [saved.clone()].into(),
+        answers: [saved.clone(), saved.clone()].into(),
     };
     let mut h = common::console_harness([1400.0, 900.0], options, picker);
     wait_for_the_patient_model(&mut h, "the patient model");
@@ -129,6 +130,34 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
         "the clear run with every camera enables Start scan"
     );
     h.snapshot_options("tiles-camera-recalibrated", &live_console_tolerance());
+    // The new pose lives in memory only: a close is held until it is saved or let go.
+    request_close(&mut h);
+    assert!(
+        close_held(&h),
+        "a close with cam1's new pose unsaved was not held"
+    );
+    h.run_steps(1);
+    h.get_by_label_contains("cam1 was recalibrated in this session");
+    h.snapshot_options("quit-unsaved-calibration", &live_console_tolerance());
+    h.get_by_label("Stay").click();
+    h.run_steps(1);
+    assert!(!h.state_mut().is_asking_to_close());
+    // Saved from the dialog, the console quits.
+    request_close(&mut h);
+    assert!(close_held(&h));
+    h.run_steps(1);
+    h.get_by_label("Save calibration…").click();
+    h.run_steps(2);
+    assert!(status_says(
+        h.state_mut(),
+        "Calibration of 3 cameras written to"
+    ));
+    assert!(saved.exists());
+    std::fs::remove_file(&saved).unwrap();
+    assert!(!h.state_mut().is_asking_to_close());
+    // What eframe does after the Close the dialog sent: the close goes through.
+    request_close(&mut h);
+    assert!(!close_held(&h), "a close with everything saved was held");
     // Saved from the File menu, the file holds the new pose.
     h.get_by_label("File").click();
     h.run_steps(2);

@@ -148,6 +148,13 @@ fn from_the_default_scenario_to_ready_to_scan_and_a_collision_that_holds_the_sca
     );
     h.snapshot_options("flow-5-scan-started", &tolerant);
     results.extend_harness(&mut h);
+    // The source is not changed under a running scan (the console refuses): its end first.
+    step_until(
+        &mut h,
+        "the end of the scan",
+        Duration::from_secs(120),
+        |app| !app.carm_panel().unwrap().is_moving(),
+    );
 
     // 6. The cluttered room: a collision is listed and "Start scan" is held.
     // Seed 6 places the patient so that the head protocol's sweep meets only the IV pole (the

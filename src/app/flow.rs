@@ -103,9 +103,30 @@ impl ConsoleApp {
 
     /// Opens a source (a simulated scenario or a recording) in place of the current one; the
     /// C-arm panel follows a simulated source's C-arm.
+    ///
+    /// Refused while the C-arm or the table moves: the motion's watch needs the cameras it began
+    /// with, and the C-arm panel would be replaced under it.
     pub fn open_source(&mut self, spec: super::source::SourceSpec, inline: bool) {
+        if self.carm.as_ref().is_some_and(|c| c.is_moving()) {
+            self.status.push(
+                Severity::Warning,
+                "The source was not changed: the C-arm is moving, and its watch needs the \
+                 cameras it began with. Change it once the C-arm is at rest",
+            );
+            return;
+        }
         match super::live::LiveInput::open(spec, inline) {
             Ok(l) => {
+                if !self.unsaved_poses.is_empty() {
+                    self.status.push(
+                        Severity::Warning,
+                        format!(
+                            "The recalibrated pose of {} was not saved: it went with the previous source",
+                            self.unsaved_poses.join(", ")
+                        ),
+                    );
+                    self.unsaved_poses.clear();
+                }
                 self.status
                     .push(Severity::Info, format!("Source: {}", l.label()));
                 let panel = l.carm_panel();

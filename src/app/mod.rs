@@ -16,6 +16,7 @@ pub mod live;
 pub mod move_watch;
 pub mod patient;
 pub mod patient_watch;
+pub mod quit_guard;
 pub mod recalibrate;
 pub mod selftest_scene;
 pub mod source;
@@ -76,6 +77,9 @@ pub struct ConsoleApp {
     carm: Option<carm_panel::CArmPanel>,
     live: Option<live::LiveInput>,
     flow: flow::Flow,
+    quit: quit_guard::QuitGuard,
+    /// Cameras recalibrated in this session whose new pose is not saved.
+    unsaved_poses: Vec<String>,
 }
 
 /// Names of the layers the console manages.
@@ -116,6 +120,8 @@ impl ConsoleApp {
             carm: None,
             live: None,
             flow: flow::Flow::default(),
+            quit: quit_guard::QuitGuard::default(),
+            unsaved_poses: Vec::new(),
         };
         if let Some(spec) = options.source.clone() {
             match live::LiveInput::open(spec, options.inline_pipeline) {
@@ -333,10 +339,16 @@ impl ConsoleApp {
                 }
             });
             ui.menu_button("Source", |ui| {
+                let at_rest = !self.carm.as_ref().is_some_and(|c| c.is_moving());
+                const HELD: &str = "Not while the C-arm moves: its watch needs the cameras it began with";
                 for name in crate::sim::scenario::list() {
                     if ui
-                        .button(format!("Simulated suite: {name}"))
+                        .add_enabled(
+                            at_rest,
+                            egui::Button::new(format!("Simulated suite: {name}")),
+                        )
                         .on_hover_text("The built-in simulated angio suite with this scenario")
+                        .on_disabled_hover_text(HELD)
                         .clicked()
                     {
                         self.open_source(
@@ -352,8 +364,9 @@ impl ConsoleApp {
                 }
                 ui.separator();
                 if ui
-                    .button("Open recording…")
+                    .add_enabled(at_rest, egui::Button::new("Open recording…"))
                     .on_hover_text("An MCAP recording with calibrated cameras")
+                    .on_disabled_hover_text(HELD)
                     .clicked()
                 {
                     if let Some(path) = self
@@ -375,6 +388,48 @@ impl ConsoleApp {
             ui.strong("AutoCBCT");
             ui.label(egui::RichText::new("operator console").weak());
         });
+    }
+
+    /// What holds a close now: a motion under the console's watch, a recalibrated pose not saved.
+    fn close_held(&self) -> quit_guard::Held {
+        quit_guard::Held {
+            moving: self.carm.as_ref().is_some_and(|c| c.is_moving()),
+            unsaved: self.unsaved_poses.clone(),
+        }
+    }
+
+    /// Holds a requested close while something would be lost or left unwatched by it.
+    fn guard_the_close(&mut self, ctx: &egui::Context) {
+        if ctx.input(|i| i.viewport().close_requested())
+            && self.quit.on_close_requested(&self.close_held())
+        {
+            ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
+        }
+    }
+
+    /// The operator chose to quit: stops a running motion first, and quits only if the stop was
+    /// accepted (otherwise the dialog stays and says why).
+    fn quit_now(&mut self, ctx: &egui::Context, moving: bool) {
+        if moving && let Some(c) = &mut self.carm {
+            if let Err(e) = c.try_stop() {
+                self.quit.fail(format!(
+                    "The C-arm's stop was not accepted ({e}), so the console stays open: \
+                     stop the C-arm at its own controls"
+                ));
+                return;
+            }
+            self.status.push(
+                Severity::Warning,
+                "The C-arm was stopped: the console was closed while it moved",
+            );
+        }
+        self.quit.confirm();
+        ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+    }
+
+    /// Whether the close dialog is shown.
+    pub fn is_asking_to_close(&self) -> bool {
+        self.quit.is_asking()
     }
 
     /// Asks where to save the cameras' calibration in use and writes it (cameras.toml). Refused,
@@ -419,14 +474,17 @@ impl ConsoleApp {
             })
             .collect();
         match crate::calib::files::write_cameras(&path, &cameras) {
-            Ok(()) => self.status.push(
-                Severity::Info,
-                format!(
-                    "Calibration of {} written to {}",
-                    crate::util::count(cameras.len(), "camera"),
-                    path.display()
-                ),
-            ),
+            Ok(()) => {
+                self.unsaved_poses.clear();
+                self.status.push(
+                    Severity::Info,
+                    format!(
+                        "Calibration of {} written to {}",
+                        crate::util::count(cameras.len(), "camera"),
+                        path.display()
+                    ),
+                );
+            }
             Err(e) => self.status.push(
                 Severity::Error,
                 format!("The calibration was not saved: {e}"),
@@ -580,6 +638,7 @@ pub const LAYER_GROUPS: &[(&str, &str)] = &[
 impl eframe::App for ConsoleApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.frame_times.tick(ui.input(|i| i.time));
+        self.guard_the_close(ui.ctx());
         if ui.input_mut(|i| i.consume_key(egui::Modifiers::COMMAND, egui::Key::O)) {
             self.pick_cloud();
         }
@@ -647,6 +706,9 @@ impl eframe::App for ConsoleApp {
                 } else {
                     Severity::Warning
                 };
+                if o.result.is_ok() && !self.unsaved_poses.contains(&o.camera) {
+                    self.unsaved_poses.push(o.camera.clone());
+                }
                 self.status.push(severity, o.message());
             }
             let running = l.recalibrating();
@@ -712,5 +774,17 @@ impl eframe::App for ConsoleApp {
                 ];
                 self.viewport.show(ui, &self.scene, &labels, self.gpu);
             });
+        let held = self.close_held();
+        match self.quit.ui(ui.ctx(), &held) {
+            quit_guard::Answer::None => {}
+            quit_guard::Answer::SaveCalibration => {
+                // Saved, the close goes on unless a motion still holds it.
+                self.save_calibration();
+                if !self.close_held().holds() {
+                    self.quit_now(ui.ctx(), false);
+                }
+            }
+            quit_guard::Answer::Quit => self.quit_now(ui.ctx(), held.moving),
+        }
     }
 }

@@ -126,6 +126,26 @@ pub fn hold_frame(h: &mut Harness<'static, ConsoleApp>, index: u64) {
     });
 }
 
+/// Asks the console to close, as the window's close button (or File → Quit) does, and runs
+/// that frame.
+pub fn request_close(h: &mut Harness<'static, ConsoleApp>) {
+    h.input_mut()
+        .viewports
+        .entry(egui::ViewportId::ROOT)
+        .or_default()
+        .events
+        .push(egui::ViewportEvent::Close);
+    h.step();
+}
+
+/// Whether the console's last frame held the window's close.
+pub fn close_held(h: &Harness<'static, ConsoleApp>) -> bool {
+    h.output()
+        .viewport_output
+        .get(&egui::ViewportId::ROOT)
+        .is_some_and(|v| v.commands.contains(&egui::ViewportCommand::CancelClose))
+}
+
 /// Whether a message of the status log contains `text`.
 pub fn status_says(app: &mut ConsoleApp, text: &str) -> bool {
     app.status()

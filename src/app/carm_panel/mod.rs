@@ -428,13 +428,18 @@ impl CArmPanel {
 
     /// Stops all motion, and drops a route being checked (it is not sent).
     pub fn stop(&mut self) {
+        if let Err(e) = self.try_stop() {
+            self.message = Some(format!("Stop could not be sent: {e}"));
+        }
+    }
+
+    /// Stops as [`Self::stop`] does, and returns the driver's refusal instead of showing it.
+    pub fn try_stop(&mut self) -> Result<(), DriverError> {
         self.console_stop = false;
         if self.checking.take().is_some() {
             self.status = MoveStatus::Stopped("Stop pressed before the move was sent".into());
         }
-        if let Err(e) = self.driver.stop() {
-            self.message = Some(format!("Stop could not be sent: {e}"));
-        }
+        self.driver.stop()
     }
 
     /// The driver (for the test run and the scan).
