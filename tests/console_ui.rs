@@ -91,3 +91,91 @@ fn a_broken_ply_is_reported_and_the_view_kept() {
     );
     assert!(harness.state().loaded_cloud().is_none());
 }
+
+/// The status bar shows the newest message only; an error a newer message replaced is still in
+/// the Messages window (the bar's button counts it), and every message is in the event log on disk, with its time and
+/// severity.
+#[test]
+fn every_message_is_kept_in_the_messages_window_and_the_event_log() {
+    if !common::gpu_available("every_message_is_kept_in_the_messages_window_and_the_event_log") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let broken = dir.path().join("broken.ply");
+    std::fs::write(
+        &broken,
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n0\n",
+    )
+    .unwrap();
+    let good = dir.path().join("room.ply");
+    let cloud = PointCloud {
+        positions_m: (0..500).map(|i| [i as f32 * 0.002, 0.0, 0.0]).collect(),
+        colors: vec![[200, 200, 30]; 500],
+    };
+    ply::write_ply(&good, &cloud).unwrap();
+    let log_path = dir.path().join("state/autocbct/events.log");
+    let mut harness = common::console_harness(
+        [1000.0, 640.0],
+        ConsoleOptions {
+            cloud: Some(broken.clone()),
+            event_log: Some(log_path.clone()),
+            ..Default::default()
+        },
+        ScriptedPicker {
+            answers: [good.clone()].into(),
+        },
+    );
+    harness.run_steps(2);
+    harness.get_by_label("File").click();
+    harness.run_steps(2);
+    harness.get_by_label("Open point cloud…").click();
+    harness.run_steps(2);
+    let messages: Vec<(autocbct::app::status::Severity, String)> = harness
+        .state()
+        .status()
+        .messages()
+        .iter()
+        .map(|m| (m.severity, m.text.clone()))
+        .collect();
+    let error = messages
+        .iter()
+        .find(|(s, _)| *s == autocbct::app::status::Severity::Error)
+        .map(|(_, t)| t.clone())
+        .expect("the broken cloud's error");
+    assert!(error.contains("broken.ply"), "{error}");
+    let latest = harness.state().status().latest().unwrap().text.clone();
+    assert!(
+        latest.contains("room.ply"),
+        "the newest is the good cloud: {latest}"
+    );
+    // The bar counts the warning the newer message took off it; the window shows it.
+    harness.get_by_label("Messages (1 error)").click();
+    harness.run_steps(2);
+    harness.get_by_label(&format!("Error: {error}"));
+    harness.get_by_label(&format!(
+        "Times in UTC. Also written to {}",
+        log_path.display()
+    ));
+    harness.snapshot_options(
+        "messages-window",
+        // The times of day and the temporary folder's name in the paths differ between runs
+        // (a few thousand pixels); a changed layout differs in far more.
+        &egui_kittest::SnapshotOptions::new().max_failed_pixels(10_000),
+    );
+    // On disk: the session's first line, then every message in order, one line each.
+    let text = std::fs::read_to_string(&log_path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(
+        lines[0].contains(" INFO  session started: autocbct "),
+        "{text}"
+    );
+    assert_eq!(lines.len(), messages.len() + 1, "{text}");
+    for (line, (severity, msg)) in lines[1..].iter().zip(&messages) {
+        let level = match severity {
+            autocbct::app::status::Severity::Info => "INFO ",
+            autocbct::app::status::Severity::Warning => "WARN ",
+            autocbct::app::status::Severity::Error => "ERROR",
+        };
+        assert_eq!(line[21..], format!("{level} {msg}"), "{text}");
+    }
+}

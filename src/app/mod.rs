@@ -10,6 +10,7 @@ pub mod body_panel;
 pub mod camera_use;
 pub mod camera_watch;
 pub mod carm_panel;
+pub mod event_log;
 pub mod files;
 pub mod flow;
 pub mod live;
@@ -51,6 +52,8 @@ pub struct ConsoleOptions {
     pub source: Option<source::SourceSpec>,
     /// Run the perception pipeline on the UI thread, one frame per UI frame (scripted tests).
     pub inline_pipeline: bool,
+    /// The event log every message is appended to; none keeps them in the console only.
+    pub event_log: Option<PathBuf>,
 }
 
 /// A point cloud shown in the view, with where it came from.
@@ -80,6 +83,7 @@ pub struct ConsoleApp {
     quit: quit_guard::QuitGuard,
     /// Cameras recalibrated in this session whose new pose is not saved.
     unsaved_poses: Vec<String>,
+    messages_open: bool,
 }
 
 /// Names of the layers the console manages.
@@ -122,7 +126,17 @@ impl ConsoleApp {
             flow: flow::Flow::default(),
             quit: quit_guard::QuitGuard::default(),
             unsaved_poses: Vec::new(),
+            messages_open: false,
         };
+        if let Some(path) = &options.event_log {
+            match event_log::EventLog::open(path) {
+                Ok(l) => app.status.attach(l),
+                Err(e) => app.status.push(
+                    Severity::Warning,
+                    format!("{e}; the messages are kept in the console's Messages only"),
+                ),
+            }
+        }
         if let Some(spec) = options.source.clone() {
             match live::LiveInput::open(spec, options.inline_pipeline) {
                 Ok(l) => {
@@ -697,7 +711,13 @@ impl eframe::App for ConsoleApp {
                 .as_ref()
                 .map(|l| l.source_status())
                 .unwrap_or_default();
-            status::status_bar(ui, &self.status, &self.frame_times, &source);
+            status::status_bar(
+                ui,
+                &self.status,
+                &self.frame_times,
+                &source,
+                &mut self.messages_open,
+            );
         });
         if let Some(l) = &mut self.live {
             if let Some(o) = l.take_recalibrated() {
@@ -774,6 +794,7 @@ impl eframe::App for ConsoleApp {
                 ];
                 self.viewport.show(ui, &self.scene, &labels, self.gpu);
             });
+        status::messages_window(ui.ctx(), &self.status, &mut self.messages_open);
         let held = self.close_held();
         match self.quit.ui(ui.ctx(), &held) {
             quit_guard::Answer::None => {}

@@ -1,4 +1,11 @@
-//! The status bar: the newest message by severity, and the frame rate.
+//! The status bar: the newest message by severity, and the frame rate; and the session's
+//! messages, all of them, in the **Messages** window it opens (a warning that a newer message
+//! took off the bar is still there), each also written to the event log on disk
+//! ([`super::event_log`]).
+
+use std::time::SystemTime;
+
+use super::event_log::EventLog;
 
 /// How serious a message is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -14,16 +21,22 @@ pub enum Severity {
 /// One message.
 #[derive(Clone, Debug)]
 pub struct Message {
+    /// When it was said.
+    pub at: SystemTime,
     /// How serious.
     pub severity: Severity,
     /// The text.
     pub text: String,
 }
 
-/// The messages of this session, newest last.
-#[derive(Clone, Debug, Default)]
+/// Messages the console keeps in memory; the event log keeps them all.
+pub const KEPT: usize = 500;
+
+/// The messages of this session, newest last, and the event log they also go to.
+#[derive(Debug, Default)]
 pub struct StatusLog {
     messages: Vec<Message>,
+    file: Option<EventLog>,
 }
 
 impl StatusLog {
@@ -35,10 +48,40 @@ impl StatusLog {
             Severity::Warning => log::warn!("{text}"),
             Severity::Error => log::error!("{text}"),
         }
-        self.messages.push(Message { severity, text });
-        if self.messages.len() > 500 {
+        let at = SystemTime::now();
+        let failed = self
+            .file
+            .as_mut()
+            .and_then(|f| f.write(at, severity, &text).err());
+        self.keep(Message { at, severity, text });
+        if let Some(e) = failed {
+            // Said once: the log is dropped, the messages stay here.
+            self.file = None;
+            let text = format!("{e}; the messages are kept in the console's Messages only");
+            log::error!("{text}");
+            self.keep(Message {
+                at,
+                severity: Severity::Error,
+                text,
+            });
+        }
+    }
+
+    fn keep(&mut self, m: Message) {
+        self.messages.push(m);
+        if self.messages.len() > KEPT {
             self.messages.remove(0);
         }
+    }
+
+    /// Writes every message from now on to `log` as well.
+    pub fn attach(&mut self, log: EventLog) {
+        self.file = Some(log);
+    }
+
+    /// The event log's file, while it is written.
+    pub fn event_log_path(&self) -> Option<&std::path::Path> {
+        self.file.as_ref().map(|f| f.path())
     }
 
     /// The newest message.
@@ -76,8 +119,32 @@ impl FrameTimer {
 }
 
 /// Draws the status bar.
-pub fn status_bar(ui: &mut egui::Ui, log: &StatusLog, timer: &FrameTimer, source: &SourceStatus) {
+///
+/// `messages_open` is the Messages window's state, which the bar's button toggles.
+pub fn status_bar(
+    ui: &mut egui::Ui,
+    log: &StatusLog,
+    timer: &FrameTimer,
+    source: &SourceStatus,
+    messages_open: &mut bool,
+) {
     ui.horizontal(|ui| {
+        let of = |s: Severity| log.messages().iter().filter(|m| m.severity == s).count();
+        let counted: Vec<String> = [(Severity::Error, "error"), (Severity::Warning, "warning")]
+            .into_iter()
+            .filter_map(|(s, noun)| match of(s) {
+                0 => None,
+                n => Some(crate::util::count(n, noun)),
+            })
+            .collect();
+        let label = if counted.is_empty() {
+            "Messages".to_owned()
+        } else {
+            format!("Messages ({})", counted.join(", "))
+        };
+        ui.toggle_value(messages_open, label).on_hover_text(
+            "Every message of this session, newest first (errors and warnings counted)",
+        );
         // The source's figures first, from the right; the message in what is left, cut short
         // with the whole of it on hover (a long refusal ran over the figures).
         ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
@@ -115,4 +182,50 @@ pub struct SourceStatus {
     pub stages: String,
     /// A warning (a stale source, no patient model), if any.
     pub warning: Option<String>,
+}
+
+/// The Messages window: the session's messages, newest first, with their time (UTC) and
+/// severity, and where the event log is written.
+pub fn messages_window(ctx: &egui::Context, log: &StatusLog, open: &mut bool) {
+    egui::Window::new("Messages")
+        .open(open)
+        .default_size([640.0, 320.0])
+        .show(ctx, |ui| {
+            match log.event_log_path() {
+                Some(p) => ui.label(
+                    egui::RichText::new(format!("Times in UTC. Also written to {}", p.display()))
+                        .weak()
+                        .small(),
+                ),
+                None => ui.label(
+                    egui::RichText::new(
+                        "Times in UTC. Not written to an event log: kept in the console only",
+                    )
+                    .weak()
+                    .small(),
+                ),
+            };
+            ui.separator();
+            egui::ScrollArea::vertical()
+                .auto_shrink([false, false])
+                .show(ui, |ui| {
+                    for m in log.messages().iter().rev() {
+                        let (word, color) = match m.severity {
+                            Severity::Info => ("", ui.visuals().text_color()),
+                            Severity::Warning => {
+                                ("Warning: ", egui::Color32::from_rgb(230, 180, 60))
+                            }
+                            Severity::Error => ("Error: ", egui::Color32::from_rgb(235, 90, 80)),
+                        };
+                        ui.horizontal_wrapped(|ui| {
+                            ui.label(
+                                egui::RichText::new(crate::util::utc::time_of_day(m.at))
+                                    .monospace()
+                                    .weak(),
+                            );
+                            ui.colored_label(color, format!("{word}{}", m.text));
+                        });
+                    }
+                });
+        });
 }

@@ -17,6 +17,7 @@ pub fn run(
     seed: Option<u64>,
     input: Option<PathBuf>,
     calib: Option<PathBuf>,
+    event_log: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let source = match (&input, &scenario, &cloud) {
         (Some(path), _, _) => Some(SourceSpec::Recording {
@@ -50,9 +51,15 @@ pub fn run(
             .with_min_inner_size([900.0, 600.0]),
         ..Default::default()
     };
+    let event_log = event_log.or_else(autocbct::app::event_log::default_path);
+    match &event_log {
+        Some(p) => log::info!("event log: {}", p.display()),
+        None => log::warn!("no event log: neither XDG_STATE_HOME nor HOME is set"),
+    }
     let console_options = ConsoleOptions {
         cloud,
         source,
+        event_log,
         ..Default::default()
     };
     eframe::run_native(

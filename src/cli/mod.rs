@@ -46,6 +46,11 @@ pub struct Cli {
     #[arg(long, value_name = "FILE", requires = "input")]
     calib: Option<PathBuf>,
 
+    /// The console's event log: every message of the session appended with its UTC time
+    /// (default `$XDG_STATE_HOME/autocbct/events.log`, else `~/.local/state/autocbct/events.log`).
+    #[arg(long, value_name = "FILE")]
+    event_log: Option<PathBuf>,
+
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -162,9 +167,14 @@ fn print_detection_noise(noise_px: Option<f64>) {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        None | Some(Command::Console) => {
-            console::run(cli.cloud, cli.scenario, cli.seed, cli.input, cli.calib)
-        }
+        None | Some(Command::Console) => console::run(
+            cli.cloud,
+            cli.scenario,
+            cli.seed,
+            cli.input,
+            cli.calib,
+            cli.event_log,
+        ),
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),

@@ -1,7 +1,7 @@
 //! Small helpers shared by several modules: atomic file writes, checksums, the median and counted
 //! nouns here;
-//! a seeded random source, exact fast rounding, bilinear colour sampling and background jobs in
-//! the submodules.
+//! a seeded random source, exact fast rounding, bilinear colour sampling, background jobs and UTC
+//! timestamps in the submodules.
 //!
 //! Every output the program writes goes through [`write_atomically`], so a crash or a full disk
 //! never leaves a half-written file where a good one is expected.
@@ -10,6 +10,7 @@ pub mod bilinear;
 pub mod job;
 pub mod rng;
 pub mod round;
+pub mod utc;
 
 use std::io::Write as _;
 use std::path::Path;
