@@ -221,15 +221,15 @@ fn carm_sim_refuses_to_start_without_a_token_or_on_a_public_address() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not loopback"));
 }
 
-#[test]
-fn a_silent_client_trips_the_watchdog_and_the_motion_stops() {
-    let server = start_server("tok", 1.0);
+/// A raw client on the link: `hello` as `client` (token "tok"), then a long move of the propeller
+/// (to 2 rad), and no heartbeat. Returns the stream and a reader of the server's lines.
+fn raw_client_moving(server: &Server, client: &str) -> (TcpStream, BufReader<TcpStream>) {
     let mut s = TcpStream::connect(&server.addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut reader = BufReader::new(s.try_clone().unwrap());
+    let reader = BufReader::new(s.try_clone().unwrap());
     writeln!(
         s,
-        r#"{{"type":"hello","v":1,"id":1,"token":"tok","client":"silent"}}"#
+        r#"{{"type":"hello","v":1,"id":1,"token":"tok","client":"{client}"}}"#
     )
     .unwrap();
     writeln!(
@@ -237,6 +237,13 @@ fn a_silent_client_trips_the_watchdog_and_the_motion_stops() {
         r#"{{"type":"move","v":1,"id":2,"targets":{{"propeller":2.0}}}}"#
     )
     .unwrap();
+    (s, reader)
+}
+
+#[test]
+fn a_silent_client_trips_the_watchdog_and_the_motion_stops() {
+    let server = start_server("tok", 1.0);
+    let (_link, mut reader) = raw_client_moving(&server, "silent");
     // No heartbeats from here on: read states until the watchdog's fault appears.
     let start = Instant::now();
     let mut line = String::new();
@@ -262,19 +269,7 @@ fn a_silent_client_trips_the_watchdog_and_the_motion_stops() {
 #[test]
 fn the_server_stops_the_motion_when_the_commanding_connection_closes() {
     let server = start_server("tok", 1.0);
-    let mut s = TcpStream::connect(&server.addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut reader = BufReader::new(s.try_clone().unwrap());
-    writeln!(
-        s,
-        r#"{{"type":"hello","v":1,"id":1,"token":"tok","client":"vanishing"}}"#
-    )
-    .unwrap();
-    writeln!(
-        s,
-        r#"{{"type":"move","v":1,"id":2,"targets":{{"propeller":2.0}}}}"#
-    )
-    .unwrap();
+    let (s, mut reader) = raw_client_moving(&server, "vanishing");
     let mut line = String::new();
     let start = Instant::now();
     loop {
