@@ -445,6 +445,11 @@ fn a_move_stops_when_a_camera_is_knocked_on_the_way() {
     );
     assert!(why.contains("press Move to target again"), "{why}");
     assert!(status_says(h.state_mut(), "The C-arm was stopped: cam1"));
+    // Said once, by the watch that stopped it: the motion's own line does not repeat it.
+    assert!(!status_says(
+        h.state_mut(),
+        "stopped before the right radial artery"
+    ));
     eprintln!("stopped {frames} frames after the knock: {why}");
     step_until(
         &mut h,
@@ -513,6 +518,16 @@ fn closing_the_console_while_the_c_arm_moves_asks_first_and_stops_it_and_the_sou
         Duration::from_secs(60),
         |app| !app.carm_panel().unwrap().is_moving(),
     );
+    // The motion, in the session's messages (and so in the event log).
+    h.run_steps(1);
+    assert!(status_says(
+        h.state_mut(),
+        "sent: the C-arm goes to the right radial artery"
+    ));
+    assert!(status_says(
+        h.state_mut(),
+        "Move 1 stopped before the right radial artery: stopped by the operator"
+    ));
     assert!(
         !arrived(h.state_mut()),
         "{:?}",

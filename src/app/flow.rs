@@ -47,6 +47,8 @@ pub struct Flow {
     pub scan_sent: bool,
     /// The scan run whose end the status bar has said.
     scan_done_said: Option<u64>,
+    /// The motions said in the messages.
+    motion_log: super::motion_log::MotionLog,
     /// The collision regions the operator accepted when overriding the test run (room-frame
     /// boxes, metres): the move watch does not stop that scan run for what meets them.
     accepted_m: Arc<Vec<super::move_watch::Box3>>,
@@ -390,6 +392,28 @@ impl ConsoleApp {
                     carm.protocol().map_or("", |p| p.name.as_str())
                 ),
             );
+        }
+        // Each change of the move and a scan's early end, in the messages (the console's own
+        // stops said theirs when it made them).
+        let own_stop = carm.stopped_by_the_console();
+        let moved = self
+            .flow
+            .motion_log
+            .change(&carm.status, carm.target().map(|t| t.label.as_str()))
+            .filter(|_| !(own_stop && matches!(carm.status, MoveStatus::Stopped(_))));
+        let fault = carm.fault();
+        let scan_ended = self
+            .flow
+            .motion_log
+            .scan_end(
+                carm.scan,
+                carm.scan_progress(),
+                carm.protocol().map_or("", |p| p.name.as_str()),
+                fault.as_deref(),
+            )
+            .filter(|_| !own_stop);
+        for (severity, text) in moved.into_iter().chain(scan_ended) {
+            self.status.push(severity, text);
         }
         if let MoveStatus::Moving { id, .. } = carm.status
             && self.flow.last_move != Some(id)

@@ -14,6 +14,7 @@ pub mod event_log;
 pub mod files;
 pub mod flow;
 pub mod live;
+pub mod motion_log;
 pub mod move_watch;
 pub mod patient;
 pub mod patient_watch;

@@ -64,6 +64,11 @@ pub fn move_to_the_radial_artery(h: &mut Harness<'static, ConsoleApp>) {
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
     press_move_to_target(h);
     step_until(h, "the arrival", Duration::from_secs(120), arrived);
+    // Said in the frame that saw it.
+    assert!(status_says(
+        h.state_mut(),
+        "arrived: the isocenter is on the right radial artery"
+    ));
     step_until(h, "the virtual test run", Duration::from_secs(180), |app| {
         app.vtr_panel().outcome.is_some() && !app.vtr_panel().running()
     });

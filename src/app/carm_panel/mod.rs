@@ -442,6 +442,16 @@ impl CArmPanel {
         self.driver.stop()
     }
 
+    /// Why the controller ended the last motion early, or why its link is down.
+    pub fn fault(&self) -> Option<String> {
+        self.driver.state().fault
+    }
+
+    /// Whether the last stop was the console's own (the move watch's), whose reason it said.
+    pub fn stopped_by_the_console(&self) -> bool {
+        self.console_stop
+    }
+
     /// The driver (for the test run and the scan).
     pub fn driver_mut(&mut self) -> &mut Interlocked {
         &mut self.driver
