@@ -155,9 +155,15 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
     assert!(saved.exists());
     std::fs::remove_file(&saved).unwrap();
     assert!(!h.state_mut().is_asking_to_close());
-    // What eframe does after the Close the dialog sent: the close goes through.
+    // What eframe does after the Close the dialog sent: the close goes through, and the
+    // session's last message says so.
     request_close(&mut h);
     assert!(!close_held(&h), "a close with everything saved was held");
+    eframe::App::on_exit(h.state_mut());
+    assert!(status_says(
+        h.state_mut(),
+        "Session ended: the console was closed"
+    ));
     // Saved from the File menu, the file holds the new pose.
     h.get_by_label("File").click();
     h.run_steps(2);

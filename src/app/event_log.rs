@@ -8,6 +8,10 @@
 //! The file is `$XDG_STATE_HOME/autocbct/events.log` (`~/.local/state/autocbct/events.log`)
 //! unless `--event-log` names another. A log that cannot be written does not stop the console:
 //! the status bar says so once, naming the file, and the messages stay in the console's list.
+//! A session opens with `session started` and a console closed by the operator ends with
+//! `Session ended`, so a log without that last line tells of a crash or a kill. A file over
+//! [`ROTATE_BYTES`] at a session's start is kept as `events.log.1` (the older ones shifted to
+//! `.2` … `.`[`KEPT_FILES`], the oldest dropped), and the session starts a new one.
 
 use std::fs::{File, OpenOptions};
 use std::io::Write as _;
@@ -36,6 +40,34 @@ pub struct EventLogError {
     pub source: std::io::Error,
 }
 
+/// A log file larger than this at a session's start is rotated.
+pub const ROTATE_BYTES: u64 = 16 * 1024 * 1024;
+
+/// Rotated files kept beside the current one.
+pub const KEPT_FILES: usize = 4;
+
+/// `events.log` → `events.log.1`, …
+fn rotated(path: &Path, n: usize) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(format!(".{n}"));
+    PathBuf::from(s)
+}
+
+/// Shifts `path` to `path.1` (and the older files along) when it is over `max_bytes`.
+fn rotate(path: &Path, max_bytes: u64) -> std::io::Result<()> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.len() > max_bytes => {}
+        _ => return Ok(()),
+    }
+    for n in (1..KEPT_FILES).rev() {
+        let from = rotated(path, n);
+        if from.exists() {
+            std::fs::rename(&from, rotated(path, n + 1))?;
+        }
+    }
+    std::fs::rename(path, rotated(path, 1))
+}
+
 /// Where the event log goes by default: `$XDG_STATE_HOME/autocbct/events.log`, else
 /// `$HOME/.local/state/autocbct/events.log`; none without either variable.
 pub fn default_path() -> Option<PathBuf> {
@@ -54,6 +86,10 @@ impl EventLog {
     /// Opens `path` for appending (creating it and its folder) and writes the session's first
     /// line.
     pub fn open(path: &Path) -> Result<Self, EventLogError> {
+        Self::open_rotating(path, ROTATE_BYTES)
+    }
+
+    fn open_rotating(path: &Path, max_bytes: u64) -> Result<Self, EventLogError> {
         let fail = |source| EventLogError {
             path: path.to_owned(),
             doing: "opened",
@@ -62,6 +98,7 @@ impl EventLog {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(fail)?;
         }
+        rotate(path, max_bytes).map_err(fail)?;
         let file = OpenOptions::new()
             .create(true)
             .append(true)
@@ -144,6 +181,39 @@ mod tests {
             )),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_large_log_is_rotated_at_a_session_s_start_and_the_oldest_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.log");
+        // Each session's first line alone is over the 10-byte limit: every open rotates.
+        for _ in 0..(KEPT_FILES + 2) {
+            EventLog::open_rotating(&path, 10).unwrap();
+        }
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            [
+                "events.log",
+                "events.log.1",
+                "events.log.2",
+                "events.log.3",
+                "events.log.4"
+            ]
+        );
+        for name in &names {
+            let text = std::fs::read_to_string(dir.path().join(name)).unwrap();
+            assert_eq!(text.lines().count(), 1, "{name}: {text}");
+        }
+        // Under the limit, the file goes on.
+        EventLog::open(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 2, "{text}");
     }
 
     /// A disk that fills up mid-session: the status log says so once, naming the file, keeps

@@ -651,6 +651,13 @@ pub const LAYER_GROUPS: &[(&str, &str)] = &[
 ];
 
 impl eframe::App for ConsoleApp {
+    /// The event log's last line of a session the operator closed (one that crashed or was
+    /// killed has none).
+    fn on_exit(&mut self) {
+        self.status
+            .push(Severity::Info, "Session ended: the console was closed");
+    }
+
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.frame_times.tick(ui.input(|i| i.time));
         self.guard_the_close(ui.ctx());
