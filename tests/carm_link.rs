@@ -3,52 +3,15 @@
 
 use std::io::{BufRead, BufReader, Write as _};
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use autocbct::carm::driver::client::TcpLink;
 use autocbct::carm::driver::wire::LINK_TIMEOUT_S;
 use autocbct::carm::driver::{CArmDriver, MoveRequest};
+use common::carm_sim::{Server, start_server};
 
-struct Server {
-    child: Child,
-    addr: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        self.child.kill().ok();
-        self.child.wait().ok();
-    }
-}
-
-fn start_server(token: &str, time_scale: f64) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_autocbct"))
-        .args([
-            "carm-sim",
-            "--listen",
-            "127.0.0.1:0",
-            "--token",
-            token,
-            "--time-scale",
-            &time_scale.to_string(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("carm-sim starts");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .split("listening on ")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .expect(&line)
-        .to_owned();
-    Server { child, addr }
-}
+mod common;
 
 fn wait_for(
     link: &TcpLink,

@@ -1,4 +1,6 @@
-//! Screenshots of both C-arms and the table in the 3D view, each at three poses.
+//! Screenshots of both C-arms and the table in the 3D view, each at three poses; and the
+//! console driving an external controller (`autocbct carm-sim` in a child process) over the
+//! link protocol, to the target and through the loss of the link.
 
 mod common;
 
@@ -91,4 +93,113 @@ fn carm_screenshots() {
         }
     }
     results.unwrap();
+}
+
+/// The integration engineer's path: the console on the simulated suite connects to an external
+/// controller under Controller link, the move to the radial artery goes over the link and
+/// arrives where the controller reports it, and when the controller dies the console says the
+/// link is lost and refuses to send the next move. Each step is in the session's messages.
+#[test]
+fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
+    use common::flow::*;
+    use egui_kittest::kittest::Queryable as _;
+    use std::time::Duration;
+    if !common::gpu_available("controller") || !ort_available() {
+        return;
+    }
+    let server = common::carm_sim::start_server("s3cret", 10.0);
+    let mut h = console_on("lab-radial");
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.state_mut()
+        .carm_panel()
+        .unwrap()
+        .set_controller_link(&server.addr, "s3cret");
+    h.get_by_label("Controller link").click();
+    h.run_steps(2);
+    h.get_by_label("Connect").click();
+    step_until(&mut h, "the connection", Duration::from_secs(30), |app| {
+        status_says(app, "Connected to controller at")
+    });
+    assert!(status_says(
+        h.state_mut(),
+        "the C-arm and the table now move by it"
+    ));
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    assert!(
+        status_says(
+            h.state_mut(),
+            "sent: the C-arm goes to the right radial artery"
+        ),
+        "{:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
+    step_until(&mut h, "the arrival", Duration::from_secs(120), |app| {
+        arrived(app)
+            || matches!(
+                app.carm_panel().unwrap().status,
+                autocbct::app::carm_panel::MoveStatus::Stopped(_)
+            )
+    });
+    assert!(
+        arrived(h.state_mut()),
+        "{:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
+    // Where the controller says the C-arm is, a second client asks it directly.
+    let probe = autocbct::carm::driver::client::TcpLink::connect(
+        &server.addr,
+        "s3cret",
+        Duration::from_secs(5),
+    )
+    .unwrap();
+    let start = std::time::Instant::now();
+    while autocbct::carm::driver::CArmDriver::state(&probe).seq == 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "no state from the controller"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let reported = autocbct::carm::driver::CArmDriver::state(&probe).positions;
+    let console = h.state_mut().carm_panel().unwrap().state();
+    let flat = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .suite()
+        .flatten(&console);
+    assert_eq!(reported.len(), flat.len());
+    for (r, c) in reported.iter().zip(&flat) {
+        assert!(
+            (r - c).abs() < 1e-6,
+            "controller {reported:?}, console {flat:?}"
+        );
+    }
+    drop(probe);
+    // The controller dies: the loss is said, and the next move is not sent.
+    drop(server);
+    step_until(&mut h, "the link's loss", Duration::from_secs(30), |app| {
+        status_says(app, "Controller link lost: ")
+    });
+    assert!(status_says(
+        h.state_mut(),
+        "the C-arm can neither be moved nor stopped from the console"
+    ));
+    h.get_by_label("Head top").click();
+    h.run_steps(1);
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    assert!(
+        !matches!(status, autocbct::app::carm_panel::MoveStatus::Moving { .. }),
+        "a move went to a dead controller: {status:?}"
+    );
+    assert!(status_says(
+        h.state_mut(),
+        "The move to the head top was refused"
+    ));
+    h.snapshot_options("controller-link-lost", &live_console_tolerance());
 }

@@ -412,7 +412,8 @@ impl ConsoleApp {
                 fault.as_deref(),
             )
             .filter(|_| !own_stop);
-        for (severity, text) in moved.into_iter().chain(scan_ended) {
+        let link = carm.take_said();
+        for (severity, text) in link.into_iter().chain(moved).chain(scan_ended) {
             self.status.push(severity, text);
         }
         if let MoveStatus::Moving { id, .. } = carm.status

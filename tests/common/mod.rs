@@ -7,6 +7,7 @@
 
 #![allow(dead_code)]
 
+pub mod carm_sim;
 pub mod flow;
 
 use autocbct::app::{ConsoleApp, ConsoleOptions, files::ScriptedPicker};

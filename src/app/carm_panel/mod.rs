@@ -6,7 +6,8 @@
 //! deterministic); a TCP controller runs on its own and is only read here. Connecting runs on a
 //! named background thread so the UI never waits on the network.
 //!
-//! The panel's drawing is in `ui.rs`; the state, the planning and the sending here.
+//! The panel's drawing is in `ui.rs`, the controller link in `link.rs`; the state, the planning
+//! and the sending here.
 
 use std::sync::Arc;
 use std::sync::mpsc::Receiver;
@@ -25,9 +26,13 @@ use crate::vtr::clearance::TableClearance;
 
 use super::suite_view::SuiteView;
 
+mod link;
 mod refusal;
 mod route_check;
 mod ui;
+
+/// Seconds a move the controller accepted may go unreported before the panel calls it stopped.
+pub const UNSEEN_MOVE_S: f64 = 2.0;
 
 use route_check::RouteCheck;
 
@@ -147,6 +152,13 @@ pub struct CArmPanel {
     refusal_drawn: bool,
     /// The last stop was the console's (the move watch), not the operator's.
     console_stop: bool,
+    /// The move the driver was seen running, and when the last move was sent.
+    move_seen_running: Option<u64>,
+    move_sent_at: Option<std::time::Instant>,
+    /// What the panel said for the session's messages, not yet taken.
+    said: Vec<(super::status::Severity, String)>,
+    /// The controller link's loss was said.
+    link_lost_said: bool,
     /// The console watches the patient for movement at an arrival (set by the console each
     /// frame): the "Watching the patient for movement" line under "In position".
     pub watching_patient: bool,
@@ -199,6 +211,10 @@ impl CArmPanel {
             // Drawn on the first tick: clears what a panel before this one showed.
             refusal_drawn: false,
             console_stop: false,
+            move_seen_running: None,
+            move_sent_at: None,
+            said: Vec::new(),
+            link_lost_said: false,
             watching_patient: false,
         }
     }
@@ -429,7 +445,9 @@ impl CArmPanel {
     /// Stops all motion, and drops a route being checked (it is not sent).
     pub fn stop(&mut self) {
         if let Err(e) = self.try_stop() {
-            self.message = Some(format!("Stop could not be sent: {e}"));
+            let text = format!("Stop could not be sent: {e}");
+            self.message = Some(text.clone());
+            self.said.push((super::status::Severity::Error, text));
         }
     }
 
@@ -462,20 +480,7 @@ impl CArmPanel {
         if let Some(c) = &self.clock {
             c.advance(dt * self.sim_speed);
         }
-        if let Some(rx) = &self.connecting
-            && let Ok(result) = rx.try_recv()
-        {
-            self.connecting = None;
-            match result {
-                Ok(link) => {
-                    self.message = Some(format!("Connected to {}", link.describe()));
-                    self.driver = Interlocked::new(Box::new(link));
-                    self.driver.set_hook(self.hook.clone());
-                    self.clock = None;
-                }
-                Err(e) => self.message = Some(format!("Connection failed: {e}")),
-            }
-        }
+        self.poll_link();
         if let Some(done) = self.checking.as_mut().and_then(|c| c.poll())
             && let Some(check) = self.checking.take()
         {
@@ -490,11 +495,25 @@ impl CArmPanel {
                 } else {
                     1.0
                 };
+            // A controller over the link reports the move a moment after accepting it: it
+            // has stopped only once it was seen running (or it never showed up).
+            if s.moving && s.move_id == Some(id) {
+                self.move_seen_running = Some(id);
+            }
+            let seen = self.move_seen_running == Some(id);
+            let unseen_s = self.move_sent_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
             if s.arrived == Some(id) && !s.moving {
                 self.status = MoveStatus::Arrived;
-            } else if !s.moving && s.move_id.is_none() {
+            } else if seen && !s.moving && s.move_id.is_none() {
                 self.status =
                     MoveStatus::Stopped(s.fault.clone().unwrap_or_else(|| "stopped".into()));
+            } else if !seen && unseen_s > UNSEEN_MOVE_S {
+                self.status = MoveStatus::Stopped(format!(
+                    "the controller accepted move {id} but did not report it running within {UNSEEN_MOVE_S:.0} s{}",
+                    s.fault
+                        .as_ref()
+                        .map_or_else(String::new, |f| format!(" ({f})"))
+                ));
             }
         }
         let state = self.preview.clone().unwrap_or_else(|| self.state());
@@ -505,9 +524,11 @@ impl CArmPanel {
         self.draw_refusal(scene);
     }
 
-    /// True while something moves (the UI keeps repainting).
+    /// True while something moves (the UI keeps repainting), counting a move sent that the
+    /// controller has not yet reported.
     pub fn is_moving(&self) -> bool {
         self.driver.state().moving
+            || matches!(self.status, MoveStatus::Moving { id, .. } if self.move_seen_running != Some(id))
     }
 
     /// A one-line reachability verdict for the target.

@@ -137,6 +137,7 @@ impl CArmPanel {
                     id,
                     start_distance_m,
                 };
+                self.move_sent_at = Some(std::time::Instant::now());
                 self.moved_s = 0.0;
             }
             Err(why) => {

@@ -1,12 +1,8 @@
 //! The C-arm panel's drawing: the system and its link, the protocol, the target's reachability
 //! and approach, "Move to target" with its progress, Stop, and the joints.
 
-use std::sync::mpsc::sync_channel;
-use std::time::Duration;
-
 use super::{CArmPanel, MoveStatus, TARGET_RADIUS_HINT};
 use crate::carm::driver::CArmDriver;
-use crate::carm::driver::client::TcpLink;
 use crate::vtr::approach::Order;
 
 impl CArmPanel {
@@ -180,42 +176,6 @@ impl CArmPanel {
                 }
             });
         });
-        egui::CollapsingHeader::new("Controller link").show(ui, |ui| {
-            ui.horizontal(|ui| {
-                ui.label("Address");
-                ui.add(egui::TextEdit::singleline(&mut self.addr).desired_width(120.0));
-            });
-            ui.horizontal(|ui| {
-                ui.label("Token");
-                ui.add(
-                    egui::TextEdit::singleline(&mut self.token)
-                        .password(true)
-                        .desired_width(120.0),
-                );
-            });
-            let busy = self.connecting.is_some();
-            if ui
-                .add_enabled(
-                    !busy,
-                    egui::Button::new(if busy { "Connecting…" } else { "Connect" }),
-                )
-                .clicked()
-            {
-                let (tx, rx) = sync_channel(1);
-                let (addr, token) = (self.addr.clone(), self.token.clone());
-                let spawned = std::thread::Builder::new()
-                    .name("carm-connect".into())
-                    .spawn(move || {
-                        tx.send(TcpLink::connect(&addr, &token, Duration::from_secs(3)))
-                            .ok();
-                    });
-                if spawned.is_ok() {
-                    self.connecting = Some(rx);
-                }
-            }
-            if let Some(m) = &self.message {
-                ui.label(m);
-            }
-        });
+        self.link_ui(ui);
     }
 }

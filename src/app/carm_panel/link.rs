@@ -1,0 +1,119 @@
+//! The C-arm panel's controller link: connecting to an external controller over the link
+//! protocol (on a named thread, so the UI never waits on the network), handing the panel's
+//! driver over to it, and saying in the session's messages what the integration engineer and
+//! the radiologist need afterwards: the link made or refused, and the link lost.
+//!
+//! Connecting is not offered while the C-arm moves: the motion runs on the driver it began on,
+//! and replacing that driver mid-motion would leave it unwatched.
+
+use std::sync::mpsc::sync_channel;
+use std::time::Duration;
+
+use super::CArmPanel;
+use crate::app::status::Severity;
+use crate::carm::driver::client::TcpLink;
+use crate::carm::driver::{CArmDriver, Interlocked};
+
+impl CArmPanel {
+    /// The address and token the next **Connect** uses (as typed under Controller link).
+    pub fn set_controller_link(&mut self, addr: &str, token: &str) {
+        self.addr = addr.to_owned();
+        self.token = token.to_owned();
+    }
+
+    /// What the panel said since the last call, for the session's messages.
+    pub fn take_said(&mut self) -> Vec<(Severity, String)> {
+        std::mem::take(&mut self.said)
+    }
+
+    /// Takes a finished connection attempt, and notices a link that was lost.
+    pub(super) fn poll_link(&mut self) {
+        if let Some(rx) = &self.connecting
+            && let Ok(result) = rx.try_recv()
+        {
+            self.connecting = None;
+            match result {
+                Ok(link) => {
+                    let text = format!(
+                        "Connected to {}: the C-arm and the table now move by it",
+                        link.describe()
+                    );
+                    self.message = Some(text.clone());
+                    self.said.push((Severity::Info, text));
+                    self.driver = Interlocked::new(Box::new(link));
+                    self.driver.set_hook(self.hook.clone());
+                    self.clock = None;
+                    self.link_lost_said = false;
+                }
+                Err(e) => {
+                    let text = format!("Connection to the controller at {} failed: {e}", self.addr);
+                    self.message = Some(text.clone());
+                    self.said.push((Severity::Error, text));
+                }
+            }
+        }
+        if self.clock.is_none()
+            && !self.link_lost_said
+            && let Some(fault) = self.driver.state().fault
+            && fault.starts_with("link lost")
+        {
+            self.link_lost_said = true;
+            self.message = Some(format!("Controller {fault}"));
+            self.said.push((
+                Severity::Error,
+                format!(
+                    "Controller {fault}; the C-arm can neither be moved nor stopped from the \
+                     console (the controller stops a motion whose console is gone). Connect again \
+                     under Controller link"
+                ),
+            ));
+        }
+    }
+
+    /// The Controller link section: address, token, Connect, and the link's last word.
+    pub(super) fn link_ui(&mut self, ui: &mut egui::Ui) {
+        egui::CollapsingHeader::new("Controller link").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                ui.label("Address");
+                ui.add(egui::TextEdit::singleline(&mut self.addr).desired_width(120.0));
+            });
+            ui.horizontal(|ui| {
+                ui.label("Token");
+                ui.add(
+                    egui::TextEdit::singleline(&mut self.token)
+                        .password(true)
+                        .desired_width(120.0),
+                );
+            });
+            let busy = self.connecting.is_some();
+            let moving = self.is_moving();
+            if ui
+                .add_enabled(
+                    !busy && !moving,
+                    egui::Button::new(if busy { "Connecting…" } else { "Connect" }),
+                )
+                .on_disabled_hover_text(if moving {
+                    "Not while the C-arm moves: the motion runs on the driver it began on"
+                } else {
+                    "Connecting"
+                })
+                .clicked()
+            {
+                let (tx, rx) = sync_channel(1);
+                let (addr, token) = (self.addr.clone(), self.token.clone());
+                let spawned = std::thread::Builder::new()
+                    .name("carm-connect".into())
+                    .spawn(move || {
+                        tx.send(TcpLink::connect(&addr, &token, Duration::from_secs(3)))
+                            .ok();
+                    });
+                if spawned.is_ok() {
+                    self.connecting = Some(rx);
+                }
+            }
+            if let Some(m) = &self.message {
+                ui.label(m);
+            }
+        });
+    }
+}
