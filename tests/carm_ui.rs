@@ -96,30 +96,39 @@ fn carm_screenshots() {
 }
 
 /// The integration engineer's path: the console on the simulated suite connects to an external
-/// controller under Controller link, the move to the radial artery goes over the link and
+/// controller at its start (`--controller`), the move to the radial artery goes over the link and
 /// arrives where the controller reports it, and when the controller dies the console says the
-/// link is lost and refuses to send the next move. Each step is in the session's messages.
+/// link is lost and refuses to send the next move; another controller, connected under
+/// Controller link, takes the move. Each step is in the session's messages.
 #[test]
 fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
     use common::flow::*;
-    use egui_kittest::kittest::Queryable as _;
+    use egui_kittest::kittest::{NodeT as _, Queryable as _};
     use std::time::Duration;
     if !common::gpu_available("controller") || !ort_available() {
         return;
     }
     let server = common::carm_sim::start_server("s3cret", 10.0);
-    let mut h = console_on("lab-radial");
+    // Connected at the start, as `--controller` does.
+    let options = autocbct::app::ConsoleOptions {
+        source: Some(autocbct::app::source::SourceSpec::Sim {
+            scenario: "lab-radial".into(),
+            seed: autocbct::sim::Scenario::by_name_or_path("lab-radial")
+                .unwrap()
+                .seed,
+        }),
+        inline_pipeline: true,
+        controller: Some((server.addr.clone(), "s3cret".into())),
+        ..Default::default()
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
     wait_for_the_patient_model(&mut h, "the patient model");
-    h.state_mut()
-        .carm_panel()
-        .unwrap()
-        .set_controller_link(&server.addr, "s3cret");
+    let addr = server.addr.clone();
+    step_until(&mut h, "the connection", Duration::from_secs(30), |app| {
+        status_says(app, &format!("Connected to controller at {addr}"))
+    });
     h.get_by_label("Controller link").click();
     h.run_steps(2);
-    h.get_by_label("Connect").click();
-    step_until(&mut h, "the connection", Duration::from_secs(30), |app| {
-        status_says(app, "Connected to controller at")
-    });
     assert!(status_says(
         h.state_mut(),
         "the C-arm and the table now move by it"
@@ -202,4 +211,76 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
         "The move to the head top was refused"
     ));
     h.snapshot_options("controller-link-lost", &live_console_tolerance());
+    // Another controller, connected from the panel (its C-arm at home): the move to the radial
+    // artery goes over the new link.
+    let server = common::carm_sim::start_server("other", 10.0);
+    h.state_mut()
+        .carm_panel()
+        .unwrap()
+        .set_controller_link(&server.addr, "other");
+    h.get_by_label("Connect").click();
+    let addr = server.addr.clone();
+    step_until(
+        &mut h,
+        "the new connection",
+        Duration::from_secs(30),
+        |app| status_says(app, &format!("Connected to controller at {addr}")),
+    );
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    // The C-arm jumped to the new controller's home: the move waits for the cameras to see it
+    // there, and a route checked while the patient model still settles on the new view is
+    // dropped when the target follows the model (pressed again, as the operator would).
+    let mut presses = 0;
+    while !matches!(
+        h.state_mut().carm_panel().unwrap().status,
+        autocbct::app::carm_panel::MoveStatus::Moving { .. }
+            | autocbct::app::carm_panel::MoveStatus::Arrived
+    ) {
+        presses += 1;
+        assert!(presses <= 5, "the move over the new link was never sent");
+        let start = std::time::Instant::now();
+        while h
+            .get_by_label("Move to target")
+            .accesskit_node()
+            .is_disabled()
+        {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "Move to target stayed disabled"
+            );
+            h.step();
+        }
+        press_move_to_target(&mut h);
+        wait_for_the_route_check(&mut h);
+    }
+    step_until(
+        &mut h,
+        "the arrival over the new link",
+        Duration::from_secs(120),
+        |app| {
+            arrived(app)
+                || matches!(
+                    app.carm_panel().unwrap().status,
+                    autocbct::app::carm_panel::MoveStatus::Stopped(_)
+                        | autocbct::app::carm_panel::MoveStatus::Refused(_)
+                )
+        },
+    );
+    let arrivals = h
+        .state_mut()
+        .status()
+        .messages()
+        .iter()
+        .filter(|m| {
+            m.text
+                .ends_with("arrived: the isocenter is on the right radial artery")
+        })
+        .count();
+    assert_eq!(
+        arrivals,
+        2,
+        "{:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
 }

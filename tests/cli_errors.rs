@@ -90,6 +90,24 @@ fn console_refuses_a_truncated_ply_naming_it() {
 }
 
 #[test]
+fn console_refuses_a_controller_without_its_token() {
+    let out = autocbct()
+        .args(["--controller", "127.0.0.1:7410"])
+        .env_remove("AUTOCBCT_CARM_TOKEN")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains(
+            "--controller 127.0.0.1:7410: set the controller's token in the environment variable AUTOCBCT_CARM_TOKEN"
+        ),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
 fn console_refuses_a_file_that_is_not_a_ply() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("scan.obj");

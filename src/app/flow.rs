@@ -132,6 +132,16 @@ impl ConsoleApp {
                 self.status
                     .push(Severity::Info, format!("Source: {}", l.label()));
                 let panel = l.carm_panel();
+                if panel.is_some()
+                    && let Some(linked) = self.carm.as_ref().and_then(|c| c.controller())
+                {
+                    self.status.push(
+                        Severity::Warning,
+                        format!(
+                            "The link to the {linked} was closed: the new source brings its own simulated C-arm. Connect again under Controller link"
+                        ),
+                    );
+                }
                 self.live = Some(l);
                 // A target belongs to the patient it was picked on.
                 if let Some(c) = &mut self.carm {

@@ -55,6 +55,8 @@ pub struct ConsoleOptions {
     pub inline_pipeline: bool,
     /// The event log every message is appended to; none keeps them in the console only.
     pub event_log: Option<PathBuf>,
+    /// An external controller to connect to at the start: its address and token.
+    pub controller: Option<(String, String)>,
 }
 
 /// A point cloud shown in the view, with where it came from.
@@ -178,6 +180,12 @@ impl ConsoleApp {
                 .push(Severity::Error, format!("No patient model: {e}")),
         }
         app.install_collision_hook();
+        if let Some((addr, token)) = &options.controller
+            && let Some(c) = &mut app.carm
+        {
+            c.set_controller_link(addr, token);
+            c.connect();
+        }
         app.scene
             .set(layers::GRID, primitives::floor_grid(-1.05, 4.0, 0.25));
         app.scene.set(layers::AXES, primitives::axes(0.5));

@@ -18,7 +18,22 @@ pub fn run(
     input: Option<PathBuf>,
     calib: Option<PathBuf>,
     event_log: Option<PathBuf>,
+    controller: Option<String>,
 ) -> anyhow::Result<()> {
+    let controller = match controller {
+        Some(addr) => {
+            let token = std::env::var("AUTOCBCT_CARM_TOKEN")
+                .ok()
+                .filter(|t| !t.is_empty())
+                .with_context(|| {
+                    format!(
+                        "--controller {addr}: set the controller's token in the environment variable AUTOCBCT_CARM_TOKEN"
+                    )
+                })?;
+            Some((addr, token))
+        }
+        None => None,
+    };
     let source = match (&input, &scenario, &cloud) {
         (Some(path), _, _) => Some(SourceSpec::Recording {
             path: path.clone(),
@@ -60,6 +75,7 @@ pub fn run(
         cloud,
         source,
         event_log,
+        controller,
         ..Default::default()
     };
     eframe::run_native(

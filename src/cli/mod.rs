@@ -46,6 +46,11 @@ pub struct Cli {
     #[arg(long, value_name = "FILE", requires = "input")]
     calib: Option<PathBuf>,
 
+    /// Connect the console to the C-arm controller at this address at the start (the link
+    /// protocol; its token from the environment variable AUTOCBCT_CARM_TOKEN).
+    #[arg(long, value_name = "HOST:PORT")]
+    controller: Option<String>,
+
     /// The console's event log: every message of the session appended with its UTC time
     /// (default `$XDG_STATE_HOME/autocbct/events.log`, else `~/.local/state/autocbct/events.log`).
     #[arg(long, value_name = "FILE")]
@@ -174,6 +179,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             cli.input,
             cli.calib,
             cli.event_log,
+            cli.controller,
         ),
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),

@@ -21,6 +21,34 @@ impl CArmPanel {
         self.token = token.to_owned();
     }
 
+    /// Connects to the controller at the address set, on a named thread; the panel's driver is
+    /// handed over when the link is made (see the messages). Not while the C-arm moves.
+    pub fn connect(&mut self) {
+        if self.is_moving() || self.connecting.is_some() {
+            return;
+        }
+        let (tx, rx) = sync_channel(1);
+        let (addr, token) = (self.addr.clone(), self.token.clone());
+        let spawned = std::thread::Builder::new()
+            .name("carm-connect".into())
+            .spawn(move || {
+                tx.send(TcpLink::connect(&addr, &token, Duration::from_secs(3)))
+                    .ok();
+            });
+        match spawned {
+            Ok(_) => self.connecting = Some(rx),
+            Err(e) => self.said.push((
+                Severity::Error,
+                format!("The connection to the controller could not be started: {e}"),
+            )),
+        }
+    }
+
+    /// The external controller the panel drives, if it drives one (not the built-in simulator).
+    pub fn controller(&self) -> Option<String> {
+        self.clock.is_none().then(|| self.driver.describe())
+    }
+
     /// What the panel said since the last call, for the session's messages.
     pub fn take_said(&mut self) -> Vec<(Severity, String)> {
         std::mem::take(&mut self.said)
@@ -99,17 +127,7 @@ impl CArmPanel {
                 })
                 .clicked()
             {
-                let (tx, rx) = sync_channel(1);
-                let (addr, token) = (self.addr.clone(), self.token.clone());
-                let spawned = std::thread::Builder::new()
-                    .name("carm-connect".into())
-                    .spawn(move || {
-                        tx.send(TcpLink::connect(&addr, &token, Duration::from_secs(3)))
-                            .ok();
-                    });
-                if spawned.is_ok() {
-                    self.connecting = Some(rx);
-                }
+                self.connect();
             }
             if let Some(m) = &self.message {
                 ui.label(m);
