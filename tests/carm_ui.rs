@@ -283,4 +283,17 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
         "{:?}",
         h.state_mut().carm_panel().unwrap().status
     );
+    // A simulated source brings its own C-arm: the link is closed, and said to be.
+    h.state_mut().open_source(
+        autocbct::app::source::SourceSpec::Sim {
+            scenario: "lab-head".into(),
+            seed: 1,
+        },
+        true,
+    );
+    assert!(status_says(
+        h.state_mut(),
+        &format!("The link to the controller at {addr} was closed")
+    ));
+    assert!(h.state_mut().carm_panel().unwrap().controller().is_none());
 }
