@@ -135,3 +135,107 @@ impl CArmPanel {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::mpsc::{Receiver, sync_channel};
+    use std::sync::{Arc, Mutex};
+
+    use super::super::{MoveStatus, UNSEEN_MOVE_S};
+    use super::*;
+    use crate::carm::driver::{CArmState, DriverError, JointLimit, MoveRequest, TrajectoryRequest};
+
+    /// A controller that accepts moves and never reports them running (or reports `state`).
+    struct Silent {
+        limits: Vec<JointLimit>,
+        state: Arc<Mutex<CArmState>>,
+        stopped: Arc<AtomicBool>,
+    }
+
+    impl CArmDriver for Silent {
+        fn describe(&self) -> String {
+            "controller at 192.0.2.1:7410".into()
+        }
+        fn joints(&self) -> &[JointLimit] {
+            &self.limits
+        }
+        fn state(&self) -> CArmState {
+            self.state.lock().unwrap().clone()
+        }
+        fn move_to(&mut self, _: &MoveRequest) -> Result<u64, DriverError> {
+            Ok(1)
+        }
+        fn run_trajectory(&mut self, _: &TrajectoryRequest) -> Result<u64, DriverError> {
+            Ok(2)
+        }
+        fn stop(&mut self) -> Result<(), DriverError> {
+            self.stopped.store(true, Ordering::Relaxed);
+            Ok(())
+        }
+        fn subscribe(&mut self) -> Receiver<CArmState> {
+            sync_channel(1).1
+        }
+    }
+
+    /// A panel driving `Silent`, with move 1 sent `ago_s` seconds ago.
+    fn sent_ago(ago_s: f64, moving: bool) -> (CArmPanel, Arc<AtomicBool>) {
+        let mut panel = CArmPanel::builtin(crate::carm::BuiltinCArm::Floor).unwrap();
+        let home = panel.suite().flatten(&panel.suite().home());
+        let limits = panel.driver.joints().to_vec();
+        let stopped = Arc::new(AtomicBool::new(false));
+        let state = CArmState {
+            seq: 1,
+            positions: home,
+            moving,
+            move_id: moving.then_some(1),
+            ..Default::default()
+        };
+        panel.driver = Interlocked::new(Box::new(Silent {
+            limits,
+            state: Arc::new(Mutex::new(state)),
+            stopped: stopped.clone(),
+        }));
+        panel.clock = None;
+        panel.status = MoveStatus::Moving {
+            id: 1,
+            start_distance_m: 0.3,
+        };
+        panel.move_sent_at =
+            std::time::Instant::now().checked_sub(std::time::Duration::from_secs_f64(ago_s));
+        (panel, stopped)
+    }
+
+    #[test]
+    fn a_move_the_controller_never_reports_is_stopped_and_said_after_the_grace() {
+        let mut scene = crate::render3d::Scene::new();
+        // Within the grace: still moving, as far as the console knows.
+        let (mut panel, stopped) = sent_ago(0.1, false);
+        panel.tick(0.05, &mut scene);
+        assert!(matches!(panel.status, MoveStatus::Moving { .. }));
+        assert!(
+            panel.is_moving(),
+            "a move sent and not yet reported counts as moving"
+        );
+        assert!(!stopped.load(Ordering::Relaxed));
+        // After it: stopped (sent to the controller too), saying why.
+        let (mut panel, stopped) = sent_ago(UNSEEN_MOVE_S + 0.5, false);
+        panel.tick(0.05, &mut scene);
+        let MoveStatus::Stopped(why) = &panel.status else {
+            panic!("{:?}", panel.status);
+        };
+        assert!(
+            why.starts_with(
+                "the controller accepted move 1 but did not report it running within 2 s"
+            ),
+            "{why}"
+        );
+        assert!(stopped.load(Ordering::Relaxed), "the stop was sent");
+        assert!(!panel.is_moving());
+        // Seen running, the grace does not apply.
+        let (mut panel, stopped) = sent_ago(UNSEEN_MOVE_S + 0.5, true);
+        panel.tick(0.05, &mut scene);
+        assert!(matches!(panel.status, MoveStatus::Moving { .. }));
+        assert!(!stopped.load(Ordering::Relaxed));
+    }
+}

@@ -508,6 +508,13 @@ impl CArmPanel {
                 self.status =
                     MoveStatus::Stopped(s.fault.clone().unwrap_or_else(|| "stopped".into()));
             } else if !seen && unseen_s > UNSEEN_MOVE_S {
+                // Not watched as running, so not let run: stopped in case it starts late.
+                if let Err(e) = self.driver.stop() {
+                    self.said.push((
+                        super::status::Severity::Error,
+                        format!("Stop could not be sent: {e}"),
+                    ));
+                }
                 self.status = MoveStatus::Stopped(format!(
                     "the controller accepted move {id} but did not report it running within {UNSEEN_MOVE_S:.0} s{}",
                     s.fault
