@@ -111,15 +111,8 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
     let server = common::carm_sim::start_server("s3cret", 10.0);
     // Connected at the start, as `--controller` does.
     let options = autocbct::app::ConsoleOptions {
-        source: Some(autocbct::app::source::SourceSpec::Sim {
-            scenario: "lab-radial".into(),
-            seed: autocbct::sim::Scenario::by_name_or_path("lab-radial")
-                .unwrap()
-                .seed,
-        }),
-        inline_pipeline: true,
         controller: Some((server.addr.clone(), "s3cret".into())),
-        ..Default::default()
+        ..sim_options("lab-radial", own_seed("lab-radial"))
     };
     let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
     wait_for_the_patient_model(&mut h, "the patient model");

@@ -21,16 +21,7 @@ fn a_knocked_camera_is_recalibrated_from_its_tile_and_used_again() {
     let mut results = egui_kittest::SnapshotResults::new();
     let dir = tempfile::tempdir().unwrap();
     let saved = dir.path().join("cameras.toml");
-    let options = autocbct::app::ConsoleOptions {
-        source: Some(autocbct::app::source::SourceSpec::Sim {
-            scenario: "lab-radial".into(),
-            seed: autocbct::sim::Scenario::by_name_or_path("lab-radial")
-                .unwrap()
-                .seed,
-        }),
-        inline_pipeline: true,
-        ..Default::default()
-    };
+    let options = sim_options("lab-radial", own_seed("lab-radial"));
     let picker = autocbct::app::files::ScriptedPicker {
         answers: [saved.clone(), saved.clone()].into(),
     };

@@ -162,21 +162,33 @@ pub fn status_says(app: &mut ConsoleApp, text: &str) -> bool {
 /// The console on a scenario (a built-in name or a file) with its own seed, the pipeline
 /// inline.
 pub fn console_on(scenario: &str) -> Harness<'static, ConsoleApp> {
-    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)
-        .unwrap()
-        .seed;
-    console_on_seed(scenario, seed)
+    console_on_seed(scenario, own_seed(scenario))
 }
 
 /// The console on a scenario with a given seed, the pipeline inline.
 pub fn console_on_seed(scenario: &str, seed: u64) -> Harness<'static, ConsoleApp> {
-    let options = ConsoleOptions {
+    super::console_harness(
+        [1400.0, 900.0],
+        sim_options(scenario, seed),
+        ScriptedPicker::default(),
+    )
+}
+
+/// The console's options for a simulated scenario with `seed`, the pipeline inline.
+pub fn sim_options(scenario: &str, seed: u64) -> ConsoleOptions {
+    ConsoleOptions {
         source: Some(SourceSpec::Sim {
             scenario: scenario.into(),
             seed,
         }),
         inline_pipeline: true,
         ..Default::default()
-    };
-    super::console_harness([1400.0, 900.0], options, ScriptedPicker::default())
+    }
+}
+
+/// A scenario's own seed (a built-in name or a file).
+pub fn own_seed(scenario: &str) -> u64 {
+    autocbct::sim::Scenario::by_name_or_path(scenario)
+        .expect("a scenario")
+        .seed
 }

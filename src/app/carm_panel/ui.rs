@@ -67,8 +67,9 @@ impl CArmPanel {
             ui.colored_label(c, note);
         }
         ui.horizontal(|ui| {
+            // Not while a move runs, nor while one sent is not yet reported by the controller.
             let can_move = matches!(self.plan, Some(Ok(_)))
-                && !s.moving
+                && !self.is_moving()
                 && self.hold.is_none()
                 && !self.is_checking();
             let disabled_why = match &self.hold {
