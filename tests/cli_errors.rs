@@ -238,15 +238,18 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
         })
         .collect();
     autocbct::calib::files::write_cameras(&calib, &cameras[1..]).unwrap();
-    let out = autocbct()
-        .args(["track", "--input"])
-        .arg(&fixture)
-        .arg("--calib")
-        .arg(&calib)
-        .arg("--out")
-        .arg(dir.path().join("t.json"))
-        .output()
-        .unwrap();
+    let track_with_calib = || {
+        autocbct()
+            .args(["track", "--input"])
+            .arg(&fixture)
+            .arg("--calib")
+            .arg(&calib)
+            .arg("--out")
+            .arg(dir.path().join("t.json"))
+            .output()
+            .unwrap()
+    };
+    let out = track_with_calib();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
@@ -255,15 +258,7 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
         "{stderr}"
     );
     autocbct::calib::files::write_cameras(&calib, &cameras).unwrap();
-    let out = autocbct()
-        .args(["track", "--input"])
-        .arg(&fixture)
-        .arg("--calib")
-        .arg(&calib)
-        .arg("--out")
-        .arg(dir.path().join("t.json"))
-        .output()
-        .unwrap();
+    let out = track_with_calib();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         stderr.contains("which table?") && !stderr.contains("calibrate"),

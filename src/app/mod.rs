@@ -413,108 +413,6 @@ impl ConsoleApp {
         });
     }
 
-    /// What holds a close now: a motion under the console's watch, a recalibrated pose not saved.
-    fn close_held(&self) -> quit_guard::Held {
-        quit_guard::Held {
-            moving: self.carm.as_ref().is_some_and(|c| c.is_moving()),
-            unsaved: self.unsaved_poses.clone(),
-        }
-    }
-
-    /// Holds a requested close while something would be lost or left unwatched by it.
-    fn guard_the_close(&mut self, ctx: &egui::Context) {
-        if ctx.input(|i| i.viewport().close_requested())
-            && self.quit.on_close_requested(&self.close_held())
-        {
-            ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
-        }
-    }
-
-    /// The operator chose to quit: stops a running motion first, and quits only if the stop was
-    /// accepted (otherwise the dialog stays and says why).
-    fn quit_now(&mut self, ctx: &egui::Context, moving: bool) {
-        if moving && let Some(c) = &mut self.carm {
-            if let Err(e) = c.try_stop() {
-                self.quit.fail(format!(
-                    "The C-arm's stop was not accepted ({e}), so the console stays open: \
-                     stop the C-arm at its own controls"
-                ));
-                return;
-            }
-            self.status.push(
-                Severity::Warning,
-                "The C-arm was stopped: the console was closed while it moved",
-            );
-        }
-        self.quit.confirm();
-        ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-    }
-
-    /// Whether the close dialog is shown.
-    pub fn is_asking_to_close(&self) -> bool {
-        self.quit.is_asking()
-    }
-
-    /// Asks where to save the cameras' calibration in use and writes it (cameras.toml). Refused,
-    /// saying why, while a camera is left out as moved: its pose is the one it no longer has.
-    pub fn save_calibration(&mut self) {
-        let Some(snap) = self.live.as_ref().and_then(|l| l.latest()).cloned() else {
-            self.status.push(
-                Severity::Warning,
-                "No calibration to save: no source is open",
-            );
-            return;
-        };
-        let moved: Vec<&str> = snap
-            .cameras
-            .iter()
-            .map(|c| c.name.as_str())
-            .filter(|n| snap.camera_moved(n))
-            .collect();
-        if !moved.is_empty() {
-            self.status.push(
-                Severity::Warning,
-                format!(
-                    "The calibration was not saved: {} moved since calibration; recalibrate first",
-                    moved.join(", ")
-                ),
-            );
-            return;
-        }
-        let Some(path) = self.picker.save_file(
-            "Save calibration",
-            "cameras.toml",
-            &[("Camera calibration", &["toml"])],
-        ) else {
-            return;
-        };
-        let cameras: Vec<_> = snap
-            .cameras
-            .iter()
-            .map(|c| crate::calib::files::CalibratedCamera {
-                camera: c.clone(),
-                rms_px: None,
-            })
-            .collect();
-        match crate::calib::files::write_cameras(&path, &cameras) {
-            Ok(()) => {
-                self.unsaved_poses.clear();
-                self.status.push(
-                    Severity::Info,
-                    format!(
-                        "Calibration of {} written to {}",
-                        crate::util::count(cameras.len(), "camera"),
-                        path.display()
-                    ),
-                );
-            }
-            Err(e) => self.status.push(
-                Severity::Error,
-                format!("The calibration was not saved: {e}"),
-            ),
-        }
-    }
-
     fn pick_cloud(&mut self) {
         if let Some(path) = self
             .picker
@@ -811,17 +709,6 @@ impl eframe::App for ConsoleApp {
                 self.viewport.show(ui, &self.scene, &labels, self.gpu);
             });
         status::messages_window(ui.ctx(), &self.status, &mut self.messages_open);
-        let held = self.close_held();
-        match self.quit.ui(ui.ctx(), &held) {
-            quit_guard::Answer::None => {}
-            quit_guard::Answer::SaveCalibration => {
-                // Saved, the close goes on unless a motion still holds it.
-                self.save_calibration();
-                if !self.close_held().holds() {
-                    self.quit_now(ui.ctx(), false);
-                }
-            }
-            quit_guard::Answer::Quit => self.quit_now(ui.ctx(), held.moving),
-        }
+        self.close_dialog(ui.ctx());
     }
 }

@@ -13,6 +13,8 @@
 //!
 //! Nothing else holds a close: a console that is idle quits at once.
 
+use super::status::Severity;
+
 /// Why a close is held.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Held {
@@ -143,6 +145,66 @@ impl QuitGuard {
             self.error = None;
         }
         answer
+    }
+}
+
+impl super::ConsoleApp {
+    /// What holds a close now: a motion under the console's watch, a recalibrated pose not saved.
+    pub(super) fn close_held(&self) -> Held {
+        Held {
+            moving: self.carm.as_ref().is_some_and(|c| c.is_moving()),
+            unsaved: self.unsaved_poses.clone(),
+        }
+    }
+
+    /// Holds a requested close while something would be lost or left unwatched by it.
+    pub(super) fn guard_the_close(&mut self, ctx: &egui::Context) {
+        if ctx.input(|i| i.viewport().close_requested())
+            && self.quit.on_close_requested(&self.close_held())
+        {
+            ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
+        }
+    }
+
+    /// The operator chose to quit: stops a running motion first, and quits only if the stop was
+    /// accepted (otherwise the dialog stays and says why).
+    fn quit_now(&mut self, ctx: &egui::Context, moving: bool) {
+        if moving && let Some(c) = &mut self.carm {
+            if let Err(e) = c.try_stop() {
+                self.quit.fail(format!(
+                    "The C-arm's stop was not accepted ({e}), so the console stays open: \
+                     stop the C-arm at its own controls"
+                ));
+                return;
+            }
+            self.status.push(
+                Severity::Warning,
+                "The C-arm was stopped: the console was closed while it moved",
+            );
+        }
+        self.quit.confirm();
+        ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+    }
+
+    /// Whether the close dialog is shown.
+    pub fn is_asking_to_close(&self) -> bool {
+        self.quit.is_asking()
+    }
+
+    /// The close dialog while a close is held, and what its answer does.
+    pub(super) fn close_dialog(&mut self, ctx: &egui::Context) {
+        let held = self.close_held();
+        match self.quit.ui(ctx, &held) {
+            Answer::None => {}
+            Answer::SaveCalibration => {
+                // Saved, the close goes on unless a motion still holds it.
+                self.save_calibration();
+                if !self.close_held().holds() {
+                    self.quit_now(ctx, false);
+                }
+            }
+            Answer::Quit => self.quit_now(ctx, held.moving),
+        }
     }
 }
 

@@ -10,6 +10,10 @@
 //! deviation at the isocenter over [`MAX_ISOCENTER_SIGMA_M`]) is refused, naming the camera and
 //! what to do, and the camera stays left out. So is a room without known markers, and a camera
 //! that sends no view.
+//!
+//! File → **Save calibration…** writes the poses in use (a recalibrated camera's new one) as
+//! `cameras.toml`, the file `autocbct calibrate` writes; until then a new pose lives only in
+//! the console.
 
 use std::collections::BTreeMap;
 
@@ -19,6 +23,8 @@ use crate::calib::detect::{Detection, detect};
 use crate::calib::rig::{MAX_ISOCENTER_SIGMA_M, calibrate_camera, moved};
 use crate::geometry::camera::Camera;
 use crate::sensors::FrameSet;
+
+use super::status::Severity;
 
 /// Framesets whose detections one recalibration fits.
 pub const FRAMESETS: usize = 3;
@@ -152,6 +158,68 @@ pub fn replaced(calibration: &[Camera], new: &Camera) -> Vec<Camera> {
             }
         })
         .collect()
+}
+
+impl super::ConsoleApp {
+    /// Asks where to save the cameras' calibration in use and writes it (cameras.toml). Refused,
+    /// saying why, while a camera is left out as moved: its pose is the one it no longer has.
+    pub fn save_calibration(&mut self) {
+        let Some(snap) = self.live.as_ref().and_then(|l| l.latest()).cloned() else {
+            self.status.push(
+                Severity::Warning,
+                "No calibration to save: no source is open",
+            );
+            return;
+        };
+        let moved: Vec<&str> = snap
+            .cameras
+            .iter()
+            .map(|c| c.name.as_str())
+            .filter(|n| snap.camera_moved(n))
+            .collect();
+        if !moved.is_empty() {
+            self.status.push(
+                Severity::Warning,
+                format!(
+                    "The calibration was not saved: {} moved since calibration; recalibrate first",
+                    moved.join(", ")
+                ),
+            );
+            return;
+        }
+        let Some(path) = self.picker.save_file(
+            "Save calibration",
+            "cameras.toml",
+            &[("Camera calibration", &["toml"])],
+        ) else {
+            return;
+        };
+        let cameras: Vec<_> = snap
+            .cameras
+            .iter()
+            .map(|c| crate::calib::files::CalibratedCamera {
+                camera: c.clone(),
+                rms_px: None,
+            })
+            .collect();
+        match crate::calib::files::write_cameras(&path, &cameras) {
+            Ok(()) => {
+                self.unsaved_poses.clear();
+                self.status.push(
+                    Severity::Info,
+                    format!(
+                        "Calibration of {} written to {}",
+                        crate::util::count(cameras.len(), "camera"),
+                        path.display()
+                    ),
+                );
+            }
+            Err(e) => self.status.push(
+                Severity::Error,
+                format!("The calibration was not saved: {e}"),
+            ),
+        }
+    }
 }
 
 #[cfg(test)]
