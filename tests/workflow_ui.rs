@@ -908,6 +908,96 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
         clear,
         "the scan waits for a clear run"
     );
+    assert!(!clear, "the truth has the sweep meet the table top here");
+    show_the_first_region(&mut h, &sim);
+}
+
+/// Clicks **Show region N** on the first region listed: the sweep stops where the C-arm first
+/// meets it (and the truth has the C-arm there against something), and the view frames it.
+fn show_the_first_region(
+    h: &mut Harness<'static, ConsoleApp>,
+    sim: &autocbct::sim::SimulatedSuite,
+) {
+    let region = h
+        .state_mut()
+        .vtr_panel()
+        .outcome
+        .as_ref()
+        .and_then(|o| o.result.regions.iter().find(|g| g.confirmed).cloned())
+        .expect("a collision region listed");
+    // The list is below the body map: the panel scrolls to it, as the operator would.
+    // Numbered from 1 on the screen.
+    let label = format!("Show region {}", region.id + 1);
+    h.get_by_label(&label).scroll_to_me();
+    h.run_steps(2);
+    h.get_by_label(&label).click();
+    h.run_steps(2);
+    let app = h.state_mut();
+    assert_eq!(app.vtr_panel().shown, Some(region.id));
+    assert!(!app.vtr_panel().playing, "the sweep stands at the contact");
+    assert_eq!(app.vtr_panel().t_s, region.time_range_s[0]);
+    let shown = app
+        .carm_panel()
+        .unwrap()
+        .preview
+        .clone()
+        .expect("the C-arm is drawn at the first contact");
+    // The pose shown is the sweep's at the region's first contact: the propeller at the
+    // region's first angle (the animation once showed the spin's end the whole way).
+    let propeller_deg = sim.suite.get(&shown, "propeller").unwrap().to_degrees();
+    let first_deg = region.angle_range_deg.unwrap()[0];
+    assert!(
+        (propeller_deg - first_deg).abs() < 0.5,
+        "the C-arm is shown at propeller {propeller_deg:.1}°, the region is first met at {first_deg:.1}°"
+    );
+    // The truth there: the C-arm near something (the check's margin is 2.5 cm of the cloud's
+    // cells, whose points lie a few centimetres off the true surfaces), and the truth's own
+    // first contact (2 cm) with it less than a second later.
+    let near = autocbct::sim::truth::collisions_along(sim, &[(0.0, shown)], 0.10);
+    let met: Vec<_> = near
+        .obstacles
+        .iter()
+        .filter(|o| o.hit)
+        .map(|o| (o.name.clone(), o.min_distance_m))
+        .collect();
+    let start = app.carm_panel().unwrap().state();
+    let protocol = app.carm_panel().unwrap().protocol().unwrap().clone();
+    let sweep = autocbct::sim::truth::collisions(sim, &start, &protocol, 0.02);
+    let first_true_s = sweep
+        .obstacles
+        .iter()
+        .filter(|o| met.iter().any(|(n, _)| *n == o.name))
+        .filter_map(|o| o.first_hit_s)
+        .fold(f64::INFINITY, f64::min);
+    eprintln!(
+        "region {} shown at {:.2} s, propeller {propeller_deg:.1}° ({:?}); the truth there: {met:?}; its first contact at {first_true_s:.2} s",
+        region.id, region.time_range_s[0], region.links
+    );
+    assert!(
+        !met.is_empty(),
+        "the truth has the C-arm shown at {:.2} s more than 10 cm from everything",
+        region.time_range_s[0]
+    );
+    let lead_s = first_true_s - region.time_range_s[0];
+    assert!(
+        (0.0..1.0).contains(&lead_s),
+        "the truth's first contact is {lead_s:.2} s after the one shown"
+    );
+    let target = app.view_camera().target;
+    let c = glam::Vec3::from(region.centroid_m);
+    assert!(
+        (target - c).length()
+            < 0.5 * glam::Vec3::from(region.max_m).distance(region.min_m.into()) + 0.01,
+        "the view is framed on the region: target {target}, centroid {c}"
+    );
+    let labels = app.vtr_panel().region_labels();
+    assert!(
+        labels
+            .iter()
+            .any(|l| l.text == format!("Region {}", region.id + 1)),
+        "the region's plate is drawn"
+    );
+    h.snapshot_options("vtr-region-shown", &live_console_tolerance());
 }
 
 /// Picks `roi` on `scenario`, presses "Move to target", and checks the collision hook's verdict

@@ -37,6 +37,9 @@ fn place(id: RoiId) -> (f32, f32, f32) {
 }
 
 /// The picker's state.
+/// The map's smallest width, points (its height is 1.9 times that).
+const MAP_MIN_W: f32 = 110.0;
+
 #[derive(Clone, Debug, Default)]
 pub struct BodyMap {
     /// The picked target.
@@ -45,9 +48,19 @@ pub struct BodyMap {
 
 impl BodyMap {
     /// Draws the map; returns the target clicked this frame. `available(id)` says whether the
-    /// live patient model has that target located.
-    pub fn ui(&mut self, ui: &mut egui::Ui, available: &dyn Fn(RoiId) -> bool) -> Option<RoiId> {
-        let w = ui.available_width().clamp(110.0, 170.0);
+    /// live patient model has that target located. `compact` draws it at its smallest, to leave
+    /// the room below it to a test run's findings.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        available: &dyn Fn(RoiId) -> bool,
+        compact: bool,
+    ) -> Option<RoiId> {
+        let w = if compact {
+            MAP_MIN_W
+        } else {
+            ui.available_width().clamp(MAP_MIN_W, 170.0)
+        };
         let h = w * 1.9;
         let (rect, _) = ui.allocate_exact_size(egui::vec2(w, h), egui::Sense::hover());
         let at = |x: f32, y: f32| rect.min + egui::vec2(x * w, y * h);

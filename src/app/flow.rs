@@ -538,7 +538,9 @@ impl ConsoleApp {
             .and_then(|l| l.latest())
             .and_then(|s| s.patient.clone());
         let located = |id: RoiId| patient.as_ref().is_some_and(|p| p.target(id).is_some());
-        if let Some(id) = self.flow.body_map.ui(ui, &located)
+        // Once a test run is under way or done, its findings need the room below the map.
+        let compact = self.flow.vtr.running() || self.flow.vtr.outcome.is_some();
+        if let Some(id) = self.flow.body_map.ui(ui, &located, compact)
             && let Err(e) = self.pick_target(id)
         {
             self.status.push(Severity::Warning, e);
@@ -554,6 +556,7 @@ impl ConsoleApp {
             VtrAction::None => {}
             VtrAction::RunAgain => self.run_test_again(),
             VtrAction::StartScan(overridden) => self.start_scan(overridden),
+            VtrAction::Frame(min, max) => self.viewport.camera.fit(min, max),
         }
     }
 

@@ -272,6 +272,11 @@ impl ConsoleApp {
         }
     }
 
+    /// The 3D view's camera.
+    pub fn view_camera(&self) -> &crate::render3d::OrbitCamera {
+        &self.viewport.camera
+    }
+
     /// Points the camera at one layer.
     pub fn frame_layer(&mut self, name: &str) {
         if let Some((min, max)) = self.scene.bounds_where(|n| n == name) {
@@ -689,23 +694,24 @@ impl eframe::App for ConsoleApp {
         egui::CentralPanel::default()
             .frame(egui::Frame::NONE)
             .show(ui, |ui| {
-                let labels = [
-                    Label3d {
-                        at_m: glam::Vec3::X * 0.55,
-                        text: "X".into(),
-                        color: egui::Color32::from_rgb(230, 70, 60),
-                    },
-                    Label3d {
-                        at_m: glam::Vec3::Y * 0.55,
-                        text: "Y".into(),
-                        color: egui::Color32::from_rgb(80, 200, 90),
-                    },
-                    Label3d {
-                        at_m: glam::Vec3::Z * 0.55,
-                        text: "Z".into(),
-                        color: egui::Color32::from_rgb(70, 130, 240),
-                    },
+                let mut labels = vec![
+                    Label3d::plain(
+                        glam::Vec3::X * 0.55,
+                        "X",
+                        egui::Color32::from_rgb(230, 70, 60),
+                    ),
+                    Label3d::plain(
+                        glam::Vec3::Y * 0.55,
+                        "Y",
+                        egui::Color32::from_rgb(80, 200, 90),
+                    ),
+                    Label3d::plain(
+                        glam::Vec3::Z * 0.55,
+                        "Z",
+                        egui::Color32::from_rgb(70, 130, 240),
+                    ),
                 ];
+                labels.extend(self.flow.vtr.region_labels());
                 self.viewport.show(ui, &self.scene, &labels, self.gpu);
             });
         status::messages_window(ui.ctx(), &self.status, &mut self.messages_open);

@@ -1,7 +1,9 @@
 //! The virtual test run panel: runs the protocol's sweep against the dense room cloud on a
 //! named background thread, animates it (timeline scrubber, play and pause), lists the
 //! collision regions with their angles, the link that hits and what to do, draws them red in
-//! the 3D view, and holds "Start scan" disabled while a collision stands. An override needs an
+//! the 3D view, each with its number on a plate (the cells alone are a few pixels from across the
+//! room); **Show region N** puts the C-arm where it first meets that region and frames it. It
+//! holds "Start scan" disabled while a collision stands. An override needs an
 //! explicit confirmation and is logged. A run made without a camera that moved since its
 //! calibration says so, and its "clear" needs the same explicit confirmation: what only that
 //! camera sees was not checked. So does a run made while the triangulation kept leaving a camera
@@ -16,6 +18,7 @@ use super::camera_use::doubted_text;
 use crate::carm::protocol::Protocol;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
+use crate::render3d::view::Label3d;
 use crate::render3d::{Geometry, Scene, primitives};
 use crate::vtr::{Verdict, VtrConfig, VtrResult, protocol_trajectory};
 
@@ -51,6 +54,8 @@ pub enum VtrAction {
     RunAgain,
     /// Start the scan; `true` when a collision was overridden with confirmation.
     StartScan(bool),
+    /// Frame this box (room frame, metres) in the 3D view: a region was asked to be shown.
+    Frame(glam::Vec3, glam::Vec3),
 }
 
 /// The panel's state.
@@ -73,6 +78,8 @@ pub struct VtrPanel {
     /// Why "Start scan" is held apart from the run's own outcome (the camera source paused),
     /// set by the console every frame.
     pub held: Option<String>,
+    /// The region shown (its number), the sweep scrubbed to its first contact.
+    pub shown: Option<usize>,
 }
 
 impl VtrPanel {
@@ -134,6 +141,7 @@ impl VtrPanel {
         // A confirmation holds for the run it was given for only.
         self.confirm_override = false;
         self.partial_confirmed = false;
+        self.shown = None;
         match r {
             Ok(o) => {
                 draw_regions(scene, &o.result);
@@ -177,7 +185,51 @@ impl VtrPanel {
         self.outcome = None;
         self.partial_confirmed = false;
         self.playing = false;
+        self.shown = None;
         scene.remove(COLLISION_LAYER);
+    }
+
+    /// Shows collision region `id`: the sweep stops at the time the C-arm first meets it, so
+    /// that the 3D view draws the C-arm there; the box to frame, or `None` when the last run has
+    /// no such region.
+    pub fn show_region(&mut self, id: usize) -> Option<(glam::Vec3, glam::Vec3)> {
+        let o = self.outcome.as_ref()?;
+        let g = o
+            .result
+            .regions
+            .iter()
+            .find(|g| g.id == id && g.confirmed)?;
+        self.t_s = g.time_range_s[0];
+        self.playing = false;
+        self.shown = Some(id);
+        Some(frame_box(g))
+    }
+
+    /// The numbered plates of the collision regions for the 3D view (none unless the last run
+    /// found collisions): red, the one shown amber.
+    pub fn region_labels(&self) -> Vec<Label3d> {
+        let Some(o) = &self.outcome else {
+            return Vec::new();
+        };
+        o.result
+            .regions
+            .iter()
+            .filter(|g| g.confirmed)
+            .map(|g| {
+                let [x, y, _] = g.centroid_m;
+                let shown = self.shown == Some(g.id);
+                Label3d {
+                    at_m: glam::Vec3::new(x, y, g.max_m[2]),
+                    text: format!("Region {}", g.id + 1),
+                    color: if shown {
+                        egui::Color32::from_rgb(255, 200, 70)
+                    } else {
+                        egui::Color32::from_rgb(255, 110, 100)
+                    },
+                    plate: Some(egui::Color32::from_rgba_unmultiplied(20, 10, 10, 220)),
+                }
+            })
+            .collect()
     }
 
     /// Advances the animation; the pose to show, while it plays or is scrubbed.
@@ -194,11 +246,7 @@ impl VtrPanel {
         if !self.playing && (self.t_s <= 0.0 || self.t_s >= end) {
             return None;
         }
-        let traj = &o.trajectory;
-        let i = traj
-            .partition_point(|(t, _)| *t <= self.t_s)
-            .clamp(1, traj.len() - 1);
-        Some(traj[i].1.clone())
+        pose_at(&o.trajectory, self.t_s)
     }
 
     /// The panel. `can_scan` is false while the C-arm is not in position.
@@ -292,31 +340,42 @@ impl VtrPanel {
                             self.t_s = 0.0;
                         }
                         self.playing = !self.playing;
+                        self.shown = None;
                     }
                     let mut t = self.t_s;
                     if ui
                         .add(
                             egui::Slider::new(&mut t, 0.0..=end)
                                 .suffix(" s")
+                                // Shown to 0.1 s; the value is not rounded (a rounded value
+                                // would count as a change and leave a region shown).
+                                .custom_formatter(|v, _| format!("{v:.1}"))
                                 .text("Sweep time"),
                         )
                         .changed()
                     {
                         self.t_s = t;
                         self.playing = false;
+                        self.shown = None;
                     }
                 });
             }
             // The regions in a list of their own, a few at a time (eight of them once ran the
             // panel far past the window's bottom).
+            let mut asked = None;
             egui::ScrollArea::vertical()
                 .id_salt("vtr-regions")
                 .max_height(REGION_LIST_MAX_H)
                 .show(ui, |ui| {
                     for g in r.regions.iter().filter(|g| g.confirmed) {
-                        region_card(ui, g);
+                        if region_card(ui, g, self.shown == Some(g.id)) {
+                            asked = Some(g.id);
+                        }
                     }
                 });
+            if let Some((min, max)) = asked.and_then(|id| self.show_region(id)) {
+                action = VtrAction::Frame(min, max);
+            }
         }
         if self.outcome.is_none() {
             action = self.controls(ui, can_scan);
@@ -401,26 +460,74 @@ impl VtrPanel {
     }
 }
 
+/// The pose `t_s` seconds along a trajectory of keyframes: between two, every joint on the
+/// straight line the protocol moves it on (a head spin's trajectory is its start and its end
+/// alone, so the keyframe after `t_s` would show the spin's end the whole way); `None` for an
+/// empty trajectory.
+fn pose_at(traj: &[(f64, SuiteState)], t_s: f64) -> Option<SuiteState> {
+    let after = traj.partition_point(|(t, _)| *t <= t_s);
+    match (after.checked_sub(1).map(|i| &traj[i]), traj.get(after)) {
+        (Some((ta, a)), Some((tb, b))) => {
+            let span = tb - ta;
+            let f = if span > 0.0 { (t_s - ta) / span } else { 1.0 };
+            Some(crate::vtr::trajectory::interpolate(a, b, f.clamp(0.0, 1.0)))
+        }
+        (Some((_, a)), None) => Some(a.clone()),
+        (None, Some((_, b))) => Some(b.clone()),
+        (None, None) => None,
+    }
+}
+
 /// How tall the list of collision regions grows before it scrolls, points (about two regions).
 const REGION_LIST_MAX_H: f32 = 150.0;
 
-/// One collision region: where in the sweep, which link, and what to do.
-fn region_card(ui: &mut egui::Ui, g: &crate::vtr::Region) {
+/// The box the 3D view frames to show a region: the region's own, grown to at least
+/// [`SHOW_SIDE_M`] a side about its middle, so that the link that meets it is in view too.
+fn frame_box(g: &crate::vtr::Region) -> (glam::Vec3, glam::Vec3) {
+    let (min, max) = (glam::Vec3::from(g.min_m), glam::Vec3::from(g.max_m));
+    let mid = 0.5 * (min + max);
+    let half = (0.5 * (max - min)).max(glam::Vec3::splat(0.5 * SHOW_SIDE_M));
+    (mid - half, mid + half)
+}
+
+/// The smallest side of the box framed to show a region, metres.
+const SHOW_SIDE_M: f32 = 1.2;
+
+/// One collision region: where in the sweep, which link, and what to do; true when its
+/// **Show region N** was clicked (`shown`: it is the one shown). Regions are numbered from 1
+/// here, for the operator; the test run's JSON numbers them from 0.
+fn region_card(ui: &mut egui::Ui, g: &crate::vtr::Region, shown: bool) -> bool {
+    let mut clicked = false;
     ui.group(|ui| {
         let angles = g
             .angle_range_deg
             .map(|[a, b]| format!("{a:.0}° to {b:.0}°"))
             .unwrap_or_else(|| format!("{:.1}–{:.1} s", g.time_range_s[0], g.time_range_s[1]));
-        ui.colored_label(
-            egui::Color32::from_rgb(235, 90, 80),
-            format!(
-                "Region {}: {} hits it at {angles}",
-                g.id,
-                g.links.join(", ")
-            ),
-        );
+        ui.horizontal_wrapped(|ui| {
+            clicked = ui
+                .small_button(format!("Show region {}", g.id + 1))
+                .on_hover_text(
+                    "Stop the sweep where the C-arm first meets this region, and frame it in the 3D view",
+                )
+                .clicked();
+            ui.colored_label(
+                egui::Color32::from_rgb(235, 90, 80),
+                format!("{} hits it at {angles}", g.links.join(", ")),
+            );
+        });
+        if shown {
+            ui.label(
+                egui::RichText::new(format!(
+                    "Shown: the C-arm where it first meets it, {:.1} s into the sweep",
+                    g.time_range_s[0]
+                ))
+                .small()
+                .color(egui::Color32::from_rgb(255, 200, 70)),
+            );
+        }
         ui.label(egui::RichText::new(&g.suggestion).small());
     });
+    clicked
 }
 
 /// The hit voxels as red boxes.
@@ -453,4 +560,47 @@ pub(super) fn red_cells(centres_m: &[[f32; 3]], cell_m: [f32; 3]) -> Option<Geom
     }
     let colors = vec![[235, 40, 40, 255]; pos.len()];
     Some(primitives::smooth_mesh(&pos, &tris, &colors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(propeller_deg: f64, table_z_m: f64) -> SuiteState {
+        SuiteState {
+            carm: vec![propeller_deg.to_radians(), 1.2],
+            table: vec![table_z_m],
+        }
+    }
+
+    #[test]
+    fn the_animated_sweep_moves_between_keyframes() {
+        // A head spin: its start and its end, 8 s apart.
+        let traj = vec![(0.0, state(-100.0, 0.8)), (8.0, state(100.0, 0.8))];
+        let deg = |t: f64| pose_at(&traj, t).map(|s| s.carm[0].to_degrees());
+        let close = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-9);
+        assert!(close(deg(0.0), -100.0));
+        assert!(
+            close(deg(2.0), -50.0),
+            "a quarter of the way: {:?}",
+            deg(2.0)
+        );
+        assert!(close(deg(4.0), 0.0));
+        assert!(close(deg(8.0), 100.0));
+        assert!(close(deg(9.0), 100.0), "past the end it stays at the end");
+        assert!(
+            close(deg(-1.0), -100.0),
+            "before the start it stays at the start"
+        );
+        // Three keyframes: the table stays, the SID is the same everywhere.
+        let traj = vec![
+            (0.0, state(0.0, 0.8)),
+            (1.0, state(10.0, 0.8)),
+            (3.0, state(30.0, 0.9)),
+        ];
+        let mid = pose_at(&traj, 2.0).unwrap();
+        assert!((mid.carm[0].to_degrees() - 20.0).abs() < 1e-9);
+        assert!((mid.table[0] - 0.85).abs() < 1e-12);
+        assert!(pose_at(&[], 1.0).is_none());
+    }
 }

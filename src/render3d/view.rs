@@ -19,6 +19,20 @@ pub struct Label3d {
     pub text: String,
     /// Its colour.
     pub color: egui::Color32,
+    /// A plate drawn behind the text (for a label that must read over the cloud), or none.
+    pub plate: Option<egui::Color32>,
+}
+
+impl Label3d {
+    /// A plain label: coloured text, no plate.
+    pub fn plain(at_m: Vec3, text: impl Into<String>, color: egui::Color32) -> Self {
+        Self {
+            at_m,
+            text: text.into(),
+            color,
+            plate: None,
+        }
+    }
 }
 
 /// One 3D viewport: its camera and identity.
@@ -111,13 +125,7 @@ impl Viewport3d {
             if let Some(p) = self.camera.project(label.at_m, view_size) {
                 let pos = rect.min + egui::vec2(p.x, p.y);
                 if rect.contains(pos) {
-                    painter.text(
-                        pos + egui::vec2(4.0, -4.0),
-                        egui::Align2::LEFT_BOTTOM,
-                        &label.text,
-                        egui::FontId::proportional(12.0),
-                        label.color,
-                    );
+                    paint_label(&painter, pos, label);
                 }
             }
         }
@@ -147,4 +155,26 @@ impl Viewport3d {
             self.camera.apply_preset(ViewPreset::Default);
         }
     }
+}
+
+/// One label beside its anchor `pos` (screen points): the text, on its plate when it has one,
+/// with a dot on the anchor then, so that the plate's point is where the label means.
+fn paint_label(painter: &egui::Painter, pos: egui::Pos2, label: &Label3d) {
+    let font = egui::FontId::proportional(if label.plate.is_some() { 13.0 } else { 12.0 });
+    let at = pos + egui::vec2(4.0, -4.0);
+    let Some(plate) = label.plate else {
+        painter.text(
+            at,
+            egui::Align2::LEFT_BOTTOM,
+            &label.text,
+            font,
+            label.color,
+        );
+        return;
+    };
+    let galley = painter.layout_no_wrap(label.text.clone(), font, label.color);
+    let text_rect = egui::Align2::LEFT_BOTTOM.anchor_size(at, galley.size());
+    painter.rect_filled(text_rect.expand2(egui::vec2(4.0, 2.0)), 3.0, plate);
+    painter.circle_filled(pos, 3.0, label.color);
+    painter.galley(text_rect.min, galley, label.color);
 }
