@@ -983,6 +983,21 @@ fn show_the_first_region(
         (0.0..1.0).contains(&lead_s),
         "the truth's first contact is {lead_s:.2} s after the one shown"
     );
+    // The C-arm itself stays drawn where it stands; the pose shown is a ghost of it.
+    use autocbct::app::suite_view::{CARM_PREFIX, GHOST_PREFIX};
+    let scene = app.scene();
+    let moved: Vec<_> = scene
+        .layers()
+        .filter(|(n, _)| n.starts_with(CARM_PREFIX))
+        .filter_map(|(n, real)| {
+            let ghost = scene.get(&format!("{GHOST_PREFIX}{n}"))?;
+            Some(real.room_from_layer != ghost.room_from_layer)
+        })
+        .collect();
+    assert!(
+        !moved.is_empty() && moved.iter().any(|m| *m),
+        "the C-arm's links and their ghost at the contact: {moved:?}"
+    );
     let target = app.view_camera().target;
     let c = glam::Vec3::from(region.centroid_m);
     assert!(

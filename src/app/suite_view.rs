@@ -86,7 +86,8 @@ impl SuiteView {
     }
 
     /// Draws the C-arm and the table a second time, translucent amber, at `state` (a refused
-    /// move's first contact), or removes that ghost (`None`). The ghost shares the links'
+    /// move's first contact, or the test run's sweep as it plays), or removes that ghost
+    /// (`None`). The ghost shares the links'
     /// geometry.
     pub fn show_ghost(&self, scene: &mut Scene, suite: &Suite, state: Option<&SuiteState>) {
         let Some(state) = state else {
@@ -109,13 +110,6 @@ impl SuiteView {
                 scene.set_tint(&ghost, GHOST_TINT);
             }
             scene.set_transform(&ghost, iso_to_mat4(&(poses[*link] * vis)));
-        }
-    }
-
-    /// Tints the C-arm (e.g. translucent while a test run is animated).
-    pub fn tint_carm(&self, scene: &mut Scene, tint: [f32; 4]) {
-        for (name, _, _) in &self.carm {
-            scene.set_tint(name, tint);
         }
     }
 }

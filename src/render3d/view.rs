@@ -121,11 +121,12 @@ impl Viewport3d {
             },
         ));
         let view_size = Vec2::new(rect.width(), rect.height());
+        let mut plates = Vec::new();
         for label in labels {
             if let Some(p) = self.camera.project(label.at_m, view_size) {
                 let pos = rect.min + egui::vec2(p.x, p.y);
                 if rect.contains(pos) {
-                    paint_label(&painter, pos, label);
+                    paint_label(&painter, pos, label, &mut plates);
                 }
             }
         }
@@ -158,8 +159,15 @@ impl Viewport3d {
 }
 
 /// One label beside its anchor `pos` (screen points): the text, on its plate when it has one,
-/// with a dot on the anchor then, so that the plate's point is where the label means.
-fn paint_label(painter: &egui::Painter, pos: egui::Pos2, label: &Label3d) {
+/// with a dot on the anchor then, so that the plate's point is where the label means. A plate
+/// that would cover one drawn before (`plates`, which it joins) is lifted above it, joined to
+/// its dot by a line: regions close together keep each its legible number.
+fn paint_label(
+    painter: &egui::Painter,
+    pos: egui::Pos2,
+    label: &Label3d,
+    plates: &mut Vec<egui::Rect>,
+) {
     let font = egui::FontId::proportional(if label.plate.is_some() { 13.0 } else { 12.0 });
     let at = pos + egui::vec2(4.0, -4.0);
     let Some(plate) = label.plate else {
@@ -173,8 +181,68 @@ fn paint_label(painter: &egui::Painter, pos: egui::Pos2, label: &Label3d) {
         return;
     };
     let galley = painter.layout_no_wrap(label.text.clone(), font, label.color);
-    let text_rect = egui::Align2::LEFT_BOTTOM.anchor_size(at, galley.size());
-    painter.rect_filled(text_rect.expand2(egui::vec2(4.0, 2.0)), 3.0, plate);
+    let pad = egui::vec2(4.0, 2.0);
+    let text_rect = lifted_clear(
+        egui::Align2::LEFT_BOTTOM.anchor_size(at, galley.size()),
+        pad,
+        plates,
+    );
+    let plate_rect = text_rect.expand2(pad);
+    if plate_rect.bottom() < at.y - 1.0 {
+        painter.line_segment(
+            [pos, egui::pos2(plate_rect.left(), plate_rect.bottom())],
+            egui::Stroke::new(1.0, label.color),
+        );
+    }
+    painter.rect_filled(plate_rect, 3.0, plate);
     painter.circle_filled(pos, 3.0, label.color);
     painter.galley(text_rect.min, galley, label.color);
+    plates.push(plate_rect);
+}
+
+/// `text_rect` lifted (screen y up) past each of `plates` its plate (`pad` around it) would
+/// cover, at most [`MAX_LIFTS`] times.
+fn lifted_clear(mut text_rect: egui::Rect, pad: egui::Vec2, plates: &[egui::Rect]) -> egui::Rect {
+    for _ in 0..MAX_LIFTS {
+        let Some(hit) = plates.iter().find(|r| r.intersects(text_rect.expand2(pad))) else {
+            break;
+        };
+        let lift = text_rect.bottom() + pad.y - hit.top() + 1.0;
+        text_rect = text_rect.translate(egui::vec2(0.0, -lift));
+    }
+    text_rect
+}
+
+/// How many times a plate is lifted past the ones it would cover before it is drawn where it is.
+const MAX_LIFTS: usize = 8;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plate_that_would_cover_another_is_lifted_above_it() {
+        let pad = egui::vec2(4.0, 2.0);
+        let text =
+            |x: f32, y: f32| egui::Rect::from_min_size(egui::pos2(x, y), egui::vec2(60.0, 14.0));
+        // Nothing drawn yet, or drawn elsewhere: it stays.
+        assert_eq!(lifted_clear(text(10.0, 100.0), pad, &[]), text(10.0, 100.0));
+        let far = [text(300.0, 100.0).expand2(pad)];
+        assert_eq!(
+            lifted_clear(text(10.0, 100.0), pad, &far),
+            text(10.0, 100.0)
+        );
+        // Three regions at nearly one place: each plate above the one before, none covering.
+        let mut plates = Vec::new();
+        for y in [100.0, 104.0, 98.0] {
+            let r = lifted_clear(text(10.0, y), pad, &plates);
+            let plate = r.expand2(pad);
+            assert!(
+                plates.iter().all(|p: &egui::Rect| !p.intersects(plate)),
+                "{plate:?} covers one of {plates:?}"
+            );
+            assert!(r.bottom() <= y + 14.0, "it only moves up");
+            plates.push(plate);
+        }
+    }
 }

@@ -133,8 +133,11 @@ pub struct CArmPanel {
     message: Option<String>,
     /// Seconds of motion since the last move started (simulated clock).
     pub moved_s: f64,
-    /// A pose to show instead of the live one (the virtual test run's animation).
+    /// A pose to show beside the live one, as a translucent ghost (the virtual test run's
+    /// animation): the C-arm itself stays drawn where it stands.
     pub preview: Option<SuiteState>,
+    /// The ghost shows the preview (and must go back to the refusal's, or none, after it).
+    preview_drawn: bool,
     /// The scan run in progress, if one was started.
     pub scan: Option<u64>,
     /// The scan run's waypoints (the protocol's trajectory), for the move watch.
@@ -201,6 +204,7 @@ impl CArmPanel {
             message: None,
             moved_s: 0.0,
             preview: None,
+            preview_drawn: false,
             scan: None,
             scan_route: Vec::new(),
             scan_end: None,
@@ -523,12 +527,23 @@ impl CArmPanel {
                 ));
             }
         }
-        let state = self.preview.clone().unwrap_or_else(|| self.state());
+        let state = self.state();
         let view = self
             .view
             .get_or_insert_with(|| SuiteView::new(scene, &self.suite));
         view.update(scene, &self.suite, &state);
+        if self.preview_drawn && self.preview.is_none() {
+            // The animation ended: the ghost goes back to the refusal's contact, or away.
+            self.preview_drawn = false;
+            self.refusal_drawn = false;
+        }
         self.draw_refusal(scene);
+        if let (Some(view), Some(preview)) = (&self.view, &self.preview) {
+            // A virtual pose is never drawn as the C-arm itself: an operator glancing at the
+            // view while the sweep plays must not take it for a real motion.
+            view.show_ghost(scene, &self.suite, Some(preview));
+            self.preview_drawn = true;
+        }
     }
 
     /// True while something moves (the UI keeps repainting), counting a move sent that the
