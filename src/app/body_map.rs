@@ -36,10 +36,10 @@ fn place(id: RoiId) -> (f32, f32, f32) {
     }
 }
 
-/// The picker's state.
 /// The map's smallest width, points (its height is 1.9 times that).
 const MAP_MIN_W: f32 = 110.0;
 
+/// The picker's state.
 #[derive(Clone, Debug, Default)]
 pub struct BodyMap {
     /// The picked target.

@@ -87,8 +87,7 @@ impl SuiteView {
 
     /// Draws the C-arm and the table a second time, translucent amber, at `state` (a refused
     /// move's first contact, or the test run's sweep as it plays), or removes that ghost
-    /// (`None`). The ghost shares the links'
-    /// geometry.
+    /// (`None`). The ghost shares the links' geometry.
     pub fn show_ghost(&self, scene: &mut Scene, suite: &Suite, state: Option<&SuiteState>) {
         let Some(state) = state else {
             scene.remove_prefix(GHOST_PREFIX);

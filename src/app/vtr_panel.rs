@@ -78,7 +78,7 @@ pub struct VtrPanel {
     /// Why "Start scan" is held apart from the run's own outcome (the camera source paused),
     /// set by the console every frame.
     pub held: Option<String>,
-    /// The region shown (its number), the sweep scrubbed to its first contact.
+    /// The region shown (its id), the sweep stopped at its first contact.
     pub shown: Option<usize>,
 }
 
@@ -243,7 +243,9 @@ impl VtrPanel {
                 self.playing = false;
             }
         }
-        if !self.playing && (self.t_s <= 0.0 || self.t_s >= end) {
+        // At either end of a sweep that stopped, the C-arm itself is what to see; a region
+        // shown keeps its ghost even there (one first met at the sweep's end).
+        if self.shown.is_none() && !self.playing && (self.t_s <= 0.0 || self.t_s >= end) {
             return None;
         }
         pose_at(&o.trajectory, self.t_s)
@@ -571,6 +573,78 @@ mod tests {
             carm: vec![propeller_deg.to_radians(), 1.2],
             table: vec![table_z_m],
         }
+    }
+
+    /// A panel holding a head spin's run (8 s, propeller -100° to 100°) with one region, first
+    /// met at `first_s`.
+    fn panel_with_a_region(first_s: f64, confirmed: bool) -> VtrPanel {
+        let region = crate::vtr::Region {
+            id: 0,
+            centroid_m: [0.3, 0.1, 0.8],
+            min_m: [0.25, 0.0, 0.75],
+            max_m: [0.35, 0.2, 0.85],
+            voxels: 40,
+            time_range_s: [first_s, 8.0],
+            angle_range_deg: Some([-100.0 + 25.0 * first_s, 100.0]),
+            links: vec!["detector".into()],
+            confirmed,
+            exact_distance_m: 0.01,
+            suggestion: String::new(),
+            what: Default::default(),
+        };
+        let result = VtrResult {
+            verdict: Verdict::Collision,
+            regions: vec![region],
+            steps: Vec::new(),
+            first_collision: Some((first_s, None)),
+            hit_voxels: Vec::new(),
+            obstacle_voxels: 0,
+            carm_points_removed: 0,
+            warnings: Vec::new(),
+            voxel_m: [0.01; 3],
+            timings: Default::default(),
+        };
+        VtrPanel {
+            outcome: Some(VtrOutcome {
+                result,
+                trajectory: vec![(0.0, state(-100.0, 0.8)), (8.0, state(100.0, 0.8))],
+                protocol: "head-cbct-200".into(),
+                physical_s: 8.0,
+                compute_ms: 1.0,
+                cameras_left_out: Vec::new(),
+                cameras_doubted: Vec::new(),
+            }),
+            playing: true,
+            ..VtrPanel::default()
+        }
+    }
+
+    #[test]
+    fn a_region_shown_stops_the_sweep_at_its_first_contact_even_at_the_end() {
+        let deg = |s: Option<SuiteState>| s.map(|s| s.carm[0].to_degrees());
+        let mut p = panel_with_a_region(2.0, true);
+        let (min, max) = p.show_region(0).expect("the region is there");
+        assert!(!p.playing);
+        assert_eq!(p.shown, Some(0));
+        assert!(
+            (max - min).min_element() >= SHOW_SIDE_M - 1e-6,
+            "framed with room around"
+        );
+        let at = deg(p.animate(0.1)).unwrap();
+        assert!((at + 50.0).abs() < 1e-9, "2 s into the spin: {at}");
+        assert_eq!(p.t_s, 2.0, "a stopped sweep does not run on");
+        // One first met at the sweep's very end keeps its ghost there.
+        let mut p = panel_with_a_region(8.0, true);
+        p.show_region(0).unwrap();
+        assert!((deg(p.animate(0.1)).unwrap() - 100.0).abs() < 1e-9);
+        // Unshown, a sweep that has ended shows the C-arm itself (no pose).
+        p.shown = None;
+        assert!(p.animate(0.1).is_none());
+        // A region the exact check did not confirm is not listed, and not shown.
+        let mut p = panel_with_a_region(2.0, false);
+        assert!(p.show_region(0).is_none());
+        assert!(p.region_labels().is_empty());
+        assert!(p.playing, "nothing changed");
     }
 
     #[test]
