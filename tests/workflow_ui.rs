@@ -1013,6 +1013,20 @@ fn show_the_first_region(
         "the region's plate is drawn"
     );
     h.snapshot_options("vtr-region-shown", &live_console_tolerance());
+    // The first contact's line shows the region met first, the only one here.
+    h.get_by_label("Play").click();
+    h.run_steps(2);
+    assert_eq!(
+        h.state_mut().vtr_panel().shown,
+        None,
+        "playing, nothing is shown"
+    );
+    h.get_by_label(&format!("(region {})", region.id + 1))
+        .click();
+    h.run_steps(2);
+    let app = h.state_mut();
+    assert_eq!(app.vtr_panel().shown, Some(region.id));
+    assert_eq!(app.vtr_panel().t_s, region.time_range_s[0]);
 }
 
 /// Picks `roi` on `scenario`, presses "Move to target", and checks the collision hook's verdict

@@ -323,10 +323,27 @@ impl VtrPanel {
                     .small()
                     .weak(),
             );
+            let mut asked = None;
             if let Some((t, angle)) = r.first_collision {
-                ui.label(match angle {
-                    Some(a) => format!("first contact at {t:.1} s, propeller {a:.0}°"),
-                    None => format!("first contact at {t:.1} s"),
+                ui.horizontal_wrapped(|ui| {
+                    ui.label(match angle {
+                        Some(a) => format!("First contact at {t:.1} s, propeller {a:.0}°"),
+                        None => format!("First contact at {t:.1} s"),
+                    });
+                    // The region met first, one click away.
+                    let first = r
+                        .regions
+                        .iter()
+                        .filter(|g| g.confirmed)
+                        .min_by(|a, b| a.time_range_s[0].total_cmp(&b.time_range_s[0]));
+                    if let Some(g) = first
+                        && ui
+                            .link(format!("(region {})", g.id + 1))
+                            .on_hover_text("Show the C-arm where it first meets the room")
+                            .clicked()
+                    {
+                        asked = Some(g.id);
+                    }
                 });
             }
             let end = o.physical_s.max(1e-3);
@@ -364,7 +381,6 @@ impl VtrPanel {
             }
             // The regions in a list of their own, a few at a time (eight of them once ran the
             // panel far past the window's bottom).
-            let mut asked = None;
             egui::ScrollArea::vertical()
                 .id_salt("vtr-regions")
                 .max_height(REGION_LIST_MAX_H)
