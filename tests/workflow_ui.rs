@@ -913,7 +913,8 @@ fn on_the_head_scenario_the_c_arm_goes_to_the_head_top() {
 }
 
 /// Clicks **Show region N** on the first region listed: the sweep stops where the C-arm first
-/// meets it (and the truth has the C-arm there against something), and the view frames it.
+/// meets it (the truth has the C-arm there near what it meets), a ghost of the C-arm stands
+/// there, and the view frames the region.
 fn show_the_first_region(
     h: &mut Harness<'static, ConsoleApp>,
     sim: &autocbct::sim::SimulatedSuite,
@@ -999,11 +1000,10 @@ fn show_the_first_region(
         "the C-arm's links and their ghost at the contact: {moved:?}"
     );
     let target = app.view_camera().target;
-    let c = glam::Vec3::from(region.centroid_m);
+    let middle = 0.5 * (glam::Vec3::from(region.min_m) + glam::Vec3::from(region.max_m));
     assert!(
-        (target - c).length()
-            < 0.5 * glam::Vec3::from(region.max_m).distance(region.min_m.into()) + 0.01,
-        "the view is framed on the region: target {target}, centroid {c}"
+        (target - middle).length() < 1e-4,
+        "the view is framed on the region: target {target}, the region's middle {middle}"
     );
     let labels = app.vtr_panel().region_labels();
     assert!(
