@@ -27,6 +27,7 @@ pub mod suite_view;
 pub mod target_follow;
 pub mod tiles;
 pub mod vtr_panel;
+pub mod vtr_regions;
 pub mod workflow;
 
 use std::path::{Path, PathBuf};

@@ -48,7 +48,7 @@ impl CArmPanel {
         {
             self.refusal_drawn = true;
             let r = self.refused_at.as_ref().map(|(r, _)| r);
-            match r.and_then(|r| crate::app::vtr_panel::red_cells(&r.cells_m, r.cell_m)) {
+            match r.and_then(|r| crate::app::vtr_regions::red_cells(&r.cells_m, r.cell_m)) {
                 Some(g) => scene.set(MOVE_COLLISION_LAYER, g),
                 None => scene.remove(MOVE_COLLISION_LAYER),
             }
