@@ -1,6 +1,7 @@
 //! Screenshots of both C-arms and the table in the 3D view, each at three poses; and the
 //! console driving an external controller (`autocbct carm-sim` in a child process) over the
-//! link protocol, to the target and through the loss of the link.
+//! link protocol, to the target and through the loss of the link; and a controller that
+//! refuses the stop when the console is closed under a motion.
 
 mod common;
 
@@ -289,4 +290,153 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
         &format!("The link to the controller at {addr} was closed")
     ));
     assert!(h.state_mut().carm_panel().unwrap().controller().is_none());
+}
+
+/// A proxy in front of a controller that answers every `stop` itself with the error
+/// `internal` and does not pass it on (a controller that has failed, or refuses the stop);
+/// everything else goes through as it is. Its address.
+fn refusing_stops(upstream: &str) -> String {
+    use std::io::{BufRead, BufReader, Write};
+    use std::net::{TcpListener, TcpStream};
+    use std::sync::{Arc, Mutex};
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let upstream = upstream.to_owned();
+    let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+        std::thread::Builder::new()
+            .name(name.into())
+            .spawn(f)
+            .unwrap();
+    };
+    spawn(
+        "refusing-proxy",
+        Box::new(move || {
+            for client in listener.incoming() {
+                let Ok(client) = client else { break };
+                let Ok(server) = TcpStream::connect(&upstream) else {
+                    continue;
+                };
+                // One writer to the client at a time, a whole line each.
+                let to_client = Arc::new(Mutex::new(client.try_clone().unwrap()));
+                let from_server = BufReader::new(server.try_clone().unwrap());
+                let writer = to_client.clone();
+                std::thread::spawn(move || {
+                    for line in from_server.lines() {
+                        let Ok(line) = line else { break };
+                        if writeln!(writer.lock().unwrap(), "{line}").is_err() {
+                            break;
+                        }
+                    }
+                });
+                let mut to_server = server;
+                std::thread::spawn(move || {
+                    for line in BufReader::new(client).lines() {
+                        let Ok(line) = line else { break };
+                        let msg: serde_json::Value =
+                            serde_json::from_str(&line).unwrap_or_default();
+                        let sent = if msg["type"] == "stop" {
+                            let reply = serde_json::json!({
+                                "v": 1, "type": "error", "id": msg["id"], "code": "internal",
+                                "message": "the controller failed: the stop cannot be executed",
+                            });
+                            writeln!(to_client.lock().unwrap(), "{reply}")
+                        } else {
+                            writeln!(to_server, "{line}")
+                        };
+                        if sent.is_err() {
+                            break;
+                        }
+                    }
+                });
+            }
+        }),
+    );
+    addr
+}
+
+/// Closing the console while the C-arm moves, with a controller that refuses the stop: the
+/// console does not quit, keeps watching, and says why in the dialog and the messages.
+#[test]
+fn when_the_controller_refuses_the_stop_the_console_stays_open_and_says_so() {
+    use common::flow::*;
+    use egui_kittest::kittest::Queryable as _;
+    use std::time::Duration;
+    if !common::gpu_available("controller") || !ort_available() {
+        return;
+    }
+    // At a twentieth of real speed, so that the move outlasts the console's slow test frames
+    // (the move to the wrist takes a few seconds at real speed).
+    let server = common::carm_sim::start_server("s3cret", 0.05);
+    let proxy = refusing_stops(&server.addr);
+    let options = autocbct::app::ConsoleOptions {
+        controller: Some((proxy.clone(), "s3cret".into())),
+        ..sim_options("lab-radial", own_seed("lab-radial"))
+    };
+    let mut h = common::console_harness([1400.0, 900.0], options, ScriptedPicker::default());
+    wait_for_the_patient_model(&mut h, "the patient model");
+    step_until(&mut h, "the connection", Duration::from_secs(30), |app| {
+        status_says(app, &format!("Connected to controller at {proxy}"))
+    });
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    assert!(
+        h.state_mut().carm_panel().unwrap().is_moving(),
+        "the move was sent: {:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
+    request_close(&mut h);
+    assert!(close_held(&h), "the close was not held");
+    assert!(h.state_mut().is_asking_to_close());
+    h.run_steps(2);
+    h.get_by_label("Stop the C-arm and quit").click();
+    h.run_steps(2);
+    assert!(
+        h.state_mut().is_asking_to_close(),
+        "the dialog stays when the stop is refused"
+    );
+    assert_eq!(
+        h.query_all_by_label_contains("stop was not accepted")
+            .count(),
+        2,
+        "the dialog says why, and so does the status bar"
+    );
+    assert!(
+        status_says(h.state_mut(), "The C-arm's stop was not accepted ("),
+        "{:?}",
+        h.state_mut()
+            .status()
+            .messages()
+            .iter()
+            .map(|m| m.text.clone())
+            .collect::<Vec<_>>()
+    );
+    assert!(
+        status_says(h.state_mut(), "the stop cannot be executed"),
+        "the controller's reason is in the message"
+    );
+    // The controller's own word: the motion goes on, and the console still watches it.
+    let probe = autocbct::carm::driver::client::TcpLink::connect(
+        &server.addr,
+        "s3cret",
+        Duration::from_secs(5),
+    )
+    .unwrap();
+    let start = std::time::Instant::now();
+    while autocbct::carm::driver::CArmDriver::state(&probe).seq == 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "no state from the controller"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let state = autocbct::carm::driver::CArmDriver::state(&probe);
+    assert!(
+        state.moving,
+        "the stop never reached the controller: {state:?}"
+    );
+    assert!(h.state_mut().carm_panel().unwrap().is_moving());
+    request_close(&mut h);
+    assert!(close_held(&h), "a second close is held too");
 }

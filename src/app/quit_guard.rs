@@ -171,10 +171,12 @@ impl super::ConsoleApp {
     fn quit_now(&mut self, ctx: &egui::Context, moving: bool) {
         if moving && let Some(c) = &mut self.carm {
             if let Err(e) = c.try_stop() {
-                self.quit.fail(format!(
+                let why = format!(
                     "The C-arm's stop was not accepted ({e}), so the console stays open: \
                      stop the C-arm at its own controls"
-                ));
+                );
+                self.status.push(Severity::Error, why.clone());
+                self.quit.fail(why);
                 return;
             }
             self.status.push(
