@@ -152,21 +152,7 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
         h.state_mut().carm_panel().unwrap().status
     );
     // Where the controller says the C-arm is, a second client asks it directly.
-    let probe = autocbct::carm::driver::client::TcpLink::connect(
-        &server.addr,
-        "s3cret",
-        Duration::from_secs(5),
-    )
-    .unwrap();
-    let start = std::time::Instant::now();
-    while autocbct::carm::driver::CArmDriver::state(&probe).seq == 0 {
-        assert!(
-            start.elapsed() < Duration::from_secs(5),
-            "no state from the controller"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let reported = autocbct::carm::driver::CArmDriver::state(&probe).positions;
+    let reported = controller_state(&server.addr).positions;
     let console = h.state_mut().carm_panel().unwrap().state();
     let flat = h
         .state_mut()
@@ -181,7 +167,6 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
             "controller {reported:?}, console {flat:?}"
         );
     }
-    drop(probe);
     // The controller dies: the loss is said, and the next move is not sent.
     drop(server);
     step_until(&mut h, "the link's loss", Duration::from_secs(30), |app| {
@@ -405,33 +390,14 @@ fn when_the_controller_refuses_the_stop_the_console_stays_open_and_says_so() {
     assert!(
         status_says(h.state_mut(), "The C-arm's stop was not accepted ("),
         "{:?}",
-        h.state_mut()
-            .status()
-            .messages()
-            .iter()
-            .map(|m| m.text.clone())
-            .collect::<Vec<_>>()
+        messages(h.state_mut())
     );
     assert!(
         status_says(h.state_mut(), "the stop cannot be executed"),
         "the controller's reason is in the message"
     );
     // The controller's own word: the motion goes on, and the console still watches it.
-    let probe = autocbct::carm::driver::client::TcpLink::connect(
-        &server.addr,
-        "s3cret",
-        Duration::from_secs(5),
-    )
-    .unwrap();
-    let start = std::time::Instant::now();
-    while autocbct::carm::driver::CArmDriver::state(&probe).seq == 0 {
-        assert!(
-            start.elapsed() < Duration::from_secs(5),
-            "no state from the controller"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let state = autocbct::carm::driver::CArmDriver::state(&probe);
+    let state = controller_state(&server.addr);
     assert!(
         state.moving,
         "the stop never reached the controller: {state:?}"
@@ -439,4 +405,22 @@ fn when_the_controller_refuses_the_stop_the_console_stays_open_and_says_so() {
     assert!(h.state_mut().carm_panel().unwrap().is_moving());
     request_close(&mut h);
     assert!(close_held(&h), "a second close is held too");
+}
+
+/// The controller's state as a second client sees it, asking it directly.
+fn controller_state(addr: &str) -> autocbct::carm::driver::CArmState {
+    use autocbct::carm::driver::CArmDriver as _;
+    use std::time::{Duration, Instant};
+    let probe =
+        autocbct::carm::driver::client::TcpLink::connect(addr, "s3cret", Duration::from_secs(5))
+            .unwrap();
+    let start = Instant::now();
+    while probe.state().seq == 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "no state from the controller"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    probe.state()
 }

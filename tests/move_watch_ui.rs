@@ -563,12 +563,7 @@ fn an_overridden_scan_is_not_stopped_for_the_regions_the_operator_accepted() {
     assert!(
         status_says(h.state_mut(), "OVERRIDE"),
         "{:?}",
-        h.state_mut()
-            .status()
-            .messages()
-            .iter()
-            .map(|m| m.text.clone())
-            .collect::<Vec<_>>()
+        messages(h.state_mut())
     );
     assert!(
         h.state_mut()

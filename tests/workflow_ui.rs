@@ -30,12 +30,7 @@ fn confirm_and_start_the_scan(
     assert!(start_scan_enabled(h), "confirmed, Start scan is enabled");
     h.get_by_label("Start scan").click();
     h.run_steps(2);
-    h.state_mut()
-        .status()
-        .messages()
-        .iter()
-        .map(|m| m.text.clone())
-        .collect()
+    messages(h.state_mut())
 }
 
 /// The console on the default scenario (lab-radial, its own seed), the pipeline inline.

@@ -151,6 +151,15 @@ pub fn close_held(h: &Harness<'static, ConsoleApp>) -> bool {
         .is_some_and(|v| v.commands.contains(&egui::ViewportCommand::CancelClose))
 }
 
+/// The texts of the status log's messages (for an assertion's failure message).
+pub fn messages(app: &ConsoleApp) -> Vec<String> {
+    app.status()
+        .messages()
+        .iter()
+        .map(|m| m.text.clone())
+        .collect()
+}
+
 /// Whether a message of the status log contains `text`.
 pub fn status_says(app: &mut ConsoleApp, text: &str) -> bool {
     app.status()
