@@ -96,3 +96,64 @@ pub fn protocol_trajectory(
     }
     out
 }
+
+/// The joint state `t_s` seconds along a trajectory of keyframes (times and states): between two, every joint on the
+/// straight line the protocol moves it on (a head spin's trajectory is its start and its end
+/// alone, so the keyframe after `t_s` would show the spin's end the whole way); `None` for an
+/// empty trajectory.
+pub fn state_at(traj: &[(f64, SuiteState)], t_s: f64) -> Option<SuiteState> {
+    let after = traj.partition_point(|(t, _)| *t <= t_s);
+    match (after.checked_sub(1).map(|i| &traj[i]), traj.get(after)) {
+        (Some((ta, a)), Some((tb, b))) => {
+            let span = tb - ta;
+            let f = if span > 0.0 { (t_s - ta) / span } else { 1.0 };
+            Some(interpolate(a, b, f.clamp(0.0, 1.0)))
+        }
+        (Some((_, a)), None) => Some(a.clone()),
+        (None, Some((_, b))) => Some(b.clone()),
+        (None, None) => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(propeller_deg: f64, table_z_m: f64) -> SuiteState {
+        SuiteState {
+            carm: vec![propeller_deg.to_radians(), 1.2],
+            table: vec![table_z_m],
+        }
+    }
+
+    #[test]
+    fn the_animated_sweep_moves_between_keyframes() {
+        // A head spin: its start and its end, 8 s apart.
+        let traj = vec![(0.0, state(-100.0, 0.8)), (8.0, state(100.0, 0.8))];
+        let deg = |t: f64| state_at(&traj, t).map(|s| s.carm[0].to_degrees());
+        let close = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-9);
+        assert!(close(deg(0.0), -100.0));
+        assert!(
+            close(deg(2.0), -50.0),
+            "a quarter of the way: {:?}",
+            deg(2.0)
+        );
+        assert!(close(deg(4.0), 0.0));
+        assert!(close(deg(8.0), 100.0));
+        assert!(close(deg(9.0), 100.0), "past the end it stays at the end");
+        assert!(
+            close(deg(-1.0), -100.0),
+            "before the start it stays at the start"
+        );
+        // Three keyframes: the table stays, the SID is the same everywhere.
+        let traj = vec![
+            (0.0, state(0.0, 0.8)),
+            (1.0, state(10.0, 0.8)),
+            (3.0, state(30.0, 0.9)),
+        ];
+        let mid = state_at(&traj, 2.0).unwrap();
+        assert!((mid.carm[0].to_degrees() - 20.0).abs() < 1e-9);
+        assert!((mid.table[0] - 0.85).abs() < 1e-12);
+        assert!(state_at(&[], 1.0).is_none());
+    }
+}
