@@ -322,6 +322,39 @@ fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
         "{:?}",
         r.regions
     );
+    // One region for each stretch of the spin in which the pole (with its bag) is met, however
+    // many holes its thin cloud has: before the pieces were joined, 6-9 regions stood one above
+    // another on it.
+    let pole = truth
+        .obstacles
+        .iter()
+        .find(|o| o.name.starts_with("IV pole"))
+        .expect("the pole's truth");
+    let on_pole: Vec<_> = r
+        .regions
+        .iter()
+        .filter(|g| (g.centroid_m[0] + 0.70).abs() < 0.15 && g.centroid_m[1].abs() < 0.15)
+        .map(|g| (g.time_range_s, g.pieces()))
+        .collect();
+    println!(
+        "IV pole: the truth meets it during {:?} s; regions on it (times, pieces): {on_pole:?}",
+        pole.hit_spans_s
+    );
+    assert!(
+        !on_pole.is_empty() && on_pole.len() <= pole.hit_spans_s.len(),
+        "regions on the pole {on_pole:?}, the truth's stretches {:?}",
+        pole.hit_spans_s
+    );
+    // Each of them over one of the truth's stretches.
+    for (t, _) in &on_pole {
+        assert!(
+            pole.hit_spans_s
+                .iter()
+                .any(|span| t[0] <= span[1] && span[0] <= t[1]),
+            "a region on the pole at {t:?} s, the truth's stretches {:?}",
+            pole.hit_spans_s
+        );
+    }
 }
 
 #[test]

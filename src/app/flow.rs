@@ -627,13 +627,14 @@ impl ConsoleApp {
                 ),
             );
         }
-        // The regions the panel listed (the confirmed ones): what the operator saw and accepted.
+        // The regions the panel listed (the confirmed ones): what the operator saw and accepted,
+        // piece by piece (a region's own box also covers the space between its pieces).
         self.flow.accepted_m = Arc::new(if override_collision {
             o.result
                 .regions
                 .iter()
                 .filter(|g| g.confirmed)
-                .map(|g| (g.min_m, g.max_m))
+                .flat_map(|g| g.piece_boxes())
                 .collect()
         } else {
             Vec::new()

@@ -11,7 +11,8 @@
 //! The same watch runs over a scan run (the spin the virtual test run cleared): a person who
 //! steps into the C's sweep during the spin stops it. A scan run the operator sent over the
 //! test run's warning is stopped only for what meets none of the regions they accepted
-//! ([`all_accepted`]); what touches one of them counts as it, a limit of any override.
+//! ([`all_accepted`]), piece by piece ([`regions_accepted`]); what touches one of them counts
+//! as it, a limit of any override.
 //!
 //! A watch that sees nothing cannot vouch for the way: when no new frameset has come for
 //! [`BLIND_S`] while the C-arm moves (real seconds, summed over the console's frames) (the cameras went silent, the feed
@@ -67,6 +68,20 @@ pub fn all_accepted(met: impl IntoIterator<Item = Box3>, accepted: &[Box3]) -> b
         && met
             .into_iter()
             .all(|m| accepted.iter().any(|a| meets(&m, a)))
+}
+
+/// True when every piece of the confirmed `regions` (a check's) meets one of the `accepted`
+/// boxes ([`all_accepted`]). Piece by piece: something new beside an accepted object is joined
+/// with it into one region (see [`crate::vtr::contact`]), whose box then covers both, but it
+/// stays a piece of its own.
+pub fn regions_accepted(regions: &[crate::vtr::Region], accepted: &[Box3]) -> bool {
+    all_accepted(
+        regions
+            .iter()
+            .filter(|g| g.confirmed)
+            .flat_map(|g| g.piece_boxes()),
+        accepted,
+    )
 }
 
 /// The watch over one move at a time.
@@ -144,16 +159,7 @@ impl MoveWatch {
         let waypoints = within(&remaining(route, captured), &velocity, HORIZON_S);
         let spawned = Job::spawn("move-watch", move || {
             match crate::vtr::hook::check_path(&cloud, &suite, &waypoints, &config) {
-                Ok(r)
-                    if r.verdict == Verdict::Clear
-                        || all_accepted(
-                            r.regions
-                                .iter()
-                                .filter(|g| g.confirmed)
-                                .map(|g| (g.min_m, g.max_m)),
-                            &accepted,
-                        ) =>
-                {
+                Ok(r) if r.verdict == Verdict::Clear || regions_accepted(&r.regions, &accepted) => {
                     Ok(())
                 }
                 Ok(r) => Err(crate::vtr::hook::located(&r, WAY_AHEAD_CLOSED)),
@@ -327,6 +333,45 @@ mod tests {
             !all_accepted([inside, elsewhere], &accepted),
             "something else in the way: the stop stands"
         );
+    }
+
+    #[test]
+    fn something_new_beside_an_accepted_region_stops_the_scan_though_it_is_joined_with_it() {
+        let accepted = [([0.1, -0.05, -0.05], [0.2, 0.05, 0.05])];
+        // What was accepted, and a cart 8 cm beyond it, met at the same time: one region.
+        let region = |boxes: Vec<Box3>| crate::vtr::Region {
+            id: 0,
+            centroid_m: [0.2, 0.0, 0.0],
+            min_m: [0.12, 0.0, 0.0],
+            max_m: [0.4, 0.02, 0.02],
+            voxels: 40,
+            time_range_s: [1.0, 2.0],
+            angle_range_deg: None,
+            links: vec!["c_arc".into()],
+            confirmed: true,
+            exact_distance_m: 0.01,
+            suggestion: String::new(),
+            what: Default::default(),
+            piece_boxes_m: boxes,
+        };
+        let joined = region(vec![
+            ([0.12, 0.0, 0.0], [0.15, 0.02, 0.02]),
+            ([0.28, 0.0, 0.0], [0.4, 0.02, 0.02]),
+        ]);
+        assert!(
+            all_accepted([(joined.min_m, joined.max_m)], &accepted),
+            "the joined box alone would let the cart through"
+        );
+        assert!(!regions_accepted(&[joined], &accepted));
+        // The accepted piece alone, or a region read from an older file (no pieces listed):
+        // its own box.
+        assert!(regions_accepted(
+            &[region(vec![([0.12, 0.0, 0.0], [0.15, 0.02, 0.02])])],
+            &accepted
+        ));
+        let mut old = region(Vec::new());
+        old.max_m = [0.15, 0.02, 0.02];
+        assert!(regions_accepted(&[old], &accepted));
     }
 
     #[test]

@@ -489,6 +489,7 @@ mod tests {
             exact_distance_m: 0.01,
             suggestion: String::new(),
             what: Default::default(),
+            piece_boxes_m: Vec::new(),
         };
         let result = VtrResult {
             verdict: Verdict::Collision,

@@ -169,12 +169,18 @@ fn print_summary(r: &VtrResult, protocol: &str) {
     }
     for g in &r.regions {
         println!(
-            "  region {}: {} voxels at ({:.2}, {:.2}, {:.2}) m, hit by {}: {}",
+            "  region {}: {} voxels{} at ({:.2}, {:.2}, {:.2}) m, {:.2}–{:.2} s, hit by {}: {}",
             g.id,
             g.voxels,
+            match g.pieces() {
+                1 => String::new(),
+                n => format!(" in {n} pieces"),
+            },
             g.centroid_m[0],
             g.centroid_m[1],
             g.centroid_m[2],
+            g.time_range_s[0],
+            g.time_range_s[1],
             g.links.join(", "),
             g.suggestion
         );

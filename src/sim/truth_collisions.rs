@@ -25,6 +25,10 @@ pub struct ObstacleHit {
     pub hit: bool,
     /// Protocol time at which it first comes within the margin, seconds.
     pub first_hit_s: Option<f64>,
+    /// The stretches of the run during which it is within the margin: first and last time (or
+    /// fraction of a move) of each run of consecutive states within it.
+    #[serde(default)]
+    pub hit_spans_s: Vec<[f64; 2]>,
     /// The C-arm links that come within the margin.
     pub links: Vec<String>,
 }
@@ -181,9 +185,13 @@ pub fn collisions_along(
             min_distance_m: None,
             hit: false,
             first_hit_s: None,
+            hit_spans_s: Vec::new(),
             links: Vec::new(),
         };
+        // The time of the previous state when it was within the margin (NaN otherwise).
+        let mut previous_t = f64::NAN;
         for (t, s) in states {
+            let mut within = false;
             let pose = sim.suite.pose(s);
             // The table's joints are prismatic: its links translate.
             let by = match table_link {
@@ -221,6 +229,7 @@ pub fn collisions_along(
                     };
                     hit.min_distance_m = Some(hit.min_distance_m.map_or(d, |m: f64| m.min(d)));
                     if d <= margin_m {
+                        within = true;
                         hit.hit = true;
                         hit.first_hit_s = Some(hit.first_hit_s.map_or(*t, |f: f64| f.min(*t)));
                         if !hit.links.contains(lname) {
@@ -229,6 +238,15 @@ pub fn collisions_along(
                     }
                 }
             }
+            // A state within the margin extends the span the previous state was in, or opens
+            // one.
+            if within {
+                match hit.hit_spans_s.last_mut() {
+                    Some(span) if span[1] == previous_t => span[1] = *t,
+                    _ => hit.hit_spans_s.push([*t, *t]),
+                }
+            }
+            previous_t = if within { *t } else { f64::NAN };
         }
         out.push(hit);
     }

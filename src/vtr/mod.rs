@@ -11,8 +11,9 @@
 //!    query O(1).
 //! 3. **Regions**: the collision set's connected components, each with its centroid, extent, the
 //!    protocol times and angles at which it is hit, the link that hits it, and a suggestion; each
-//!    region is confirmed exactly with parry (link mesh against the voxel's box). Also: the first
-//!    collision and the minimum clearance at each step.
+//!    region is confirmed exactly with parry (link mesh against the voxel's box); confirmed
+//!    pieces that lie together and are met over the same stretch are joined into one contact
+//!    ([`contact`]). Also: the first collision and the minimum clearance at each step.
 //!
 //! Before a move is checked against the room, [`approach`] chooses how the C comes in to the
 //! target and in what order the joints move, from the C-arm's and the table's models alone
@@ -23,6 +24,7 @@ pub mod approach;
 pub mod baseline;
 pub mod clearance;
 mod confirm;
+pub mod contact;
 pub mod grid;
 pub mod hook;
 mod reach;

@@ -102,6 +102,30 @@ pub struct Region {
     /// What it is, as far as its place tells.
     #[serde(default)]
     pub what: Obstruction,
+    /// The bounding box (lowest and highest corner, room frame) of each connected piece of the
+    /// collision set it joins: pieces that lie together and are met over the same stretch of the
+    /// run are one contact (see `vtr::contact`). Empty in files written before pieces were
+    /// joined: the region is then one piece.
+    #[serde(default)]
+    pub piece_boxes_m: Vec<([f32; 3], [f32; 3])>,
+}
+
+impl Region {
+    /// How many connected pieces it joins.
+    pub fn pieces(&self) -> usize {
+        self.piece_boxes_m.len().max(1)
+    }
+
+    /// Its pieces' boxes (its own box when it has no list): tighter than its own box, which
+    /// also covers the space between its pieces. What decides whether something met is what the
+    /// operator accepted.
+    pub fn piece_boxes(&self) -> Vec<([f32; 3], [f32; 3])> {
+        if self.piece_boxes_m.is_empty() {
+            vec![(self.min_m, self.max_m)]
+        } else {
+            self.piece_boxes_m.clone()
+        }
+    }
 }
 
 /// What a collision region is, as far as its place beside the table tells (the cloud carries

@@ -9,6 +9,7 @@ use rustc_hash::FxHashMap;
 
 use super::advice::{classify, suggest};
 use super::confirm;
+use super::contact;
 use super::grid::{Bits, GridSpec, despeckle, dilate, distance_field, occupancy};
 pub use super::result::{
     CLEARANCE_CAP_M, Obstruction, Region, Step, Verdict, VtrConfig, VtrError, VtrResult, VtrTimings,
@@ -512,6 +513,7 @@ fn run_on(
                 links: link_names,
                 confirmed,
                 exact_distance_m: exact,
+                piece_boxes_m: vec![(rlo.into(), rhi.into())],
             }
         })
         .collect();
@@ -521,6 +523,32 @@ fn run_on(
         .map(|r| r.id)
         .collect();
     regions.retain(|r| r.confirmed);
+    // Pieces that lie together and are met over the same stretch are one contact.
+    let pieces: Vec<contact::Piece<'_>> = regions
+        .iter()
+        .map(|r| contact::Piece {
+            centres: &metas[r.id].centres,
+            steps: (metas[r.id].s0, metas[r.id].s1),
+            what: r.what,
+        })
+        .collect();
+    let groups = contact::contacts(&pieces, contact::BRIDGE_M, contact::STEP_GAP);
+    let mut regions: Vec<Region> = groups
+        .iter()
+        .map(|g| {
+            let parts: Vec<&Region> = g.iter().map(|&k| &regions[k]).collect();
+            if parts.len() == 1 {
+                return parts[0].clone();
+            }
+            let mut joined = contact::join(&parts);
+            let c = Vec3::from(joined.centroid_m);
+            // What it is and what to do, from the joined place (as for a single piece).
+            joined.what = classify(c, joined.max_m[2], room_from_top.as_ref());
+            joined.suggestion = suggest(c, joined.max_m[2], room_from_top.as_ref(), &joined.links);
+            joined
+        })
+        .collect();
+    regions.sort_by_key(|r| std::cmp::Reverse(r.voxels));
     for (i, r) in regions.iter_mut().enumerate() {
         r.id = i;
     }
