@@ -177,7 +177,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
     if !refusals.is_empty() {
         writeln!(
             md,
-            "What the refusal tells the technologist is in the way (the largest region where the path first collides), against what the truth has the C-arm meet first on the path:\n"
+            "What the refusal tells the technologist is in the way (the region the path meets first), against what the truth has the C-arm meet first on the path:\n"
         )?;
         writeln!(
             md,

@@ -80,8 +80,9 @@ const TEST_RUN_AGAIN: (&str, &str) = (
     ", then press Move to target again.",
 );
 
-/// A colliding result as a refusal: `lead` and the largest region's advice, the cells met, and
-/// the joints at the step where the first of them is met.
+/// A colliding result as a refusal: `lead` and the advice of the region met first, the cells
+/// met, and the joints at the step where the first of them is met (so the advice and the pose
+/// shown are of the same contact).
 pub(crate) fn located(r: &VtrResult, lead: &str) -> Refusal {
     let first_step = r.hit_voxels.iter().map(|(_, s)| *s).min();
     let advice = r

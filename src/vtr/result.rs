@@ -76,7 +76,7 @@ pub enum Verdict {
 /// One collision region.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Region {
-    /// Region number (largest first).
+    /// Region number, in the order the run meets them (at the same moment, the larger first).
     pub id: usize,
     /// Centroid of its voxels, room frame, metres.
     pub centroid_m: [f32; 3],
@@ -178,7 +178,8 @@ pub struct VtrTimings {
 pub struct VtrResult {
     /// Clear or collision.
     pub verdict: Verdict,
-    /// Collision regions, largest first.
+    /// Collision regions, in the order the run meets them (at the same moment, the larger
+    /// first).
     pub regions: Vec<Region>,
     /// The steps.
     pub steps: Vec<Step>,

@@ -548,7 +548,13 @@ fn run_on(
             joined
         })
         .collect();
-    regions.sort_by_key(|r| std::cmp::Reverse(r.voxels));
+    // In the order the run meets them (at the same moment, the larger first): the first is
+    // what the C-arm meets first, where a refusal shows it.
+    regions.sort_by(|a, b| {
+        a.time_range_s[0]
+            .total_cmp(&b.time_range_s[0])
+            .then(b.voxels.cmp(&a.voxels))
+    });
     for (i, r) in regions.iter_mut().enumerate() {
         r.id = i;
     }
