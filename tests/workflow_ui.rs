@@ -1022,6 +1022,25 @@ fn show_the_first_region(
     let app = h.state_mut();
     assert_eq!(app.vtr_panel().shown, Some(region.id));
     assert_eq!(app.vtr_panel().t_s, region.time_range_s[0]);
+    // A click on the timeline shows the sweep there: at its middle, half-way through, as a
+    // ghost.
+    h.get_by_label("Sweep timeline").scroll_to_me();
+    h.run_steps(2);
+    h.get_by_label("Sweep timeline").click();
+    h.run_steps(2);
+    let app = h.state_mut();
+    let end_s = app.vtr_panel().outcome.as_ref().unwrap().physical_s;
+    assert_eq!(app.vtr_panel().shown, None, "the region is no longer shown");
+    assert!(!app.vtr_panel().playing);
+    assert!(
+        (app.vtr_panel().t_s - 0.5 * end_s).abs() < 0.02 * end_s,
+        "the timeline's middle is the sweep's: {:.2} s of {end_s:.2}",
+        app.vtr_panel().t_s
+    );
+    assert!(
+        app.carm_panel().unwrap().preview.is_some(),
+        "the C-arm is drawn where the sweep is then"
+    );
 }
 
 /// Picks `roi` on `scenario`, presses "Move to target", and checks the collision hook's verdict

@@ -28,6 +28,7 @@ pub mod target_follow;
 pub mod tiles;
 pub mod vtr_panel;
 pub mod vtr_regions;
+mod vtr_timeline;
 pub mod workflow;
 
 use std::path::{Path, PathBuf};

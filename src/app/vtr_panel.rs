@@ -361,6 +361,20 @@ impl VtrPanel {
                         self.shown = None;
                     }
                 });
+                // Where along the sweep it is tight, and the regions' stretches: a click or a
+                // drag shows the C-arm there.
+                if let Some(t) = super::vtr_timeline::timeline(
+                    ui,
+                    r,
+                    end,
+                    self.t_s,
+                    self.shown,
+                    crate::vtr::VtrConfig::default().margin_m,
+                ) {
+                    self.t_s = t;
+                    self.playing = false;
+                    self.shown = None;
+                }
             }
             // The regions in a list of their own, a few at a time (eight of them once ran the
             // panel far past the window's bottom).
