@@ -1024,8 +1024,9 @@ fn show_the_first_region(
     assert_eq!(app.vtr_panel().t_s, region.time_range_s[0]);
     // A click on the timeline shows the sweep there: at its middle, half-way through, as a
     // ghost.
+    // The panel scrolls to it (an animation of a few frames), as the operator would.
     h.get_by_label("Sweep timeline").scroll_to_me();
-    h.run_steps(2);
+    h.run_steps(30);
     h.get_by_label("Sweep timeline").click();
     h.run_steps(2);
     let app = h.state_mut();

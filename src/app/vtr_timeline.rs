@@ -32,9 +32,11 @@ fn t_at(rect: Rect, x: f32, end_s: f64) -> f64 {
     f64::from(f) * end_s
 }
 
-/// Where a clearance lies up `rect`: none at the bottom, [`CLEARANCE_CAP_M`] at the top.
+/// Where a clearance lies up `rect`: none at the bottom, [`CLEARANCE_CAP_M`] at the top, on a
+/// square-root scale, so that the near range is drawn large (the 2 cm margin a quarter of the
+/// way up, where a linear scale put it 3 points above the bottom).
 fn y_at(rect: Rect, clearance_m: f32) -> f32 {
-    let f = (clearance_m / CLEARANCE_CAP_M).clamp(0.0, 1.0);
+    let f = (clearance_m / CLEARANCE_CAP_M).clamp(0.0, 1.0).sqrt();
     rect.bottom() - f * rect.height()
 }
 
@@ -68,6 +70,16 @@ pub(super) fn timeline(
     shown: Option<usize>,
     margin_m: f32,
 ) -> Option<f64> {
+    // What it shows, above it: text drawn on the strip would hide the curve.
+    ui.label(
+        egui::RichText::new(format!(
+            "Nearest obstacle over the sweep, 0–{:.0} cm (coarse); line: {:.0} cm margin; red: the regions",
+            CLEARANCE_CAP_M * 100.0,
+            margin_m * 100.0
+        ))
+        .small()
+        .weak(),
+    );
     let width = ui.available_width().max(60.0);
     let (rect, response) =
         ui.allocate_exact_size(egui::vec2(width, TIMELINE_H), Sense::click_and_drag());
@@ -99,21 +111,6 @@ pub(super) fn timeline(
         x,
         rect.y_range(),
         Stroke::new(2.0, Color32::from_rgb(255, 200, 70)),
-    );
-    let small = egui::FontId::proportional(10.0);
-    painter.text(
-        rect.left_top() + egui::vec2(3.0, 1.0),
-        egui::Align2::LEFT_TOP,
-        format!("clearance, up to {:.0} cm", CLEARANCE_CAP_M * 100.0),
-        small.clone(),
-        visuals.weak_text_color(),
-    );
-    painter.text(
-        egui::pos2(rect.right() - 3.0, y_margin - 1.0),
-        egui::Align2::RIGHT_BOTTOM,
-        format!("{:.0} cm margin", margin_m * 100.0),
-        small,
-        Color32::from_rgb(235, 90, 80),
     );
     let response = response.on_hover_ui_at_pointer(|ui| {
         let at = ui
@@ -166,6 +163,11 @@ mod tests {
         assert_eq!(y_at(rect, 0.0), 60.0);
         assert_eq!(y_at(rect, CLEARANCE_CAP_M), 20.0);
         assert_eq!(y_at(rect, 1.0), 20.0, "capped");
+        // A quarter of the way up at 2 cm (square-root scale), half-way at a quarter of the cap.
+        assert!(
+            (y_at(rect, 0.02) - (60.0 - 40.0 * (0.02f32 / CLEARANCE_CAP_M).sqrt())).abs() < 1e-4
+        );
+        assert!((y_at(rect, 0.25 * CLEARANCE_CAP_M) - 40.0).abs() < 1e-4);
     }
 
     #[test]
