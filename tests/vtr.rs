@@ -345,14 +345,25 @@ fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
         "regions on the pole {on_pole:?}, the truth's stretches {:?}",
         pole.hit_spans_s
     );
-    // Each of them over one of the truth's stretches.
+    // Each of them over one of the truth's stretches, and first met when the truth first meets
+    // the pole there: not later (the check is on the safe side), and less than 0.1 s before
+    // (the sweep's own first step, when the pieces' voxels came within its 4.4 cm reach, was
+    // 0.11-0.15 s before).
     for (t, _) in &on_pole {
+        let span = pole
+            .hit_spans_s
+            .iter()
+            .find(|span| t[0] <= span[1] && span[0] <= t[1]);
+        let Some(span) = span else {
+            panic!(
+                "a region on the pole at {t:?} s, the truth's stretches {:?}",
+                pole.hit_spans_s
+            );
+        };
+        let lead_s = span[0] - t[0];
         assert!(
-            pole.hit_spans_s
-                .iter()
-                .any(|span| t[0] <= span[1] && span[0] <= t[1]),
-            "a region on the pole at {t:?} s, the truth's stretches {:?}",
-            pole.hit_spans_s
+            (0.0..0.1).contains(&lead_s),
+            "the region on the pole is first met {lead_s:.3} s before the truth meets it ({t:?} against {span:?})"
         );
     }
 }

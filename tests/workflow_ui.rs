@@ -947,8 +947,8 @@ fn show_the_first_region(
         "the C-arm is shown at propeller {propeller_deg:.1}°, the region is first met at {first_deg:.1}°"
     );
     // The truth there: the C-arm near something (the check's margin is 2.5 cm of the cloud's
-    // cells, whose points lie a few centimetres off the true surfaces), and the truth's own
-    // first contact (2 cm) with it less than a second later.
+    // points, which lie off the true surfaces by the depth noise), and the truth's own first
+    // contact (2 cm) with it less than a second later, not before.
     let near = autocbct::sim::truth::collisions_along(sim, &[(0.0, shown)], 0.10);
     let met: Vec<_> = near
         .obstacles

@@ -213,14 +213,7 @@ pub(super) fn distance(
         d
     };
     // The points come grouped by voxel.
-    let mut groups: Vec<&[(usize, Vec3)]> = Vec::new();
-    let mut start = 0;
-    for i in 1..=points.len() {
-        if i == points.len() || points[i].0 != points[start].0 {
-            groups.push(&points[start..i]);
-            start = i;
-        }
-    }
+    let groups = by_voxel(points);
     let last = poses.len() - 1;
     let best = groups
         .par_iter()
@@ -254,4 +247,78 @@ pub(super) fn distance(
         })
         .reduce(|| f32::INFINITY, f32::min);
     Some(best)
+}
+
+/// The first step at which one of the region's `points` (grouped by voxel, as for
+/// [`distance`]) comes within `threshold` of the links' meshes: when the C-arm first meets the
+/// region, where the sweep's steps say only when its voxels first came within reach (the
+/// margin, plus the samples' spacing and a voxel's diagonal, about 4.4 cm at 1 cm voxels).
+/// Each voxel is looked at from the step its centre first came within reach, up to the earliest
+/// step found so far. `None` when no point comes within `threshold`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn first_within(
+    links: &[usize],
+    meshes: &[LinkMeshes],
+    poses: &[Vec<Affine3A>],
+    spec: &GridSpec,
+    points: &[(usize, Vec3)],
+    hit_steps: &FxHashMap<usize, (usize, usize, u64)>,
+    step_m: f32,
+    reach: f32,
+    threshold: f32,
+) -> Option<usize> {
+    use parry3d::query::PointQuery as _;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    if points.is_empty() || poses.is_empty() {
+        return None;
+    }
+    let at = |p: Vec3, step: usize| -> f32 {
+        let mut d = f32::INFINITY;
+        for &link in links {
+            for (mesh, link_from_visual) in &meshes[link] {
+                let inv = (poses[step][link] * *link_from_visual).inverse();
+                d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
+            }
+        }
+        d
+    };
+    let groups = by_voxel(points);
+    let last = poses.len() - 1;
+    let earliest = AtomicUsize::new(usize::MAX);
+    groups.par_iter().for_each(|group| {
+        let cell = group[0].0;
+        let (s0, s1) = hit_steps
+            .get(&cell)
+            .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)));
+        let centre = spec.centre(spec.cell_of(cell));
+        let mut s = s0;
+        while s <= s1 && s < earliest.load(Ordering::Relaxed) {
+            let d = at(centre, s);
+            if d > reach {
+                // No sample moves more than `step_m` a step: it stays beyond for a while.
+                s += ((d - reach) / step_m).floor().max(1.0) as usize;
+                continue;
+            }
+            if group.iter().any(|(_, p)| at(*p, s) <= threshold) {
+                earliest.fetch_min(s, Ordering::Relaxed);
+                return;
+            }
+            s += 1;
+        }
+    });
+    let e = earliest.into_inner();
+    (e != usize::MAX).then_some(e)
+}
+
+/// Points grouped by voxel (they come sorted by it) into runs of one voxel each.
+fn by_voxel(points: &[(usize, Vec3)]) -> Vec<&[(usize, Vec3)]> {
+    let mut groups: Vec<&[(usize, Vec3)]> = Vec::new();
+    let mut start = 0;
+    for i in 1..=points.len() {
+        if i == points.len() || points[i].0 != points[start].0 {
+            groups.push(&points[start..i]);
+            start = i;
+        }
+    }
+    groups
 }

@@ -81,10 +81,14 @@ const TEST_RUN_AGAIN: (&str, &str) = (
 );
 
 /// A colliding result as a refusal: `lead` and the advice of the region met first, the cells
-/// met, and the joints at the step where the first of them is met (so the advice and the pose
+/// met, and the joints at the step where that region is first met (so the advice and the pose
 /// shown are of the same contact).
 pub(crate) fn located(r: &VtrResult, lead: &str) -> Refusal {
-    let first_step = r.hit_voxels.iter().map(|(_, s)| *s).min();
+    // Where the first region is first met (its cells came within the sweep's reach earlier).
+    let first_step = r
+        .first_collision
+        .and_then(|(t, _)| r.steps.iter().position(|s| s.t_s >= t))
+        .or_else(|| r.hit_voxels.iter().map(|(_, s)| *s).min());
     let advice = r
         .regions
         .first()

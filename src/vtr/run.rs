@@ -469,11 +469,6 @@ fn run_on(
                 .collect::<BTreeSet<_>>()
                 .into_iter()
                 .collect();
-            let angle = |k: usize| step_out[k].propeller_deg;
-            let angle_range_deg = match (angle(s0), angle(s1)) {
-                (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
-                _ => None,
-            };
             // Settled by a centre, or by the measured points (the link meshes against them at
             // the steps their voxels were within reach), or, with no points, by the centres with
             // half a voxel's diagonal more.
@@ -500,13 +495,55 @@ fn run_on(
                     *centre_m <= config.margin_m + half_diagonal + 1e-4,
                 ),
             };
+            // When the C-arm first meets it: the first step at which a measured point is within
+            // the margin (and the tolerance), or, settled on the centres, a centre within the
+            // margin plus half a voxel's diagonal (a point of that voxel may be within the
+            // margin then). The sweep's own first step is when its voxels came within reach.
+            let on_points = measured.is_some() && !region_points[id].is_empty();
+            let centre_points: Vec<(usize, Vec3)>;
+            let (points, reach_m, within_m) = if on_points {
+                (
+                    &region_points[id][..],
+                    config.margin_m + half_diagonal + confirm::POINT_TOLERANCE_M,
+                    config.margin_m + confirm::POINT_TOLERANCE_M,
+                )
+            } else {
+                centre_points = comps[id]
+                    .iter()
+                    .map(|&c| (c, spec.centre(spec.cell_of(c))))
+                    .collect();
+                let within = config.margin_m + half_diagonal + 1e-4;
+                (&centre_points[..], within, within)
+            };
+            let contact = confirmed
+                .then(|| {
+                    confirm::first_within(
+                        link_ids,
+                        &exact_meshes,
+                        &poses,
+                        &spec,
+                        points,
+                        &first_hit,
+                        vmin,
+                        reach_m,
+                        within_m,
+                    )
+                })
+                .flatten()
+                .unwrap_or(s0)
+                .clamp(s0, s1);
+            let angle = |k: usize| step_out[k].propeller_deg;
+            let angle_range_deg = match (angle(contact), angle(s1)) {
+                (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
+                _ => None,
+            };
             Region {
                 id,
                 centroid_m: centroid.into(),
                 min_m: rlo.into(),
                 max_m: rhi.into(),
                 voxels: centres.len(),
-                time_range_s: [steps[s0].0, steps[s1].0],
+                time_range_s: [steps[contact].0, steps[s1].0],
                 angle_range_deg,
                 suggestion: suggest(centroid, rhi.z, room_from_top.as_ref(), &link_names),
                 what: classify(centroid, rhi.z, room_from_top.as_ref()),
@@ -566,11 +603,13 @@ fn run_on(
         .iter()
         .map(|c| (spec.centre(spec.cell_of(*c)).into(), first_hit[c].0))
         .collect();
-    let first_collision = hit_voxels
-        .iter()
-        .map(|(_, s)| *s)
-        .min()
-        .map(|s| (steps[s].0, step_out[s].propeller_deg));
+    // The first contact: the first region's (regions are in the order met).
+    let first_collision = regions.first().map(|g| {
+        let s = steps
+            .partition_point(|(t, _)| *t < g.time_range_s[0])
+            .min(steps.len() - 1);
+        (steps[s].0, step_out[s].propeller_deg)
+    });
     let t_regions = t3.elapsed().as_secs_f64() * 1e3;
     Ok(VtrResult {
         verdict: if regions.is_empty() {
