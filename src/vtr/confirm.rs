@@ -282,14 +282,20 @@ pub(super) fn first_within(
         }
         d
     };
-    let groups = by_voxel(points);
     let last = poses.len() - 1;
+    let steps_of = |cell: usize| {
+        hit_steps
+            .get(&cell)
+            .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)))
+    };
+    // The voxels reached first go first: once one is met, the voxels reached after it need no
+    // look at all.
+    let mut groups = by_voxel(points);
+    groups.sort_by_key(|g| steps_of(g[0].0).0);
     let earliest = AtomicUsize::new(usize::MAX);
     groups.par_iter().for_each(|group| {
         let cell = group[0].0;
-        let (s0, s1) = hit_steps
-            .get(&cell)
-            .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)));
+        let (s0, s1) = steps_of(cell);
         let centre = spec.centre(spec.cell_of(cell));
         let mut s = s0;
         while s <= s1 && s < earliest.load(Ordering::Relaxed) {
