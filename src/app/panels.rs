@@ -34,12 +34,7 @@ impl ConsoleApp {
                 }
             });
             ui.menu_button("View", |ui| {
-                for preset in [
-                    ViewPreset::FromFoot,
-                    ViewPreset::FromSide,
-                    ViewPreset::FromAbove,
-                    ViewPreset::Default,
-                ] {
+                for preset in ViewPreset::ALL {
                     if ui.button(preset.label()).clicked() {
                         self.viewport.apply_preset(preset);
                         ui.close();
@@ -180,12 +175,7 @@ impl ConsoleApp {
         ui.separator();
         ui.heading("View");
         ui.horizontal_wrapped(|ui| {
-            for preset in [
-                ViewPreset::FromFoot,
-                ViewPreset::FromSide,
-                ViewPreset::FromAbove,
-                ViewPreset::Default,
-            ] {
+            for preset in ViewPreset::ALL {
                 if ui.button(preset.label()).clicked() {
                     self.viewport.apply_preset(preset);
                 }

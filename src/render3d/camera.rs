@@ -17,6 +17,14 @@ pub enum ViewPreset {
 }
 
 impl ViewPreset {
+    /// Every preset, in the order the menus and buttons offer them.
+    pub const ALL: [ViewPreset; 4] = [
+        ViewPreset::FromFoot,
+        ViewPreset::FromSide,
+        ViewPreset::FromAbove,
+        ViewPreset::Default,
+    ];
+
     /// A label for buttons.
     pub fn label(self) -> &'static str {
         match self {

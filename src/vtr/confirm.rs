@@ -198,20 +198,10 @@ pub(super) fn distance(
     reach: f32,
     enough: f32,
 ) -> Option<f32> {
-    use parry3d::query::PointQuery as _;
     if points.is_empty() || poses.is_empty() {
         return None;
     }
-    let at = |p: Vec3, step: usize| -> f32 {
-        let mut d = f32::INFINITY;
-        for &link in links {
-            for (mesh, link_from_visual) in &meshes[link] {
-                let inv = (poses[step][link] * *link_from_visual).inverse();
-                d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
-            }
-        }
-        d
-    };
+    let at = |p: Vec3, step: usize| links_distance(links, meshes, &poses[step], p);
     // The points come grouped by voxel.
     let groups = by_voxel(points);
     let last = poses.len() - 1;
@@ -267,21 +257,11 @@ pub(super) fn first_within(
     reach: f32,
     threshold: f32,
 ) -> Option<usize> {
-    use parry3d::query::PointQuery as _;
     use std::sync::atomic::{AtomicUsize, Ordering};
     if points.is_empty() || poses.is_empty() {
         return None;
     }
-    let at = |p: Vec3, step: usize| -> f32 {
-        let mut d = f32::INFINITY;
-        for &link in links {
-            for (mesh, link_from_visual) in &meshes[link] {
-                let inv = (poses[step][link] * *link_from_visual).inverse();
-                d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
-            }
-        }
-        d
-    };
+    let at = |p: Vec3, step: usize| links_distance(links, meshes, &poses[step], p);
     let last = poses.len() - 1;
     let steps_of = |cell: usize| {
         hit_steps
@@ -314,6 +294,19 @@ pub(super) fn first_within(
     });
     let e = earliest.into_inner();
     (e != usize::MAX).then_some(e)
+}
+
+/// The exact distance from `p` to the `links`' meshes at one pose, metres.
+fn links_distance(links: &[usize], meshes: &[LinkMeshes], pose: &[Affine3A], p: Vec3) -> f32 {
+    use parry3d::query::PointQuery as _;
+    let mut d = f32::INFINITY;
+    for &link in links {
+        for (mesh, link_from_visual) in &meshes[link] {
+            let inv = (pose[link] * *link_from_visual).inverse();
+            d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
+        }
+    }
+    d
 }
 
 /// Points grouped by voxel (they come sorted by it) into runs of one voxel each.
