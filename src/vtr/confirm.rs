@@ -181,132 +181,135 @@ pub(super) fn gather(
     out
 }
 
-/// The region's smallest distance to the C-arm, metres, or a value within `enough` as soon as
-/// one voxel shows one: each voxel's points against the links' meshes at the steps in which the
-/// voxel's centre was within `reach` (its points are within half a diagonal of it); no part of
-/// the C-arm moves more than `step_m` from one step to the next. `None` when the region has no
-/// points to measure.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn distance(
-    links: &[usize],
-    meshes: &[LinkMeshes],
-    poses: &[Vec<Affine3A>],
-    spec: &GridSpec,
-    points: &[(usize, Vec3)],
-    hit_steps: &FxHashMap<usize, (usize, usize, u64)>,
-    step_m: f32,
-    reach: f32,
-    enough: f32,
-) -> Option<f32> {
-    if points.is_empty() || poses.is_empty() {
-        return None;
+/// What a region's points are measured against: the links that reach it, their meshes, the
+/// sweep's poses, the grid, and the steps at which each voxel was within the sweep's reach. No
+/// part of the C-arm moves more than `step_m` from one step to the next.
+pub(super) struct Probe<'a> {
+    /// The links that reach the region (robot link indices).
+    pub links: &'a [usize],
+    /// Every link's exact meshes.
+    pub meshes: &'a [LinkMeshes],
+    /// The links' poses at each step.
+    pub poses: &'a [Vec<Affine3A>],
+    /// The voxel grid.
+    pub spec: &'a GridSpec,
+    /// Per voxel: the first and last steps at which it was within reach, and the links.
+    pub hit_steps: &'a FxHashMap<usize, (usize, usize, u64)>,
+    /// The most any part of the C-arm moves in one step, metres.
+    pub step_m: f32,
+}
+
+impl Probe<'_> {
+    /// The exact distance from `p` to the links' meshes at `step`, metres.
+    fn at(&self, p: Vec3, step: usize) -> f32 {
+        use parry3d::query::PointQuery as _;
+        let mut d = f32::INFINITY;
+        for &link in self.links {
+            for (mesh, link_from_visual) in &self.meshes[link] {
+                let inv = (self.poses[step][link] * *link_from_visual).inverse();
+                d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
+            }
+        }
+        d
     }
-    let at = |p: Vec3, step: usize| links_distance(links, meshes, &poses[step], p);
-    // The points come grouped by voxel.
-    let groups = by_voxel(points);
-    let last = poses.len() - 1;
-    let best = groups
-        .par_iter()
-        .map(|group| {
+
+    /// The steps at which voxel `cell` was within reach (all of them when it was not listed).
+    fn steps_of(&self, cell: usize) -> (usize, usize) {
+        let last = self.poses.len() - 1;
+        self.hit_steps
+            .get(&cell)
+            .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)))
+    }
+
+    /// How many steps a point at distance `d` beyond `threshold` stays beyond it: no sample
+    /// moves more than `step_m` a step.
+    fn skip(&self, d: f32, threshold: f32) -> usize {
+        ((d - threshold) / self.step_m).floor().max(1.0) as usize
+    }
+
+    /// The region's smallest distance to the C-arm, metres, or a value within `enough` as soon
+    /// as one voxel shows one: each voxel's points (`points`, grouped by voxel) against the
+    /// links' meshes at the steps in which the voxel's centre was within `reach` (its points are
+    /// within half a diagonal of it). `None` when the region has no points to measure.
+    pub(super) fn distance(
+        &self,
+        points: &[(usize, Vec3)],
+        reach: f32,
+        enough: f32,
+    ) -> Option<f32> {
+        if points.is_empty() || self.poses.is_empty() {
+            return None;
+        }
+        let best = by_voxel(points)
+            .par_iter()
+            .map(|group| {
+                let cell = group[0].0;
+                let (s0, s1) = self.steps_of(cell);
+                let centre = self.spec.centre(self.spec.cell_of(cell));
+                let mut best = f32::INFINITY;
+                let mut s = s0;
+                while s <= s1 {
+                    let d = self.at(centre, s);
+                    if d > reach {
+                        s += self.skip(d, reach);
+                        continue;
+                    }
+                    for (_, p) in group.iter() {
+                        best = best.min(self.at(*p, s));
+                        if best <= enough {
+                            return best;
+                        }
+                    }
+                    s += 1;
+                }
+                best
+            })
+            .reduce(|| f32::INFINITY, f32::min);
+        Some(best)
+    }
+
+    /// The first step at which one of the region's `points` (grouped by voxel) comes within
+    /// `threshold` of the links' meshes: when the C-arm first meets the region, where the
+    /// sweep's steps say only when its voxels first came within reach (the margin, plus the
+    /// samples' spacing and a voxel's diagonal, about 4.4 cm at 1 cm voxels). Each voxel is
+    /// looked at from the step its centre first came within `reach`, up to the earliest step
+    /// found so far. `None` when no point comes within `threshold`.
+    pub(super) fn first_within(
+        &self,
+        points: &[(usize, Vec3)],
+        reach: f32,
+        threshold: f32,
+    ) -> Option<usize> {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        if points.is_empty() || self.poses.is_empty() {
+            return None;
+        }
+        // The voxels reached first go first: once one is met, the voxels reached after it need
+        // no look at all.
+        let mut groups = by_voxel(points);
+        groups.sort_by_key(|g| self.steps_of(g[0].0).0);
+        let earliest = AtomicUsize::new(usize::MAX);
+        groups.par_iter().for_each(|group| {
             let cell = group[0].0;
-            let (s0, s1) = hit_steps
-                .get(&cell)
-                .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)));
-            let centre = spec.centre(spec.cell_of(cell));
-            // No C-arm sample moves more than `step_m` between steps, so a distance `d` beyond
-            // the threshold cannot fall below it for (d - threshold) / step_m steps.
-            let skip =
-                |d: f32, threshold: f32| ((d - threshold) / step_m).floor().max(1.0) as usize;
-            let mut best = f32::INFINITY;
+            let (s0, s1) = self.steps_of(cell);
+            let centre = self.spec.centre(self.spec.cell_of(cell));
             let mut s = s0;
-            while s <= s1 {
-                let d = at(centre, s);
+            while s <= s1 && s < earliest.load(Ordering::Relaxed) {
+                let d = self.at(centre, s);
                 if d > reach {
-                    s += skip(d, reach);
+                    s += self.skip(d, reach);
                     continue;
                 }
-                for (_, p) in group.iter() {
-                    best = best.min(at(*p, s));
-                    if best <= enough {
-                        return best;
-                    }
+                if group.iter().any(|(_, p)| self.at(*p, s) <= threshold) {
+                    earliest.fetch_min(s, Ordering::Relaxed);
+                    return;
                 }
                 s += 1;
             }
-            best
-        })
-        .reduce(|| f32::INFINITY, f32::min);
-    Some(best)
-}
-
-/// The first step at which one of the region's `points` (grouped by voxel, as for
-/// [`distance`]) comes within `threshold` of the links' meshes: when the C-arm first meets the
-/// region, where the sweep's steps say only when its voxels first came within reach (the
-/// margin, plus the samples' spacing and a voxel's diagonal, about 4.4 cm at 1 cm voxels).
-/// Each voxel is looked at from the step its centre first came within reach, up to the earliest
-/// step found so far. `None` when no point comes within `threshold`.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn first_within(
-    links: &[usize],
-    meshes: &[LinkMeshes],
-    poses: &[Vec<Affine3A>],
-    spec: &GridSpec,
-    points: &[(usize, Vec3)],
-    hit_steps: &FxHashMap<usize, (usize, usize, u64)>,
-    step_m: f32,
-    reach: f32,
-    threshold: f32,
-) -> Option<usize> {
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    if points.is_empty() || poses.is_empty() {
-        return None;
+        });
+        let e = earliest.into_inner();
+        (e != usize::MAX).then_some(e)
     }
-    let at = |p: Vec3, step: usize| links_distance(links, meshes, &poses[step], p);
-    let last = poses.len() - 1;
-    let steps_of = |cell: usize| {
-        hit_steps
-            .get(&cell)
-            .map_or((0, last), |&(a, b, _)| (a.min(last), b.min(last)))
-    };
-    // The voxels reached first go first: once one is met, the voxels reached after it need no
-    // look at all.
-    let mut groups = by_voxel(points);
-    groups.sort_by_key(|g| steps_of(g[0].0).0);
-    let earliest = AtomicUsize::new(usize::MAX);
-    groups.par_iter().for_each(|group| {
-        let cell = group[0].0;
-        let (s0, s1) = steps_of(cell);
-        let centre = spec.centre(spec.cell_of(cell));
-        let mut s = s0;
-        while s <= s1 && s < earliest.load(Ordering::Relaxed) {
-            let d = at(centre, s);
-            if d > reach {
-                // No sample moves more than `step_m` a step: it stays beyond for a while.
-                s += ((d - reach) / step_m).floor().max(1.0) as usize;
-                continue;
-            }
-            if group.iter().any(|(_, p)| at(*p, s) <= threshold) {
-                earliest.fetch_min(s, Ordering::Relaxed);
-                return;
-            }
-            s += 1;
-        }
-    });
-    let e = earliest.into_inner();
-    (e != usize::MAX).then_some(e)
-}
-
-/// The exact distance from `p` to the `links`' meshes at one pose, metres.
-fn links_distance(links: &[usize], meshes: &[LinkMeshes], pose: &[Affine3A], p: Vec3) -> f32 {
-    use parry3d::query::PointQuery as _;
-    let mut d = f32::INFINITY;
-    for &link in links {
-        for (mesh, link_from_visual) in &meshes[link] {
-            let inv = (pose[link] * *link_from_visual).inverse();
-            d = d.min(mesh.distance_to_local_point(inv.transform_point3(p), true));
-        }
-    }
-    d
 }
 
 /// Points grouped by voxel (they come sorted by it) into runs of one voxel each.

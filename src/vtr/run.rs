@@ -469,19 +469,21 @@ fn run_on(
                 .collect::<BTreeSet<_>>()
                 .into_iter()
                 .collect();
+            let probe = confirm::Probe {
+                links: link_ids,
+                meshes: &exact_meshes,
+                poses: &poses,
+                spec: &spec,
+                hit_steps: &first_hit,
+                step_m: vmin,
+            };
             // Settled by a centre, or by the measured points (the link meshes against them at
             // the steps their voxels were within reach), or, with no points, by the centres with
             // half a voxel's diagonal more.
             let measured = (config.confirm_on_points && *centre_m > sure_within)
                 .then(|| {
-                    confirm::distance(
-                        link_ids,
-                        &exact_meshes,
-                        &poses,
-                        &spec,
+                    probe.distance(
                         &region_points[id],
-                        &first_hit,
-                        vmin,
                         config.margin_m + half_diagonal + confirm::POINT_TOLERANCE_M,
                         config.margin_m + confirm::POINT_TOLERANCE_M,
                     )
@@ -516,19 +518,7 @@ fn run_on(
                 (&centre_points[..], within, within)
             };
             let contact = confirmed
-                .then(|| {
-                    confirm::first_within(
-                        link_ids,
-                        &exact_meshes,
-                        &poses,
-                        &spec,
-                        points,
-                        &first_hit,
-                        vmin,
-                        reach_m,
-                        within_m,
-                    )
-                })
+                .then(|| probe.first_within(points, reach_m, within_m))
                 .flatten()
                 .unwrap_or(s0)
                 .clamp(s0, s1);
