@@ -345,10 +345,10 @@ fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
         "regions on the pole {on_pole:?}, the truth's stretches {:?}",
         pole.hit_spans_s
     );
-    // Each of them over one of the truth's stretches, and first met when the truth first meets
-    // the pole there: not later (the check is on the safe side), and less than 0.1 s before
-    // (the sweep's own first step, when the pieces' voxels came within its 4.4 cm reach, was
-    // 0.11-0.15 s before).
+    // Each of them over one of the truth's stretches, first met when the truth first meets the
+    // pole there and left when the truth leaves it: on the safe side (not later, not earlier),
+    // and by less than 0.1 s (the sweep's own steps, when the pieces' voxels were within its
+    // 4.4 cm reach, began 0.11-0.15 s before and ended 0.08-0.16 s after).
     for (t, _) in &on_pole {
         let span = pole
             .hit_spans_s
@@ -364,6 +364,11 @@ fn an_arm_on_an_arm_board_and_an_iv_pole_in_the_sweep_are_flagged() {
         assert!(
             (0.0..0.1).contains(&lead_s),
             "the region on the pole is first met {lead_s:.3} s before the truth meets it ({t:?} against {span:?})"
+        );
+        let lag_s = t[1] - span[1];
+        assert!(
+            (0.0..0.1).contains(&lag_s),
+            "the region on the pole is last met {lag_s:.3} s after the truth leaves it ({t:?} against {span:?})"
         );
     }
 }

@@ -310,6 +310,47 @@ impl Probe<'_> {
         let e = earliest.into_inner();
         (e != usize::MAX).then_some(e)
     }
+
+    /// The last step at which one of the region's `points` (grouped by voxel) is within
+    /// `threshold` of the links' meshes: when the C-arm leaves the region, as
+    /// [`Probe::first_within`] finds when it meets it. Each voxel is looked at from the last
+    /// step its centre was within `reach`, back down to the latest step found so far. `None`
+    /// when no point comes within `threshold`.
+    pub(super) fn last_within(
+        &self,
+        points: &[(usize, Vec3)],
+        reach: f32,
+        threshold: f32,
+    ) -> Option<usize> {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        if points.is_empty() || self.poses.is_empty() {
+            return None;
+        }
+        let mut groups = by_voxel(points);
+        groups.sort_by_key(|g| std::cmp::Reverse(self.steps_of(g[0].0).1));
+        // One more than the latest step found, so that 0 means none yet.
+        let latest = AtomicUsize::new(0);
+        groups.par_iter().for_each(|group| {
+            let cell = group[0].0;
+            let (s0, s1) = self.steps_of(cell);
+            let centre = self.spec.centre(self.spec.cell_of(cell));
+            let mut s = s1 + 1;
+            while s > s0 && s > latest.load(Ordering::Relaxed) {
+                let k = s - 1;
+                let d = self.at(centre, k);
+                if d > reach {
+                    s = s.saturating_sub(self.skip(d, reach));
+                    continue;
+                }
+                if group.iter().any(|(_, p)| self.at(*p, k) <= threshold) {
+                    latest.fetch_max(s, Ordering::Relaxed);
+                    return;
+                }
+                s -= 1;
+            }
+        });
+        latest.into_inner().checked_sub(1)
+    }
 }
 
 /// Points grouped by voxel (they come sorted by it) into runs of one voxel each.

@@ -86,9 +86,8 @@ pub struct Region {
     pub max_m: [f32; 3],
     /// Number of voxels.
     pub voxels: usize,
-    /// Trajectory time at which it is first met (the exact check's first point within the
-    /// margin) and last within the sweep's reach (its voxels, about 4.4 cm at 1 cm voxels),
-    /// seconds.
+    /// Trajectory times at which it is first and last met (the exact check's first and last
+    /// steps with a point within the margin), seconds.
     pub time_range_s: [f64; 2],
     /// Propeller angle range over those times, degrees (when the system has a propeller).
     pub angle_range_deg: Option<[f64; 2]>,

@@ -522,8 +522,14 @@ fn run_on(
                 .flatten()
                 .unwrap_or(s0)
                 .clamp(s0, s1);
+            // And when it leaves it: the last such step.
+            let leaves = confirmed
+                .then(|| probe.last_within(points, reach_m, within_m))
+                .flatten()
+                .unwrap_or(s1)
+                .clamp(contact, s1);
             let angle = |k: usize| step_out[k].propeller_deg;
-            let angle_range_deg = match (angle(contact), angle(s1)) {
+            let angle_range_deg = match (angle(contact), angle(leaves)) {
                 (Some(a), Some(b)) => Some([a.min(b), a.max(b)]),
                 _ => None,
             };
@@ -533,7 +539,7 @@ fn run_on(
                 min_m: rlo.into(),
                 max_m: rhi.into(),
                 voxels: centres.len(),
-                time_range_s: [steps[contact].0, steps[s1].0],
+                time_range_s: [steps[contact].0, steps[leaves].0],
                 angle_range_deg,
                 suggestion: suggest(centroid, rhi.z, room_from_top.as_ref(), &link_names),
                 what: classify(centroid, rhi.z, room_from_top.as_ref()),
