@@ -78,6 +78,8 @@ pub fn caption(total: &CameraUse) -> Option<(String, bool)> {
             format!("left out of {pct:.0} % of its joints: check its view and calibration"),
             true,
         )
+    } else if pct == 0.0 {
+        ("used for all its joints".to_owned(), false)
     } else {
         (format!("left out of {pct:.0} % of its joints"), false)
     };
@@ -171,6 +173,10 @@ mod tests {
                 false
             )),
             "hidden joints are named, and do not make the camera warn"
+        );
+        assert_eq!(
+            caption(&use_of(100, 0)),
+            Some(("used for all its joints".to_owned(), false))
         );
         let few = CameraUse {
             hidden: 4,

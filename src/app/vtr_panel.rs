@@ -297,7 +297,7 @@ impl VtrPanel {
         if let Some(o) = &self.outcome {
             let r = &o.result;
             let what = if o.physical_s > 0.0 {
-                format!("a {:.0} s rotation", o.physical_s)
+                format!("the {:.0} s rotation", o.physical_s)
             } else {
                 "a fixed view (no rotation)".to_owned()
             };

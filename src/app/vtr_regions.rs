@@ -66,7 +66,11 @@ pub(super) fn region_card(ui: &mut egui::Ui, g: &Region, shown: bool) -> bool {
                 .clicked();
             ui.colored_label(
                 egui::Color32::from_rgb(235, 90, 80),
-                format!("{} hits it at {angles}", g.links.join(", ")),
+                format!(
+                    "The {} {} it at {angles}",
+                    crate::vtr::say_links(&g.links),
+                    if g.links.len() > 1 { "hit" } else { "hits" }
+                ),
             );
         });
         if shown {

@@ -103,7 +103,7 @@ pub(super) fn suggest(
 /// The links in the technologist's words: the built-in models' parts by what they are ("the
 /// C-arm's arc", "the X-ray tube"), a vendor model's by its link names, underscores as spaces;
 /// joined with commas and a last "and".
-fn say_links(links: &[String]) -> String {
+pub fn say_links(links: &[String]) -> String {
     let words: Vec<String> = links
         .iter()
         .map(|l| match l.as_str() {

@@ -35,6 +35,7 @@ pub mod surface;
 pub mod trajectory;
 mod workspace;
 
+pub use advice::say_links;
 pub use run::{
     Obstruction, Region, Verdict, VtrConfig, VtrError, VtrResult, protocol_trajectory, run,
 };
