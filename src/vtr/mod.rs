@@ -28,6 +28,7 @@ pub mod contact;
 pub mod grid;
 pub mod hook;
 mod reach;
+mod regions;
 pub mod result;
 mod ride;
 pub mod run;
