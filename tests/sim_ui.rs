@@ -240,4 +240,24 @@ fn a_tile_warns_when_its_camera_is_left_out_of_the_triangulation() {
     // The dots come from the networks: allow for another CPU's last bits moving a few pixels.
     let tolerant = egui_kittest::SnapshotOptions::new().max_failed_pixels(3000);
     h.snapshot_options("tiles-camera-left-out", &tolerant);
+
+    // A click on the knocked camera's tile shows it large, with its detections and the fitted
+    // body's joints drawn at that size; closing the window ends it.
+    h.set_size(egui::vec2(820.0, 900.0));
+    h.get_by_label("cam2 colour image").click();
+    h.run_steps(3);
+    let large = h.get_by_label("cam2 colour, large").rect();
+    assert!(
+        large.width() >= 600.0,
+        "the large view is {} points wide",
+        large.width()
+    );
+    assert!(h.query_by_label_contains("cam2 · colour").is_some());
+    h.snapshot_options("tiles-camera-enlarged", &tolerant);
+    h.get_by_label("Close window").click();
+    h.run_steps(3);
+    assert!(
+        h.query_by_label("cam2 colour, large").is_none(),
+        "the large view closes"
+    );
 }

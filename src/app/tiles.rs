@@ -1,5 +1,6 @@
 //! The camera tiles: the views side by side, in colour or colour-mapped depth, with overlays drawn
-//! on top (2D detections and reprojected joints once the patient model runs).
+//! on top (2D detections and reprojected joints once the patient model runs). A click on a tile
+//! shows that camera large in a window of its own, with the same overlays.
 
 use super::camera_use::caption;
 use crate::calib::watch::{CameraCheck, Verdict};
@@ -64,6 +65,68 @@ pub struct Tiles {
     /// Colour or depth.
     pub mode: Option<TileMode>,
     shown_index: Option<(u64, TileMode)>,
+    /// The camera shown large in a window of its own (an index into the views), after a click
+    /// on its tile.
+    pub enlarged: Option<usize>,
+}
+
+impl TileMode {
+    /// The mode in words, for titles and labels.
+    pub fn words(self) -> &'static str {
+        match self {
+            Self::Color => "colour",
+            Self::Depth => "depth",
+        }
+    }
+}
+
+/// What the overlays mean, on a tile's hover and under the large view.
+const LEGEND: &str = "Blue: the joints found in this view, brighter = more confident; ringed: \
+     refined on a zoomed crop (amber box: depth, violet: colour, pale yellow: the depth crops of \
+     each forearm and the head). Hollow grey: found, but hidden from this view (its depth shows \
+     something in front of the joint), so not used. Green: the fitted body's joints seen from \
+     this camera.";
+
+/// Draws `overlays` over an image drawn in `rect` at `scale` screen points per image pixel.
+fn paint_overlays(painter: &egui::Painter, rect: egui::Rect, scale: f32, overlays: &[Overlay]) {
+    let at = |uv: [f32; 2]| {
+        (uv[0].is_finite() && uv[1].is_finite())
+            .then(|| rect.min + egui::vec2(uv[0] * scale, uv[1] * scale))
+    };
+    for o in overlays {
+        match o {
+            Overlay::Dot {
+                uv,
+                color,
+                radius,
+                ring,
+            } => {
+                let Some(p) = at(*uv) else { continue };
+                painter.circle_filled(p, *radius, *color);
+                if *ring {
+                    let white = egui::Stroke::new(1.0, egui::Color32::WHITE);
+                    painter.circle_stroke(p, radius + 1.5, white);
+                }
+            }
+            Overlay::Ring { uv, color, radius } => {
+                let Some(p) = at(*uv) else { continue };
+                // A dark halo under the ring keeps it visible on a light gown or floor as on a
+                // dark table.
+                let halo = egui::Color32::from_black_alpha(200);
+                painter.circle_stroke(p, *radius, egui::Stroke::new(3.0, halo));
+                painter.circle_stroke(p, *radius, egui::Stroke::new(1.5, *color));
+            }
+            Overlay::Outline { corners, color } => {
+                let pts: Option<Vec<egui::Pos2>> = corners.iter().map(|c| at(*c)).collect();
+                if let Some(pts) = pts {
+                    painter.add(egui::Shape::closed_line(
+                        pts,
+                        egui::Stroke::new(1.0, *color),
+                    ));
+                }
+            }
+        }
+    }
 }
 
 impl Tiles {
@@ -126,6 +189,8 @@ impl Tiles {
             ui.label(egui::RichText::new("No camera images").weak());
             return None;
         }
+        let words = self.mode.unwrap_or(TileMode::Color).words();
+        let mut enlarge = None;
         let n = self.textures.len() as f32;
         let avail = ui.available_width();
         let tile_w = ((avail - 8.0 * (n - 1.0)) / n).clamp(80.0, 260.0);
@@ -135,56 +200,23 @@ impl Tiles {
                 let tile = egui::vec2(tile_w, tile_w * aspect);
                 ui.vertical(|ui| {
                     let r = ui
-                        .add(egui::Image::new((tex.id(), tile)).sense(egui::Sense::hover()))
-                        .on_hover_text(
-                            "Blue: the joints found in this view, brighter = more confident; \
-                             ringed: refined on a zoomed crop (amber box: depth, violet: \
-                             colour, pale yellow: the depth crops of each forearm and the \
-                             head). Hollow grey: found, but hidden from this view (its depth \
-                             shows something in front of the joint), so not used. Green: the \
-                             fitted body's joints seen from this camera.",
-                        );
-                    let painter = ui.painter_at(r.rect);
-                    let scale = tile.x / size[0].max(1) as f32;
-                    let at = |uv: [f32; 2]| {
-                        (uv[0].is_finite() && uv[1].is_finite())
-                            .then(|| r.rect.min + egui::vec2(uv[0] * scale, uv[1] * scale))
-                    };
-                    for o in overlays.get(i).into_iter().flatten() {
-                        match o {
-                            Overlay::Dot {
-                                uv,
-                                color,
-                                radius,
-                                ring,
-                            } => {
-                                let Some(p) = at(*uv) else { continue };
-                                painter.circle_filled(p, *radius, *color);
-                                if *ring {
-                                    let white = egui::Stroke::new(1.0, egui::Color32::WHITE);
-                                    painter.circle_stroke(p, radius + 1.5, white);
-                                }
-                            }
-                            Overlay::Ring { uv, color, radius } => {
-                                let Some(p) = at(*uv) else { continue };
-                                // A dark halo under the ring keeps it visible on a light gown
-                                // or floor as on a dark table.
-                                let halo = egui::Color32::from_black_alpha(200);
-                                painter.circle_stroke(p, *radius, egui::Stroke::new(3.0, halo));
-                                painter.circle_stroke(p, *radius, egui::Stroke::new(1.5, *color));
-                            }
-                            Overlay::Outline { corners, color } => {
-                                let pts: Option<Vec<egui::Pos2>> =
-                                    corners.iter().map(|c| at(*c)).collect();
-                                if let Some(pts) = pts {
-                                    painter.add(egui::Shape::closed_line(
-                                        pts,
-                                        egui::Stroke::new(1.0, *color),
-                                    ));
-                                }
-                            }
-                        }
+                        .add(
+                            egui::Image::new((tex.id(), tile))
+                                .sense(egui::Sense::click())
+                                .alt_text(format!("{name} {words} image")),
+                        )
+                        .on_hover_text(format!("{LEGEND}\n\nClick to see {name} large."));
+                    if r.clicked() {
+                        enlarge = Some(i);
                     }
+                    let scale = tile.x / size[0].max(1) as f32;
+                    let painter = ui.painter_at(r.rect);
+                    paint_overlays(
+                        &painter,
+                        r.rect,
+                        scale,
+                        overlays.get(i).map_or(&[][..], Vec::as_slice),
+                    );
                     let check = checks.iter().find(|c| &c.camera == name);
                     match check.map(|c| c.verdict) {
                         Some(Verdict::Moved) => {
@@ -232,7 +264,47 @@ impl Tiles {
                 });
             }
         });
+        if enlarge.is_some() {
+            self.enlarged = enlarge;
+        }
+        self.enlarged_window(ui.ctx(), overlays);
         recalibrate
+    }
+
+    /// The enlarged camera's window: its image as large as the window allows (up to twice the
+    /// camera's resolution), with the same overlays and their legend. Closing it, or the camera
+    /// leaving the frameset, ends it.
+    fn enlarged_window(&mut self, ctx: &egui::Context, overlays: &[Vec<Overlay>]) {
+        let Some(i) = self.enlarged else { return };
+        let Some((name, tex, size)) = self.textures.get(i) else {
+            self.enlarged = None;
+            return;
+        };
+        let words = self.mode.unwrap_or(TileMode::Color).words();
+        let mut open = true;
+        egui::Window::new(format!("{name} · {words}"))
+            .id(egui::Id::unique("enlarged-camera"))
+            .open(&mut open)
+            .collapsible(false)
+            .default_width((size[0] as f32).min(720.0))
+            .show(ctx, |ui| {
+                let aspect = size[1] as f32 / size[0].max(1) as f32;
+                let w = ui.available_width().clamp(160.0, 2.0 * size[0] as f32);
+                let image = egui::vec2(w, w * aspect);
+                let r = ui.add(
+                    egui::Image::new((tex.id(), image)).alt_text(format!("{name} {words}, large")),
+                );
+                paint_overlays(
+                    &ui.painter_at(r.rect),
+                    r.rect,
+                    w / size[0].max(1) as f32,
+                    overlays.get(i).map_or(&[][..], Vec::as_slice),
+                );
+                ui.label(egui::RichText::new(LEGEND).small().weak());
+            });
+        if !open {
+            self.enlarged = None;
+        }
     }
 }
 

@@ -1,6 +1,10 @@
 //! The workflow strip: Patient model → Pick region → Move C-arm → Virtual test run → Ready to
 //! scan. Each step shows whether it is done, under way, waiting or blocked, and the first step
-//! that is not done is the one the operator looks at next.
+//! that is not done is the one the operator looks at next. The steps' states are read off the
+//! console's own state ([`super::ConsoleApp::workflow_states`]): the patient model, the target,
+//! the C-arm's move, the test run and the scan.
+
+use super::carm_panel::MoveStatus;
 
 /// A step's state.
 #[derive(Clone, Debug, PartialEq)]
@@ -80,4 +84,101 @@ pub fn strip(ui: &mut egui::Ui, states: &[StepState; 5], details: &[String; 5]) 
                 .on_hover_text(why);
         }
     });
+}
+
+impl super::ConsoleApp {
+    /// The workflow's steps, in [`STEPS`] order, with a line each.
+    pub fn workflow_states(&self) -> ([StepState; 5], [String; 5]) {
+        let snap = self.live.as_ref().and_then(|l| l.latest());
+        let patient = match snap {
+            Some(s) if s.patient.as_ref().is_some_and(|p| p.posed.is_some()) => (
+                StepState::Done,
+                "fitted to the cameras' keypoints".to_owned(),
+            ),
+            Some(s) => match &s.patient_error {
+                Some(e) => (StepState::Blocked(e.clone()), String::new()),
+                None => (
+                    StepState::Busy,
+                    s.patient
+                        .as_ref()
+                        .and_then(|p| p.body_error.clone())
+                        .unwrap_or_else(|| "tracking".into()),
+                ),
+            },
+            None if self.live.is_some() => (StepState::Busy, "waiting for the cameras".into()),
+            None => (
+                StepState::Blocked("no camera source is open".into()),
+                String::new(),
+            ),
+        };
+        let target = self.carm.as_ref().and_then(|c| c.target().cloned());
+        let pick = match &target {
+            Some(t) => (StepState::Done, t.label.clone()),
+            None => (StepState::Waiting, "click a region on the body map".into()),
+        };
+        let status = self.carm.as_ref().map(|c| c.status.clone());
+        let mv = match (&target, status) {
+            (Some(_), Some(MoveStatus::Arrived)) => {
+                (StepState::Done, "isocenter on the target".into())
+            }
+            (Some(_), Some(MoveStatus::Moving { .. })) => (StepState::Busy, "moving".into()),
+            (Some(_), Some(MoveStatus::Checking)) => (
+                StepState::Busy,
+                "checking the route against the room".into(),
+            ),
+            (Some(_), Some(MoveStatus::Refused(why))) => (StepState::Blocked(why), String::new()),
+            (Some(_), Some(MoveStatus::OffTarget(why))) => (StepState::Blocked(why), String::new()),
+            (Some(_), Some(MoveStatus::Stopped(why))) => {
+                (StepState::Blocked(format!("stopped: {why}")), String::new())
+            }
+            _ => (StepState::Waiting, "press Move to target".into()),
+        };
+        let v = &self.flow.vtr;
+        let vtr = if v.running() || (self.flow.vtr_pending && mv.0 == StepState::Done) {
+            (
+                StepState::Busy,
+                "sweeping the C-arm through the room cloud".into(),
+            )
+        } else if v.clear() && v.partial() && !v.partial_confirmed {
+            (
+                StepState::Waiting,
+                "clear, but a camera was left out or in doubt: confirm in the test-run panel"
+                    .into(),
+            )
+        } else if v.clear() {
+            (StepState::Done, "no collision".into())
+        } else if v.collision_stands() {
+            let n = v.outcome.as_ref().map_or(0, |o| {
+                o.result.regions.iter().filter(|g| g.confirmed).count()
+            });
+            (
+                StepState::Blocked(format!(
+                    "{}: clear {} and run the test again",
+                    crate::util::count(n, "collision region"),
+                    if n == 1 { "it" } else { "them" }
+                )),
+                String::new(),
+            )
+        } else {
+            (StepState::Waiting, "runs when the C-arm arrives".into())
+        };
+        let ready = if mv.0 == StepState::Done && vtr.0 == StepState::Done {
+            (
+                StepState::Done,
+                if self.flow.scan_sent {
+                    self.carm
+                        .as_ref()
+                        .and_then(|c| c.scan_progress())
+                        .map_or("scan sent", |p| p.words())
+                        .into()
+                } else {
+                    "press Start scan".into()
+                },
+            )
+        } else {
+            (StepState::Waiting, "after a clear test run".into())
+        };
+        let steps = [patient, pick, mv, vtr, ready];
+        (steps.clone().map(|(s, _)| s), steps.map(|(_, d)| d))
+    }
 }
