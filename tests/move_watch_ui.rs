@@ -462,7 +462,11 @@ fn a_move_stops_when_a_camera_is_knocked_on_the_way() {
     // Sent again: checked and watched with cam0 and cam2, which it began with.
     press_move_to_target(&mut h);
     wait_for_the_route_check(&mut h);
-    assert!(moving(h.state_mut()), "the move was sent again");
+    assert!(
+        moving(h.state_mut()),
+        "the move was not sent again: {:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
     step_until(&mut h, "the arrival", Duration::from_secs(180), |app| {
         arrived(app) || matches!(app.carm_panel().unwrap().status, MoveStatus::Stopped(_))
     });

@@ -71,6 +71,11 @@ pub fn ride_with_table(
     ride(cloud, suite, from, to, Some(&zone))
 }
 
+/// The C-arm's surface samples' spacing for its zone, metres: a point of the surface is within
+/// 0.71 × this of a sample, so the zone holds every point within the margin less 7 mm of the
+/// surface, and none beyond the margin (what lies beyond stays an obstacle).
+const ZONE_SPACING_M: f32 = 0.01;
+
 /// The points within a margin of the C-arm's surface samples at one joint state: its own
 /// surface, as the cameras saw it there.
 pub(super) struct CArmZone {
@@ -84,7 +89,7 @@ impl CArmZone {
     pub(super) fn new(suite: &Suite, at: &SuiteState, margin_m: f32) -> Self {
         let cell = margin_m.max(0.005);
         let mut bins: rustc_hash::FxHashMap<(i32, i32, i32), Vec<glam::Vec3>> = Default::default();
-        let samples = super::surface::cached(&suite.carm.robot, 0.02);
+        let samples = super::surface::cached(&suite.carm.robot, ZONE_SPACING_M);
         let pose = super::trajectory::link_pose(suite, at);
         for s in samples.iter() {
             for p in &s.points {
