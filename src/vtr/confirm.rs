@@ -181,6 +181,15 @@ pub(super) fn gather(
     out
 }
 
+/// Which end of a region's contact [`Probe::end_within`] finds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum End {
+    /// The first step within the threshold: when the C-arm meets it.
+    First,
+    /// The last: when the C-arm leaves it.
+    Last,
+}
+
 /// What a region's points are measured against: the links that reach it, their meshes, the
 /// sweep's poses, the grid, and the steps at which each voxel was within the sweep's reach. No
 /// part of the C-arm moves more than `step_m` from one step to the next.
@@ -268,88 +277,66 @@ impl Probe<'_> {
         Some(best)
     }
 
-    /// The first step at which one of the region's `points` (grouped by voxel) comes within
-    /// `threshold` of the links' meshes: when the C-arm first meets the region, where the
-    /// sweep's steps say only when its voxels first came within reach (the margin, plus the
-    /// samples' spacing and a voxel's diagonal, about 4.4 cm at 1 cm voxels). Each voxel is
-    /// looked at from the step its centre first came within `reach`, up to the earliest step
-    /// found so far. `None` when no point comes within `threshold`.
-    pub(super) fn first_within(
+    /// The first (or last, by `end`) step at which one of the region's `points` (grouped by
+    /// voxel) is within `threshold` of the links' meshes: when the C-arm first meets the region,
+    /// or leaves it, where the sweep's steps say only when its voxels were within reach (the
+    /// margin, plus the samples' spacing and a voxel's diagonal, about 4.4 cm at 1 cm voxels).
+    /// Each voxel is looked at from that end of the steps its centre was within `reach`, up to
+    /// the best step found so far. `None` when no point comes within `threshold`.
+    pub(super) fn end_within(
         &self,
         points: &[(usize, Vec3)],
         reach: f32,
         threshold: f32,
+        end: End,
     ) -> Option<usize> {
         use std::sync::atomic::{AtomicUsize, Ordering};
         if points.is_empty() || self.poses.is_empty() {
             return None;
         }
-        // The voxels reached first go first: once one is met, the voxels reached after it need
-        // no look at all.
+        // A step's rank: lower is better (earlier for the first, later for the last); no step
+        // ranks usize::MAX, which stands for none found.
+        let rank = |k: usize| match end {
+            End::First => k,
+            End::Last => usize::MAX - 1 - k,
+        };
+        // The voxels reached first (or left last) go first: once one is met, the others need
+        // only be looked at up to it.
         let mut groups = by_voxel(points);
-        groups.sort_by_key(|g| self.steps_of(g[0].0).0);
-        let earliest = AtomicUsize::new(usize::MAX);
+        groups.sort_by_key(|g| {
+            let (s0, s1) = self.steps_of(g[0].0);
+            rank(if end == End::First { s0 } else { s1 })
+        });
+        let best = AtomicUsize::new(usize::MAX);
         groups.par_iter().for_each(|group| {
             let cell = group[0].0;
             let (s0, s1) = self.steps_of(cell);
             let centre = self.spec.centre(self.spec.cell_of(cell));
-            let mut s = s0;
-            while s <= s1 && s < earliest.load(Ordering::Relaxed) {
+            let mut k = Some(if end == End::First { s0 } else { s1 });
+            while let Some(s) = k.filter(|s| (s0..=s1).contains(s)) {
+                if rank(s) >= best.load(Ordering::Relaxed) {
+                    return;
+                }
                 let d = self.at(centre, s);
-                if d > reach {
-                    s += self.skip(d, reach);
-                    continue;
-                }
-                if group.iter().any(|(_, p)| self.at(*p, s) <= threshold) {
-                    earliest.fetch_min(s, Ordering::Relaxed);
+                let by = if d > reach {
+                    self.skip(d, reach)
+                } else if group.iter().any(|(_, p)| self.at(*p, s) <= threshold) {
+                    best.fetch_min(rank(s), Ordering::Relaxed);
                     return;
-                }
-                s += 1;
+                } else {
+                    1
+                };
+                k = match end {
+                    End::First => s.checked_add(by),
+                    End::Last => s.checked_sub(by),
+                };
             }
         });
-        let e = earliest.into_inner();
-        (e != usize::MAX).then_some(e)
-    }
-
-    /// The last step at which one of the region's `points` (grouped by voxel) is within
-    /// `threshold` of the links' meshes: when the C-arm leaves the region, as
-    /// [`Probe::first_within`] finds when it meets it. Each voxel is looked at from the last
-    /// step its centre was within `reach`, back down to the latest step found so far. `None`
-    /// when no point comes within `threshold`.
-    pub(super) fn last_within(
-        &self,
-        points: &[(usize, Vec3)],
-        reach: f32,
-        threshold: f32,
-    ) -> Option<usize> {
-        use std::sync::atomic::{AtomicUsize, Ordering};
-        if points.is_empty() || self.poses.is_empty() {
-            return None;
-        }
-        let mut groups = by_voxel(points);
-        groups.sort_by_key(|g| std::cmp::Reverse(self.steps_of(g[0].0).1));
-        // One more than the latest step found, so that 0 means none yet.
-        let latest = AtomicUsize::new(0);
-        groups.par_iter().for_each(|group| {
-            let cell = group[0].0;
-            let (s0, s1) = self.steps_of(cell);
-            let centre = self.spec.centre(self.spec.cell_of(cell));
-            let mut s = s1 + 1;
-            while s > s0 && s > latest.load(Ordering::Relaxed) {
-                let k = s - 1;
-                let d = self.at(centre, k);
-                if d > reach {
-                    s = s.saturating_sub(self.skip(d, reach));
-                    continue;
-                }
-                if group.iter().any(|(_, p)| self.at(*p, k) <= threshold) {
-                    latest.fetch_max(s, Ordering::Relaxed);
-                    return;
-                }
-                s -= 1;
-            }
-        });
-        latest.into_inner().checked_sub(1)
+        let b = best.into_inner();
+        (b != usize::MAX).then(|| match end {
+            End::First => b,
+            End::Last => usize::MAX - 1 - b,
+        })
     }
 }
 

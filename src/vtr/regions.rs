@@ -225,13 +225,13 @@ pub(super) fn regions(
                 (&centre_points[..], within, within)
             };
             let contact = confirmed
-                .then(|| probe.first_within(points, reach_m, within_m))
+                .then(|| probe.end_within(points, reach_m, within_m, confirm::End::First))
                 .flatten()
                 .unwrap_or(s0)
                 .clamp(s0, s1);
             // And when it leaves it: the last such step.
             let leaves = confirmed
-                .then(|| probe.last_within(points, reach_m, within_m))
+                .then(|| probe.end_within(points, reach_m, within_m, confirm::End::Last))
                 .flatten()
                 .unwrap_or(s1)
                 .clamp(contact, s1);
