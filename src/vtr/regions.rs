@@ -98,8 +98,6 @@ pub(super) fn regions(
     comps.sort_by_key(|c| std::cmp::Reverse(c.len()));
     let room_from_top = suite.patient_surface(&suite.pose(start));
     let exact_meshes = super::surface::cached_meshes(&suite.carm.robot);
-    // The measured points in the candidate regions: the room cloud's, and the table model's
-    // sampled finely.
     // Each region on its own, in parallel: its extent, steps and links, and a first exact check
     // with parry on its voxel centres. A centre within the margin less half a voxel's diagonal
     // settles it: every point of that voxel is within the margin.
