@@ -13,9 +13,10 @@ use std::sync::{Arc, RwLock};
 
 use rayon::prelude::*;
 
-use super::ride::{CArmZone, farthest_carried_m, ride};
 pub use super::ride::{HANGING_BELOW_TOP_M, HANGING_REACH_M, TOP_HALF_WIDTH_M, ride_with_table};
+use super::ride::{farthest_carried_m, ride};
 use super::run::{Verdict, VtrConfig, VtrError, VtrResult, run, run_subtracted};
+use super::zone::CArmZone;
 use crate::carm::driver::{CollisionHook, Refusal};
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;

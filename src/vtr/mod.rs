@@ -1,8 +1,9 @@
 //! The virtual test run: the scan rotation simulated against the room as the cameras see it.
 //!
 //! 1. **Obstacles**: the fused room cloud, cropped to the C-arm's swept workspace; the C-arm
-//!    itself (its meshes at the current joint state, with a margin) is subtracted; everything
-//!    else stays (the patient, the table and arm boards are obstacles too). The rest is voxelized
+//!    itself (every point within a margin of its meshes at the current joint state, [`zone`])
+//!    is subtracted; everything else stays (the patient, the table and arm boards are obstacles
+//!    too). The rest is voxelized
 //!    (10 mm by default; anisotropic sizes such as the paper's 30 × 20 × 20 mm work too) and
 //!    isolated speckle voxels are dropped.
 //! 2. **Sweep**: the C-arm's surface samples move along the trajectory (a protocol or a move's
@@ -35,6 +36,7 @@ pub mod run;
 pub mod surface;
 pub mod trajectory;
 mod workspace;
+mod zone;
 
 pub use advice::say_links;
 pub use run::{

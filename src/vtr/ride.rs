@@ -6,6 +6,7 @@
 
 use rayon::prelude::*;
 
+use super::zone::CArmZone;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 
@@ -54,9 +55,9 @@ fn carried_box(
 /// where it was seen and also carried: a drape may go with the table or stand, and the C-arm is
 /// checked against both.
 ///
-/// "Near" is within `subtract_margin_m` of a C-arm surface sample: the test run's subtraction
-/// of the C-arm from the cloud, so a point that stays is one the test run then subtracts as the
-/// C-arm's own. A wider zone (5 cm cells and their neighbours: up to 17 cm) left a strip of the
+/// "Near" is within `subtract_margin_m` of the C-arm's surface ([`CArmZone`]): the test run's
+/// subtraction of the C-arm from the cloud, so a point that stays is one the test run then
+/// subtracts as the C-arm's own. A wider zone (5 cm cells and their neighbours: up to 17 cm) left a strip of the
 /// table and the patient where the C-arm had stood while the table carried the rest away:
 /// phantom points that no test run removed, in the C-arm's way (on lab-head, every move to the
 /// head was refused for them).
@@ -69,79 +70,6 @@ pub fn ride_with_table(
 ) -> PointCloud {
     let zone = CArmZone::new(suite, from, subtract_margin_m);
     ride(cloud, suite, from, to, Some(&zone))
-}
-
-/// The C-arm's surface samples' spacing for its zone, metres: a point of the surface is within
-/// 0.71 × this of a sample, so the zone holds every point within the margin less 7 mm of the
-/// surface, and none beyond the margin (what lies beyond stays an obstacle).
-const ZONE_SPACING_M: f32 = 0.01;
-
-/// The points within a margin of the C-arm's surface samples at one joint state: its own
-/// surface, as the cameras saw it there.
-pub(super) struct CArmZone {
-    /// The samples, binned in cells as large as the margin, so that every sample within the
-    /// margin of a point lies in the point's cell or a neighbour.
-    bins: rustc_hash::FxHashMap<(i32, i32, i32), Vec<glam::Vec3>>,
-    cell: f32,
-}
-
-impl CArmZone {
-    pub(super) fn new(suite: &Suite, at: &SuiteState, margin_m: f32) -> Self {
-        let cell = margin_m.max(0.005);
-        let mut bins: rustc_hash::FxHashMap<(i32, i32, i32), Vec<glam::Vec3>> = Default::default();
-        let samples = super::surface::cached(&suite.carm.robot, ZONE_SPACING_M);
-        let pose = super::trajectory::link_pose(suite, at);
-        for s in samples.iter() {
-            for p in &s.points {
-                let w = pose[s.link].transform_point3(*p);
-                bins.entry(Self::key(cell, w)).or_default().push(w);
-            }
-        }
-        Self { bins, cell }
-    }
-
-    fn key(cell: f32, p: glam::Vec3) -> (i32, i32, i32) {
-        let c = (p / cell).floor();
-        (c.x as i32, c.y as i32, c.z as i32)
-    }
-
-    fn contains(&self, v: glam::Vec3) -> bool {
-        let (x, y, z) = Self::key(self.cell, v);
-        let r2 = self.cell * self.cell;
-        (-1..=1).any(|dx| {
-            (-1..=1).any(|dy| {
-                (-1..=1).any(|dz| {
-                    self.bins
-                        .get(&(x + dx, y + dy, z + dz))
-                        .is_some_and(|b| b.iter().any(|w| w.distance_squared(v) <= r2))
-                })
-            })
-        })
-    }
-
-    /// The cloud without the points in the zone.
-    pub(super) fn remove_from(&self, cloud: &PointCloud) -> PointCloud {
-        let keep: Vec<bool> = cloud
-            .positions_m
-            .par_iter()
-            .map(|p| !self.contains(glam::Vec3::from(*p)))
-            .collect();
-        let pick = |i: &usize| keep[*i];
-        PointCloud {
-            positions_m: (0..cloud.positions_m.len())
-                .filter(pick)
-                .map(|i| cloud.positions_m[i])
-                .collect(),
-            colors: if cloud.colors.len() == keep.len() {
-                (0..keep.len())
-                    .filter(pick)
-                    .map(|i| cloud.colors[i])
-                    .collect()
-            } else {
-                Vec::new()
-            },
-        }
-    }
 }
 
 /// [`ride_with_table`], with the points in `stay` (if any) left where they are.

@@ -13,6 +13,7 @@ pub use super::result::{
 use super::surface::LinkSamples;
 pub use super::trajectory::protocol_trajectory;
 use super::workspace::Workspace;
+use super::zone::CArmZone;
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 
@@ -107,32 +108,13 @@ fn run_on(
         spacing,
         steps,
         poses,
-        lo,
-        hi,
-        pad,
         spec,
     } = Workspace::new(suite, trajectory, config);
     let samples: &[LinkSamples] = &samples;
-    // Subtract the C-arm at its current pose.
-    let subtract_spec = GridSpec::covering(
-        lo - pad,
-        hi + pad,
-        Vec3::splat(config.subtract_margin_m.max(0.005) * 0.5),
-    );
-    let sub = &subtract_spec;
-    let mut carm_cells: Vec<usize> = samples
-        .par_iter()
-        .filter(|_| subtract)
-        .flat_map_iter(|s| {
-            let m = poses[0][s.link];
-            s.points
-                .iter()
-                .filter_map(move |p| sub.index(sub.cell(m.transform_point3(*p))))
-        })
-        .collect();
-    carm_cells.par_sort_unstable();
-    carm_cells.dedup();
-    let carm_zone = dilate(&subtract_spec, &carm_cells, config.subtract_margin_m);
+    // The C-arm's own surface at its current pose, as the cameras saw it.
+    let zone = subtract.then(|| {
+        CArmZone::with_samples(suite, samples, spacing, &poses[0], config.subtract_margin_m)
+    });
     // Crop and subtract in parallel; each kept point becomes its cell index, and is kept for the
     // exact check of the regions. Most of the room lies outside the workspace: two comparisons
     // turn those points away. (The non-finite points are counted here too: a cloud that is
@@ -159,11 +141,7 @@ fn run_on(
                 let Some(i) = spec.index(spec.cell(v)) else {
                     continue;
                 };
-                if subtract
-                    && subtract_spec
-                        .index(subtract_spec.cell(v))
-                        .is_some_and(|i| carm_zone.get(i))
-                {
+                if zone.as_ref().is_some_and(|z| z.contains(v)) {
                     removed += 1;
                 } else {
                     cells.push(i as u32);

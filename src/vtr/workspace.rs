@@ -25,12 +25,6 @@ pub(crate) struct Workspace {
     pub steps: Vec<(f64, SuiteState)>,
     /// The links' poses at each fine step.
     pub poses: Vec<Vec<Affine3A>>,
-    /// The swept box's corners, before the padding.
-    pub lo: Vec3,
-    /// See [`Workspace::lo`].
-    pub hi: Vec3,
-    /// The padding around the swept box.
-    pub pad: Vec3,
     /// The voxel grid over the padded box.
     pub spec: GridSpec,
 }
@@ -77,9 +71,6 @@ impl Workspace {
             spacing,
             steps,
             poses,
-            lo,
-            hi,
-            pad,
             spec,
         }
     }
