@@ -162,10 +162,30 @@ impl CArmZone {
                 }
             }
         }
-        in_band && self.exact_distance(v) <= self.margin
+        in_band && self.within_margin(v)
     }
 
-    /// The exact distance from `v` (room frame) to the C-arm's meshes, metres.
+    /// Whether the exact distance from `v` (room frame) to the C-arm's meshes is at most the
+    /// margin: only the meshes whose box, grown by the margin, holds the point are measured.
+    fn within_margin(&self, v: Vec3) -> bool {
+        use parry3d::query::PointQuery as _;
+        let m = Vec3::splat(self.margin);
+        self.meshes
+            .iter()
+            .zip(&self.mesh_from_room)
+            .flat_map(|(ms, invs)| ms.iter().zip(invs))
+            .any(|((mesh, _), inv)| {
+                let q = inv.transform_point3(v);
+                let b = mesh.local_aabb();
+                q.cmpge(b.mins - m).all()
+                    && q.cmple(b.maxs + m).all()
+                    && mesh.distance_to_local_point(q, true) <= self.margin
+            })
+    }
+
+    /// The exact distance from `v` (room frame) to the C-arm's meshes, metres: every mesh
+    /// measured (the tests' reference).
+    #[cfg(test)]
     fn exact_distance(&self, v: Vec3) -> f32 {
         use parry3d::query::PointQuery as _;
         let mut d = f32::INFINITY;
