@@ -189,7 +189,12 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
         h.state_mut(),
         "The move to the head top was refused"
     ));
+    // Held on one frame for the screenshot: how many frames ran by now depends on the machine
+    // (the controller moves in real time), and each frame's noise changes the cloud and tiles.
+    hold_frame(&mut h, 40);
+    h.run_steps(2);
     h.snapshot_options("controller-link-lost", &live_console_tolerance());
+    h.state_mut().live().expect("a live source").play();
     // Another controller, connected from the panel (its C-arm at home): the move to the radial
     // artery goes over the new link.
     let server = common::carm_sim::start_server("other", 10.0);
