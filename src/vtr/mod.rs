@@ -3,9 +3,8 @@
 //! 1. **Obstacles**: the fused room cloud, cropped to the C-arm's swept workspace; the C-arm
 //!    itself (every point within a margin of its meshes at the current joint state, [`zone`])
 //!    is subtracted; everything else stays (the patient, the table and arm boards are obstacles
-//!    too). The rest is voxelized
-//!    (10 mm by default; anisotropic sizes such as the paper's 30 × 20 × 20 mm work too) and
-//!    isolated speckle voxels are dropped.
+//!    too). The rest is voxelized (10 mm by default; anisotropic sizes such as the paper's
+//!    30 × 20 × 20 mm work too) and isolated speckle voxels are dropped.
 //! 2. **Sweep**: the C-arm's surface samples move along the trajectory (a protocol or a move's
 //!    path) in steps small enough that no sample travels more than one voxel; every obstacle voxel
 //!    within the safety margin of a sample is in the collision set. A dilated bitset makes each

@@ -57,10 +57,10 @@ fn carried_box(
 ///
 /// "Near" is within `subtract_margin_m` of the C-arm's surface ([`CArmZone`]): the test run's
 /// subtraction of the C-arm from the cloud, so a point that stays is one the test run then
-/// subtracts as the C-arm's own. A wider zone (5 cm cells and their neighbours: up to 17 cm) left a strip of the
-/// table and the patient where the C-arm had stood while the table carried the rest away:
-/// phantom points that no test run removed, in the C-arm's way (on lab-head, every move to the
-/// head was refused for them).
+/// subtracts as the C-arm's own. A wider zone (5 cm cells and their neighbours: up to 17 cm)
+/// left a strip of the table and the patient where the C-arm had stood while the table carried
+/// the rest away: phantom points that no test run removed, in the C-arm's way (on lab-head,
+/// every move to the head was refused for them).
 pub fn ride_with_table(
     cloud: &PointCloud,
     suite: &Suite,
