@@ -98,6 +98,44 @@ fn a_urdf_with_a_broken_mesh_path_is_a_clear_error() {
     assert!(err.contains("arm.urdf"), "{err}");
 }
 
+#[test]
+fn a_urdf_whose_mesh_is_in_millimetres_is_a_clear_error_and_its_scale_mends_it() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("meshes")).unwrap();
+    // A 1.2 m detector housing, written in millimetres.
+    std::fs::write(
+        dir.path().join("meshes/detector.obj"),
+        "v 0 0 0\nv 1200 0 0\nv 0 400 0\nv 0 0 300\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+    )
+    .unwrap();
+    let urdf = dir.path().join("arm.urdf");
+    let write = |scale: &str| {
+        std::fs::write(
+            &urdf,
+            format!(
+                r#"<robot name="arm"><link name="detector"><visual><geometry><mesh filename="meshes/detector.obj"{scale}/></geometry></visual></link></robot>"#
+            ),
+        )
+        .unwrap()
+    };
+    write("");
+    let err = Robot::load(&urdf).unwrap_err().to_string();
+    eprintln!("{err}");
+    assert!(
+        err.contains("arm.urdf")
+            && err.contains("link 'detector'")
+            && err.contains("detector.obj")
+            && err.contains("spans 1200 m")
+            && err.contains("millimetres"),
+        "{err}"
+    );
+    write(r#" scale="0.001 0.001 0.001""#);
+    let robot = Robot::load(&urdf).expect("the scaled mesh loads");
+    let m = &robot.links[0].visuals[0].mesh;
+    let x_max = m.positions.iter().map(|p| p.x).fold(f32::MIN, f32::max);
+    assert!((x_max - 1.2).abs() < 1e-6, "{x_max}");
+}
+
 fn head_protocol() -> Protocol {
     Protocol::by_name(&protocol::builtin_dir(), "head-cbct-200").unwrap()
 }

@@ -37,6 +37,33 @@ pub enum RobotError {
     },
 }
 
+/// The largest extent a link's mesh may have, metres. The longest part of the shipped models
+/// is the ceiling C-arm's rail, 6.5 m; one over 50 m is in other units (most often
+/// millimetres), which would have every test run and move check sample a C-arm a thousand
+/// times its size.
+pub const MAX_MESH_EXTENT_M: f32 = 50.0;
+
+/// Checks that a mesh (after the URDF's scale) has finite vertices and is no larger than
+/// [`MAX_MESH_EXTENT_M`]; the reason when not.
+fn check_extent(m: &TriMesh) -> Result<(), String> {
+    if m.positions.iter().any(|p| !p.is_finite()) {
+        return Err("it has a vertex that is not a finite number".into());
+    }
+    let (lo, hi) = m.positions.iter().fold(
+        (glam::Vec3::splat(f32::MAX), glam::Vec3::splat(f32::MIN)),
+        |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+    );
+    let extent = (hi - lo).max_element();
+    if extent > MAX_MESH_EXTENT_M {
+        return Err(format!(
+            "it spans {extent:.0} m, more than the {MAX_MESH_EXTENT_M:.0} m any part of a suite \
+             can: its coordinates look like millimetres (URDF meshes are in metres; give \
+             the mesh scale=\"0.001 0.001 0.001\" in the URDF)"
+        ));
+    }
+    Ok(())
+}
+
 /// A joint's kind.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JointKind {
@@ -214,6 +241,12 @@ impl Robot {
                             let s = glam::Vec3::new(s.0[0] as f32, s.0[1] as f32, s.0[2] as f32);
                             m.positions.iter_mut().for_each(|p| *p *= s);
                         }
+                        check_extent(&m).map_err(|reason| RobotError::Mesh {
+                            urdf: ps.clone(),
+                            link: l.name.clone(),
+                            mesh: file.display().to_string(),
+                            reason,
+                        })?;
                         let m = Arc::new(m);
                         mesh_cache.insert(file.clone(), m.clone());
                         m
