@@ -131,9 +131,27 @@ fn a_urdf_whose_mesh_is_in_millimetres_is_a_clear_error_and_its_scale_mends_it()
     );
     write(r#" scale="0.001 0.001 0.001""#);
     let robot = Robot::load(&urdf).expect("the scaled mesh loads");
-    let m = &robot.links[0].visuals[0].mesh;
-    let x_max = m.positions.iter().map(|p| p.x).fold(f32::MIN, f32::max);
-    assert!((x_max - 1.2).abs() < 1e-6, "{x_max}");
+    let x_max = |m: &autocbct::geometry::mesh::TriMesh| {
+        m.positions.iter().map(|p| p.x).fold(f32::MIN, f32::max)
+    };
+    let x = x_max(&robot.links[0].visuals[0].mesh);
+    assert!((x - 1.2).abs() < 1e-6, "{x}");
+    // One file under two scales is two meshes.
+    std::fs::write(
+        &urdf,
+        r#"<robot name="arm"><link name="detector"><visual><geometry><mesh filename="meshes/detector.obj" scale="0.001 0.001 0.001"/></geometry></visual><visual><geometry><mesh filename="meshes/detector.obj" scale="0.0005 0.001 0.001"/></geometry></visual></link></robot>"#,
+    )
+    .unwrap();
+    let robot = Robot::load(&urdf).expect("both scales load");
+    let xs: Vec<f32> = robot.links[0]
+        .visuals
+        .iter()
+        .map(|v| x_max(&v.mesh))
+        .collect();
+    assert!(
+        (xs[0] - 1.2).abs() < 1e-6 && (xs[1] - 0.6).abs() < 1e-6,
+        "{xs:?}"
+    );
 }
 
 fn head_protocol() -> Protocol {

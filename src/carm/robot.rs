@@ -214,7 +214,8 @@ impl Robot {
                 roots.len()
             )));
         }
-        let mut mesh_cache: HashMap<PathBuf, Arc<TriMesh>> = HashMap::new();
+        // Meshes read once per file and scale (two visuals may scale one file differently).
+        let mut mesh_cache: HashMap<(PathBuf, [u64; 3]), Arc<TriMesh>> = HashMap::new();
         let mut links = Vec::with_capacity(robot.links.len());
         for l in &robot.links {
             let mut visuals = Vec::new();
@@ -226,7 +227,13 @@ impl Robot {
                     .trim_start_matches("package://")
                     .trim_start_matches("file://");
                 let file = dir.join(rel);
-                let mesh = match mesh_cache.get(&file) {
+                let key = (
+                    file.clone(),
+                    scale
+                        .as_ref()
+                        .map_or([1f64.to_bits(); 3], |s| s.0.map(f64::to_bits)),
+                );
+                let mesh = match mesh_cache.get(&key) {
                     Some(m) => m.clone(),
                     None => {
                         let mut m = TriMesh::read_obj(&file).map_err(|e| RobotError::Mesh {
@@ -248,7 +255,7 @@ impl Robot {
                             reason,
                         })?;
                         let m = Arc::new(m);
-                        mesh_cache.insert(file.clone(), m.clone());
+                        mesh_cache.insert(key, m.clone());
                         m
                     }
                 };
