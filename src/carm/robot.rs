@@ -49,11 +49,7 @@ fn check_extent(m: &TriMesh) -> Result<(), String> {
     if m.positions.iter().any(|p| !p.is_finite()) {
         return Err("it has a vertex that is not a finite number".into());
     }
-    let (lo, hi) = m.positions.iter().fold(
-        (glam::Vec3::splat(f32::MAX), glam::Vec3::splat(f32::MIN)),
-        |(lo, hi), p| (lo.min(*p), hi.max(*p)),
-    );
-    let extent = (hi - lo).max_element();
+    let extent = m.bounds().map_or(0.0, |(lo, hi)| (hi - lo).max_element());
     if extent > MAX_MESH_EXTENT_M {
         return Err(format!(
             "it spans {extent:.0} m, more than the {MAX_MESH_EXTENT_M:.0} m any part of a suite \
