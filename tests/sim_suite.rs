@@ -118,6 +118,60 @@ fn the_rooms_start_with_the_equipment_clear_of_the_c_arm() {
     );
 }
 
+/// No room starts with the C-arm touching anything. Positioned on the head for its CBCT, the
+/// cluttered room starts at the spin's first angle, except where the detector would be in the
+/// table top there (seeds 274, 277, 1027, 1054, 1056 among others): then the C-arm waits at the
+/// angle it was positioned at, its isocenter still on the head, and the spin's truth meets the
+/// table at its start, for the test run to find.
+#[test]
+fn no_room_starts_with_the_c_arm_touching_anything() {
+    for name in ["draped", "lab-head", "lab-radial", "staff-walkthrough"] {
+        for seed in [3, 1030] {
+            let sim = suite(name, seed);
+            assert_eq!(sim.start_contact(), None, "{name} seed {seed}");
+        }
+    }
+    let head_cbct_start = |sim: &SimulatedSuite| {
+        let mut s = sim.initial_state.clone();
+        autocbct::carm::plan::apply_protocol_start(&sim.suite, &mut s, &sim.protocol).unwrap();
+        s
+    };
+    for seed in [274, 277, 1027, 1054, 1056] {
+        let sim = suite("cluttered", seed);
+        assert_eq!(sim.start_contact(), None, "cluttered seed {seed}");
+        let propeller = sim.suite.get(&sim.initial_state, "propeller").unwrap();
+        assert!(propeller.abs() < 1e-9, "seed {seed}: {propeller}");
+        let iso = sim
+            .suite
+            .beam(&sim.suite.pose(&sim.initial_state))
+            .unwrap()
+            .isocenter;
+        let at_start = sim
+            .suite
+            .beam(&sim.suite.pose(&head_cbct_start(&sim)))
+            .unwrap()
+            .isocenter;
+        assert!((iso - at_start).norm() < 1e-6, "seed {seed}");
+        let spin =
+            autocbct::sim::truth::collisions(&sim, &head_cbct_start(&sim), &sim.protocol, 0.01);
+        assert!(
+            spin.obstacles
+                .iter()
+                .any(|o| o.name.starts_with("table") && o.first_hit_s == Some(0.0)),
+            "seed {seed}: {:?}",
+            spin.obstacles
+        );
+    }
+    // Where the start is clear, the room starts at the spin's first angle, as positioned.
+    let sim = suite("cluttered", 1030);
+    let propeller = sim.suite.get(&sim.initial_state, "propeller").unwrap();
+    assert!(
+        (propeller.to_degrees() + 100.0).abs() < 1e-6,
+        "{}",
+        propeller.to_degrees()
+    );
+}
+
 #[test]
 fn the_depth_sensor_model_is_realistic() {
     let sim = suite("cluttered", 3);

@@ -81,6 +81,9 @@ pub struct RunResult {
     pub table_offset_m: (f64, f64),
     /// The C-arm's start: propeller angle added to the scenario's, degrees.
     pub propeller_start_deg: f64,
+    /// The run's set-up asked for a table offset that would have the C-arm touching the table
+    /// (or a joint past its limit), so the table stayed where the scenario has it.
+    pub table_offset_dropped: bool,
     /// 2D keypoints of every view and frameset.
     pub s1: Scorecard,
     /// The fitted mesh's keypoints against the truth: |x|, |y|, ℓ2 (metres) per joint.
@@ -191,6 +194,14 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
         "Runs: {}. Each run's own figures, with its set-up, are in [`runs.csv`](runs.csv).\n",
         list.join(", ")
     )?;
+    let dropped = r.runs.iter().filter(|run| run.table_offset_dropped).count();
+    if dropped > 0 {
+        writeln!(
+            md,
+            "In {dropped} run(s) the set-up's table offset would have had the C-arm touching the table (or a joint past its limit) before anything moved, which no room can: the table stayed where the scenario has it ({} in `runs.csv`).\n",
+            "`table_height_offset_cm` and `table_longitudinal_offset_cm` 0"
+        )?;
+    }
     // Table S1.
     let mut s1 = Scorecard::default();
     for run in &r.runs {

@@ -182,25 +182,35 @@ pub fn run(args: &SuiteArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The start pose: the scenario's, with the table offset and the propeller turned.
-fn start_state(sim: &SimulatedSuite, spec: &RunSpec) -> SuiteState {
+/// The start pose: the scenario's, with the table offset and the propeller turned, with the
+/// offsets it was made with. A start past a joint's limit, or with the C-arm touching the table
+/// or anything else (the table raised 5 cm and slid 10 cm toward the stand puts its head end in
+/// the C's arc in one lab run of five), is no room to measure in: the propeller's turn alone
+/// is tried, then the scenario's own start.
+fn start_state(sim: &SimulatedSuite, spec: &RunSpec) -> (SuiteState, (f64, f64), f64) {
     let suite = &sim.suite;
-    let mut s = sim.initial_state.clone();
-    for (name, d) in [
-        ("table_height", spec.table.0),
-        ("table_longitudinal", spec.table.1),
+    let offset = |table: (f64, f64), propeller_deg: f64| {
+        let mut s = sim.initial_state.clone();
+        for (name, d) in [("table_height", table.0), ("table_longitudinal", table.1)] {
+            if let Some(v) = suite.get(&s, name) {
+                suite.set(&mut s, name, v + d);
+            }
+        }
+        if let Some(v) = suite.get(&s, "propeller") {
+            suite.set(&mut s, "propeller", v + propeller_deg.to_radians());
+        }
+        s
+    };
+    for (table, propeller_deg) in [
+        (spec.table, spec.propeller_deg),
+        ((0.0, 0.0), spec.propeller_deg),
     ] {
-        if let Some(v) = suite.get(&s, name) {
-            suite.set(&mut s, name, v + d);
+        let s = offset(table, propeller_deg);
+        if suite.limit_violation(&s).is_none() && sim.contact_at(&s).is_none() {
+            return (s, table, propeller_deg);
         }
     }
-    if let Some(v) = suite.get(&s, "propeller") {
-        suite.set(&mut s, "propeller", v + spec.propeller_deg.to_radians());
-    }
-    if suite.limit_violation(&s).is_some() {
-        return sim.initial_state.clone();
-    }
-    s
+    (sim.initial_state.clone(), (0.0, 0.0), 0.0)
 }
 
 fn run_one(
@@ -213,7 +223,7 @@ fn run_one(
     let suite = &sim.suite;
     // The C-arm's and the table's models, for planning each move as the console does.
     let clearance = TableClearance::new(suite);
-    let start = start_state(sim, spec);
+    let (start, table_offset_m, propeller_start_deg) = start_state(sim, spec);
     let region = PatientRegion::for_suite(suite, &start, sim.patient.sample.head_first)
         .context("the table has no patient surface")?;
     let frames: Vec<_> = (0..FRAMES).map(|k| sim.frame(k * 3, &start)).collect();
@@ -221,8 +231,9 @@ fn run_one(
     let mut result = RunResult {
         scenario: spec.scenario.clone(),
         seed: spec.seed,
-        table_offset_m: spec.table,
-        propeller_start_deg: spec.propeller_deg,
+        table_offset_m,
+        propeller_start_deg,
+        table_offset_dropped: table_offset_m != spec.table,
         ..RunResult::default()
     };
     // The ablation's variants, the full pipeline first.

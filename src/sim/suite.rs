@@ -39,6 +39,10 @@ pub enum SimError {
     },
 }
 
+/// How near the C-arm may stand to an obstacle where a suite starts, metres: nearer counts as
+/// touching it ([`SimulatedSuite::start_contact`]).
+pub const START_CONTACT_M: f64 = 0.01;
+
 /// The simulated suite.
 pub struct SimulatedSuite {
     /// The scenario.
@@ -126,6 +130,7 @@ impl SimulatedSuite {
             crate::detect::region::SURFACE_HEAD_END_Y_M,
             crate::detect::region::SURFACE_FOOT_END_Y_M,
         );
+        let mut resting: Vec<(String, f64)> = Vec::new();
         if let Some(key) = &scenario.carm.positioned_on {
             let id = crate::body::RoiId::from_key(key)
                 .ok_or_else(|| bad(format!("unknown target '{key}'")))?;
@@ -142,6 +147,13 @@ impl SimulatedSuite {
                 &PlanOptions::default(),
             )
             .map_err(|e| bad(format!("cannot position on {key}: {e}")))?;
+            // Where the protocol's joints were before the plan set its start: where the C-arm
+            // waits if the start is not a place it can stand (see `wait_clear`).
+            resting = protocol
+                .joints
+                .keys()
+                .filter_map(|j| Some((j.clone(), suite.get(&state, j)?)))
+                .collect();
             state = planned.state;
         }
         // The scene at the state the suite starts in (the table may have moved with the plan).
@@ -238,7 +250,7 @@ impl SimulatedSuite {
             })
             .collect();
         let equipment_enabled = vec![true; scenario.equipment.len()];
-        Ok(Self {
+        let mut sim = Self {
             scenario,
             seed,
             body,
@@ -254,7 +266,43 @@ impl SimulatedSuite {
             equipment_objects,
             staff_betas,
             surface_at_start: surface_start,
-        })
+        };
+        sim.wait_clear(&resting);
+        Ok(sim)
+    }
+
+    /// A room cannot start with the C-arm through the table or the patient. Positioned on a
+    /// target, the suite starts at the protocol's start (the spin's first angle); where the
+    /// C-arm would be within [`START_CONTACT_M`] of anything there (6 % of the cluttered
+    /// scenario's seeds: the detector in the table top at the head CBCT's -100°), it waits at
+    /// the angles it was positioned at instead (`resting`), and the test run's sweep meets the
+    /// table at its start.
+    fn wait_clear(&mut self, resting: &[(String, f64)]) {
+        if resting.is_empty() || self.start_contact().is_none() {
+            return;
+        }
+        let mut state = self.initial_state.clone();
+        for (joint, v) in resting {
+            self.suite.set(&mut state, joint, *v);
+        }
+        self.initial_state = state;
+    }
+
+    /// What the C-arm touches (within [`START_CONTACT_M`]) where the suite starts, if anything:
+    /// the obstacle's name.
+    pub fn start_contact(&self) -> Option<String> {
+        self.contact_at(&self.initial_state)
+    }
+
+    /// What the C-arm touches (within [`START_CONTACT_M`]) at `state`, the table and what lies
+    /// on it where `state` has it, if anything: the obstacle's name. Staff are left out.
+    pub fn contact_at(&self, state: &SuiteState) -> Option<String> {
+        let at = [(0.0, state.clone())];
+        super::truth::collisions_along(self, &at, START_CONTACT_M)
+            .obstacles
+            .into_iter()
+            .find(|o| o.hit)
+            .map(|o| o.name)
     }
 
     /// Knocks camera `index` (its true pose, which renders the views): turns it by `yaw_deg`
