@@ -13,13 +13,7 @@ use autocbct::vtr::clearance::TableClearance;
 
 /// What the truth has the C-arm hit (within 2 cm) along a route's legs.
 fn truth_hits(sim: &SimulatedSuite, route: &[SuiteState]) -> Vec<String> {
-    let mut out = Vec::new();
-    for w in route.windows(2) {
-        let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
-        let t = autocbct::sim::truth::collisions_along(sim, &path, 0.02);
-        out.extend(t.obstacles.iter().filter(|o| o.hit).map(|o| o.name.clone()));
-    }
-    out
+    truth_hits_at(sim, route, 0.02)
 }
 
 fn lab_head() -> SimulatedSuite {
@@ -212,4 +206,122 @@ fn under_a_drape_the_refusal_names_what_hangs_from_the_table() {
         "{}",
         first.suggestion
     );
+}
+
+/// The console with the collision hook on the room as the cameras see `sim` at the start, and
+/// the true position of `roi` as its target.
+fn console_on(sim: &SimulatedSuite, roi: &str, protocol: &str, label: &str) -> CArmPanel {
+    let start = sim.initial_state.clone();
+    let (fs, truth) = sim.frame(21, &start);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = std::sync::Arc::new(autocbct::cloud::fuse::fuse(
+        &pairs,
+        &autocbct::cloud::fuse::FuseOptions::for_collision_checks(),
+    ));
+    let mut panel = CArmPanel::with_state(sim.suite.clone(), start.clone());
+    let (hook, slot) =
+        autocbct::vtr::hook::VtrHook::new(sim.suite.clone(), autocbct::vtr::VtrConfig::default());
+    *slot.write().unwrap() = Some(cloud);
+    panel.set_collision_hook(Some(std::sync::Arc::new(hook)));
+    let t = truth.rois[roi];
+    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let room_from_table = sim.suite.patient_surface(&sim.suite.pose(&start)).unwrap();
+    panel.set_target(Some(Target {
+        label: label.into(),
+        position,
+        on_table: Some(room_from_table.inverse_transform_point(&position)),
+        protocol: protocol.into(),
+    }));
+    panel
+}
+
+/// On the lab's seed 1000 the room refuses the planned way to the wrist (turned 20°, the C-arm
+/// first: the detector passes within the margin of the patient as the cameras see them, though
+/// the truth has it clear). The console checks the other ways and sends the first the check
+/// clears, says so, and that way is clear in the truth as well.
+#[test]
+fn when_the_room_refuses_the_planned_way_the_console_takes_another_it_clears() {
+    let s = Scenario::by_name_or_path("lab-head").unwrap();
+    let sim = SimulatedSuite::new(s, 1000).unwrap();
+    let mut panel = console_on(
+        &sim,
+        "radial_artery_right",
+        "wrist-dsa",
+        "Right radial artery",
+    );
+    let planned = panel.current_plan().unwrap().unwrap().clone();
+    assert!(
+        panel
+            .approach_note()
+            .is_some_and(|n| n.contains("turned 20°"))
+    );
+    panel.move_to_target();
+    assert!(panel.is_checking());
+    panel.finish_route_check();
+    assert!(
+        matches!(panel.status, MoveStatus::Moving { .. }),
+        "{:?}",
+        panel.status
+    );
+    let (_, route) = panel.last_route.clone().unwrap();
+    assert_ne!(
+        route.last(),
+        Some(&planned.state),
+        "the move went the planned way"
+    );
+    let said: Vec<String> = panel.take_said().into_iter().map(|(_, t)| t).collect();
+    assert!(
+        said.iter().any(|t| t.contains("goes another way")),
+        "{said:?}"
+    );
+    // Clear in the truth at the check's margin (2 cm), as the evaluation judges it.
+    assert_eq!(truth_hits_at(&sim, &route, 0.02), Vec::<String>::new());
+    // The panel shows the way taken.
+    assert!(
+        panel.approach_note().is_some_and(|n| n.contains("turned")),
+        "{:?}",
+        panel.approach_note()
+    );
+}
+
+/// Under a drape every way to the groin sweeps the C through the drape that hangs from the
+/// table's side: the console checks them all, sends nothing, and says so with the planned way's
+/// refusal.
+#[test]
+fn when_no_way_is_clear_nothing_moves_and_the_refusal_says_so() {
+    let s = Scenario::by_name_or_path("draped").unwrap();
+    let seed = s.seed;
+    let sim = SimulatedSuite::new(s, seed).unwrap();
+    let mut panel = console_on(
+        &sim,
+        "femoral_artery_right",
+        "femoral-dsa",
+        "Right femoral artery",
+    );
+    panel.move_to_target();
+    panel.finish_route_check();
+    let MoveStatus::Refused(why) = &panel.status else {
+        panic!("{:?}", panel.status);
+    };
+    assert!(why.contains("hangs from the table's side"), "{why}");
+    assert!(
+        why.contains("other ways to this target") && why.contains("is clear either"),
+        "{why}"
+    );
+    assert!(!panel.is_moving());
+    assert!(
+        panel.refused_at().is_some(),
+        "where the planned way meets the room"
+    );
+}
+
+/// What the truth has the C-arm hit (within `margin_m`) along a route's legs.
+fn truth_hits_at(sim: &SimulatedSuite, route: &[SuiteState], margin_m: f64) -> Vec<String> {
+    let mut out = Vec::new();
+    for w in route.windows(2) {
+        let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
+        let t = autocbct::sim::truth::collisions_along(sim, &path, margin_m);
+        out.extend(t.obstacles.iter().filter(|o| o.hit).map(|o| o.name.clone()));
+    }
+    out
 }

@@ -15,6 +15,7 @@ use std::sync::Arc;
 use autocbct::carm::system::SuiteState;
 use autocbct::cloud::PointCloud;
 use autocbct::sim::SimulatedSuite;
+use autocbct::vtr::approach::ClearPlan;
 use autocbct::vtr::{Obstruction, Verdict, VtrConfig};
 
 use super::eval_report::Report;
@@ -34,6 +35,9 @@ pub struct MoveCheck {
     pub said: Option<Obstruction>,
     /// The first obstacle the truth has the C-arm meet on the path.
     pub first: Option<Met>,
+    /// The hook refused the planned way and cleared another way to the target, which the move
+    /// took (the truth is then that way's).
+    pub other_way: bool,
 }
 
 /// What the truth has the C-arm meet first on a path.
@@ -64,18 +68,32 @@ impl Met {
 }
 
 /// Checks the move along `route` (its waypoints from the start, as the console sends it) as the
-/// hook does, and against the truth of every leg, at the test run's margin.
+/// hook does, and when the hook refuses it, the `others` ways in turn, as the console does (the
+/// first the hook clears is the move made); then the truth of the way taken (or of the planned
+/// one, refused), leg by leg, at the test run's margin. Returns the other way taken, if one was.
 pub fn check(
     sim: &SimulatedSuite,
     cloud: &Arc<PointCloud>,
     route: &[SuiteState],
-) -> anyhow::Result<MoveCheck> {
+    others: impl FnOnce() -> Vec<ClearPlan>,
+) -> anyhow::Result<(MoveCheck, Option<ClearPlan>)> {
     let config = VtrConfig::default();
     let seen = autocbct::vtr::hook::check_path(cloud, &sim.suite, route, &config)?;
+    let mut taken = None;
+    if seen.verdict == Verdict::Collision {
+        for way in others() {
+            let r = autocbct::vtr::hook::check_path(cloud, &sim.suite, &way.route, &config)?;
+            if r.verdict == Verdict::Clear {
+                taken = Some(way);
+                break;
+            }
+        }
+    }
+    let made = taken.as_ref().map_or(route, |w| w.route.as_slice());
     // The truth leg by leg; the first obstacle met is the earliest hit of the first leg that
     // hits anything.
     let mut first_hit: Option<String> = None;
-    for w in route.windows(2) {
+    for w in made.windows(2) {
         let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
         let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
         first_hit = truth
@@ -91,15 +109,17 @@ pub fn check(
             break;
         }
     }
-    let refused = seen.verdict == Verdict::Collision;
-    Ok(MoveCheck {
+    let refused = seen.verdict == Verdict::Collision && taken.is_none();
+    let check = MoveCheck {
         refused,
         truly_hit: first_hit.is_some(),
-        staged: route.len() > 2,
+        staged: made.len() > 2,
         // What the hook's refusal says: its first region's suggestion.
         said: seen.regions.first().filter(|_| refused).map(|g| g.what),
         first: first_hit.as_deref().map(Met::of),
-    })
+        other_way: taken.is_some(),
+    };
+    Ok((check, taken))
 }
 
 /// Counts over a set of checks: (moves, colliding in the truth, refused, refused and
@@ -160,10 +180,24 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
         "- Each move is planned as the console plans it: the C comes in from the table's head end, or turned 15–50° where that keeps it clear of the table's model, and its joints move all together, or the C-arm first and then the table where that keeps the whole way clear of the table's model (`autocbct::vtr::approach`). {staged} of the {} moves here went by such a staged route.\n",
         all[0]
     )?;
+    let rerouted: Vec<&MoveCheck> = r
+        .runs
+        .iter()
+        .flat_map(|run| run.moves.iter().flatten())
+        .filter(|m| m.other_way)
+        .collect();
+    writeln!(
+        md,
+        "- When the check refuses the planned way, the console checks up to {} other ways to the same target (other approaches and orders of motion that keep clear of the table's model, the farthest from it first) and takes the first the check clears (`autocbct::vtr::approach::other_ways`). {} of the {} moves here went such another way; {} of those are clear in the truth. For those moves every figure here (the positioning too) is of the way taken; for a refused move, of the planned way.\n",
+        autocbct::vtr::approach::MAX_OTHER_WAYS,
+        rerouted.len(),
+        all[0],
+        rerouted.iter().filter(|m| !m.truly_hit).count()
+    )?;
     if all[2] > 0 {
         writeln!(
             md,
-            "- The positioning tables above measure where the isocenter lands if the move is made. The console makes only the moves this check lets through: {} of the {} moves here would be refused. Where the truth agrees ({} of them), the planned pose or the way to it meets the table, the patient or the room: the target needs another approach, or the way cleared, before the move.\n",
+            "- The positioning tables above measure where the isocenter lands if the move is made. The console makes only the moves this check lets through: {} of the {} moves here would be refused, no way to the target being clear. Where the truth agrees ({} of them), the planned pose or the way to it meets the table, the patient or the room: the target needs the way cleared, or the patient placed otherwise, before the move.\n",
             all[2], all[0], all[3]
         )?;
     }

@@ -39,6 +39,8 @@ pub struct Target {
     pub from_depth: bool,
     /// The 95 % radius the console stated with the estimate, metres (NaN when not known).
     pub radius95_m: f64,
+    /// The way there: the approach, the order of motion and the route (`None` when refused).
+    pub way: Option<autocbct::vtr::approach::ClearPlan>,
 }
 
 impl Default for Target {
@@ -48,6 +50,7 @@ impl Default for Target {
             motion_s: 0.0,
             state: None,
             route: Vec::new(),
+            way: None,
             from_depth: false,
             radius95_m: f64::NAN,
         }
@@ -198,8 +201,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
     if dropped > 0 {
         writeln!(
             md,
-            "In {dropped} run(s) the set-up's table offset would have had the C-arm touching the table (or a joint past its limit) before anything moved, which no room can: the table stayed where the scenario has it ({} in `runs.csv`).\n",
-            "`table_height_offset_cm` and `table_longitudinal_offset_cm` 0"
+            "In {dropped} run(s) the set-up's table offset would have had the C-arm touching the table (or a joint past its limit) before anything moved, which no room can: the table stayed where the scenario has it (`table_height_offset_cm` and `table_longitudinal_offset_cm` 0 in `runs.csv`).\n"
         )?;
     }
     // Table S1.

@@ -11,8 +11,10 @@
 //! target in the X–Y plane (cm; `inf` when the planner refused the move, empty when the target
 //! was not found), whether the depth refinement placed it and the 95 % radius the console
 //! stated with it (cm); the test run's outcome (a collision reported, one in the truth; compute
-//! ms; the truth's smallest clearance of the sweep, cm, empty beyond 12 cm); the radial artery's error for each variant of the ablation; and per target, whether
-//! the collision hook refused the move and whether its path collides in the truth.
+//! ms; the truth's smallest clearance of the sweep, cm, empty beyond 12 cm); the radial
+//! artery's error for each variant of the ablation; and per target, whether the collision hook
+//! refused the move (no way to the target clear), whether the way taken collides in the truth,
+//! and whether the move went another way than the planned one.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -89,18 +91,26 @@ fn row(run: &RunResult) -> String {
     for m in &run.moves {
         match m {
             Some(m) => {
-                let _ = write!(line, ",{},{}", u8::from(m.refused), u8::from(m.truly_hit));
+                let _ = write!(
+                    line,
+                    ",{},{},{}",
+                    u8::from(m.refused),
+                    u8::from(m.truly_hit),
+                    u8::from(m.other_way)
+                );
             }
-            None => line.push_str(",,"),
+            None => line.push_str(",,,"),
         }
     }
     line
 }
 
-/// The move check's columns, after the ablation's: per target, the hook refused the move, and
-/// its path collides in the truth.
-const MOVE_COLUMNS: &str = ",rf_move_refused,rf_move_truly_hit,rw_move_refused,rw_move_truly_hit,\
-head_top_move_refused,head_top_move_truly_hit";
+/// The move check's columns, after the ablation's: per target, the hook refused the move (no
+/// way to the target clear), the way taken (or the planned one, refused) collides in the truth,
+/// and the move went another way than the planned one.
+const MOVE_COLUMNS: &str = ",rf_move_refused,rf_move_truly_hit,rf_move_other_way,\
+rw_move_refused,rw_move_truly_hit,rw_move_other_way,\
+head_top_move_refused,head_top_move_truly_hit,head_top_move_other_way";
 
 /// An ablation variant's name as a column name: ASCII letters, digits and underscores only
 /// ("without the auxiliary scores (ρ, v)" becomes `without_the_auxiliary_scores_rho_v`), so that
@@ -178,7 +188,7 @@ mod tests {
         let text = csv(&r);
         let lines: Vec<&str> = text.lines().collect();
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 22 + ABLATION.len() - 1 + 6);
+        assert_eq!(columns, 22 + ABLATION.len() - 1 + 9);
         assert!(
             lines[0]
                 .split(',')
@@ -190,7 +200,7 @@ mod tests {
             lines[0]
                 .contains(",rw_error_xy_cm_without_the_part_crops_forearms_head,rf_move_refused,")
         );
-        assert!(lines[0].ends_with(",head_top_move_truly_hit"));
+        assert!(lines[0].ends_with(",head_top_move_truly_hit,head_top_move_other_way"));
         assert_eq!(lines.len(), 3);
         for l in &lines[1..] {
             assert_eq!(l.split(',').count(), columns, "{l}");
@@ -206,9 +216,9 @@ mod tests {
             "no head target"
         );
         assert_eq!(
-            &cells[columns - 6..],
-            ["", "", "1", "0", "", ""],
-            "the radial artery's move refused, its path clear"
+            &cells[columns - 9..],
+            ["", "", "", "1", "0", "0", "", "", ""],
+            "the radial artery's move refused, its path clear, no other way taken"
         );
     }
 }

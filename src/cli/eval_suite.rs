@@ -298,14 +298,12 @@ fn run_one(
                 [d.x.abs(), d.y.abs(), d.length()]
             })
             .collect();
-        for (slot, (id, proto)) in [
+        let aims = [
             (RoiId::FemoralArteryRight, protocols[0]),
             (RoiId::RadialArteryRight, protocols[1]),
             (RoiId::HeadTop, protocols[2]),
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        ];
+        for (slot, (id, proto)) in aims.into_iter().enumerate() {
             let from_depth = match id {
                 RoiId::HeadTop => f.crown.is_some(),
                 RoiId::RadialArteryRight => f.forearms[0].is_some(),
@@ -332,9 +330,37 @@ fn run_one(
         if let Some((fs, _)) = frames.last() {
             let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
             let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
-            for (slot, t) in result.targets.iter().enumerate() {
-                if let Some(t) = t.as_ref().filter(|t| t.route.len() >= 2) {
-                    result.moves[slot] = Some(super::eval_moves::check(sim, &cloud, &t.route)?);
+            for (slot, (id, proto)) in aims.into_iter().enumerate() {
+                let Some(t) = result.targets[slot].clone() else {
+                    continue;
+                };
+                let (Some(planned), Some(aim)) = (t.way.as_ref(), target(id)) else {
+                    continue;
+                };
+                // When the room refuses the planned way, the other ways, as the console tries
+                // them.
+                let p = aim.location.position;
+                let others = || {
+                    approach::other_ways(
+                        suite,
+                        &clearance,
+                        &start,
+                        nalgebra::Point3::new(p.x, p.y, p.z),
+                        proto,
+                        &PlanOptions::default(),
+                        planned,
+                    )
+                };
+                let (check, taken) = super::eval_moves::check(sim, &cloud, &t.route, others)?;
+                result.moves[slot] = Some(check);
+                // The move made goes the way taken: it lands where that way ends.
+                if let Some(way) = taken {
+                    result.targets[slot] =
+                        landing(sim, &start, way, &truth.rois, id).map(|l| Target {
+                            from_depth: t.from_depth,
+                            radius95_m: t.radius95_m,
+                            ..l
+                        });
                 }
             }
         }
@@ -378,12 +404,10 @@ fn position(
     id: RoiId,
     proto: &Protocol,
 ) -> Option<Target> {
-    let suite = &sim.suite;
-    let truth = DVec3::from(*true_rois.get(id.key())?);
     // As the console plans it: the approach that keeps the C clear of the table, and the order
     // of motion that keeps it clear on the way.
-    let Ok(p) = approach::plan_clear(
-        suite,
+    let Ok(way) = approach::plan_clear(
+        &sim.suite,
         clearance,
         start,
         nalgebra::Point3::new(estimate.x, estimate.y, estimate.z),
@@ -395,20 +419,35 @@ fn position(
             ..Target::default()
         });
     };
-    let (route, p) = (p.route, p.plan);
+    landing(sim, start, way, true_rois, id)
+}
+
+/// Where the isocenter lands against the true target (moved with the table), in the X–Y plane,
+/// when the C-arm goes `way` from `start`.
+fn landing(
+    sim: &SimulatedSuite,
+    start: &SuiteState,
+    way: approach::ClearPlan,
+    true_rois: &std::collections::BTreeMap<String, [f64; 3]>,
+    id: RoiId,
+) -> Option<Target> {
+    let suite = &sim.suite;
+    let truth = DVec3::from(*true_rois.get(id.key())?);
+    let state = &way.plan.state;
     // The true target rides with the table.
     let (s0, s1) = (
         suite.patient_surface(&suite.pose(start))?,
-        suite.patient_surface(&suite.pose(&p.state))?,
+        suite.patient_surface(&suite.pose(state))?,
     );
     let moved = s1 * s0.inverse() * nalgebra::Point3::new(truth.x, truth.y, truth.z);
-    let iso = suite.beam(&suite.pose(&p.state))?.isocenter;
+    let iso = suite.beam(&suite.pose(state))?.isocenter;
     let error_xy_m = (iso.x - moved.x).hypot(iso.y - moved.y);
     Some(Target {
         error_xy_m,
-        motion_s: motion_time(suite, &route),
-        state: Some(p.state),
-        route,
+        motion_s: motion_time(suite, &way.route),
+        state: Some(state.clone()),
+        route: way.route.clone(),
+        way: Some(way),
         from_depth: false,
         radius95_m: f64::NAN,
     })

@@ -134,6 +134,89 @@ pub fn plan_clear(
     }))
 }
 
+/// How many other ways to a target "Move to target" checks against the room when the planned
+/// way is refused: each check takes a few hundred milliseconds.
+pub const MAX_OTHER_WAYS: usize = 6;
+
+/// How close to the table's model another way may bring the C-arm to be worth checking,
+/// metres: the collision hook's margin. The hook checks the table's model too, so a way nearer
+/// than that would be refused anyway; a way between this and [`TABLE_CLEARANCE_M`] (which the
+/// planned way keeps, for the patient and the drapes the model lacks) is left to the hook,
+/// which sees them.
+pub const OTHER_WAY_TABLE_CLEARANCE_M: f64 = 0.02;
+
+/// The other ways to `target` than `planned`, for when the room as the cameras see it refuses
+/// that one: each approach (from the table's head end and those of [`APPROACH_YAWS_DEG`]) and
+/// order of motion whose pose and whole route keep the C-arm more than
+/// [`OTHER_WAY_TABLE_CLEARANCE_M`] from the table's model, the ones that keep it farthest first
+/// (up to 8 cm; then in the order tried), at most [`MAX_OTHER_WAYS`]. Like the planned way, none
+/// of them knows the patient, the drapes or the room: the collision hook checks each before it
+/// is taken.
+pub fn other_ways(
+    suite: &Suite,
+    clearance: &TableClearance,
+    current: &SuiteState,
+    target: Point3<f64>,
+    protocol: &Protocol,
+    opts: &PlanOptions,
+    planned: &ClearPlan,
+) -> Vec<ClearPlan> {
+    let mut ways: Vec<(f64, ClearPlan)> = Vec::new();
+    for yaw in std::iter::once(0.0).chain(APPROACH_YAWS_DEG.iter().map(|d| d.to_radians())) {
+        let opts = PlanOptions {
+            approach_yaw_rad: yaw,
+            ..opts.clone()
+        };
+        let Ok(p) = plan(suite, current, target, protocol, &opts) else {
+            continue;
+        };
+        if clearance
+            .distance_m(suite, &p.state, OTHER_WAY_TABLE_CLEARANCE_M)
+            .is_some_and(|d| d <= OTHER_WAY_TABLE_CLEARANCE_M)
+        {
+            continue;
+        }
+        for order in ORDERS {
+            if yaw == planned.approach_yaw_rad && order == planned.order {
+                continue;
+            }
+            let route = order.waypoints(current, &p.state);
+            let d = clearance
+                .route_distance_m(suite, &route, GOOD_ENOUGH_M)
+                .unwrap_or(GOOD_ENOUGH_M);
+            if d > OTHER_WAY_TABLE_CLEARANCE_M {
+                ways.push((
+                    d,
+                    ClearPlan {
+                        plan: p.clone(),
+                        approach_yaw_rad: yaw,
+                        order,
+                        route,
+                        clear_of_table: true,
+                    },
+                ));
+            }
+        }
+    }
+    // Stable: among equals, the order tried.
+    ways.sort_by(|a, b| b.0.total_cmp(&a.0));
+    ways.into_iter()
+        .take(MAX_OTHER_WAYS)
+        .map(|(_, w)| w)
+        .collect()
+}
+
+/// How the console says a way: its approach and its order of motion.
+pub fn describe_way(way: &ClearPlan) -> String {
+    let yaw = way.approach_yaw_rad.to_degrees();
+    let approach = if yaw.abs() < 0.5 {
+        "from the table's head end".to_owned()
+    } else {
+        format!("turned {:.0}° from the table's head end", yaw.abs())
+    };
+    format!("{approach}, {}", way.order.describe())
+}
+
 /// The orders of motion, in the order they are preferred.
 const ORDERS: [Order; 3] = [Order::Together, Order::CArmFirst, Order::TableFirst];
 

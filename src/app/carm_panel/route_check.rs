@@ -4,14 +4,30 @@
 //! "Checking the route" under the button. The driver's interlocks decide whether the check still
 //! stands when it comes back ([`crate::carm::driver::interlock`]); the panel only carries it
 //! there, and sends it unless a hold came up meanwhile.
+//!
+//! When the room refuses the planned way (something the table's model does not have is in it:
+//! the patient, a drape, a pole), the same thread checks the other ways to the target
+//! ([`approach::other_ways`]: other approaches and orders of motion), one after another, and
+//! the first that the check clears is the one sent; the panel says which. Each is checked as the
+//! planned one is, so nothing is sent that the check did not clear.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use nalgebra::Point3;
 
 use super::{CArmPanel, MoveStatus};
-use crate::carm::SuiteState;
+use crate::app::status::Severity;
 use crate::carm::driver::{
-    CArmDriver, CheckedMotion, JointLimit, Motion, MoveRequest, PendingCheck, TrajectoryRequest,
+    CArmDriver, CheckedMotion, DriverError, JointLimit, Motion, MoveRequest, PendingCheck,
+    Preparer, TrajectoryRequest,
 };
+use crate::carm::plan::PlanOptions;
+use crate::carm::protocol::Protocol;
+use crate::carm::{Suite, SuiteState};
 use crate::util::job::Job;
-use crate::vtr::approach::{self, Order};
+use crate::vtr::approach::{self, ClearPlan, Order};
+use crate::vtr::clearance::TableClearance;
 
 impl CArmPanel {
     /// Starts the move to the planned position: plans it, and checks its route against the room
@@ -38,59 +54,49 @@ impl CArmPanel {
             }
         };
         let start_distance_m = self.distance_to_target().unwrap_or(0.0);
+        let velocity = self.velocity_limits();
         // The order of motion that keeps the C-arm clear of the table; the collision hook
-        // checks the route against the room before the driver takes it.
-        let approach::ClearPlan {
-            plan, order, route, ..
-        } = planned;
-        let motion = self.motion_for(&plan.state, order, &route);
+        // checks the route against the room before the driver takes it, and the other ways
+        // when it refuses this one.
+        let motion = motion_for(&self.suite, &velocity, planned.order, &planned.route);
+        let search = match (self.target_room(), self.protocol(), self.driver.preparer()) {
+            (Some(target), Some(protocol), Ok(preparer)) => Some(Search {
+                suite: self.suite.clone(),
+                clearance: self.clearance.clone(),
+                target,
+                protocol: protocol.clone(),
+                preparer,
+                velocity,
+            }),
+            _ => None,
+        };
         let started = self
             .driver
             .prepare(motion)
             .map_err(|e| e.to_string())
-            .and_then(|p| RouteCheck::spawn(p, order, route.clone(), start_distance_m));
+            .and_then(|p| RouteCheck::spawn(p, planned.clone(), search, start_distance_m));
         match started {
             Ok(check) => {
                 self.checking = Some(check);
                 self.status = MoveStatus::Checking;
             }
             Err(why) => {
-                self.last_route = Some((order, route));
+                self.last_route = Some((planned.order, planned.route));
                 self.status = MoveStatus::Refused(why);
             }
         }
     }
 
-    /// The driver's motion for a planned route: one move when all joints go together, else a
-    /// trajectory through the route's waypoints, each leg at a share of the joints' speeds.
-    fn motion_for(&self, to: &SuiteState, order: Order, route: &[SuiteState]) -> Motion {
-        let names = self.suite.joint_names();
-        if order == Order::Together {
-            let targets = names.into_iter().zip(self.suite.flatten(to)).collect();
-            return Motion::Move(MoveRequest {
-                targets,
-                override_collision: false,
-            });
-        }
-        // Each joint's velocity limit as the driver states it (the suite's where it names none),
-        // in the suite's order.
-        let own = JointLimit::of_suite(&self.suite);
-        let velocity: Vec<f64> = own
+    /// Each joint's velocity limit as the driver states it (the suite's where it names none),
+    /// in the suite's order.
+    fn velocity_limits(&self) -> Vec<f64> {
+        JointLimit::of_suite(&self.suite)
             .iter()
             .map(|o| {
                 let stated = self.driver.joints().iter().find(|j| j.name == o.name);
                 stated.map_or(o.velocity, |j| j.velocity)
             })
-            .collect();
-        let times = approach::leg_times(route, &velocity, approach::LEG_VELOCITY_SHARE);
-        Motion::Trajectory(TrajectoryRequest {
-            times_s: times[1..].to_vec(),
-            waypoints: route[1..]
-                .iter()
-                .map(|s| names.iter().cloned().zip(self.suite.flatten(s)).collect())
-                .collect(),
-            override_collision: false,
-        })
+            .collect()
     }
 
     /// True while "Move to target"'s route is being checked.
@@ -115,21 +121,33 @@ impl CArmPanel {
         }
     }
 
-    /// Sends a checked route through the interlocks (unless a hold came up meanwhile).
-    pub(super) fn send_route(&mut self, check: RouteCheck, done: Result<CheckedMotion, String>) {
-        let RouteCheck {
-            order,
-            route,
-            start_distance_m,
-            ..
-        } = check;
-        self.last_route = Some((order, route));
+    /// Sends a checked route through the interlocks (unless a hold came up meanwhile). A route
+    /// the check refused is not sent: its refusal is shown, with where it would meet the room.
+    pub(super) fn send_route(&mut self, check: RouteCheck, done: Result<Checked, String>) {
+        let (planned, start_distance_m) = (check.planned.clone(), check.start_distance_m);
+        drop(check);
+        let (way, done) = match done {
+            Ok(Checked {
+                motion,
+                taken,
+                others_tried,
+            }) => ((taken, others_tried), Ok(motion)),
+            Err(why) => ((None, 0), Err(why)),
+        };
+        let (taken, others_tried) = way;
+        let way_sent = taken.as_ref().unwrap_or(&planned);
+        self.last_route = Some((way_sent.order, way_sent.route.clone()));
         if let Some(why) = &self.hold {
             self.status = MoveStatus::Refused(format!("Not sent: {why}"));
             return;
         }
         let refusal = done.as_ref().ok().and_then(|c| c.refusal().cloned());
-        let sent = done.and_then(|c| self.driver.send_checked(c).map_err(|e| e.to_string()));
+        let sent = match (done, &refusal) {
+            (Err(why), _) => Err(why),
+            // Refused as checked: nothing to send (sending would only check it again).
+            (Ok(_), Some(r)) => Err(DriverError::Collision(r.reason.clone()).to_string()),
+            (Ok(c), None) => self.driver.send_checked(c).map_err(|e| e.to_string()),
+        };
         match sent {
             Ok(id) => {
                 self.console_stop = false;
@@ -139,43 +157,182 @@ impl CArmPanel {
                 };
                 self.move_sent_at = Some(std::time::Instant::now());
                 self.moved_s = 0.0;
+                if let Some(way) = taken {
+                    self.said.push((
+                        Severity::Info,
+                        format!(
+                            "The planned way to the target ({}) would meet the room as the cameras see it: the C-arm goes another way the collision check clears, {}",
+                            approach::describe_way(&planned),
+                            approach::describe_way(&way)
+                        ),
+                    ));
+                    self.plan = Some(Ok(way));
+                }
             }
-            Err(why) => {
-                // Shown only when the refusal stands as checked (the driver may have checked
-                // again).
-                let located = refusal.filter(|r| why.ends_with(&r.reason));
+            Err(mut why) => {
+                if others_tried > 0 {
+                    why.push_str(&format!(
+                        " None of the {others_tried} other ways to this target (other approaches, other orders of motion) is clear either."
+                    ));
+                }
+                // Where the planned way would meet the room.
                 self.status = MoveStatus::Refused(why);
-                self.show_where(located);
+                self.show_where(refusal);
             }
         }
     }
+
+    /// While "Move to target"'s check runs: how many of the other ways have been checked (the
+    /// one being checked counted) and how many there are, once the planned way was refused.
+    pub fn other_ways_checked(&self) -> Option<(usize, usize)> {
+        let c = self.checking.as_ref()?;
+        let (k, n) = (
+            c.progress.tried.load(Ordering::Relaxed),
+            c.progress.of.load(Ordering::Relaxed),
+        );
+        (n > 0).then_some((k, n))
+    }
+}
+
+/// The driver's motion for a route: one move when all joints go together, else a trajectory
+/// through the route's waypoints, each leg at a share of the joints' speeds (`velocity`, in the
+/// suite's order).
+fn motion_for(suite: &Suite, velocity: &[f64], order: Order, route: &[SuiteState]) -> Motion {
+    let names = suite.joint_names();
+    if order == Order::Together {
+        let to = route.last().map(|s| suite.flatten(s)).unwrap_or_default();
+        return Motion::Move(MoveRequest {
+            targets: names.into_iter().zip(to).collect(),
+            override_collision: false,
+        });
+    }
+    let times = approach::leg_times(route, velocity, approach::LEG_VELOCITY_SHARE);
+    Motion::Trajectory(TrajectoryRequest {
+        times_s: times[1..].to_vec(),
+        waypoints: route[1..]
+            .iter()
+            .map(|s| names.iter().cloned().zip(suite.flatten(s)).collect())
+            .collect(),
+        override_collision: false,
+    })
+}
+
+/// What the check needs to look for another way to the target when the planned one is refused.
+struct Search {
+    suite: Arc<Suite>,
+    clearance: Arc<TableClearance>,
+    /// The target, in the room frame with the table where it stands.
+    target: Point3<f64>,
+    protocol: Protocol,
+    preparer: Preparer,
+    velocity: Vec<f64>,
+}
+
+impl Search {
+    /// Checks the other ways to the target in turn; the first the check clears, with how many
+    /// were checked, or `None` with how many there were. Stops early when `cancelled`.
+    fn run(
+        &self,
+        planned: &ClearPlan,
+        progress: &Progress,
+    ) -> (Option<(ClearPlan, CheckedMotion)>, usize) {
+        let from = self.suite.unflatten(self.preparer.start());
+        let ways = approach::other_ways(
+            &self.suite,
+            &self.clearance,
+            &from,
+            self.target,
+            &self.protocol,
+            &PlanOptions::default(),
+            planned,
+        );
+        progress.of.store(ways.len(), Ordering::Relaxed);
+        for (k, way) in ways.into_iter().enumerate() {
+            if progress.cancelled.load(Ordering::Relaxed) {
+                return (None, k);
+            }
+            progress.tried.store(k + 1, Ordering::Relaxed);
+            let motion = motion_for(&self.suite, &self.velocity, way.order, &way.route);
+            let Ok(pending) = self.preparer.prepare(motion) else {
+                continue;
+            };
+            let checked = pending.run();
+            if checked.refusal().is_none() {
+                return (Some((way, checked)), k + 1);
+            }
+        }
+        (None, progress.of.load(Ordering::Relaxed))
+    }
+}
+
+/// A route check's outcome: the motion to send (or the planned one's refusal), and the way
+/// taken when it is not the planned one.
+pub(super) struct Checked {
+    /// The checked motion: the way taken, or the planned way when none is clear.
+    pub motion: CheckedMotion,
+    /// The other way taken, when the planned one was refused and this one is clear.
+    pub taken: Option<ClearPlan>,
+    /// How many other ways were checked.
+    pub others_tried: usize,
+}
+
+/// How far the search for another way has come, shared with its thread.
+#[derive(Default)]
+struct Progress {
+    tried: AtomicUsize,
+    of: AtomicUsize,
+    cancelled: AtomicBool,
 }
 
 /// A route being checked, with what the panel needs to send it.
 pub(super) struct RouteCheck {
-    job: Job<CheckedMotion>,
-    /// The route's order of motion.
-    pub order: Order,
-    /// Its waypoints, from the state it starts at.
-    pub route: Vec<SuiteState>,
+    job: Job<Checked>,
+    progress: Arc<Progress>,
+    /// The planned way.
+    pub planned: ClearPlan,
     /// The isocenter's distance from the target when "Move to target" was pressed, metres.
     pub start_distance_m: f64,
 }
 
 impl RouteCheck {
-    /// Starts the check of `pending` on its own thread.
-    pub fn spawn(
+    /// Starts the check of `pending` (the planned way) on its own thread, and when the room
+    /// refuses it (a collision, located), the other ways `search` finds.
+    fn spawn(
         pending: PendingCheck,
-        order: Order,
-        route: Vec<SuiteState>,
+        planned: ClearPlan,
+        search: Option<Search>,
         start_distance_m: f64,
     ) -> Result<Self, String> {
-        let job = Job::spawn("route-check", move || pending.run())
-            .map_err(|e| format!("the route check could not be started: {e}"))?;
+        let progress = Arc::new(Progress::default());
+        let (shared, way) = (progress.clone(), planned.clone());
+        let job = Job::spawn("route-check", move || {
+            let motion = pending.run();
+            let collides = motion.refusal().is_some_and(|r| !r.cells_m.is_empty());
+            match search.filter(|_| collides) {
+                Some(search) => match search.run(&way, &shared) {
+                    (Some((taken, checked)), n) => Checked {
+                        motion: checked,
+                        taken: Some(taken),
+                        others_tried: n,
+                    },
+                    (None, n) => Checked {
+                        motion,
+                        taken: None,
+                        others_tried: n,
+                    },
+                },
+                None => Checked {
+                    motion,
+                    taken: None,
+                    others_tried: 0,
+                },
+            }
+        })
+        .map_err(|e| format!("the route check could not be started: {e}"))?;
         Ok(Self {
             job,
-            order,
-            route,
+            progress,
+            planned,
             start_distance_m,
         })
     }
@@ -185,14 +342,21 @@ impl RouteCheck {
         self.job.ready()
     }
 
-    /// The checked motion, once the check is done.
-    pub fn poll(&mut self) -> Option<Result<CheckedMotion, String>> {
+    /// The outcome, once the check is done.
+    pub fn poll(&mut self) -> Option<Result<Checked, String>> {
         Some(self.job.take()?.map_err(|_| ENDED.into()))
     }
 
-    /// Waits for the checked motion.
-    pub fn wait(&mut self) -> Result<CheckedMotion, String> {
+    /// Waits for the outcome.
+    pub fn wait(&mut self) -> Result<Checked, String> {
         self.job.wait().map_err(|_| ENDED.into())
+    }
+}
+
+impl Drop for RouteCheck {
+    /// A check dropped (Stop pressed, the panel reset) checks no further ways.
+    fn drop(&mut self) {
+        self.progress.cancelled.store(true, Ordering::Relaxed);
     }
 }
 

@@ -140,9 +140,15 @@ impl CArmPanel {
             }
             MoveStatus::Checking => {
                 // Wrapped: a line that does not wrap would widen the side panel for good.
+                let text = match self.other_ways_checked() {
+                    Some((k, n)) => format!(
+                        "The planned way would meet the room: checking another way to the target ({k} of {n}); nothing moves yet"
+                    ),
+                    None => "Checking the route against the room; nothing moves yet".to_owned(),
+                };
                 ui.horizontal_wrapped(|ui| {
                     ui.spinner();
-                    ui.label("Checking the route against the room; nothing moves yet");
+                    ui.label(text);
                 });
             }
             MoveStatus::Idle => {}

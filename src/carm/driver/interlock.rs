@@ -120,6 +120,55 @@ impl CheckedMotion {
     }
 }
 
+/// The state, the joint limits and the collision hook as [`Interlocked::preparer`] took them:
+/// motions resolved against it can be checked on another thread, one after another (the
+/// console's search for another way to a target). A check made from it is sent as checked only
+/// while the C-arm and the table still stand where it was taken.
+#[derive(Clone)]
+pub struct Preparer {
+    start: Vec<f64>,
+    limits: Vec<JointLimit>,
+    hook: Option<Arc<dyn CollisionHook>>,
+}
+
+impl std::fmt::Debug for Preparer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Preparer")
+            .field("start", &self.start)
+            .field("hook", &self.hook.is_some())
+            .finish()
+    }
+}
+
+impl Preparer {
+    /// The joint positions taken, in the driver's order.
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// Resolves a motion against the state taken (its joint limits) and returns its collision
+    /// check; the check's age counts from now.
+    pub fn prepare(&self, motion: Motion) -> Result<PendingCheck, DriverError> {
+        let mut path = vec![self.start.clone()];
+        match &motion {
+            Motion::Move(m) => path.push(resolve_targets(&self.limits, &self.start, &m.targets)?),
+            Motion::Trajectory(t) => {
+                for w in &t.waypoints {
+                    let prev = path.last().map_or(&self.start, |p| p);
+                    let next = resolve_targets(&self.limits, prev, w)?;
+                    path.push(next);
+                }
+            }
+        }
+        Ok(PendingCheck {
+            motion,
+            path,
+            hook: self.hook.clone(),
+            started: Instant::now(),
+        })
+    }
+}
+
 /// A driver with the safety interlocks in front of it.
 pub struct Interlocked {
     inner: Box<dyn CArmDriver>,
@@ -146,25 +195,18 @@ impl Interlocked {
     /// Resolves a motion against the state now (the joint limits, a link that is down) and
     /// returns its collision check, to run on any thread.
     pub fn prepare(&self, motion: Motion) -> Result<PendingCheck, DriverError> {
+        self.preparer()?.prepare(motion)
+    }
+
+    /// The state now, the joint limits and the collision hook, to resolve motions against on
+    /// another thread ([`Preparer::prepare`]); `Err` when the link is down.
+    pub fn preparer(&self) -> Result<Preparer, DriverError> {
         let state = self.inner.state();
         link_up(&state)?;
-        let limits = self.inner.joints();
-        let mut path = vec![state.positions.clone()];
-        match &motion {
-            Motion::Move(m) => path.push(resolve_targets(limits, &state.positions, &m.targets)?),
-            Motion::Trajectory(t) => {
-                for w in &t.waypoints {
-                    let prev = path.last().map_or(&state.positions, |p| p);
-                    let next = resolve_targets(limits, prev, w)?;
-                    path.push(next);
-                }
-            }
-        }
-        Ok(PendingCheck {
-            motion,
-            path,
+        Ok(Preparer {
+            start: state.positions,
+            limits: self.inner.joints().to_vec(),
             hook: self.hook.clone(),
-            started: Instant::now(),
         })
     }
 

@@ -18,7 +18,7 @@ pub mod server;
 pub mod sim;
 pub mod wire;
 
-pub use interlock::{CheckedMotion, Interlocked, Motion, PendingCheck};
+pub use interlock::{CheckedMotion, Interlocked, Motion, PendingCheck, Preparer};
 
 use std::sync::mpsc::Receiver;
 
