@@ -137,6 +137,24 @@ fn the_console_moves_the_c_arm_first_and_arrives_on_the_groin() {
         let s = panel.state();
         if carm_when_the_table_starts.is_none() && off(&s.table, &start.table) > 1e-4 {
             carm_when_the_table_starts = Some(off(&s.carm, &route[1].carm));
+            // The C-arm stands where it ends; the target, on the table, is still the table's
+            // travel away, and the panel counts it.
+            let to_go = panel.distance_to_target().unwrap();
+            // (The built-in table's joints are all prismatic: metres.)
+            let travel = route[2]
+                .table
+                .iter()
+                .zip(&route[0].table)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            // (Measured: 55.3 of 58.8 cm, the table's first step taken.)
+            assert!(
+                to_go > 0.9 * travel && to_go <= travel + 1e-3,
+                "{:.1} cm to go, the table's travel {:.1} cm",
+                to_go * 100.0,
+                travel * 100.0
+            );
         }
         if panel.status == MoveStatus::Arrived {
             break;

@@ -1053,7 +1053,7 @@ fn the_move_check_agrees_with_the_truth(
     seed: u64,
     roi: &str,
     snapshot: Option<(&str, &mut egui_kittest::SnapshotResults)>,
-) -> (MoveStatus, autocbct::vtr::approach::Order) {
+) -> (MoveStatus, autocbct::vtr::approach::Order, Option<String>) {
     let mut h = console_on_seed(scenario, seed);
     wait_for_the_patient_model(&mut h, "the patient model");
     h.get_by_label(roi).click();
@@ -1076,6 +1076,7 @@ fn the_move_check_agrees_with_the_truth(
     }
     let panel = h.state_mut().carm_panel().unwrap();
     let status = panel.status.clone();
+    let another = panel.went_another_way().map(str::to_owned);
     let (order, route) = panel.last_route.clone().expect("a route was tried");
     let s = autocbct::sim::Scenario::by_name_or_path(scenario).unwrap();
     let sim = autocbct::sim::SimulatedSuite::new(s, seed).unwrap();
@@ -1110,7 +1111,7 @@ fn the_move_check_agrees_with_the_truth(
         }
         other => panic!("{scenario}: the move to {roi} ended as {other:?}"),
     }
-    (status, order)
+    (status, order, another)
 }
 
 /// A refusal shows where: the cells met are drawn red and the C-arm and the table as a ghost
@@ -1185,7 +1186,8 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
         .unwrap()
         .seed;
     let mut results = egui_kittest::SnapshotResults::new();
-    let (sent, _) = the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest", None);
+    let (sent, _, _) =
+        the_move_check_agrees_with_the_truth("staff-walkthrough", staff, "Chest", None);
     assert!(
         matches!(sent, MoveStatus::Moving { .. } | MoveStatus::Arrived),
         "{sent:?}"
@@ -1194,7 +1196,7 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
         .unwrap()
         .seed;
     // The refusal says what is in the way and what to do: `screenshots/flow-refused-drape.png`.
-    let (refused, _) = the_move_check_agrees_with_the_truth(
+    let (refused, _, _) = the_move_check_agrees_with_the_truth(
         "draped",
         draped,
         "Head top",
@@ -1205,7 +1207,7 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
         "{refused:?}"
     );
     // The panel says how the C comes in and in what order: `screenshots/flow-turned-approach.png`.
-    let (turned, order) = the_move_check_agrees_with_the_truth(
+    let (turned, order, _) = the_move_check_agrees_with_the_truth(
         "staff-walkthrough",
         1001,
         "Right femoral artery",
@@ -1216,5 +1218,30 @@ fn the_collision_check_of_a_move_agrees_with_the_truth_of_its_path() {
         "{turned:?}"
     );
     assert_eq!(order, autocbct::vtr::approach::Order::CArmFirst);
+    results.unwrap();
+}
+
+/// When the room as the cameras see it refuses the planned way, the console checks the other
+/// ways to the target and sends the first the check clears, and says which
+/// (`screenshots/flow-other-way.png`): on draped seed 1004 the planned way to the right femoral
+/// artery sweeps the C through the drape at the table's side.
+#[test]
+fn when_the_planned_way_is_refused_the_console_goes_another_way_it_clears() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let mut results = egui_kittest::SnapshotResults::new();
+    let (status, order, another) = the_move_check_agrees_with_the_truth(
+        "draped",
+        1004,
+        "Right femoral artery",
+        Some(("flow-other-way", &mut results)),
+    );
+    eprintln!("{status:?} {order:?}, the planned way: {another:?}");
+    assert!(
+        matches!(status, MoveStatus::Moving { .. } | MoveStatus::Arrived),
+        "{status:?}"
+    );
+    assert!(another.is_some(), "the move went the planned way");
     results.unwrap();
 }

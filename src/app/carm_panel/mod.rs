@@ -149,6 +149,9 @@ pub struct CArmPanel {
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
     /// The route being checked before it is sent.
     checking: Option<RouteCheck>,
+    /// The last move sent went another way than the planned one, whose way would have met the
+    /// room: the planned way, in the panel's words.
+    went_another_way: Option<String>,
     /// Where the refused (or stopped) move would have met the room, with the status it was
     /// shown for (it stands while that does), and whether the 3D view shows it yet.
     refused_at: Option<(Refusal, MoveStatus)>,
@@ -211,6 +214,7 @@ impl CArmPanel {
             scan_seen_running: None,
             hook: None,
             checking: None,
+            went_another_way: None,
             refused_at: None,
             // Drawn on the first tick: clears what a panel before this one showed.
             refusal_drawn: false,
@@ -362,11 +366,13 @@ impl CArmPanel {
         }
     }
 
-    /// The isocenter's distance from the target now, metres.
+    /// The isocenter's distance from the target now, metres (`None` without a plan to it): the
+    /// target where the table has it now, since it rides the table. On a route that moves the
+    /// C-arm first, the table's travel still to come counts (measured against where the plan
+    /// puts the target at the end, it read "0 mm to go" while the table had 24 cm to go).
     pub fn distance_to_target(&self) -> Option<f64> {
-        let plan = &self.clear_plan()?.plan;
-        // The target moves with the table: compare with where the plan put it.
-        Some((self.isocenter()? - plan.target_after).norm())
+        self.clear_plan()?;
+        Some((self.isocenter()? - self.target_room()?).norm())
     }
 
     /// Commands joints directly (service use and scripted tests); the interlocks apply.

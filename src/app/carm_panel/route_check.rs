@@ -38,6 +38,7 @@ impl CArmPanel {
             return;
         }
         self.replan();
+        self.went_another_way = None;
         if let Some(why) = &self.hold {
             self.status = MoveStatus::Refused(format!("Not sent: {why}"));
             return;
@@ -135,6 +136,7 @@ impl CArmPanel {
             Err(why) => ((None, 0), Err(why)),
         };
         let (taken, others_tried) = way;
+        let rerouted = taken.is_some();
         let way_sent = taken.as_ref().unwrap_or(&planned);
         self.last_route = Some((way_sent.order, way_sent.route.clone()));
         if let Some(why) = &self.hold {
@@ -166,11 +168,13 @@ impl CArmPanel {
                             approach::describe_way(&way)
                         ),
                     ));
+                    self.went_another_way = Some(approach::describe_way(&planned));
                     self.plan = Some(Ok(way));
                 }
             }
             Err(mut why) => {
-                if others_tried > 0 {
+                // (When another way was taken, the driver refused it for its own reason.)
+                if others_tried > 0 && !rerouted {
                     why.push_str(&format!(
                         " None of the {others_tried} other ways to this target (other approaches, other orders of motion) is clear either."
                     ));
@@ -180,6 +184,12 @@ impl CArmPanel {
                 self.show_where(refusal);
             }
         }
+    }
+
+    /// When the last move sent went another way than the planned one (whose way would have met
+    /// the room): the planned way, in the panel's words.
+    pub fn went_another_way(&self) -> Option<&str> {
+        self.went_another_way.as_deref()
     }
 
     /// While "Move to target"'s check runs: how many of the other ways have been checked (the

@@ -110,6 +110,14 @@ impl CArmPanel {
                 {
                     ui.label(egui::RichText::new(format!("Moving {}", order.describe())).weak());
                 }
+                if let Some(planned) = self.went_another_way() {
+                    ui.colored_label(
+                        egui::Color32::from_rgb(230, 180, 60),
+                        format!(
+                            "Another way than planned: the planned one ({planned}) would meet the room as the cameras see it"
+                        ),
+                    );
+                }
             }
             MoveStatus::Arrived => {
                 let d = self.distance_to_target().unwrap_or(0.0);
