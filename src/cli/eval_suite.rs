@@ -184,9 +184,9 @@ pub fn run(args: &SuiteArgs) -> anyhow::Result<()> {
 
 /// The start pose: the scenario's, with the table offset and the propeller turned, with the
 /// offsets it was made with. A start past a joint's limit, or with the C-arm touching the table
-/// or anything else (the table raised 5 cm and slid 10 cm toward the stand puts its head end in
-/// the C's arc in one lab run of five), is no room to measure in: the propeller's turn alone
-/// is tried, then the scenario's own start.
+/// or anything else (the table raised 5 cm and slid 10 cm toward the stand put its head end in
+/// the C's arc on 17–25 of 100 lab-head seeds: `examples/start_contact.rs`), is no room to
+/// measure in: the propeller's turn alone is tried, then the scenario's own start.
 fn start_state(sim: &SimulatedSuite, spec: &RunSpec) -> (SuiteState, (f64, f64), f64) {
     let suite = &sim.suite;
     let offset = |table: (f64, f64), propeller_deg: f64| {
