@@ -94,6 +94,66 @@ pub fn camera_watch(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<Benc
     Ok(Some(r))
 }
 
+/// What a refusal costs when no way to the target is clear: the check of the planned way and
+/// of each other way "Move to target" then tries (`approach::other_ways`), one after another as
+/// the console's route check runs them, on the draped scenario's groin, where every way sweeps
+/// the C through the drape at the table's side (the truth's ROI as the target, the console's
+/// collision cloud of the first frameset).
+pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<BenchResult>> {
+    let name = "move-search-draped-rf";
+    if !wanted(name) {
+        return Ok(None);
+    }
+    let s = autocbct::sim::Scenario::by_name_or_path("draped")?;
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let suite = &sim.suite;
+    let start = sim.initial_state.clone();
+    let (fs, truth) = sim.frame(0, &start);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
+    let clearance = TableClearance::new(suite);
+    let config = VtrConfig::default();
+    let proto = Protocol::by_name(&protocol::builtin_dir(), "femoral-dsa")?;
+    let t = truth
+        .rois
+        .get("femoral_artery_right")
+        .context("the scenario's truth has no femoral_artery_right")?;
+    let target = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let opts = PlanOptions::default();
+    let planned = approach::plan_clear(suite, &clearance, &start, target, &proto, &opts)
+        .context("planning the move to the groin")?;
+    // The way the search ends on: 0 the planned one, k the k-th other way, none.
+    let mut cleared: Option<usize> = None;
+    let mut ways = 0;
+    let r = bench::measure(
+        name,
+        "refused: the planned way's check, then other_ways and each one's check",
+        None,
+        Duration::from_secs(10),
+        3,
+        || {
+            let check = |route: &[autocbct::carm::SuiteState]| {
+                autocbct::vtr::hook::check_path(&cloud, suite, route, &config)
+                    .is_ok_and(|r| r.verdict == autocbct::vtr::Verdict::Clear)
+            };
+            if check(&planned.route) {
+                cleared = Some(0);
+                return;
+            }
+            let others =
+                approach::other_ways(suite, &clearance, &start, target, &proto, &opts, &planned);
+            ways = others.len();
+            // As the console: the first way the check clears ends the search.
+            cleared = others.iter().position(|w| check(&w.route)).map(|k| k + 1);
+        },
+    );
+    let ended = cleared.map_or_else(|| "none clear".to_owned(), |k| format!("way {k} clear"));
+    println!("{}   ({ways} other ways; {ended})", r.row());
+    Ok(Some(r))
+}
+
 /// The targets timed: the ROI, its protocol, and the benchmark's name.
 const TARGETS: [(&str, &str, &str); 3] = [
     ("femoral_artery_right", "femoral-dsa", "rf"),
