@@ -343,3 +343,101 @@ fn truth_hits_at(sim: &SimulatedSuite, route: &[SuiteState], margin_m: f64) -> V
     }
     out
 }
+
+/// A collision hook that refuses every path, located, each check held until the test lets it
+/// end, and that counts the checks begun.
+struct HeldRefusals {
+    begun: std::sync::atomic::AtomicUsize,
+    release: std::sync::Mutex<std::sync::mpsc::Receiver<()>>,
+}
+
+impl autocbct::carm::driver::CollisionHook for HeldRefusals {
+    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String> {
+        self.check_trajectory_located(&[from.to_vec(), to.to_vec()])
+            .map_err(|r| r.reason)
+    }
+
+    fn check_trajectory(&self, waypoints: &[Vec<f64>]) -> Result<(), String> {
+        self.check_trajectory_located(waypoints)
+            .map_err(|r| r.reason)
+    }
+
+    fn check_trajectory_located(
+        &self,
+        _waypoints: &[Vec<f64>],
+    ) -> Result<(), autocbct::carm::driver::Refusal> {
+        self.begun.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        // Held until the test sends, or drops the sender.
+        let _ = self.release.lock().unwrap().recv();
+        Err(autocbct::carm::driver::Refusal {
+            reason: "something is in the way".into(),
+            cells_m: vec![[0.0, 0.0, 1.0]],
+            cell_m: [0.01; 3],
+            contact: None,
+        })
+    }
+}
+
+/// While the console looks for another way it says how far it has come; Stop then sends
+/// nothing, and no further way is checked.
+#[test]
+fn stop_during_the_search_for_another_way_sends_nothing_and_ends_it() {
+    use std::sync::atomic::Ordering;
+    let sim = lab_head();
+    let start = sim.initial_state.clone();
+    let (_, truth) = sim.frame(0, &start);
+    let mut panel = CArmPanel::with_state(sim.suite.clone(), start.clone());
+    let (let_go, release) = std::sync::mpsc::channel();
+    let hook = std::sync::Arc::new(HeldRefusals {
+        begun: 0.into(),
+        release: std::sync::Mutex::new(release),
+    });
+    panel.set_collision_hook(Some(hook.clone()));
+    let t = truth.rois["radial_artery_right"];
+    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let room_from_table = sim.suite.patient_surface(&sim.suite.pose(&start)).unwrap();
+    panel.set_target(Some(Target {
+        label: "Right radial artery".into(),
+        position,
+        on_table: Some(room_from_table.inverse_transform_point(&position)),
+        protocol: "wrist-dsa".into(),
+    }));
+    panel.move_to_target();
+    assert_eq!(panel.status, MoveStatus::Checking);
+    let wait_for = |n: usize| {
+        let t0 = std::time::Instant::now();
+        while hook.begun.load(Ordering::SeqCst) < n {
+            assert!(t0.elapsed().as_secs() < 60, "check {n} never began");
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    };
+    wait_for(1);
+    assert_eq!(panel.other_ways_checked(), None, "the planned way first");
+    // The planned way refused: the first other way's check begins.
+    let_go.send(()).unwrap();
+    wait_for(2);
+    let (k, n) = panel.other_ways_checked().expect("searching");
+    assert_eq!(k, 1);
+    assert!(
+        n >= 2,
+        "{n} other ways: too few to see the search end early"
+    );
+    panel.stop();
+    assert!(
+        matches!(&panel.status, MoveStatus::Stopped(why) if why.contains("before the move was sent")),
+        "{:?}",
+        panel.status
+    );
+    // The held check ends; the search has been dropped and checks no further way.
+    drop(let_go);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(hook.begun.load(Ordering::SeqCst), 2);
+    let mut scene = Scene::default();
+    panel.tick(0.1, &mut scene);
+    assert!(!panel.is_moving());
+    assert!(
+        matches!(panel.status, MoveStatus::Stopped(_)),
+        "{:?}",
+        panel.status
+    );
+}
