@@ -16,6 +16,25 @@ fn truth_hits(sim: &SimulatedSuite, route: &[SuiteState]) -> Vec<String> {
     truth_hits_at(sim, route, 0.02)
 }
 
+/// The true position of `roi` on `sim` at `start` as the panel's target (with its place on the
+/// table top, so that it rides the table).
+fn true_target(
+    sim: &SimulatedSuite,
+    start: &SuiteState,
+    rois: &std::collections::BTreeMap<String, [f64; 3]>,
+    (roi, label, protocol): (&str, &str, &str),
+) -> Target {
+    let t = rois[roi];
+    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let room_from_table = sim.suite.patient_surface(&sim.suite.pose(start)).unwrap();
+    Target {
+        label: label.into(),
+        position,
+        on_table: Some(room_from_table.inverse_transform_point(&position)),
+        protocol: protocol.into(),
+    }
+}
+
 fn lab_head() -> SimulatedSuite {
     let s = Scenario::by_name_or_path("lab-head").unwrap();
     let seed = s.seed;
@@ -97,16 +116,16 @@ fn the_console_moves_the_c_arm_first_and_arrives_on_the_groin() {
     let (_, truth) = sim.frame(0, &start);
     let mut panel = CArmPanel::with_state(sim.suite.clone(), start.clone());
     panel.protocol = "femoral-dsa".into();
-    let t = truth.rois["femoral_artery_right"];
-    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
-    let suite = panel.suite().clone();
-    let room_from_table = suite.patient_surface(&suite.pose(&start)).unwrap();
-    panel.set_target(Some(Target {
-        label: "Right femoral artery".into(),
-        position,
-        on_table: Some(room_from_table.inverse_transform_point(&position)),
-        protocol: "femoral-dsa".into(),
-    }));
+    panel.set_target(Some(true_target(
+        &sim,
+        &start,
+        &truth.rois,
+        (
+            "femoral_artery_right",
+            "Right femoral artery",
+            "femoral-dsa",
+        ),
+    )));
     assert!(
         panel.approach_note().is_some_and(|n| n.contains("turned")),
         "{:?}",
@@ -241,15 +260,12 @@ fn console_on(sim: &SimulatedSuite, roi: &str, protocol: &str, label: &str) -> C
         autocbct::vtr::hook::VtrHook::new(sim.suite.clone(), autocbct::vtr::VtrConfig::default());
     *slot.write().unwrap() = Some(cloud);
     panel.set_collision_hook(Some(std::sync::Arc::new(hook)));
-    let t = truth.rois[roi];
-    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
-    let room_from_table = sim.suite.patient_surface(&sim.suite.pose(&start)).unwrap();
-    panel.set_target(Some(Target {
-        label: label.into(),
-        position,
-        on_table: Some(room_from_table.inverse_transform_point(&position)),
-        protocol: protocol.into(),
-    }));
+    panel.set_target(Some(true_target(
+        sim,
+        &start,
+        &truth.rois,
+        (roi, label, protocol),
+    )));
     panel
 }
 
@@ -393,15 +409,12 @@ fn stop_during_the_search_for_another_way_sends_nothing_and_ends_it() {
         release: std::sync::Mutex::new(release),
     });
     panel.set_collision_hook(Some(hook.clone()));
-    let t = truth.rois["radial_artery_right"];
-    let position = nalgebra::Point3::new(t[0], t[1], t[2]);
-    let room_from_table = sim.suite.patient_surface(&sim.suite.pose(&start)).unwrap();
-    panel.set_target(Some(Target {
-        label: "Right radial artery".into(),
-        position,
-        on_table: Some(room_from_table.inverse_transform_point(&position)),
-        protocol: "wrist-dsa".into(),
-    }));
+    panel.set_target(Some(true_target(
+        &sim,
+        &start,
+        &truth.rois,
+        ("radial_artery_right", "Right radial artery", "wrist-dsa"),
+    )));
     panel.move_to_target();
     assert_eq!(panel.status, MoveStatus::Checking);
     let wait_for = |n: usize| {

@@ -94,6 +94,25 @@ pub fn camera_watch(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<Benc
     Ok(Some(r))
 }
 
+/// A scenario at its own seed, the truth of its first frameset and the console's collision
+/// cloud of it.
+fn first_frameset(
+    scenario: &str,
+) -> anyhow::Result<(
+    autocbct::sim::SimulatedSuite,
+    autocbct::sim::truth::GroundTruth,
+    std::sync::Arc<autocbct::cloud::PointCloud>,
+)> {
+    let s = autocbct::sim::Scenario::by_name_or_path(scenario)?;
+    let seed = s.seed;
+    let sim =
+        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let (fs, truth) = sim.frame(0, &sim.initial_state);
+    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
+    let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
+    Ok((sim, truth, cloud))
+}
+
 /// What a refusal costs when no way to the target is clear: the check of the planned way and
 /// of each other way "Move to target" then tries (`approach::other_ways`), one after another as
 /// the console's route check runs them, on the draped scenario's groin, where every way sweeps
@@ -104,15 +123,9 @@ pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<BenchResul
     if !wanted(name) {
         return Ok(None);
     }
-    let s = autocbct::sim::Scenario::by_name_or_path("draped")?;
-    let seed = s.seed;
-    let sim =
-        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let (sim, truth, cloud) = first_frameset("draped")?;
     let suite = &sim.suite;
     let start = sim.initial_state.clone();
-    let (fs, truth) = sim.frame(0, &start);
-    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
-    let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
     let clearance = TableClearance::new(suite);
     let config = VtrConfig::default();
     let proto = Protocol::by_name(&protocol::builtin_dir(), "femoral-dsa")?;
@@ -178,15 +191,9 @@ pub fn moves(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
     if !names.iter().any(|n| wanted(n)) {
         return Ok(Vec::new());
     }
-    let s = autocbct::sim::Scenario::by_name_or_path("lab-head")?;
-    let seed = s.seed;
-    let sim =
-        autocbct::sim::SimulatedSuite::new(s, seed).context("building the simulated suite")?;
+    let (sim, truth, cloud) = first_frameset("lab-head")?;
     let suite = &sim.suite;
     let start = sim.initial_state.clone();
-    let (fs, truth) = sim.frame(0, &start);
-    let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
-    let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
     let clearance = TableClearance::new(suite);
     let config = VtrConfig::default();
     let dir = protocol::builtin_dir();
