@@ -38,6 +38,10 @@ pub struct MoveCheck {
     /// The hook refused the planned way and cleared another way to the target, which the move
     /// took (the truth is then that way's).
     pub other_way: bool,
+    /// The truth's smallest distance from the C-arm to any obstacle over the way taken, metres;
+    /// `None` when nothing comes within the margin plus 10 cm (farther pairs are not measured).
+    /// For a colliding way, the smallest over its legs up to the first that collides.
+    pub truth_clearance_m: Option<f64>,
 }
 
 /// What the truth has the C-arm meet first on a path.
@@ -93,9 +97,13 @@ pub fn check(
     // The truth leg by leg; the first obstacle met is the earliest hit of the first leg that
     // hits anything.
     let mut first_hit: Option<String> = None;
+    let mut truth_clearance_m: Option<f64> = None;
     for w in made.windows(2) {
         let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
         let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
+        for d in truth.obstacles.iter().filter_map(|o| o.min_distance_m) {
+            truth_clearance_m = Some(truth_clearance_m.map_or(d, |m| m.min(d)));
+        }
         first_hit = truth
             .obstacles
             .iter()
@@ -118,6 +126,7 @@ pub fn check(
         said: seen.regions.first().filter(|_| refused).map(|g| g.what),
         first: first_hit.as_deref().map(Met::of),
         other_way: taken.is_some(),
+        truth_clearance_m,
     };
     Ok((check, taken))
 }
@@ -251,6 +260,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
             )?;
         }
     }
+    refused_while_clear(md, r, names)?;
     if all[5] > 0 {
         writeln!(
             md,
@@ -259,6 +269,60 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
         )?;
     }
     Ok(())
+}
+
+/// The moves refused while their path is clear in the truth, with how near the truth has the
+/// C-arm come to anything on the way: a refusal a few millimetres past the margin is the check's
+/// allowance for depth noise; one with centimetres to spare is a detour for nothing.
+fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result {
+    let mut these: Vec<(Option<f64>, String)> = Vec::new();
+    for run in &r.runs {
+        for (k, m) in run.moves.iter().enumerate() {
+            if let Some(m) = m.as_ref().filter(|m| m.refused && !m.truly_hit) {
+                let target = names.get(k).map_or("?", |n| short_name(n));
+                these.push((
+                    m.truth_clearance_m,
+                    format!("{} {} {target}", run.scenario, run.seed),
+                ));
+            }
+        }
+    }
+    if these.is_empty() {
+        return Ok(());
+    }
+    // The nearest first; those beyond the truth's measured range last.
+    these.sort_by(|a, b| match (a.0, b.0) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (Some(_), None) => std::cmp::Ordering::Less,
+        (None, Some(_)) => std::cmp::Ordering::Greater,
+        (None, None) => a.1.cmp(&b.1),
+    });
+    let margin_cm = f64::from(VtrConfig::default().margin_m) * 100.0;
+    let listed: Vec<String> = these
+        .iter()
+        .map(|(d, run)| match d {
+            Some(d) => format!("{:.1} cm ({run})", d * 100.0),
+            None => format!("more than {:.0} cm ({run})", margin_cm + 10.0),
+        })
+        .collect();
+    let near = these
+        .iter()
+        .filter(|(d, _)| d.is_some_and(|d| d * 100.0 < margin_cm + 1.0))
+        .count();
+    writeln!(
+        md,
+        "- The {} moves refused while clear in the truth, and how near the truth has the C-arm come to anything on the way (the margin is {margin_cm:.0} cm; the check counts a point of the cloud within the margin plus 5 mm, for depth noise, and the truth of a move leaves out the staff): {}. {near} of them within 1 cm of the margin.\n",
+        these.len(),
+        listed.join(", ")
+    )
+}
+
+/// A target's short name in the report's lists: its abbreviation in brackets when it has one
+/// ("right radial artery (RW)" gives "RW").
+fn short_name(name: &str) -> &str {
+    name.rsplit_once('(')
+        .and_then(|(_, rest)| rest.strip_suffix(')'))
+        .unwrap_or(name)
 }
 
 #[cfg(test)]
@@ -279,5 +343,52 @@ mod tests {
             m(false, false),
         ];
         assert_eq!(counts(checks.iter()), [4, 2, 2, 1, 1, 1]);
+    }
+
+    #[test]
+    fn the_refusals_while_clear_are_listed_nearest_first() {
+        use super::super::eval_report::RunResult;
+        let m = |refused, truly_hit, d: Option<f64>| {
+            Some(MoveCheck {
+                refused,
+                truly_hit,
+                truth_clearance_m: d,
+                ..MoveCheck::default()
+            })
+        };
+        let run = |seed, moves| RunResult {
+            scenario: "lab-head".into(),
+            seed,
+            moves,
+            ..RunResult::default()
+        };
+        let r = Report {
+            suite: "lab".into(),
+            runs: vec![
+                run(1, [m(true, false, None), m(true, true, Some(0.01)), None]),
+                run(2, [None, m(false, false, Some(0.05)), m(true, false, Some(0.023))]),
+                run(3, [m(true, false, Some(0.061)), None, None]),
+            ],
+            suite_runs: 3,
+            seed: 1,
+            wall_s: 1.0,
+        };
+        let names = ["right femoral artery (RF)", "right radial artery (RW)", "head top"];
+        let mut md = String::new();
+        refused_while_clear(&mut md, &r, &names).unwrap();
+        assert!(md.contains("The 3 moves refused while clear"), "{md}");
+        assert!(
+            md.contains(
+                "2.3 cm (lab-head 2 head top), 6.1 cm (lab-head 3 RF), more than 12 cm (lab-head 1 RF). 1 of them within 1 cm of the margin."
+            ),
+            "{md}"
+        );
+        let mut none = String::new();
+        let clear = Report {
+            runs: vec![run(4, [m(true, true, Some(0.0)), None, None])],
+            ..r
+        };
+        refused_while_clear(&mut none, &clear, &names).unwrap();
+        assert!(none.is_empty());
     }
 }

@@ -14,7 +14,8 @@
 //! ms; the truth's smallest clearance of the sweep, cm, empty beyond 12 cm); the radial
 //! artery's error for each variant of the ablation; and per target, whether the collision hook
 //! refused the move (no way to the target clear), whether the way taken collides in the truth,
-//! and whether the move went another way than the planned one.
+//! whether the move went another way than the planned one, and the truth's smallest clearance
+//! on that way (cm, empty beyond 12 cm).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -93,13 +94,14 @@ fn row(run: &RunResult) -> String {
             Some(m) => {
                 let _ = write!(
                     line,
-                    ",{},{},{}",
+                    ",{},{},{},{}",
                     u8::from(m.refused),
                     u8::from(m.truly_hit),
-                    u8::from(m.other_way)
+                    u8::from(m.other_way),
+                    cm(m.truth_clearance_m)
                 );
             }
-            None => line.push_str(",,,"),
+            None => line.push_str(",,,,"),
         }
     }
     line
@@ -107,10 +109,12 @@ fn row(run: &RunResult) -> String {
 
 /// The move check's columns, after the ablation's: per target, the hook refused the move (no
 /// way to the target clear), the way taken (or the planned one, refused) collides in the truth,
-/// and the move went another way than the planned one.
+/// the move went another way than the planned one, and the truth's smallest clearance of the
+/// C-arm on that way (cm, empty beyond 12 cm).
 const MOVE_COLUMNS: &str = ",rf_move_refused,rf_move_truly_hit,rf_move_other_way,\
-rw_move_refused,rw_move_truly_hit,rw_move_other_way,\
-head_top_move_refused,head_top_move_truly_hit,head_top_move_other_way";
+rf_move_truth_clearance_cm,rw_move_refused,rw_move_truly_hit,rw_move_other_way,\
+rw_move_truth_clearance_cm,head_top_move_refused,head_top_move_truly_hit,\
+head_top_move_other_way,head_top_move_truth_clearance_cm";
 
 /// An ablation variant's name as a column name: ASCII letters, digits and underscores only
 /// ("without the auxiliary scores (ρ, v)" becomes `without_the_auxiliary_scores_rho_v`), so that
@@ -176,6 +180,7 @@ mod tests {
         });
         run.moves[1] = Some(super::super::eval_moves::MoveCheck {
             refused: true,
+            truth_clearance_m: Some(0.0456),
             ..Default::default()
         });
         let r = Report {
@@ -188,7 +193,7 @@ mod tests {
         let text = csv(&r);
         let lines: Vec<&str> = text.lines().collect();
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 22 + ABLATION.len() - 1 + 9);
+        assert_eq!(columns, 22 + ABLATION.len() - 1 + 12);
         assert!(
             lines[0]
                 .split(',')
@@ -200,7 +205,7 @@ mod tests {
             lines[0]
                 .contains(",rw_error_xy_cm_without_the_part_crops_forearms_head,rf_move_refused,")
         );
-        assert!(lines[0].ends_with(",head_top_move_truly_hit,head_top_move_other_way"));
+        assert!(lines[0].ends_with(",head_top_move_other_way,head_top_move_truth_clearance_cm"));
         assert_eq!(lines.len(), 3);
         for l in &lines[1..] {
             assert_eq!(l.split(',').count(), columns, "{l}");
@@ -216,9 +221,9 @@ mod tests {
             "no head target"
         );
         assert_eq!(
-            &cells[columns - 9..],
-            ["", "", "", "1", "0", "0", "", "", ""],
-            "the radial artery's move refused, its path clear, no other way taken"
+            &cells[columns - 12..],
+            ["", "", "", "", "1", "0", "0", "4.56", "", "", "", ""],
+            "the radial artery's move refused, its path clear (4.56 cm in the truth), no other way taken"
         );
     }
 }
