@@ -366,14 +366,25 @@ mod tests {
             suite: "lab".into(),
             runs: vec![
                 run(1, [m(true, false, None), m(true, true, Some(0.01)), None]),
-                run(2, [None, m(false, false, Some(0.05)), m(true, false, Some(0.023))]),
+                run(
+                    2,
+                    [
+                        None,
+                        m(false, false, Some(0.05)),
+                        m(true, false, Some(0.023)),
+                    ],
+                ),
                 run(3, [m(true, false, Some(0.061)), None, None]),
             ],
             suite_runs: 3,
             seed: 1,
             wall_s: 1.0,
         };
-        let names = ["right femoral artery (RF)", "right radial artery (RW)", "head top"];
+        let names = [
+            "right femoral artery (RF)",
+            "right radial artery (RW)",
+            "head top",
+        ];
         let mut md = String::new();
         refused_while_clear(&mut md, &r, &names).unwrap();
         assert!(md.contains("The 3 moves refused while clear"), "{md}");

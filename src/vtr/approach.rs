@@ -91,40 +91,19 @@ pub fn plan_clear(
             clear_of_table: true,
         });
     }
-    let mut best: Option<(f64, ClearPlan)> = None;
-    for yaw in APPROACH_YAWS_DEG.iter().map(|d| d.to_radians()) {
-        let opts = PlanOptions {
-            approach_yaw_rad: yaw,
-            ..opts.clone()
-        };
-        let Ok(p) = plan(suite, current, target, protocol, &opts) else {
-            continue;
-        };
-        if !pose_clear(&p) {
-            continue;
-        }
-        for order in ORDERS {
-            let route = order.waypoints(current, &p.state);
-            let d = clearance
-                .route_distance_m(suite, &route, GOOD_ENOUGH_M)
-                .unwrap_or(GOOD_ENOUGH_M);
-            if d > TABLE_CLEARANCE_M && best.as_ref().is_none_or(|(b, _)| d > *b) {
-                best = Some((
-                    d,
-                    ClearPlan {
-                        plan: p.clone(),
-                        approach_yaw_rad: yaw,
-                        order,
-                        route,
-                        clear_of_table: true,
-                    },
-                ));
-            }
-        }
-        if best.as_ref().is_some_and(|(d, _)| *d >= GOOD_ENOUGH_M) {
-            break;
-        }
-    }
+    let ways = clear_ways(
+        (suite, clearance, current, target, protocol, opts),
+        APPROACH_YAWS_DEG.iter().map(|d| d.to_radians()),
+        TABLE_CLEARANCE_M,
+        |ways| ways.iter().any(|(d, _)| *d >= GOOD_ENOUGH_M),
+    );
+    // The farthest from the table; among equals, the first tried.
+    let best = ways
+        .into_iter()
+        .fold(None, |best: Option<(f64, ClearPlan)>, w| match best {
+            Some(b) if b.0 >= w.0 => Some(b),
+            _ => Some(w),
+        });
     Ok(best.map(|(_, c)| c).unwrap_or_else(|| ClearPlan {
         route: Order::Together.waypoints(current, &head.state),
         plan: head,
@@ -161,8 +140,48 @@ pub fn other_ways(
     opts: &PlanOptions,
     planned: &ClearPlan,
 ) -> Vec<ClearPlan> {
-    let mut ways: Vec<(f64, ClearPlan)> = Vec::new();
-    for yaw in std::iter::once(0.0).chain(APPROACH_YAWS_DEG.iter().map(|d| d.to_radians())) {
+    let yaws = std::iter::once(0.0).chain(APPROACH_YAWS_DEG.iter().map(|d| d.to_radians()));
+    let mut ways = clear_ways(
+        (suite, clearance, current, target, protocol, opts),
+        yaws,
+        OTHER_WAY_TABLE_CLEARANCE_M,
+        |_| false,
+    );
+    ways.retain(|(_, w)| {
+        !(w.approach_yaw_rad == planned.approach_yaw_rad && w.order == planned.order)
+    });
+    // Stable: among equals, the order tried.
+    ways.sort_by(|a, b| b.0.total_cmp(&a.0));
+    ways.into_iter()
+        .take(MAX_OTHER_WAYS)
+        .map(|(_, w)| w)
+        .collect()
+}
+
+/// What a way is planned from: the suite, the table's model, the state now, the target, the
+/// protocol and the planner's options.
+type WayInputs<'a> = (
+    &'a Suite,
+    &'a TableClearance,
+    &'a SuiteState,
+    Point3<f64>,
+    &'a Protocol,
+    &'a PlanOptions,
+);
+
+/// The ways to the target for each approach of `yaws_rad` in turn and each order of motion
+/// whose pose and whole route keep the C-arm more than `min_m` from the table's model, each
+/// with its route's distance from the model (measured up to [`GOOD_ENOUGH_M`]), in the order
+/// tried. After each approach, `enough` is asked with the ways so far: true ends the search.
+/// [`plan_clear`] and [`other_ways`] differ only in what they keep of these.
+fn clear_ways(
+    (suite, clearance, current, target, protocol, opts): WayInputs<'_>,
+    yaws_rad: impl IntoIterator<Item = f64>,
+    min_m: f64,
+    enough: impl Fn(&[(f64, ClearPlan)]) -> bool,
+) -> Vec<(f64, ClearPlan)> {
+    let mut ways = Vec::new();
+    for yaw in yaws_rad {
         let opts = PlanOptions {
             approach_yaw_rad: yaw,
             ..opts.clone()
@@ -171,20 +190,17 @@ pub fn other_ways(
             continue;
         };
         if clearance
-            .distance_m(suite, &p.state, OTHER_WAY_TABLE_CLEARANCE_M)
-            .is_some_and(|d| d <= OTHER_WAY_TABLE_CLEARANCE_M)
+            .distance_m(suite, &p.state, min_m)
+            .is_some_and(|d| d <= min_m)
         {
             continue;
         }
         for order in ORDERS {
-            if yaw == planned.approach_yaw_rad && order == planned.order {
-                continue;
-            }
             let route = order.waypoints(current, &p.state);
             let d = clearance
                 .route_distance_m(suite, &route, GOOD_ENOUGH_M)
                 .unwrap_or(GOOD_ENOUGH_M);
-            if d > OTHER_WAY_TABLE_CLEARANCE_M {
+            if d > min_m {
                 ways.push((
                     d,
                     ClearPlan {
@@ -197,13 +213,11 @@ pub fn other_ways(
                 ));
             }
         }
+        if enough(&ways) {
+            break;
+        }
     }
-    // Stable: among equals, the order tried.
-    ways.sort_by(|a, b| b.0.total_cmp(&a.0));
-    ways.into_iter()
-        .take(MAX_OTHER_WAYS)
-        .map(|(_, w)| w)
-        .collect()
+    ways
 }
 
 /// How the console says a way: its approach and its order of motion.
