@@ -551,9 +551,13 @@ impl ConsoleApp {
                     format!("Scan {} started (run {id})", o.protocol),
                 );
             }
-            Err(e) => self
-                .status
-                .push(Severity::Error, format!("The scan was refused: {e}")),
+            Err(e) => self.status.push(
+                Severity::Error,
+                format!(
+                    "The scan was refused: {}",
+                    super::motion_log::plain_reason(&e.to_string())
+                ),
+            ),
         }
     }
 }

@@ -31,6 +31,16 @@ fn the(label: Option<&str>) -> String {
     }
 }
 
+/// A refusal's reason without the lead that says it was refused or not sent ("move refused: ",
+/// "Not sent: "), for a message that says so itself: "The move to the head top was refused:
+/// move refused: ..." said it twice.
+pub(super) fn plain_reason(why: &str) -> &str {
+    ["move refused: ", "Not sent: "]
+        .iter()
+        .find_map(|lead| why.strip_prefix(lead))
+        .unwrap_or(why)
+}
+
 impl MotionLog {
     /// The message for the move's status `status`, when it changed since the last call;
     /// `target` is the target's label.
@@ -74,7 +84,7 @@ impl MotionLog {
             )),
             MoveStatus::Refused(why) => Some((
                 Severity::Warning,
-                format!("The move to {to} was refused: {why}"),
+                format!("The move to {to} was refused: {}", plain_reason(why)),
             )),
             MoveStatus::OffTarget(why) => Some((
                 Severity::Warning,
@@ -164,7 +174,15 @@ mod tests {
             log.change(&MoveStatus::Refused("Not sent: the table".into()), None)
                 .unwrap()
                 .1,
-            "The move to the target was refused: Not sent: the table"
+            "The move to the target was refused: the table"
+        );
+        assert_eq!(
+            plain_reason("move refused: the way would meet the room. An object ..."),
+            "the way would meet the room. An object ..."
+        );
+        assert_eq!(
+            plain_reason("the target is out of reach"),
+            "the target is out of reach"
         );
     }
 

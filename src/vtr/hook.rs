@@ -68,7 +68,7 @@ impl CollisionHook for VtrHook {
             .map_err(|e| Refusal::because(format!("the path cannot be checked: {e}")))?;
         match r.verdict {
             Verdict::Clear => Ok(()),
-            Verdict::Collision => Err(located(&r, "the path collides: ")),
+            Verdict::Collision => Err(located(&r, "the way would meet the room. ")),
         }
     }
 }

@@ -19,8 +19,8 @@ use nalgebra::Point3;
 use super::{CArmPanel, MoveStatus};
 use crate::app::status::Severity;
 use crate::carm::driver::{
-    CArmDriver, CheckedMotion, DriverError, JointLimit, Motion, MoveRequest, PendingCheck,
-    Preparer, TrajectoryRequest,
+    CArmDriver, CheckedMotion, JointLimit, Motion, MoveRequest, PendingCheck, Preparer,
+    TrajectoryRequest,
 };
 use crate::carm::plan::PlanOptions;
 use crate::carm::protocol::Protocol;
@@ -147,7 +147,7 @@ impl CArmPanel {
         let sent = match (done, &refusal) {
             (Err(why), _) => Err(why),
             // Refused as checked: nothing to send (sending would only check it again).
-            (Ok(_), Some(r)) => Err(DriverError::Collision(r.reason.clone()).to_string()),
+            (Ok(_), Some(r)) => Err(format!("Not sent: {}", r.reason)),
             (Ok(c), None) => self.driver.send_checked(c).map_err(|e| e.to_string()),
         };
         match sent {

@@ -322,7 +322,11 @@ fn a_refusal_says_where_the_path_meets_the_room_and_where_the_c_arm_is_then() {
     let r = hook
         .check_trajectory_located(&[f.clone(), t.clone()])
         .expect_err("the block is in the detector's way");
-    assert!(r.reason.starts_with("the path collides"), "{}", r.reason);
+    assert!(
+        r.reason.starts_with("the way would meet the room. "),
+        "{}",
+        r.reason
+    );
     // The cells met lie on the block.
     let cell = glam::Vec3::from(r.cell_m).length();
     assert!(r.cells_m.len() >= 10, "{} cells", r.cells_m.len());
