@@ -518,9 +518,52 @@ impl autocbct::carm::driver::CollisionHook for GatedHook {
     }
 }
 
+/// A collision hook that refuses the first path it is given (the planned way), with where it
+/// would meet the room, and holds every later one (the other ways) at its gate.
+#[derive(Default)]
+struct RefusesThePlannedWay {
+    checks: std::sync::atomic::AtomicUsize,
+    gate: GatedHook,
+}
+
+impl autocbct::carm::driver::CollisionHook for RefusesThePlannedWay {
+    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String> {
+        self.check_trajectory_located(&[from.to_vec(), to.to_vec()])
+            .map_err(|r| r.reason)
+    }
+
+    fn check_trajectory(&self, waypoints: &[Vec<f64>]) -> Result<(), String> {
+        self.check_trajectory_located(waypoints)
+            .map_err(|r| r.reason)
+    }
+
+    fn check_trajectory_located(
+        &self,
+        waypoints: &[Vec<f64>],
+    ) -> Result<(), autocbct::carm::driver::Refusal> {
+        let k = self
+            .checks
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if k == 0 {
+            return Err(autocbct::carm::driver::Refusal {
+                reason: "An object is in the way".into(),
+                cells_m: vec![[0.0, 0.0, 1.0]],
+                cell_m: [0.01; 3],
+                contact: None,
+            });
+        }
+        let (from, to) = (&waypoints[0], &waypoints[waypoints.len() - 1]);
+        self.gate
+            .check_path(from, to)
+            .map_err(autocbct::carm::driver::Refusal::because)
+    }
+}
+
 /// "Move to target" checks the route on a background thread: meanwhile the console keeps
 /// drawing the cameras and says the route is being checked, nothing moves, and Stop drops the
-/// move before it is sent. Pressed again, the move goes once the check passes.
+/// move before it is sent. When the room refuses the planned way, it says how far its search
+/// for another way has come, and Stop drops that too, even if the way then clears. Pressed
+/// again, the move goes once the check passes.
 #[test]
 fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
     if !common::gpu_available("workflow") || !ort_available() {
@@ -596,6 +639,67 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
         start,
         "the C-arm and the table stayed where they were"
     );
+
+    // The room refuses the planned way: the console checks the other ways one by one and says
+    // how far it has come; nothing moves meanwhile.
+    let refusing = std::sync::Arc::new(RefusesThePlannedWay::default());
+    h.state_mut()
+        .carm_panel()
+        .unwrap()
+        .set_collision_hook(Some(refusing.clone()));
+    h.state_mut().live().unwrap().play();
+    h.get_by_label("Move to target").click();
+    step_until(
+        &mut h,
+        "the search for another way",
+        Duration::from_secs(60),
+        |app| app.carm_panel().unwrap().other_ways_checked().is_some(),
+    );
+    let (k, n) = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .other_ways_checked()
+        .unwrap();
+    eprintln!("checking other way {k} of {n}");
+    assert_eq!(k, 1, "the first other way is being checked");
+    let index = frameset(h.state_mut()).unwrap();
+    hold_frame(&mut h, index);
+    h.run_steps(2);
+    h.get_by_label(&format!(
+        "The planned way would meet the room: checking another way to the target (1 of {n}); nothing moves yet"
+    ));
+    assert!(!h.state_mut().carm_panel().unwrap().is_moving());
+    let (states, details) = h.state_mut().workflow_states();
+    assert_eq!(states[2], StepState::Busy);
+    assert!(
+        details[2].contains(&format!("checking another way (1 of {n})")),
+        "{}",
+        details[2]
+    );
+    h.snapshot_options("flow-checking-other-way", &live_console_tolerance());
+    results.extend_harness(&mut h);
+    // Stop, then the way being checked clears: the search was dropped, so it is not sent.
+    h.get_by_label("Stop").click();
+    h.run_steps(1);
+    refusing.gate.open();
+    h.run_steps(5);
+    std::thread::sleep(Duration::from_millis(200));
+    h.run_steps(5);
+    let c = h.state_mut().carm_panel().unwrap();
+    assert!(
+        matches!(&c.status, MoveStatus::Stopped(why) if why.contains("before the move was sent")),
+        "{:?}",
+        c.status
+    );
+    assert!(!c.is_checking() && !c.is_moving());
+    assert_eq!(c.state(), start, "nothing moved");
+    assert_eq!(
+        refusing.checks.load(std::sync::atomic::Ordering::SeqCst),
+        2,
+        "the planned way and the one other way Stop came during"
+    );
+    c.set_collision_hook(Some(gate.clone()));
 
     // Pressed again, with the source playing (held this long, it holds the move), the (now
     // open) check passes and the move is sent.
@@ -1102,7 +1206,10 @@ fn the_move_check_agrees_with_the_truth(
             "{scenario}: the move to {roi} was sent, but its path hits {truly_hit:?}"
         ),
         MoveStatus::Refused(why) => {
-            assert!(why.contains("the path collides"), "{scenario}: {why}");
+            assert!(
+                why.starts_with("Not sent: the way would meet the room. "),
+                "{scenario}: {why}"
+            );
             assert!(
                 !truly_hit.is_empty(),
                 "{scenario}: the move to {roi} was refused ({why}), but its path is clear"

@@ -124,7 +124,12 @@ impl super::ConsoleApp {
             (Some(_), Some(MoveStatus::Moving { .. })) => (StepState::Busy, "moving".into()),
             (Some(_), Some(MoveStatus::Checking)) => (
                 StepState::Busy,
-                "checking the route against the room".into(),
+                match self.carm.as_ref().and_then(|c| c.other_ways_checked()) {
+                    Some((k, n)) => format!(
+                        "the planned way would meet the room: checking another way ({k} of {n})"
+                    ),
+                    None => "checking the route against the room".into(),
+                },
             ),
             (Some(_), Some(MoveStatus::Refused(why))) => (StepState::Blocked(why), String::new()),
             (Some(_), Some(MoveStatus::OffTarget(why))) => (StepState::Blocked(why), String::new()),
