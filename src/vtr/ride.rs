@@ -1,6 +1,8 @@
 //! What rides with the table when it moves: the part of the room cloud over the table top (the
 //! top, the mattress, the patient, arm boards) goes with it, what hangs from the top's long
-//! sides (a drape) is kept where it was seen and carried too, and what lies near the C-arm stays
+//! sides (a drape), and what is beside the table higher than an arm board (a monitor boom, a
+//! person, or a holder on its rail), is kept where it was seen and carried too, and what lies
+//! near the C-arm stays
 //! (the test run subtracts it as the C-arm's own). The collision hook ([`super::hook`]) checks a
 //! table-moving path piece by piece against the cloud ridden to each piece.
 
@@ -51,9 +53,12 @@ fn carried_box(
 
 /// The cloud with the points that ride on the table moved from the table's pose in `from` to
 /// its pose in `to`; points near the C-arm (at `from`) stay. What hangs from the top at its
-/// long sides (down to [`HANGING_BELOW_TOP_M`] below it, up to [`HANGING_REACH_M`] out) is kept
-/// where it was seen and also carried: a drape may go with the table or stand, and the C-arm is
-/// checked against both.
+/// long sides (down to [`HANGING_BELOW_TOP_M`] below it, up to [`HANGING_REACH_M`] out), and
+/// what is over the top higher than the patient reaches ([`OVER_TOP_HEIGHT_M`]), is kept where
+/// it was seen and also carried: a drape may go with the table or stand, and the C-arm is
+/// checked against both. So is what is beside the top and higher than an arm board
+/// ([`BESIDE_TOP_HEIGHT_M`]): a monitor boom or a person beside the table does not ride with
+/// it, and only carried, it would no longer be where it is; a holder on the table's rail does.
 ///
 /// "Near" is within `subtract_margin_m` of the C-arm's surface ([`CArmZone`]): the test run's
 /// subtraction of the C-arm from the cloud, so a point that stays is one the test run then
@@ -108,9 +113,22 @@ pub(super) fn ride(
             }
             let m = moved * q;
             let m = [m.x as f32, m.y as f32, m.z as f32];
+            let beside = l.x.abs() > TOP_HALF_WIDTH_M + BESIDE_TOP_M;
             if l.z > -0.25 {
-                *p = m;
-                None
+                let high = if beside {
+                    BESIDE_TOP_HEIGHT_M
+                } else {
+                    OVER_TOP_HEIGHT_M
+                };
+                if l.z > high {
+                    // Beside the top higher than an arm board, or over it higher than the
+                    // patient: a monitor boom, a lamp or a person may stand or hang there, or a
+                    // holder on the table's rail may carry it; so it is checked both ways.
+                    Some((i, m))
+                } else {
+                    *p = m;
+                    None
+                }
             } else if (TOP_HALF_WIDTH_M..TOP_HALF_WIDTH_M + HANGING_REACH_M).contains(&l.x.abs()) {
                 Some((i, m))
             } else {
@@ -127,6 +145,23 @@ pub(super) fn ride(
     }
     out
 }
+
+/// How far beyond the top's long edges ([`TOP_HALF_WIDTH_M`]) a point is still over the top,
+/// metres (a mattress or an arm that overhangs the edge a little).
+pub const BESIDE_TOP_M: f64 = 0.05;
+
+/// How high over the patient surface what lies beside the top surely rides with the table,
+/// metres: an arm on an arm board and the board itself. Higher, beside the table, is what may
+/// stand or hang there as well as ride on the table's rail, and it is kept where it was seen
+/// and carried too: on cluttered seed 1027 a ceiling-hung monitor boom 0.5 m over the surface
+/// and 0.2 m out from the top's edge was inside the box of what rides, and only carried: the
+/// check of a move with the table travelling saw it where the table took it, and no longer
+/// where it hangs.
+pub const BESIDE_TOP_HEIGHT_M: f64 = 0.25;
+
+/// How high over the patient surface, over the top, the patient and what lies on them reach,
+/// metres; higher, a point is kept where it was seen and carried too, as beside the top.
+pub const OVER_TOP_HEIGHT_M: f64 = 0.45;
 
 /// How far below the table top the part of the cloud that may hang from it reaches, metres
 /// (the built-in table's top is 0.75–0.95 m over the floor: the floor stays out).

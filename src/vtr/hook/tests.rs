@@ -149,6 +149,74 @@ fn what_hangs_from_the_table_is_kept_and_carried() {
     assert_eq!(out.colors[4], [4, 5, 6]);
 }
 
+/// Beside the table, higher than an arm board, a monitor boom or a person is kept where it is
+/// (and carried too: it may be on the table's rail); an arm on its board rides. Over the top,
+/// the patient rides, and what is higher than the patient reaches is kept and carried too.
+#[test]
+fn what_stands_beside_the_table_or_high_over_it_is_kept_where_it_is_and_carried_too() {
+    let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+    let from = suite.home();
+    let mut to = from.clone();
+    let n_carm = from.carm.len();
+    let k = suite
+        .joint_names()
+        .iter()
+        .position(|n| n == "table_longitudinal")
+        .unwrap()
+        - n_carm;
+    to.table[k] -= 0.3;
+    let room_from_table = suite.patient_surface(&suite.pose(&from)).unwrap();
+    let region = crate::detect::PatientRegion::on_surface(room_from_table, true);
+    let mid_y = 0.5 * (region.foot_end_y_m + region.head_end_y_m);
+    let at = |x: f64, z: f64| {
+        let q = room_from_table * nalgebra::Point3::new(x, mid_y, z);
+        [q.x as f32, q.y as f32, q.z as f32]
+    };
+    // Beside the top, 0.48 m out from its middle: 0.5 m over the surface (cluttered seed 1027's
+    // monitor boom) and 0.1 m over it (a hand on an arm board); over the top: 0.2 m (the
+    // patient) and 0.55 m (higher than the patient reaches).
+    let side = TOP_HALF_WIDTH_M + 0.23;
+    let cloud = PointCloud {
+        positions_m: vec![at(-side, 0.5), at(side, 0.1), at(0.0, 0.2), at(0.1, 0.55)],
+        colors: Vec::new(),
+    };
+    let out = ride(&cloud, &suite, &from, &to, None);
+    let s1 = suite.patient_surface(&suite.pose(&to)).unwrap();
+    let carried = |p: [f32; 3]| {
+        let q = s1
+            * room_from_table.inverse()
+            * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        glam::Vec3::new(q.x as f32, q.y as f32, q.z as f32)
+    };
+    let near = |a: [f32; 3], b: glam::Vec3| (glam::Vec3::from(a) - b).length() < 1e-4;
+    let stays = |k: usize| near(out.positions_m[k], glam::Vec3::from(cloud.positions_m[k]));
+    let rides = |k: usize| near(out.positions_m[k], carried(cloud.positions_m[k]));
+    assert_eq!(
+        out.positions_m.len(),
+        6,
+        "two copies: {:?}",
+        out.positions_m
+    );
+    assert!(
+        stays(0),
+        "the monitor boom beside the table is kept where it hangs"
+    );
+    assert!(rides(1), "the hand on its arm board rides");
+    assert!(rides(2), "the patient rides");
+    assert!(
+        stays(3),
+        "what is high over the top is kept where it was seen"
+    );
+    assert!(
+        near(out.positions_m[4], carried(cloud.positions_m[0])),
+        "the monitor boom is carried too"
+    );
+    assert!(
+        near(out.positions_m[5], carried(cloud.positions_m[3])),
+        "and what is high over the top"
+    );
+}
+
 /// Something on the table, out of the C-arm's reach where the cameras saw it, that the
 /// table's travel brings into the C-arm: the check drops what no piece of the path can reach
 /// before it runs them, and must not drop this.
