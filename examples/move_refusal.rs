@@ -55,15 +55,6 @@ fn main() -> anyhow::Result<()> {
         &PlanOptions::default(),
     )?;
     println!("the way: {}", describe_way(&way));
-    if let Some(top) = sim.suite.patient_surface(&sim.suite.pose(&start)) {
-        println!("the patient surface at the start: {top:?}");
-        let region = autocbct::detect::PatientRegion::on_surface(top, true);
-        let q = nalgebra::Point3::new(-0.57, -0.81, 0.32);
-        println!(
-            "(-0.57, -0.81, 0.32) in the table top's frame: {:?}",
-            region.surface(&q)
-        );
-    }
     let config = VtrConfig::default();
     let seen = autocbct::vtr::hook::check_path(&cloud, &sim.suite, &way.route, &config)?;
     println!("hook: {:?}, {} regions", seen.verdict, seen.regions.len());
@@ -136,12 +127,12 @@ fn main() -> anyhow::Result<()> {
         for g in &seen.regions {
             let c = glam::Vec3::from(g.centroid_m);
             let n = cloud.positions_m.len();
-            let from: Vec<glam::Vec3> = ridden
-                .positions_m
+            // Moved in place (the first `n`) from where they were seen; copies are added after.
+            let from: Vec<glam::Vec3> = ridden.positions_m[..n]
                 .iter()
-                .enumerate()
-                .filter(|(_, p)| glam::Vec3::from(**p).distance(c) < 0.1)
-                .map(|(i, _)| glam::Vec3::from(cloud.positions_m[if i < n { i } else { 0 }]))
+                .zip(&cloud.positions_m)
+                .filter(|(p, _)| glam::Vec3::from(**p).distance(c) < 0.1)
+                .map(|(_, seen)| glam::Vec3::from(*seen))
                 .collect();
             let added = ridden
                 .positions_m
@@ -174,7 +165,7 @@ fn main() -> anyhow::Result<()> {
                 println!("    seen between {lo:?} and {hi:?}");
             }
             println!(
-                "  region {} with the table {f:.1} of its way: {} ridden points within 10 cm ({added} hanging copies); seen at {mean:?}",
+                "  region {} with the table {f:.1} of its way: {} carried points within 10 cm, seen at {mean:?}, and {added} carried copies",
                 g.id,
                 from.len()
             );
