@@ -51,7 +51,11 @@ impl CArmPanel {
             ui.label(egui::RichText::new("No target: pick a region on the body map").weak());
         }
         if let Some((ok, text)) = self.reachability() {
-            let c = if ok {
+            // Within the joints' reach, in green; dimmed while the move stands refused, so that
+            // "Reachable" is not read as the answer to "Not sent: ...".
+            let c = if ok && matches!(self.status, MoveStatus::Refused(_)) {
+                ui.visuals().weak_text_color()
+            } else if ok {
                 egui::Color32::from_rgb(110, 200, 120)
             } else {
                 egui::Color32::from_rgb(235, 90, 80)
