@@ -518,6 +518,34 @@ impl autocbct::carm::driver::CollisionHook for GatedHook {
     }
 }
 
+/// Presses Stop while a route check is held at `gate`, then lets the check pass: the move was
+/// dropped before it was sent, nothing is checked or moves any more, and the C-arm and the
+/// table stand at `start`.
+fn stop_then_let_the_check_pass(
+    h: &mut egui_kittest::Harness<'static, ConsoleApp>,
+    gate: &GatedHook,
+    start: &autocbct::carm::SuiteState,
+) {
+    h.get_by_label("Stop").click();
+    h.run_steps(1);
+    gate.open();
+    h.run_steps(5);
+    std::thread::sleep(Duration::from_millis(200));
+    h.run_steps(5);
+    let c = h.state_mut().carm_panel().unwrap();
+    assert!(
+        matches!(&c.status, MoveStatus::Stopped(why) if why.contains("before the move was sent")),
+        "{:?}",
+        c.status
+    );
+    assert!(!c.is_checking() && !c.is_moving());
+    assert_eq!(
+        &c.state(),
+        start,
+        "the C-arm and the table stayed where they were"
+    );
+}
+
 /// A collision hook that refuses the first path it is given (the planned way), with where it
 /// would meet the room, and holds every later one (the other ways) at its gate.
 #[derive(Default)]
@@ -620,25 +648,7 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
 
     // Stop while the route is checked: the move is dropped, and is not sent when the check
     // passes.
-    h.get_by_label("Stop").click();
-    h.run_steps(1);
-    gate.open();
-    h.run_steps(5);
-    std::thread::sleep(Duration::from_millis(200));
-    h.run_steps(5);
-    let c = h.state_mut().carm_panel().unwrap();
-    assert!(
-        matches!(&c.status, MoveStatus::Stopped(why) if why.contains("before the move was sent")),
-        "{:?}",
-        c.status
-    );
-    assert!(!c.is_checking());
-    assert!(!c.is_moving());
-    assert_eq!(
-        c.state(),
-        start,
-        "the C-arm and the table stayed where they were"
-    );
+    stop_then_let_the_check_pass(&mut h, &gate, &start);
 
     // The room refuses the planned way: the console checks the other ways one by one and says
     // how far it has come; nothing moves meanwhile.
@@ -680,20 +690,8 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
     h.snapshot_options("flow-checking-other-way", &live_console_tolerance());
     results.extend_harness(&mut h);
     // Stop, then the way being checked clears: the search was dropped, so it is not sent.
-    h.get_by_label("Stop").click();
-    h.run_steps(1);
-    refusing.gate.open();
-    h.run_steps(5);
-    std::thread::sleep(Duration::from_millis(200));
-    h.run_steps(5);
+    stop_then_let_the_check_pass(&mut h, &refusing.gate, &start);
     let c = h.state_mut().carm_panel().unwrap();
-    assert!(
-        matches!(&c.status, MoveStatus::Stopped(why) if why.contains("before the move was sent")),
-        "{:?}",
-        c.status
-    );
-    assert!(!c.is_checking() && !c.is_moving());
-    assert_eq!(c.state(), start, "nothing moved");
     assert_eq!(
         refusing.checks.load(std::sync::atomic::Ordering::SeqCst),
         2,

@@ -90,28 +90,68 @@ fn the_table_carries_what_lies_on_it_up_to_the_c_arm_and_the_c_arm_stays() {
     assert_eq!(stayed, carm.len(), "the C-arm's surface stays");
 }
 
+/// The table slid 0.3 m from home toward its foot, for the tests of what rides with it.
+struct Slid {
+    suite: Suite,
+    from: SuiteState,
+    to: SuiteState,
+    room_from_table: nalgebra::Isometry3<f64>,
+    room_from_table_slid: nalgebra::Isometry3<f64>,
+    mid_y: f64,
+}
+
+impl Slid {
+    fn new() -> Self {
+        let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+        let from = suite.home();
+        let mut to = from.clone();
+        let k = suite
+            .joint_names()
+            .iter()
+            .position(|n| n == "table_longitudinal")
+            .unwrap()
+            - from.carm.len();
+        to.table[k] -= 0.3;
+        let room_from_table = suite.patient_surface(&suite.pose(&from)).unwrap();
+        let room_from_table_slid = suite.patient_surface(&suite.pose(&to)).unwrap();
+        let region = crate::detect::PatientRegion::on_surface(room_from_table, true);
+        Self {
+            mid_y: 0.5 * (region.foot_end_y_m + region.head_end_y_m),
+            suite,
+            from,
+            to,
+            room_from_table,
+            room_from_table_slid,
+        }
+    }
+
+    /// A point at `x` across and `z` over the patient surface, halfway along the table, where
+    /// the cameras see it before the slide (room frame).
+    fn at(&self, x: f64, z: f64) -> [f32; 3] {
+        let q = self.room_from_table * nalgebra::Point3::new(x, self.mid_y, z);
+        [q.x as f32, q.y as f32, q.z as f32]
+    }
+
+    /// Where the slide carries a point seen at `p`.
+    fn carried(&self, p: [f32; 3]) -> glam::Vec3 {
+        let q = self.room_from_table_slid
+            * self.room_from_table.inverse()
+            * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        glam::Vec3::new(q.x as f32, q.y as f32, q.z as f32)
+    }
+}
+
+/// Two points within 0.1 mm of one another.
+fn near(a: [f32; 3], b: glam::Vec3) -> bool {
+    (glam::Vec3::from(a) - b).length() < 1e-4
+}
+
 /// What hangs at the table's side below its top is kept where it was seen and carried too;
 /// what lies lower (the floor) stays, once.
 #[test]
 fn what_hangs_from_the_table_is_kept_and_carried() {
-    let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
-    let from = suite.home();
-    let mut to = from.clone();
-    let n_carm = from.carm.len();
-    let k = suite
-        .joint_names()
-        .iter()
-        .position(|n| n == "table_longitudinal")
-        .unwrap()
-        - n_carm;
-    to.table[k] -= 0.3;
-    let room_from_table = suite.patient_surface(&suite.pose(&from)).unwrap();
-    let region = crate::detect::PatientRegion::on_surface(room_from_table, true);
-    let mid_y = 0.5 * (region.foot_end_y_m + region.head_end_y_m);
-    let at = |x: f64, z: f64| {
-        let q = room_from_table * nalgebra::Point3::new(x, mid_y, z);
-        [q.x as f32, q.y as f32, q.z as f32]
-    };
+    let slid = Slid::new();
+    let at = |x: f64, z: f64| slid.at(x, z);
     // Beside the top's edge: on the top, hanging 0.4 m below it, and 0.7 m below it (near
     // the floor); under the top's middle, 0.4 m below it (the table's column).
     let side = TOP_HALF_WIDTH_M + 0.05;
@@ -119,15 +159,8 @@ fn what_hangs_from_the_table_is_kept_and_carried() {
         positions_m: vec![at(side, 0.1), at(side, -0.4), at(side, -0.7), at(0.0, -0.4)],
         colors: vec![[1, 2, 3], [4, 5, 6], [7, 8, 9], [10, 11, 12]],
     };
-    let out = ride(&cloud, &suite, &from, &to, None);
-    let s1 = suite.patient_surface(&suite.pose(&to)).unwrap();
-    let carried = |p: [f32; 3]| {
-        let q = s1
-            * room_from_table.inverse()
-            * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        glam::Vec3::new(q.x as f32, q.y as f32, q.z as f32)
-    };
-    let near = |a: [f32; 3], b: glam::Vec3| (glam::Vec3::from(a) - b).length() < 1e-4;
+    let out = ride(&cloud, &slid.suite, &slid.from, &slid.to, None);
+    let carried = |p: [f32; 3]| slid.carried(p);
     assert_eq!(
         out.positions_m.len(),
         5,
@@ -154,24 +187,8 @@ fn what_hangs_from_the_table_is_kept_and_carried() {
 /// the patient rides, and what is higher than the patient reaches is kept and carried too.
 #[test]
 fn what_stands_beside_the_table_or_high_over_it_is_kept_where_it_is_and_carried_too() {
-    let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
-    let from = suite.home();
-    let mut to = from.clone();
-    let n_carm = from.carm.len();
-    let k = suite
-        .joint_names()
-        .iter()
-        .position(|n| n == "table_longitudinal")
-        .unwrap()
-        - n_carm;
-    to.table[k] -= 0.3;
-    let room_from_table = suite.patient_surface(&suite.pose(&from)).unwrap();
-    let region = crate::detect::PatientRegion::on_surface(room_from_table, true);
-    let mid_y = 0.5 * (region.foot_end_y_m + region.head_end_y_m);
-    let at = |x: f64, z: f64| {
-        let q = room_from_table * nalgebra::Point3::new(x, mid_y, z);
-        [q.x as f32, q.y as f32, q.z as f32]
-    };
+    let slid = Slid::new();
+    let at = |x: f64, z: f64| slid.at(x, z);
     // Beside the top, 0.48 m out from its middle: 0.5 m over the surface (cluttered seed 1027's
     // monitor boom) and 0.1 m over it (a hand on an arm board); over the top: 0.2 m (the
     // patient) and 0.55 m (higher than the patient reaches).
@@ -180,15 +197,8 @@ fn what_stands_beside_the_table_or_high_over_it_is_kept_where_it_is_and_carried_
         positions_m: vec![at(-side, 0.5), at(side, 0.1), at(0.0, 0.2), at(0.1, 0.55)],
         colors: Vec::new(),
     };
-    let out = ride(&cloud, &suite, &from, &to, None);
-    let s1 = suite.patient_surface(&suite.pose(&to)).unwrap();
-    let carried = |p: [f32; 3]| {
-        let q = s1
-            * room_from_table.inverse()
-            * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        glam::Vec3::new(q.x as f32, q.y as f32, q.z as f32)
-    };
-    let near = |a: [f32; 3], b: glam::Vec3| (glam::Vec3::from(a) - b).length() < 1e-4;
+    let out = ride(&cloud, &slid.suite, &slid.from, &slid.to, None);
+    let carried = |p: [f32; 3]| slid.carried(p);
     let stays = |k: usize| near(out.positions_m[k], glam::Vec3::from(cloud.positions_m[k]));
     let rides = |k: usize| near(out.positions_m[k], carried(cloud.positions_m[k]));
     assert_eq!(
