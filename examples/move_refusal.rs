@@ -11,6 +11,7 @@ use anyhow::Context as _;
 use autocbct::carm::plan::PlanOptions;
 use autocbct::carm::protocol::{self, Protocol};
 use autocbct::cloud::fuse::{FuseOptions, fuse};
+use autocbct::sim::truth::ObstacleTruth;
 use autocbct::sim::{Scenario, SimulatedSuite};
 use autocbct::vtr::VtrConfig;
 use autocbct::vtr::approach::{self, describe_way};
@@ -86,42 +87,21 @@ fn main() -> anyhow::Result<()> {
             g.id,
             near.len()
         );
-        for o in &truth.obstacles {
-            let inside = near
-                .iter()
-                .filter(|p| {
-                    (0..3).all(|i| {
-                        f64::from(p[i]) >= o.min_m[i] - 0.02 && f64::from(p[i]) <= o.max_m[i] + 0.02
-                    })
-                })
-                .count();
-            if inside > 0 {
-                println!(
-                    "    {inside} in the box of {} ({:?} to {:?})",
-                    o.name, o.min_m, o.max_m
-                );
-            }
-        }
+        print_boxes("", &near, &truth.obstacles);
     }
     // Where the points near each region came from, with the table carried along the way.
+    let last = way.route.last().context("the way has no waypoints")?;
     for k in 0..=10 {
-        let Some(end) = way.route.last() else { break };
         let f = f64::from(k) / 10.0;
-        let mut end = end.clone();
-        for (t, (a, b)) in end.table.iter_mut().zip(
-            start
-                .table
-                .iter()
-                .zip(&way.route[way.route.len() - 1].table),
-        ) {
+        let mut at = last.clone();
+        for (t, (a, b)) in at.table.iter_mut().zip(start.table.iter().zip(&last.table)) {
             *t = a + f * (b - a);
         }
-        let end = &end;
         let ridden = autocbct::vtr::hook::ride_with_table(
             &cloud,
             &sim.suite,
             &start,
-            end,
+            &at,
             config.subtract_margin_m,
         );
         for g in &seen.regions {
@@ -141,23 +121,7 @@ fn main() -> anyhow::Result<()> {
                 .filter(|p| glam::Vec3::from(**p).distance(c) < 0.1)
                 .count();
             let mean = from.iter().copied().sum::<glam::Vec3>() / from.len().max(1) as f32;
-            for o in &truth.obstacles {
-                let inside = from
-                    .iter()
-                    .filter(|p| {
-                        (0..3).all(|i| {
-                            f64::from(p[i]) >= o.min_m[i] - 0.02
-                                && f64::from(p[i]) <= o.max_m[i] + 0.02
-                        })
-                    })
-                    .count();
-                if inside > 0 {
-                    println!(
-                        "    seen: {inside} in the box of {} ({:?} to {:?})",
-                        o.name, o.min_m, o.max_m
-                    );
-                }
-            }
+            print_boxes("seen: ", &from, &truth.obstacles);
             if let (Some(lo), Some(hi)) = (
                 from.iter().copied().reduce(|a, b| a.min(b)),
                 from.iter().copied().reduce(|a, b| a.max(b)),
@@ -185,4 +149,25 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// How many of `points` lie in each true obstacle's box (grown by 2 cm), for those that hold any.
+fn print_boxes(lead: &str, points: &[glam::Vec3], obstacles: &[ObstacleTruth]) {
+    for o in obstacles {
+        let inside = points
+            .iter()
+            .filter(|p| {
+                (0..3).all(|i| {
+                    let v = f64::from(p[i]);
+                    v >= o.min_m[i] - 0.02 && v <= o.max_m[i] + 0.02
+                })
+            })
+            .count();
+        if inside > 0 {
+            println!(
+                "    {lead}{inside} in the box of {} ({:?} to {:?})",
+                o.name, o.min_m, o.max_m
+            );
+        }
+    }
 }

@@ -127,16 +127,14 @@ impl CArmPanel {
     pub(super) fn send_route(&mut self, check: RouteCheck, done: Result<Checked, String>) {
         let (planned, start_distance_m) = (check.planned.clone(), check.start_distance_m);
         drop(check);
-        let (way, done) = match done {
+        let (taken, others_tried, done) = match done {
             Ok(Checked {
                 motion,
                 taken,
                 others_tried,
-            }) => ((taken, others_tried), Ok(motion)),
-            Err(why) => ((None, 0), Err(why)),
+            }) => (taken, others_tried, Ok(motion)),
+            Err(why) => (None, 0, Err(why)),
         };
-        let (taken, others_tried) = way;
-        let rerouted = taken.is_some();
         let way_sent = taken.as_ref().unwrap_or(&planned);
         self.last_route = Some((way_sent.order, way_sent.route.clone()));
         if let Some(why) = &self.hold {
@@ -174,7 +172,7 @@ impl CArmPanel {
             }
             Err(mut why) => {
                 // (When another way was taken, the driver refused it for its own reason.)
-                if others_tried > 0 && !rerouted {
+                if others_tried > 0 && taken.is_none() {
                     why.push_str(&format!(
                         " None of the {others_tried} other ways to this target (other approaches, other orders of motion) is clear either."
                     ));
