@@ -394,15 +394,23 @@ impl autocbct::carm::driver::CollisionHook for HeldRefusals {
     }
 }
 
-/// While the console looks for another way it says how far it has come; Stop then sends
-/// nothing, and no further way is checked.
-#[test]
-fn stop_during_the_search_for_another_way_sends_nothing_and_ends_it() {
-    use std::sync::atomic::Ordering;
+/// A panel on lab-head whose hook refuses every way and holds each check until the test lets
+/// it end (a send on the returned channel; dropping it lets them all end), with "Move to
+/// target" pressed toward the right radial artery.
+fn held_search(
+    budget: Option<std::time::Duration>,
+) -> (
+    CArmPanel,
+    std::sync::Arc<HeldRefusals>,
+    std::sync::mpsc::Sender<()>,
+) {
     let sim = lab_head();
     let start = sim.initial_state.clone();
     let (_, truth) = sim.frame(0, &start);
     let mut panel = CArmPanel::with_state(sim.suite.clone(), start.clone());
+    if let Some(b) = budget {
+        panel.set_other_ways_budget(b);
+    }
     let (let_go, release) = std::sync::mpsc::channel();
     let hook = std::sync::Arc::new(HeldRefusals {
         begun: 0.into(),
@@ -417,18 +425,31 @@ fn stop_during_the_search_for_another_way_sends_nothing_and_ends_it() {
     )));
     panel.move_to_target();
     assert_eq!(panel.status, MoveStatus::Checking);
-    let wait_for = |n: usize| {
+    (panel, hook, let_go)
+}
+
+impl HeldRefusals {
+    /// Waits until `n` checks have begun.
+    fn wait_for(&self, n: usize) {
         let t0 = std::time::Instant::now();
-        while hook.begun.load(Ordering::SeqCst) < n {
+        while self.begun.load(std::sync::atomic::Ordering::SeqCst) < n {
             assert!(t0.elapsed().as_secs() < 60, "check {n} never began");
             std::thread::sleep(std::time::Duration::from_millis(5));
         }
-    };
-    wait_for(1);
+    }
+}
+
+/// While the console looks for another way it says how far it has come; Stop then sends
+/// nothing, and no further way is checked.
+#[test]
+fn stop_during_the_search_for_another_way_sends_nothing_and_ends_it() {
+    use std::sync::atomic::Ordering;
+    let (mut panel, hook, let_go) = held_search(None);
+    hook.wait_for(1);
     assert_eq!(panel.other_ways_checked(), None, "the planned way first");
     // The planned way refused: the first other way's check begins.
     let_go.send(()).unwrap();
-    wait_for(2);
+    hook.wait_for(2);
     let (k, n) = panel.other_ways_checked().expect("searching");
     assert_eq!(k, 1);
     assert!(
@@ -452,5 +473,43 @@ fn stop_during_the_search_for_another_way_sends_nothing_and_ends_it() {
         matches!(panel.status, MoveStatus::Stopped(_)),
         "{:?}",
         panel.status
+    );
+}
+
+/// The search for another way is bounded in time: once its budget is spent it begins no
+/// further way, nothing is sent, and the refusal says how many ways it left unchecked.
+#[test]
+fn the_search_for_another_way_stops_at_its_budget_and_says_what_it_left() {
+    use std::sync::atomic::Ordering;
+    let (mut panel, hook, let_go) = held_search(Some(std::time::Duration::from_millis(200)));
+    hook.wait_for(1);
+    let_go.send(()).unwrap();
+    // The first other way is checked whatever the budget; it is held past the budget.
+    hook.wait_for(2);
+    let (_, n) = panel.other_ways_checked().expect("searching");
+    assert!(n >= 2, "{n} other ways: too few to see the search stop");
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    // Every check now ends at once (were a further way begun, it would be counted).
+    drop(let_go);
+    panel.finish_route_check();
+    assert_eq!(
+        hook.begun.load(Ordering::SeqCst),
+        2,
+        "no way begun after the budget"
+    );
+    assert!(!panel.is_moving());
+    let MoveStatus::Refused(why) = &panel.status else {
+        panic!("{:?}", panel.status);
+    };
+    assert!(
+        why.starts_with("Not sent: something is in the way"),
+        "{why}"
+    );
+    let left = n - 1;
+    assert!(
+        why.contains(&format!(
+            "1 of the {n} other ways to this target (other approaches, other orders of motion) were checked and none is clear; the other {left} were not checked, since the search stops after 0.2 s."
+        )),
+        "{why}"
     );
 }

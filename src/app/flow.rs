@@ -62,9 +62,11 @@ fn same_pose(a: &SuiteState, b: &SuiteState) -> bool {
 }
 
 impl ConsoleApp {
-    /// Installs the collision hook on the C-arm driver (called when a C-arm panel is set up).
+    /// Installs the collision hook on the C-arm driver, and the time the route check may spend
+    /// on other ways (called when a C-arm panel is set up).
     pub(super) fn install_collision_hook(&mut self) {
         if let Some(c) = &mut self.carm {
+            c.set_other_ways_budget(self.other_ways_budget);
             let (hook, slot) = VtrHook::new(c.suite_arc(), VtrConfig::default());
             c.set_collision_hook(Some(Arc::new(hook)));
             self.flow.hook_cloud = Some(slot);

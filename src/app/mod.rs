@@ -60,6 +60,9 @@ pub struct ConsoleOptions {
     pub event_log: Option<PathBuf>,
     /// An external controller to connect to at the start: its address and token.
     pub controller: Option<(String, String)>,
+    /// How long "Move to target" may look for another way when the room refuses the planned
+    /// one ([`carm_panel::OTHER_WAYS_BUDGET`] when none is given).
+    pub other_ways_budget: Option<std::time::Duration>,
 }
 
 /// A point cloud shown in the view, with where it came from.
@@ -90,6 +93,8 @@ pub struct ConsoleApp {
     /// Cameras recalibrated in this session whose new pose is not saved.
     unsaved_poses: Vec<String>,
     messages_open: bool,
+    /// Given to every C-arm panel set up (see [`ConsoleOptions::other_ways_budget`]).
+    other_ways_budget: std::time::Duration,
 }
 
 /// Names of the layers the console manages.
@@ -133,6 +138,9 @@ impl ConsoleApp {
             quit: quit_guard::QuitGuard::default(),
             unsaved_poses: Vec::new(),
             messages_open: false,
+            other_ways_budget: options
+                .other_ways_budget
+                .unwrap_or(carm_panel::OTHER_WAYS_BUDGET),
         };
         if let Some(path) = &options.event_log {
             match event_log::EventLog::open(path) {

@@ -24,37 +24,8 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Parser)]
 #[command(name = "autocbct", version, about, long_about = None)]
 pub struct Cli {
-    /// Open the console showing this PLY point cloud (room frame, metres).
-    #[arg(long, value_name = "FILE", global = true)]
-    cloud: Option<PathBuf>,
-
-    /// The console's source: a shipped scenario of the simulated suite (the default source,
-    /// lab-radial) ...
-    #[arg(long, value_name = "NAME")]
-    scenario: Option<String>,
-
-    /// ... with this seed (the scenario's own when absent) ...
-    #[arg(long)]
-    seed: Option<u64>,
-
-    /// ... or an MCAP recording with calibrated cameras ...
-    #[arg(long, value_name = "FILE", conflicts_with = "scenario")]
-    input: Option<PathBuf>,
-
-    /// ... whose cameras' poses are taken from this calibration (`cameras.toml`, as `autocbct
-    /// calibrate` writes it) when the recording lacks them or holds old ones.
-    #[arg(long, value_name = "FILE", requires = "input")]
-    calib: Option<PathBuf>,
-
-    /// Connect the console to the C-arm controller at this address at the start (the link
-    /// protocol; its token from the environment variable AUTOCBCT_CARM_TOKEN).
-    #[arg(long, value_name = "HOST:PORT")]
-    controller: Option<String>,
-
-    /// The console's event log: every message of the session appended with its UTC time
-    /// (default `$XDG_STATE_HOME/autocbct/events.log`, else `~/.local/state/autocbct/events.log`).
-    #[arg(long, value_name = "FILE")]
-    event_log: Option<PathBuf>,
+    #[command(flatten)]
+    console: console::ConsoleArgs,
 
     #[command(subcommand)]
     command: Option<Command>,
@@ -172,15 +143,7 @@ fn print_detection_noise(noise_px: Option<f64>) {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        None | Some(Command::Console) => console::run(
-            cli.cloud,
-            cli.scenario,
-            cli.seed,
-            cli.input,
-            cli.calib,
-            cli.event_log,
-            cli.controller,
-        ),
+        None | Some(Command::Console) => console::run(cli.console),
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),

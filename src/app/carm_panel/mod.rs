@@ -34,6 +34,7 @@ mod ui;
 /// Seconds a move the controller accepted may go unreported before the panel calls it stopped.
 pub const UNSEEN_MOVE_S: f64 = 2.0;
 
+pub use route_check::OTHER_WAYS_BUDGET;
 use route_check::RouteCheck;
 
 /// The layer of the cells a refused move would meet.
@@ -152,6 +153,9 @@ pub struct CArmPanel {
     /// The last move sent went another way than the planned one, whose way would have met the
     /// room: the planned way, in the panel's words.
     went_another_way: Option<String>,
+    /// How long "Move to target" may look for another way when the room refuses the planned one
+    /// ([`route_check::OTHER_WAYS_BUDGET`] unless set).
+    other_ways_budget: std::time::Duration,
     /// Where the refused (or stopped) move would have met the room, with the status it was
     /// shown for (it stands while that does), and whether the 3D view shows it yet.
     refused_at: Option<(Refusal, MoveStatus)>,
@@ -215,6 +219,7 @@ impl CArmPanel {
             hook: None,
             checking: None,
             went_another_way: None,
+            other_ways_budget: route_check::OTHER_WAYS_BUDGET,
             refused_at: None,
             // Drawn on the first tick: clears what a panel before this one showed.
             refusal_drawn: false,

@@ -9,10 +9,13 @@
 //! the patient, a drape, a pole), the same thread checks the other ways to the target
 //! ([`approach::other_ways`]: other approaches and orders of motion), one after another, and
 //! the first that the check clears is the one sent; the panel says which. Each is checked as the
-//! planned one is, so nothing is sent that the check did not clear.
+//! planned one is, so nothing is sent that the check did not clear. The search is bounded in
+//! time as well as in number ([`OTHER_WAYS_BUDGET`]): after the first other way, no further one
+//! is begun once the budget is spent, and the refusal says how many were left unchecked.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use nalgebra::Point3;
 
@@ -68,6 +71,7 @@ impl CArmPanel {
                 protocol: protocol.clone(),
                 preparer,
                 velocity,
+                budget: self.other_ways_budget,
             }),
             _ => None,
         };
@@ -127,13 +131,13 @@ impl CArmPanel {
     pub(super) fn send_route(&mut self, check: RouteCheck, done: Result<Checked, String>) {
         let (planned, start_distance_m) = (check.planned.clone(), check.start_distance_m);
         drop(check);
-        let (taken, others_tried, done) = match done {
+        let (taken, others, done) = match done {
             Ok(Checked {
                 motion,
                 taken,
-                others_tried,
-            }) => (taken, others_tried, Ok(motion)),
-            Err(why) => (None, 0, Err(why)),
+                others,
+            }) => (taken, others, Ok(motion)),
+            Err(why) => (None, Tried::default(), Err(why)),
         };
         let way_sent = taken.as_ref().unwrap_or(&planned);
         self.last_route = Some((way_sent.order, way_sent.route.clone()));
@@ -172,16 +176,22 @@ impl CArmPanel {
             }
             Err(mut why) => {
                 // (When another way was taken, the driver refused it for its own reason.)
-                if others_tried > 0 && taken.is_none() {
-                    why.push_str(&format!(
-                        " None of the {others_tried} other ways to this target (other approaches, other orders of motion) is clear either."
-                    ));
+                if taken.is_none() {
+                    why.push_str(&others.words());
                 }
                 // Where the planned way would meet the room.
                 self.status = MoveStatus::Refused(why);
                 self.show_where(refusal);
             }
         }
+    }
+
+    /// Sets how long "Move to target" may look for another way when the room refuses the
+    /// planned one: after the first other way, no further one is begun once `budget` has passed
+    /// since the search began (a service engineer's setting for a slower machine or a denser
+    /// room cloud; [`OTHER_WAYS_BUDGET`] by default).
+    pub fn set_other_ways_budget(&mut self, budget: Duration) {
+        self.other_ways_budget = budget;
     }
 
     /// When the last move sent went another way than the planned one (whose way would have met
@@ -234,16 +244,21 @@ struct Search {
     protocol: Protocol,
     preparer: Preparer,
     velocity: Vec<f64>,
+    /// No other way is begun after the first once this much time has passed since the search
+    /// began.
+    budget: Duration,
 }
 
 impl Search {
     /// Checks the other ways to the target in turn; the first the check clears, with how many
-    /// were checked, or `None` with how many there were. Stops early when `cancelled`.
+    /// were checked, or `None` with how many there were. Stops early when `cancelled`, and
+    /// begins no way after the first once the budget is spent.
     fn run(
         &self,
         planned: &ClearPlan,
         progress: &Progress,
-    ) -> (Option<(ClearPlan, CheckedMotion)>, usize) {
+    ) -> (Option<(ClearPlan, CheckedMotion)>, Tried) {
+        let began = Instant::now();
         let from = self.suite.unflatten(self.preparer.start());
         let ways = approach::other_ways(
             &self.suite,
@@ -254,11 +269,21 @@ impl Search {
             &PlanOptions::default(),
             planned,
         );
+        let mut tried = Tried {
+            checked: 0,
+            of: ways.len(),
+            stopped_after: None,
+        };
         progress.of.store(ways.len(), Ordering::Relaxed);
         for (k, way) in ways.into_iter().enumerate() {
             if progress.cancelled.load(Ordering::Relaxed) {
-                return (None, k);
+                return (None, tried);
             }
+            if k > 0 && began.elapsed() > self.budget {
+                tried.stopped_after = Some(self.budget);
+                return (None, tried);
+            }
+            tried.checked = k + 1;
             progress.tried.store(k + 1, Ordering::Relaxed);
             let motion = motion_for(&self.suite, &self.velocity, way.order, &way.route);
             let Ok(pending) = self.preparer.prepare(motion) else {
@@ -266,10 +291,56 @@ impl Search {
             };
             let checked = pending.run();
             if checked.refusal().is_none() {
-                return (Some((way, checked)), k + 1);
+                return (Some((way, checked)), tried);
             }
         }
-        (None, progress.of.load(Ordering::Relaxed))
+        (None, tried)
+    }
+}
+
+/// How long the search for another way may go on: no way after the first is begun once this
+/// much time has passed since the search began (a way's check takes 0.1–1.6 s in a release build
+/// on a 2-core machine, so the 6 ways fit in it there; a slower machine or a denser cloud is
+/// told how many were left unchecked rather than kept waiting).
+pub const OTHER_WAYS_BUDGET: Duration = Duration::from_secs(8);
+
+/// How far the search for another way went.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Tried {
+    /// How many other ways were checked.
+    pub checked: usize,
+    /// How many other ways there were.
+    pub of: usize,
+    /// Set when the search stopped at its time budget, before it had checked them all.
+    pub stopped_after: Option<Duration>,
+}
+
+impl Tried {
+    /// What a refusal adds about the other ways (nothing when none was checked).
+    fn words(&self) -> String {
+        match (self.checked, self.stopped_after) {
+            (0, _) => String::new(),
+            (k, Some(budget)) => format!(
+                " {k} of the {} other ways to this target (other approaches, other orders of motion) were checked and none is clear; the other {} were not checked, since the search stops after {} s.",
+                self.of,
+                self.of - k,
+                seconds(budget)
+            ),
+            (k, None) => format!(
+                " None of the {k} other ways to this target (other approaches, other orders of motion) is clear either."
+            ),
+        }
+    }
+}
+
+/// A duration in seconds as the panel says it: whole seconds without a decimal ("8"), else
+/// to a tenth ("0.2").
+fn seconds(d: Duration) -> String {
+    let s = d.as_secs_f64();
+    if s.fract() == 0.0 {
+        format!("{s:.0}")
+    } else {
+        format!("{s:.1}")
     }
 }
 
@@ -280,8 +351,8 @@ pub(super) struct Checked {
     pub motion: CheckedMotion,
     /// The other way taken, when the planned one was refused and this one is clear.
     pub taken: Option<ClearPlan>,
-    /// How many other ways were checked.
-    pub others_tried: usize,
+    /// How far the search for another way went.
+    pub others: Tried,
 }
 
 /// How far the search for another way has come, shared with its thread.
@@ -318,21 +389,21 @@ impl RouteCheck {
             let collides = motion.refusal().is_some_and(|r| !r.cells_m.is_empty());
             match search.filter(|_| collides) {
                 Some(search) => match search.run(&way, &shared) {
-                    (Some((taken, checked)), n) => Checked {
+                    (Some((taken, checked)), others) => Checked {
                         motion: checked,
                         taken: Some(taken),
-                        others_tried: n,
+                        others,
                     },
-                    (None, n) => Checked {
+                    (None, others) => Checked {
                         motion,
                         taken: None,
-                        others_tried: n,
+                        others,
                     },
                 },
                 None => Checked {
                     motion,
                     taken: None,
-                    others_tried: 0,
+                    others: Tried::default(),
                 },
             }
         })
