@@ -42,6 +42,20 @@ pub struct MoveCheck {
     /// `None` when nothing comes within the margin plus 10 cm (farther pairs are not measured).
     /// For a colliding way, the smallest over its legs up to the first that collides.
     pub truth_clearance_m: Option<f64>,
+    /// How long the search for another way took, when the hook refused the planned way.
+    pub search: Option<SearchTime>,
+}
+
+/// The time the search for another way took on this machine, measured as the console makes it
+/// (the ways planned, then checked one after another), to set beside the console's time budget
+/// ([`autocbct::app::carm_panel::OTHER_WAYS_BUDGET`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SearchTime {
+    /// From the planning of the other ways to the end of the last check, seconds.
+    pub total_s: f64,
+    /// When the check of the way taken began, seconds from the search's start; 0 for the first
+    /// other way, which the console checks whatever its budget.
+    pub taken_begun_s: Option<f64>,
 }
 
 /// What the truth has the C-arm meet first on a path.
@@ -84,14 +98,27 @@ pub fn check(
     let config = VtrConfig::default();
     let seen = autocbct::vtr::hook::check_path(cloud, &sim.suite, route, &config)?;
     let mut taken = None;
+    let mut search = None;
     if seen.verdict == Verdict::Collision {
-        for way in others() {
+        let began = std::time::Instant::now();
+        let mut taken_begun_s = None;
+        for (k, way) in others().into_iter().enumerate() {
+            let at_s = if k == 0 {
+                0.0
+            } else {
+                began.elapsed().as_secs_f64()
+            };
             let r = autocbct::vtr::hook::check_path(cloud, &sim.suite, &way.route, &config)?;
             if r.verdict == Verdict::Clear {
                 taken = Some(way);
+                taken_begun_s = Some(at_s);
                 break;
             }
         }
+        search = Some(SearchTime {
+            total_s: began.elapsed().as_secs_f64(),
+            taken_begun_s,
+        });
     }
     let made = taken.as_ref().map_or(route, |w| w.route.as_slice());
     // The truth leg by leg; the first obstacle met is the earliest hit of the first leg that
@@ -127,6 +154,7 @@ pub fn check(
         first: first_hit.as_deref().map(Met::of),
         other_way: taken.is_some(),
         truth_clearance_m,
+        search,
     };
     Ok((check, taken))
 }
@@ -203,6 +231,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
         all[0],
         rerouted.iter().filter(|m| !m.truly_hit).count()
     )?;
+    search_times(md, r)?;
     if all[2] > 0 {
         writeln!(
             md,
@@ -317,6 +346,36 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
     )
 }
 
+/// How long the searches for another way took here, against the console's time budget: a
+/// search past it checks fewer ways in the console, and a way found only after it is not taken
+/// there (the move is refused instead).
+fn search_times(md: &mut String, r: &Report) -> std::fmt::Result {
+    let searches: Vec<SearchTime> = r
+        .runs
+        .iter()
+        .flat_map(|run| run.moves.iter().flatten())
+        .filter_map(|m| m.search)
+        .collect();
+    if searches.is_empty() {
+        return Ok(());
+    }
+    let budget_s = autocbct::app::carm_panel::OTHER_WAYS_BUDGET.as_secs_f64();
+    let mut total: Vec<f64> = searches.iter().map(|s| s.total_s).collect();
+    total.sort_by(f64::total_cmp);
+    let past = total.iter().filter(|&&t| t > budget_s).count();
+    let found_late = searches
+        .iter()
+        .filter(|s| s.taken_begun_s.is_some_and(|t| t > budget_s))
+        .count();
+    writeln!(
+        md,
+        "- The search for another way ({} moves whose planned way the check refused), timed on this machine as the console makes it, one way after another: median {:.1} s, the longest {:.1} s. The console begins no way after the first once {budget_s:.0} s have passed (`--other-ways-budget-s`); {past} of these searches ran longer than that, and {found_late} of the moves that went another way found it only after that time (the console would have refused them). The counts above are of the search without that limit.\n",
+        searches.len(),
+        total[total.len() / 2],
+        total[total.len() - 1],
+    )
+}
+
 /// A target's short name in the report's lists: its abbreviation in brackets when it has one
 /// ("right radial artery (RW)" gives "RW").
 fn short_name(name: &str) -> &str {
@@ -400,6 +459,47 @@ mod tests {
             ..r
         };
         refused_while_clear(&mut none, &clear, &names).unwrap();
+        assert!(none.is_empty());
+    }
+
+    #[test]
+    fn the_searches_are_timed_against_the_consoles_budget() {
+        use super::super::eval_report::RunResult;
+        let m = |total_s: f64, taken_begun_s: Option<f64>| {
+            Some(MoveCheck {
+                refused: taken_begun_s.is_none(),
+                other_way: taken_begun_s.is_some(),
+                search: Some(SearchTime {
+                    total_s,
+                    taken_begun_s,
+                }),
+                ..MoveCheck::default()
+            })
+        };
+        let r = Report {
+            suite: "lab".into(),
+            runs: vec![RunResult {
+                moves: [m(1.0, Some(0.0)), m(9.5, Some(8.7)), m(12.0, None)],
+                ..RunResult::default()
+            }],
+            suite_runs: 1,
+            seed: 1,
+            wall_s: 1.0,
+        };
+        let mut md = String::new();
+        search_times(&mut md, &r).unwrap();
+        assert!(
+            md.contains(
+                "(3 moves whose planned way the check refused), timed on this machine as the console makes it, one way after another: median 9.5 s, the longest 12.0 s. The console begins no way after the first once 8 s have passed (`--other-ways-budget-s`); 2 of these searches ran longer than that, and 1 of the moves"
+            ),
+            "{md}"
+        );
+        let mut none = String::new();
+        let quiet = Report {
+            runs: vec![RunResult::default()],
+            ..r
+        };
+        search_times(&mut none, &quiet).unwrap();
         assert!(none.is_empty());
     }
 }
