@@ -305,3 +305,46 @@ fn the_fused_cloud_of_known_boxes_lies_on_their_faces() {
     );
     assert!(mean < 0.005, "mean distance {mean:.4} m");
 }
+
+/// The truth of a move can have the staff in it, standing where they stood at a given moment
+/// (what a check of that moment's cloud can know of them); the plain truth leaves them out and
+/// is otherwise the same.
+#[test]
+fn the_truth_with_the_staff_has_them_where_they_stood_and_nothing_else_changes() {
+    use autocbct::sim::truth::{collisions_along, collisions_along_with_staff};
+    let sim = suite("staff-walkthrough", 1047);
+    let at = vec![(0.0, sim.initial_state.clone())];
+    // A margin wide enough that every person in the room is measured.
+    let margin_m = 4.0;
+    let plain = collisions_along(&sim, &at, margin_m);
+    assert!(
+        plain
+            .obstacles
+            .iter()
+            .all(|o| !matches!(o.kind, ObjectKind::Staff(_)))
+    );
+    let staff_distance = |t: f64| {
+        let with = collisions_along_with_staff(&sim, &at, margin_m, t);
+        let (staff, room): (Vec<_>, Vec<_>) = with
+            .obstacles
+            .into_iter()
+            .partition(|o| matches!(o.kind, ObjectKind::Staff(_)));
+        assert_eq!(room, plain.obstacles, "the rest of the truth at t = {t} s");
+        let staff0 = staff
+            .iter()
+            .find(|o| o.name == "staff 0")
+            .unwrap_or_else(|| panic!("no staff 0 in the truth at t = {t} s"));
+        staff0.min_distance_m.expect("measured within 4 m")
+    };
+    // The person walks: where they stand changes how near they are to the C-arm.
+    let d: Vec<f64> = [0.0, 1.0, 2.0, 3.0]
+        .into_iter()
+        .map(staff_distance)
+        .collect();
+    let spread =
+        d.iter().cloned().fold(f64::MIN, f64::max) - d.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(
+        spread > 0.1,
+        "staff 0's distance to the C-arm over 3 s: {d:?}"
+    );
+}

@@ -15,6 +15,7 @@ use std::sync::Arc;
 use autocbct::carm::system::SuiteState;
 use autocbct::cloud::PointCloud;
 use autocbct::sim::SimulatedSuite;
+use autocbct::sim::world::ObjectKind;
 use autocbct::vtr::approach::ClearPlan;
 use autocbct::vtr::{Obstruction, Verdict, VtrConfig};
 
@@ -44,6 +45,10 @@ pub struct MoveCheck {
     pub truth_clearance_m: Option<f64>,
     /// How long the search for another way took, when the hook refused the planned way.
     pub search: Option<SearchTime>,
+    /// A member of the staff, standing where they stood when the room cloud of the check was
+    /// taken, comes within the margin of the way (over the same legs as the truth above, which
+    /// leaves the staff out since they move): what the check could know of them.
+    pub staff_in_way: bool,
 }
 
 /// The time the search for another way took on this machine, measured as the console makes it
@@ -88,10 +93,13 @@ impl Met {
 /// Checks the move along `route` (its waypoints from the start, as the console sends it) as the
 /// hook does, and when the hook refuses it, the `others` ways in turn, as the console does (the
 /// first the hook clears is the move made); then the truth of the way taken (or of the planned
-/// one, refused), leg by leg, at the test run's margin. Returns the other way taken, if one was.
+/// one, refused), leg by leg, at the test run's margin, with the staff where they stood at
+/// scenario time `cloud_at_s` (when the cloud was taken) told apart. Returns the other way
+/// taken, if one was.
 pub fn check(
     sim: &SimulatedSuite,
     cloud: &Arc<PointCloud>,
+    cloud_at_s: f64,
     route: &[SuiteState],
     others: impl FnOnce() -> Vec<ClearPlan>,
 ) -> anyhow::Result<(MoveCheck, Option<ClearPlan>)> {
@@ -125,14 +133,24 @@ pub fn check(
     // hits anything.
     let mut first_hit: Option<String> = None;
     let mut truth_clearance_m: Option<f64> = None;
+    let mut staff_in_way = false;
     for w in made.windows(2) {
         let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
-        let truth = autocbct::sim::truth::collisions_along(sim, &path, f64::from(config.margin_m));
-        for d in truth.obstacles.iter().filter_map(|o| o.min_distance_m) {
+        let mut truth = autocbct::sim::truth::collisions_along_with_staff(
+            sim,
+            &path,
+            f64::from(config.margin_m),
+            cloud_at_s,
+        );
+        let (staff, room): (Vec<_>, Vec<_>) = truth
+            .obstacles
+            .drain(..)
+            .partition(|o| matches!(o.kind, ObjectKind::Staff(_)));
+        staff_in_way |= staff.iter().any(|o| o.hit);
+        for d in room.iter().filter_map(|o| o.min_distance_m) {
             truth_clearance_m = Some(truth_clearance_m.map_or(d, |m| m.min(d)));
         }
-        first_hit = truth
-            .obstacles
+        first_hit = room
             .iter()
             .filter(|o| o.hit)
             .min_by(|a, b| {
@@ -155,6 +173,7 @@ pub fn check(
         other_way: taken.is_some(),
         truth_clearance_m,
         search,
+        staff_in_way,
     };
     Ok((check, taken))
 }
@@ -182,7 +201,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
     )?;
     writeln!(
         md,
-        "Every move to a target passes the console's collision hook before it is sent: the C-arm's path from the start, checked against the room cloud the cameras saw there (the table's part of it carried along). Checked here against the exact truth of the same path, on the meshes. The truth leaves out the staff, who move; the cloud does not, so a move refused for a person in its way counts here as refused while clear. Not in the paper, which has no such check.\n"
+        "Every move to a target passes the console's collision hook before it is sent: the C-arm's path from the start, checked against the room cloud the cameras saw there (the table's part of it carried along). Checked here against the exact truth of the same path, on the meshes. The truth leaves out the staff, who move; the cloud does not, so a move refused for a person in its way counts here as refused while clear (the list of those below says where a person stood in the way when the cloud was taken). Not in the paper, which has no such check.\n"
     )?;
     writeln!(
         md,
@@ -290,6 +309,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
         }
     }
     refused_while_clear(md, r, names)?;
+    staff_let_through(md, r)?;
     if all[5] > 0 {
         writeln!(
             md,
@@ -305,13 +325,20 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
 /// allowance for depth noise; one with centimetres to spare is a detour for nothing.
 fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result {
     let mut these: Vec<(Option<f64>, String)> = Vec::new();
+    let mut for_staff = 0;
     for run in &r.runs {
         for (k, m) in run.moves.iter().enumerate() {
             if let Some(m) = m.as_ref().filter(|m| m.refused && !m.truly_hit) {
                 let target = names.get(k).map_or("?", |n| short_name(n));
+                let person = if m.staff_in_way {
+                    for_staff += 1;
+                    ", a person in the way"
+                } else {
+                    ""
+                };
                 these.push((
                     m.truth_clearance_m,
-                    format!("{} {} {target}", run.scenario, run.seed),
+                    format!("{} {} {target}{person}", run.scenario, run.seed),
                 ));
             }
         }
@@ -338,11 +365,40 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
         .iter()
         .filter(|(d, _)| d.is_some_and(|d| d * 100.0 < margin_cm + 1.0))
         .count();
+    let staff = if for_staff > 0 {
+        format!(
+            " On {for_staff} of them a member of the staff, standing where they stood when the cloud was taken, was within the margin of the way (\"a person in the way\"): the refusal was right about that moment."
+        )
+    } else {
+        String::new()
+    };
     writeln!(
         md,
-        "- The {} moves refused while clear in the truth, and how near the truth has the C-arm come to anything on the way (the margin is {margin_cm:.0} cm; the check counts a point of the cloud within the margin plus 5 mm, for depth noise, and the truth of a move leaves out the staff): {}. {near} of them within 1 cm of the margin.\n",
+        "- The {} moves refused while clear in the truth, and how near the truth has the C-arm come to anything on the way (the margin is {margin_cm:.0} cm; the check counts a point of the cloud within the margin plus 5 mm, for depth noise, and the truth of a move leaves out the staff): {}. {near} of them within 1 cm of the margin.{staff}\n",
         these.len(),
         listed.join(", ")
+    )
+}
+
+/// The moves let through while a member of the staff, as they stood when the cloud was taken,
+/// was within the margin of the way: the check had them in its cloud and should have refused.
+/// Said only where a person was in the way of any move.
+fn staff_let_through(md: &mut String, r: &Report) -> std::fmt::Result {
+    let moves: Vec<&MoveCheck> = r
+        .runs
+        .iter()
+        .flat_map(|run| run.moves.iter().flatten())
+        .filter(|m| m.staff_in_way)
+        .collect();
+    if moves.is_empty() {
+        return Ok(());
+    }
+    let through = moves.iter().filter(|m| !m.refused).count();
+    writeln!(
+        md,
+        "- A member of the staff stood within the margin of the way, when the cloud was taken, on {} moves; {} of them refused, {through} let through.\n",
+        moves.len(),
+        moves.len() - through
     )
 }
 
@@ -433,7 +489,17 @@ mod tests {
                         m(true, false, Some(0.023)),
                     ],
                 ),
-                run(3, [m(true, false, Some(0.061)), None, None]),
+                run(
+                    3,
+                    [
+                        m(true, false, Some(0.061)).map(|c| MoveCheck {
+                            staff_in_way: true,
+                            ..c
+                        }),
+                        None,
+                        None,
+                    ],
+                ),
             ],
             suite_runs: 3,
             seed: 1,
@@ -449,9 +515,15 @@ mod tests {
         assert!(md.contains("The 3 moves refused while clear"), "{md}");
         assert!(
             md.contains(
-                "2.3 cm (lab-head 2 head top), 6.1 cm (lab-head 3 RF), more than 12 cm (lab-head 1 RF). 1 of them within 1 cm of the margin."
+                "2.3 cm (lab-head 2 head top), 6.1 cm (lab-head 3 RF, a person in the way), more than 12 cm (lab-head 1 RF). 1 of them within 1 cm of the margin. On 1 of them a member of the staff"
             ),
             "{md}"
+        );
+        let mut staff = String::new();
+        staff_let_through(&mut staff, &r).unwrap();
+        assert!(
+            staff.contains("within the margin of the way, when the cloud was taken, on 1 moves; 1 of them refused, 0 let through."),
+            "{staff}"
         );
         let mut none = String::new();
         let clear = Report {
@@ -459,6 +531,7 @@ mod tests {
             ..r
         };
         refused_while_clear(&mut none, &clear, &names).unwrap();
+        staff_let_through(&mut none, &clear).unwrap();
         assert!(none.is_empty());
     }
 

@@ -330,6 +330,8 @@ fn run_one(
         if let Some((fs, _)) = frames.last() {
             let pairs: Vec<_> = fs.views.iter().zip(&sim.cameras).collect();
             let cloud = std::sync::Arc::new(fuse(&pairs, &FuseOptions::for_collision_checks()));
+            // The scenario time of the frameset the cloud is of (the staff stand there then).
+            let cloud_at_s = sim.time_of((FRAMES - 1) * 3);
             for (slot, (id, proto)) in aims.into_iter().enumerate() {
                 let Some(t) = result.targets[slot].clone() else {
                     continue;
@@ -351,7 +353,8 @@ fn run_one(
                         planned,
                     )
                 };
-                let (check, taken) = super::eval_moves::check(sim, &cloud, &t.route, others)?;
+                let (check, taken) =
+                    super::eval_moves::check(sim, &cloud, cloud_at_s, &t.route, others)?;
                 result.moves[slot] = Some(check);
                 // The move made goes the way taken: it lands where that way ends.
                 if let Some(way) = taken {

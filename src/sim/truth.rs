@@ -250,5 +250,6 @@ pub fn frame_truth(
 }
 
 pub use super::truth_collisions::{
-    CollisionTruth, ObstacleHit, collisions, collisions_along, path_states, protocol_states,
+    CollisionTruth, ObstacleHit, collisions, collisions_along, collisions_along_with_staff,
+    path_states, protocol_states,
 };

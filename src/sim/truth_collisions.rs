@@ -109,11 +109,33 @@ pub fn path_states(from: &SuiteState, to: &SuiteState) -> Vec<(f64, SuiteState)>
 /// time, or its fraction of a move), at the given margin. The table's links go with each state's
 /// table joints (translations: the built-in table's joints are prismatic), and what lies on its
 /// top (the patient, the drape, arm boards) with the top; the rest of the room stands as at
-/// time 0.
+/// time 0. The staff are left out: they move.
 pub fn collisions_along(
     sim: &SimulatedSuite,
     states: &[(f64, SuiteState)],
     margin_m: f64,
+) -> CollisionTruth {
+    truth_along(sim, states, margin_m, None)
+}
+
+/// As [`collisions_along`], with the staff too, each standing where they stood at scenario time
+/// `staff_at_s` (named "staff 0", "staff 1"; kind [`ObjectKind::Staff`]): whether a person
+/// was in the way as the cameras saw them at that moment, which is what a check of the room
+/// cloud of that moment can know of them.
+pub fn collisions_along_with_staff(
+    sim: &SimulatedSuite,
+    states: &[(f64, SuiteState)],
+    margin_m: f64,
+    staff_at_s: f64,
+) -> CollisionTruth {
+    truth_along(sim, states, margin_m, Some(staff_at_s))
+}
+
+fn truth_along(
+    sim: &SimulatedSuite,
+    states: &[(f64, SuiteState)],
+    margin_m: f64,
+    staff_at_s: Option<f64>,
 ) -> CollisionTruth {
     use parry3d::math::Pose;
     use parry3d::shape::TriMesh as PMesh;
@@ -126,12 +148,19 @@ pub fn collisions_along(
     };
     let world = sim.world_at(0.0, first);
     let shift_at_first = sim.table_shift(first);
-    // Obstacles grouped by name (an IV pole has several parts), excluding staff (they move).
+    // The staff where they stood at `staff_at_s`, when asked for.
+    let staff_world = staff_at_s.map(|t| sim.world_at(t, first));
+    let staff = staff_world
+        .iter()
+        .flat_map(|w| &w.objects)
+        .filter(|o| matches!(o.kind, ObjectKind::Staff(_)));
+    // Obstacles grouped by name (an IV pole has several parts); the staff of time 0 left out.
     let mut groups: BTreeMap<String, (ObjectKind, Vec<MeshWithBounds>)> = BTreeMap::new();
     for o in world
         .objects
         .iter()
         .filter(|o| o.kind.is_obstacle() && !matches!(o.kind, ObjectKind::Staff(_)))
+        .chain(staff)
     {
         let Some((lo, hi)) = o.mesh.bounds() else {
             continue;
