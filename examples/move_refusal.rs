@@ -1,8 +1,9 @@
 //! Why the collision hook refuses a move: the regions it finds on the way from the scenario's
 //! start to a true target (kind, place, how near the exact check found the C-arm's mesh), set
 //! beside the truth of the same way (each obstacle's smallest distance to the C-arm, leg by
-//! leg). A tool for the evaluation's "refused while clear" moves. `OFFSET=dx,dy,dz` (metres)
-//! moves the target off the truth, as an estimate would be.
+//! leg, with the staff where they stood at the frame). A tool for the evaluation's "refused
+//! while clear" moves. `OFFSET=dx,dy,dz` (metres) moves the target off the truth, as an
+//! estimate would be; `FRAME=k` takes the room cloud of frame k (the evaluation's is 21).
 //! `cargo run --release --example move_refusal -- cluttered 1027 radial_artery_right wrist-dsa`.
 
 use std::sync::Arc;
@@ -25,7 +26,11 @@ fn main() -> anyhow::Result<()> {
     let sim = SimulatedSuite::new(Scenario::by_name_or_path(name)?, seed.parse()?)?;
     let proto = Protocol::by_name(&protocol::builtin_dir(), proto)?;
     let start = sim.initial_state.clone();
-    let (fs, truth) = sim.frame(0, &start);
+    let frame: u64 = match std::env::var("FRAME") {
+        Ok(v) => v.trim().parse().context("FRAME: a frame index")?,
+        Err(_) => 0,
+    };
+    let (fs, truth) = sim.frame(frame, &start);
     let target = truth
         .rois
         .get(roi.as_str())
@@ -137,7 +142,12 @@ fn main() -> anyhow::Result<()> {
     }
     for (k, w) in way.route.windows(2).enumerate() {
         let path = autocbct::sim::truth::path_states(&w[0], &w[1]);
-        let t = autocbct::sim::truth::collisions_along(&sim, &path, f64::from(config.margin_m));
+        let t = autocbct::sim::truth::collisions_along_with_staff(
+            &sim,
+            &path,
+            f64::from(config.margin_m),
+            sim.time_of(frame),
+        );
         for o in t.obstacles.iter().filter(|o| o.min_distance_m.is_some()) {
             println!(
                 "  truth leg {k}: {} at {:.3} m (hit {}), links {:?}",

@@ -505,10 +505,13 @@ fn the_search_for_another_way_stops_at_its_budget_and_says_what_it_left() {
         why.starts_with("Not sent: something is in the way"),
         "{why}"
     );
-    let left = n - 1;
+    let left = match n - 1 {
+        1 => "the last one was not checked".to_owned(),
+        k => format!("the other {k} were not checked"),
+    };
     assert!(
         why.contains(&format!(
-            "1 of the {n} other ways to this target (other approaches, other orders of motion) were checked and none is clear; the other {left} were not checked, since the search stops after 0.2 s."
+            "1 of the {n} other ways to this target (other approaches, other orders of motion) was checked and none is clear; {left}, since the search stops after 0.2 s."
         )),
         "{why}"
     );

@@ -49,6 +49,10 @@ pub struct MoveCheck {
     /// taken, comes within the margin of the way (over the same legs as the truth above, which
     /// leaves the staff out since they move): what the check could know of them.
     pub staff_in_way: bool,
+    /// When refused: how near the check found the C-arm's mesh to the cloud's points of the
+    /// regions it refused for, metres (the nearest found; once a pair is within the margin the
+    /// check stops, so then a distance within it, not the least).
+    pub seen_clearance_m: Option<f64>,
 }
 
 /// The time the search for another way took on this machine, measured as the console makes it
@@ -174,6 +178,12 @@ pub fn check(
         truth_clearance_m,
         search,
         staff_in_way,
+        seen_clearance_m: seen
+            .regions
+            .iter()
+            .filter(|g| refused && g.confirmed)
+            .map(|g| f64::from(g.exact_distance_m))
+            .reduce(f64::min),
     };
     Ok((check, taken))
 }
@@ -324,8 +334,9 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
 /// C-arm come to anything on the way: a refusal a few millimetres past the margin is the check's
 /// allowance for depth noise; one with centimetres to spare is a detour for nothing.
 fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result {
+    let margin_cm = f64::from(VtrConfig::default().margin_m) * 100.0;
     let mut these: Vec<(Option<f64>, String)> = Vec::new();
-    let mut for_staff = 0;
+    let (mut for_staff, mut seen_within) = (0, 0);
     for run in &r.runs {
         for (k, m) in run.moves.iter().enumerate() {
             if let Some(m) = m.as_ref().filter(|m| m.refused && !m.truly_hit) {
@@ -336,9 +347,17 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
                 } else {
                     ""
                 };
+                let seen = match m.seen_clearance_m.map(|d| d * 100.0) {
+                    Some(d) if d <= margin_cm => {
+                        seen_within += 1;
+                        "seen within the margin; ".to_owned()
+                    }
+                    Some(d) => format!("seen at {d:.1} cm; "),
+                    None => String::new(),
+                };
                 these.push((
                     m.truth_clearance_m,
-                    format!("{} {} {target}{person}", run.scenario, run.seed),
+                    format!("{seen}{} {} {target}{person}", run.scenario, run.seed),
                 ));
             }
         }
@@ -353,7 +372,6 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
         (None, Some(_)) => std::cmp::Ordering::Greater,
         (None, None) => a.1.cmp(&b.1),
     });
-    let margin_cm = f64::from(VtrConfig::default().margin_m) * 100.0;
     let listed: Vec<String> = these
         .iter()
         .map(|(d, run)| match d {
@@ -374,7 +392,7 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
     };
     writeln!(
         md,
-        "- The {} moves refused while clear in the truth, and how near the truth has the C-arm come to anything on the way (the margin is {margin_cm:.0} cm; the check counts a point of the cloud within the margin plus 5 mm, for depth noise, and the truth of a move leaves out the staff): {}. {near} of them within 1 cm of the margin.{staff}\n",
+        "- The {} moves refused while clear in the truth, and how near the truth has the C-arm come to anything on the way, with how near the check saw it (the margin is {margin_cm:.0} cm; the check counts a point of the cloud within the margin plus 5 mm, for depth noise, and the truth of a move leaves out the staff): {}. {near} of them within 1 cm of the margin in the truth; {seen_within} seen within the margin itself, the others within the 5 mm beyond it.{staff}\n",
         these.len(),
         listed.join(", ")
     )
@@ -468,6 +486,7 @@ mod tests {
                 refused,
                 truly_hit,
                 truth_clearance_m: d,
+                seen_clearance_m: d.map(|d| d - 0.012),
                 ..MoveCheck::default()
             })
         };
@@ -515,7 +534,7 @@ mod tests {
         assert!(md.contains("The 3 moves refused while clear"), "{md}");
         assert!(
             md.contains(
-                "2.3 cm (lab-head 2 head top), 6.1 cm (lab-head 3 RF, a person in the way), more than 12 cm (lab-head 1 RF). 1 of them within 1 cm of the margin. On 1 of them a member of the staff"
+                "2.3 cm (seen within the margin; lab-head 2 head top), 6.1 cm (seen at 4.9 cm; lab-head 3 RF, a person in the way), more than 12 cm (lab-head 1 RF). 1 of them within 1 cm of the margin in the truth; 1 seen within the margin itself, the others within the 5 mm beyond it. On 1 of them a member of the staff"
             ),
             "{md}"
         );

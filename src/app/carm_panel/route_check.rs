@@ -321,9 +321,13 @@ impl Tried {
         match (self.checked, self.stopped_after) {
             (0, _) => String::new(),
             (k, Some(budget)) => format!(
-                " {k} of the {} other ways to this target (other approaches, other orders of motion) were checked and none is clear; the other {} were not checked, since the search stops after {} s.",
+                " {k} of the {} other ways to this target (other approaches, other orders of motion) {} checked and none is clear; {}, since the search stops after {} s.",
                 self.of,
-                self.of - k,
+                if k == 1 { "was" } else { "were" },
+                match self.of - k {
+                    1 => "the last one was not checked".to_owned(),
+                    left => format!("the other {left} were not checked"),
+                },
                 seconds(budget)
             ),
             (k, None) => format!(
