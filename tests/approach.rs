@@ -2,6 +2,8 @@
 //! table's head end the floor C-arm cannot reach the groin or the wrist without its C in the
 //! table; turned, and with the C-arm moved before the table, it can, and the whole way is clear.
 
+mod common;
+
 use autocbct::app::carm_panel::{CArmPanel, MoveStatus, Target};
 use autocbct::carm::plan::PlanOptions;
 use autocbct::carm::protocol::{self, Protocol};
@@ -367,33 +369,6 @@ struct HeldRefusals {
     release: std::sync::Mutex<std::sync::mpsc::Receiver<()>>,
 }
 
-impl autocbct::carm::driver::CollisionHook for HeldRefusals {
-    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String> {
-        self.check_trajectory_located(&[from.to_vec(), to.to_vec()])
-            .map_err(|r| r.reason)
-    }
-
-    fn check_trajectory(&self, waypoints: &[Vec<f64>]) -> Result<(), String> {
-        self.check_trajectory_located(waypoints)
-            .map_err(|r| r.reason)
-    }
-
-    fn check_trajectory_located(
-        &self,
-        _waypoints: &[Vec<f64>],
-    ) -> Result<(), autocbct::carm::driver::Refusal> {
-        self.begun.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        // Held until the test sends, or drops the sender.
-        let _ = self.release.lock().unwrap().recv();
-        Err(autocbct::carm::driver::Refusal {
-            reason: "something is in the way".into(),
-            cells_m: vec![[0.0, 0.0, 1.0]],
-            cell_m: [0.01; 3],
-            contact: None,
-        })
-    }
-}
-
 /// A panel on lab-head whose hook refuses every way and holds each check until the test lets
 /// it end (a send on the returned channel; dropping it lets them all end), with "Move to
 /// target" pressed toward the right radial artery.
@@ -416,7 +391,8 @@ fn held_search(
         begun: 0.into(),
         release: std::sync::Mutex::new(release),
     });
-    panel.set_collision_hook(Some(hook.clone()));
+    let held = hook.clone();
+    panel.set_collision_hook(Some(common::hooks::located(move |_| held.check())));
     panel.set_target(Some(true_target(
         &sim,
         &start,
@@ -429,6 +405,13 @@ fn held_search(
 }
 
 impl HeldRefusals {
+    /// One check: counted, held until the test sends (or drops the sender), then refused.
+    fn check(&self) -> Result<(), autocbct::carm::driver::Refusal> {
+        self.begun.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let _ = self.release.lock().unwrap().recv();
+        Err(common::hooks::refusal("something is in the way"))
+    }
+
     /// Waits until `n` checks have begun.
     fn wait_for(&self, n: usize) {
         let t0 = std::time::Instant::now();
@@ -502,7 +485,7 @@ fn the_search_for_another_way_stops_at_its_budget_and_says_what_it_left() {
         panic!("{:?}", panel.status);
     };
     assert!(
-        why.starts_with("Not sent: something is in the way"),
+        why.starts_with("Not sent: something is in the way. 1 of the "),
         "{why}"
     );
     let left = match n - 1 {

@@ -554,31 +554,15 @@ struct RefusesThePlannedWay {
     gate: GatedHook,
 }
 
-impl autocbct::carm::driver::CollisionHook for RefusesThePlannedWay {
-    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String> {
-        self.check_trajectory_located(&[from.to_vec(), to.to_vec()])
-            .map_err(|r| r.reason)
-    }
-
-    fn check_trajectory(&self, waypoints: &[Vec<f64>]) -> Result<(), String> {
-        self.check_trajectory_located(waypoints)
-            .map_err(|r| r.reason)
-    }
-
-    fn check_trajectory_located(
-        &self,
-        waypoints: &[Vec<f64>],
-    ) -> Result<(), autocbct::carm::driver::Refusal> {
+impl RefusesThePlannedWay {
+    /// One check: the first refused, the later ones held at the gate.
+    fn check(&self, waypoints: &[Vec<f64>]) -> Result<(), autocbct::carm::driver::Refusal> {
+        use autocbct::carm::driver::CollisionHook as _;
         let k = self
             .checks
             .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         if k == 0 {
-            return Err(autocbct::carm::driver::Refusal {
-                reason: "An object is in the way".into(),
-                cells_m: vec![[0.0, 0.0, 1.0]],
-                cell_m: [0.01; 3],
-                contact: None,
-            });
+            return Err(common::hooks::refusal("An object is in the way"));
         }
         let (from, to) = (&waypoints[0], &waypoints[waypoints.len() - 1]);
         self.gate
@@ -653,10 +637,11 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
     // The room refuses the planned way: the console checks the other ways one by one and says
     // how far it has come; nothing moves meanwhile.
     let refusing = std::sync::Arc::new(RefusesThePlannedWay::default());
+    let hook = refusing.clone();
     h.state_mut()
         .carm_panel()
         .unwrap()
-        .set_collision_hook(Some(refusing.clone()));
+        .set_collision_hook(Some(common::hooks::located(move |w| hook.check(w))));
     h.state_mut().live().unwrap().play();
     h.get_by_label("Move to target").click();
     step_until(
@@ -697,6 +682,36 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
         2,
         "the planned way and the one other way Stop came during"
     );
+
+    // The room refuses every way, and each check takes longer than the search's budget: after
+    // the first other way the search stops, nothing moves, and the refusal says how many ways
+    // it left unchecked.
+    c.set_other_ways_budget(Duration::from_millis(100));
+    c.set_collision_hook(Some(common::hooks::located(|_| {
+        std::thread::sleep(Duration::from_millis(150));
+        Err(common::hooks::refusal("An object is in the way"))
+    })));
+    h.state_mut().live().unwrap().play();
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let c = h.state_mut().carm_panel().unwrap();
+    assert!(!c.is_moving());
+    let MoveStatus::Refused(why) = c.status.clone() else {
+        panic!("{:?}", c.status);
+    };
+    assert!(
+        why.contains("1 of the ")
+            && why.contains("was checked and none is clear")
+            && why.ends_with("since the search stops after 0.1 s."),
+        "{why}"
+    );
+    let index = frameset(h.state_mut()).unwrap();
+    hold_frame(&mut h, index);
+    h.run_steps(2);
+    h.snapshot_options("flow-search-stopped", &live_console_tolerance());
+    results.extend_harness(&mut h);
+    let c = h.state_mut().carm_panel().unwrap();
+    c.set_other_ways_budget(autocbct::app::carm_panel::OTHER_WAYS_BUDGET);
     c.set_collision_hook(Some(gate.clone()));
 
     // Pressed again, with the source playing (held this long, it holds the move), the (now

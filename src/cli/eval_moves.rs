@@ -319,6 +319,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
         }
     }
     refused_while_clear(md, r, names)?;
+    allowance(md, r)?;
     staff_let_through(md, r)?;
     if all[5] > 0 {
         writeln!(
@@ -395,6 +396,43 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
         "- The {} moves refused while clear in the truth, and how near the truth has the C-arm come to anything on the way, with how near the check saw it (the margin is {margin_cm:.0} cm; the check counts a point of the cloud within the margin plus 5 mm, for depth noise, and the truth of a move leaves out the staff): {}. {near} of them within 1 cm of the margin in the truth; {seen_within} seen within the margin itself, the others within the 5 mm beyond it.{staff}\n",
         these.len(),
         listed.join(", ")
+    )
+}
+
+/// What the check's allowance beyond the margin (for depth noise) does: of the refusals, those
+/// seen only within it, and how many of those collide in the truth (without the allowance they
+/// would have been let through) or are clear (it refused them for nothing).
+fn allowance(md: &mut String, r: &Report) -> std::fmt::Result {
+    let margin_m = f64::from(VtrConfig::default().margin_m);
+    let refused: Vec<&MoveCheck> = r
+        .runs
+        .iter()
+        .flat_map(|run| run.moves.iter().flatten())
+        .filter(|m| m.refused)
+        .collect();
+    let beyond: Vec<&&MoveCheck> = refused
+        .iter()
+        .filter(|m| m.seen_clearance_m.is_some_and(|d| d > margin_m))
+        .collect();
+    if refused.is_empty() {
+        return Ok(());
+    }
+    let within = refused
+        .iter()
+        .filter(|m| m.seen_clearance_m.is_some_and(|d| d <= margin_m))
+        .count();
+    let unmeasured = match refused.len() - within - beyond.len() {
+        0 => String::new(),
+        n => format!(" ({n} without a distance measured)"),
+    };
+    let colliding = beyond.iter().filter(|m| m.truly_hit).count();
+    writeln!(
+        md,
+        "- Of the {} refusals, {within} were seen within the margin itself and {} only within the 5 mm beyond it{unmeasured}; of those {}, {colliding} collide in the truth (without the allowance they would have been let through) and {} are clear.\n",
+        refused.len(),
+        beyond.len(),
+        beyond.len(),
+        beyond.len() - colliding
     )
 }
 
@@ -537,6 +575,12 @@ mod tests {
                 "2.3 cm (seen within the margin; lab-head 2 head top), 6.1 cm (seen at 4.9 cm; lab-head 3 RF, a person in the way), more than 12 cm (lab-head 1 RF). 1 of them within 1 cm of the margin in the truth; 1 seen within the margin itself, the others within the 5 mm beyond it. On 1 of them a member of the staff"
             ),
             "{md}"
+        );
+        let mut allowed = String::new();
+        allowance(&mut allowed, &r).unwrap();
+        assert!(
+            allowed.contains("Of the 4 refusals, 2 were seen within the margin itself and 1 only within the 5 mm beyond it (1 without a distance measured); of those 1, 0 collide in the truth (without the allowance they would have been let through) and 1 are clear."),
+            "{allowed}"
         );
         let mut staff = String::new();
         staff_let_through(&mut staff, &r).unwrap();

@@ -94,15 +94,16 @@ fn row(run: &RunResult) -> String {
             Some(m) => {
                 let _ = write!(
                     line,
-                    ",{},{},{},{},{}",
+                    ",{},{},{},{},{},{}",
                     u8::from(m.refused),
                     u8::from(m.truly_hit),
                     u8::from(m.other_way),
                     cm(m.truth_clearance_m),
-                    u8::from(m.staff_in_way)
+                    u8::from(m.staff_in_way),
+                    cm(m.seen_clearance_m)
                 );
             }
-            None => line.push_str(",,,,,"),
+            None => line.push_str(",,,,,,"),
         }
     }
     line
@@ -111,13 +112,15 @@ fn row(run: &RunResult) -> String {
 /// The move check's columns, after the ablation's: per target, the hook refused the move (no
 /// way to the target clear), the way taken (or the planned one, refused) collides in the truth,
 /// the move went another way than the planned one, the truth's smallest clearance of the
-/// C-arm on that way (cm, empty beyond 12 cm), and a member of the staff, as they stood when the
-/// check's cloud was taken, within the margin of that way (which the truth leaves out).
+/// C-arm on that way (cm, empty beyond 12 cm), a member of the staff, as they stood when the
+/// check's cloud was taken, within the margin of that way (which the truth leaves out), and for
+/// a refused move how near the check saw the C-arm to what it refused for (cm).
 const MOVE_COLUMNS: &str = ",rf_move_refused,rf_move_truly_hit,rf_move_other_way,\
-rf_move_truth_clearance_cm,rf_move_staff_in_way,rw_move_refused,rw_move_truly_hit,\
-rw_move_other_way,rw_move_truth_clearance_cm,rw_move_staff_in_way,head_top_move_refused,\
-head_top_move_truly_hit,head_top_move_other_way,head_top_move_truth_clearance_cm,\
-head_top_move_staff_in_way";
+rf_move_truth_clearance_cm,rf_move_staff_in_way,rf_move_seen_clearance_cm,rw_move_refused,\
+rw_move_truly_hit,rw_move_other_way,rw_move_truth_clearance_cm,rw_move_staff_in_way,\
+rw_move_seen_clearance_cm,head_top_move_refused,head_top_move_truly_hit,\
+head_top_move_other_way,head_top_move_truth_clearance_cm,head_top_move_staff_in_way,\
+head_top_move_seen_clearance_cm";
 
 /// An ablation variant's name as a column name: ASCII letters, digits and underscores only
 /// ("without the auxiliary scores (ρ, v)" becomes `without_the_auxiliary_scores_rho_v`), so that
@@ -185,6 +188,7 @@ mod tests {
             refused: true,
             truth_clearance_m: Some(0.0456),
             staff_in_way: true,
+            seen_clearance_m: Some(0.0234),
             ..Default::default()
         });
         let r = Report {
@@ -197,7 +201,7 @@ mod tests {
         let text = csv(&r);
         let lines: Vec<&str> = text.lines().collect();
         let columns = lines[0].split(',').count();
-        assert_eq!(columns, 22 + ABLATION.len() - 1 + 15);
+        assert_eq!(columns, 22 + ABLATION.len() - 1 + 18);
         assert!(
             lines[0]
                 .split(',')
@@ -209,9 +213,7 @@ mod tests {
             lines[0]
                 .contains(",rw_error_xy_cm_without_the_part_crops_forearms_head,rf_move_refused,")
         );
-        assert!(lines[0].ends_with(
-            ",head_top_move_other_way,head_top_move_truth_clearance_cm,head_top_move_staff_in_way"
-        ));
+        assert!(lines[0].ends_with(",head_top_move_staff_in_way,head_top_move_seen_clearance_cm"));
         assert_eq!(lines.len(), 3);
         for l in &lines[1..] {
             assert_eq!(l.split(',').count(), columns, "{l}");
@@ -227,11 +229,11 @@ mod tests {
             "no head target"
         );
         assert_eq!(
-            &cells[columns - 15..],
+            &cells[columns - 18..],
             [
-                "", "", "", "", "", "1", "0", "0", "4.56", "1", "", "", "", "", ""
+                "", "", "", "", "", "", "1", "0", "0", "4.56", "1", "2.34", "", "", "", "", "", ""
             ],
-            "the radial artery's move refused, its path clear (4.56 cm in the truth) but for a person, no other way taken"
+            "the radial artery's move refused, seen at 2.34 cm, its path clear (4.56 cm in the truth) but for a person, no other way taken"
         );
     }
 }

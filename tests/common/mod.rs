@@ -9,6 +9,7 @@
 
 pub mod carm_sim;
 pub mod flow;
+pub mod hooks;
 
 use autocbct::app::{ConsoleApp, ConsoleOptions, files::ScriptedPicker};
 use eframe::egui_wgpu;

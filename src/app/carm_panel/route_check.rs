@@ -176,8 +176,13 @@ impl CArmPanel {
             }
             Err(mut why) => {
                 // (When another way was taken, the driver refused it for its own reason.)
-                if taken.is_none() {
-                    why.push_str(&others.words());
+                let more = others.words();
+                if taken.is_none() && !more.is_empty() {
+                    // A sentence of its own after the reason.
+                    if !why.ends_with('.') {
+                        why.push('.');
+                    }
+                    why.push_str(&more);
                 }
                 // Where the planned way would meet the room.
                 self.status = MoveStatus::Refused(why);
