@@ -262,6 +262,8 @@ fn console_on(sim: &SimulatedSuite, roi: &str, protocol: &str, label: &str) -> C
         autocbct::vtr::hook::VtrHook::new(sim.suite.clone(), autocbct::vtr::VtrConfig::default());
     *slot.write().unwrap() = Some(cloud);
     panel.set_collision_hook(Some(std::sync::Arc::new(hook)));
+    // The tests judge the ways, not this machine's speed: every other way is checked.
+    panel.set_other_ways_budget(std::time::Duration::from_secs(60));
     panel.set_target(Some(true_target(
         sim,
         &start,

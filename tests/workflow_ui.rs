@@ -571,6 +571,24 @@ impl RefusesThePlannedWay {
     }
 }
 
+/// Holds the source on its newest frameset and takes the live console's snapshot `name`.
+fn snapshot_held(
+    h: &mut Harness<'static, ConsoleApp>,
+    results: &mut egui_kittest::SnapshotResults,
+    name: &str,
+) {
+    let index = h
+        .state_mut()
+        .live()
+        .and_then(|l| l.latest())
+        .map(|s| s.frameset.index)
+        .expect("a frameset shown");
+    hold_frame(h, index);
+    h.run_steps(2);
+    h.snapshot_options(name, &live_console_tolerance());
+    results.extend_harness(h);
+}
+
 /// "Move to target" checks the route on a background thread: meanwhile the console keeps
 /// drawing the cameras and says the route is being checked, nothing moves, and Stop drops the
 /// move before it is sent. When the room refuses the planned way, it says how far its search
@@ -624,11 +642,7 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
             .is_disabled(),
         "one check at a time"
     );
-    let index = frameset(h.state_mut()).unwrap();
-    hold_frame(&mut h, index);
-    h.run_steps(2);
-    h.snapshot_options("flow-checking-route", &live_console_tolerance());
-    results.extend_harness(&mut h);
+    snapshot_held(&mut h, &mut results, "flow-checking-route");
 
     // Stop while the route is checked: the move is dropped, and is not sent when the check
     // passes.
@@ -705,11 +719,7 @@ fn while_the_route_is_checked_the_console_runs_on_and_stop_drops_the_move() {
             && why.ends_with("since the search stops after 0.1 s."),
         "{why}"
     );
-    let index = frameset(h.state_mut()).unwrap();
-    hold_frame(&mut h, index);
-    h.run_steps(2);
-    h.snapshot_options("flow-search-stopped", &live_console_tolerance());
-    results.extend_harness(&mut h);
+    snapshot_held(&mut h, &mut results, "flow-search-stopped");
     let c = h.state_mut().carm_panel().unwrap();
     c.set_other_ways_budget(autocbct::app::carm_panel::OTHER_WAYS_BUDGET);
     c.set_collision_hook(Some(gate.clone()));
@@ -1182,10 +1192,17 @@ fn the_move_check_agrees_with_the_truth(
         panel.current_plan()
     );
     panel.sim_speed = 10.0;
+    // The test judges the ways, not this machine's speed: every other way is checked.
+    panel.set_other_ways_budget(Duration::from_secs(60));
+    let pressed = Instant::now();
     press_move_to_target(&mut h);
     // Two frames after the check: the workflow bar, drawn before the panel took the verdict,
     // shows it on the next.
     wait_for_the_route_check(&mut h);
+    eprintln!(
+        "{scenario} {seed} {roi}: the route check took {:.1} s",
+        pressed.elapsed().as_secs_f64()
+    );
     h.run_steps(1);
     if let Some((name, results)) = snapshot {
         h.snapshot_options(name, &live_console_tolerance());

@@ -41,7 +41,7 @@ pub struct ConsoleArgs {
     pub controller: Option<String>,
 
     /// When the room refuses the planned way to a target, "Move to target" checks other ways;
-    /// it begins none after the first once this many seconds have passed (default 8).
+    /// it begins none after the first once this many seconds have passed (default 15).
     #[arg(long, value_name = "SECONDS", value_parser = parse_seconds)]
     pub other_ways_budget_s: Option<std::time::Duration>,
 

@@ -188,6 +188,11 @@ pub fn check(
     Ok((check, taken))
 }
 
+/// Every move checked in the report, run by run.
+fn moves(r: &Report) -> impl Iterator<Item = &MoveCheck> {
+    r.runs.iter().flat_map(|run| run.moves.iter().flatten())
+}
+
 /// Counts over a set of checks: (moves, colliding in the truth, refused, refused and
 /// colliding, refused while clear, let through while colliding).
 fn counts<'a>(checks: impl Iterator<Item = &'a MoveCheck>) -> [usize; 6] {
@@ -232,26 +237,16 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
             counts(r.runs.iter().filter_map(|run| run.moves[k].as_ref())),
         )?;
     }
-    let all = counts(r.runs.iter().flat_map(|run| run.moves.iter().flatten()));
+    let all = counts(moves(r));
     row(md, "**all**", all)?;
     writeln!(md)?;
-    let staged = r
-        .runs
-        .iter()
-        .flat_map(|run| run.moves.iter().flatten())
-        .filter(|m| m.staged)
-        .count();
+    let staged = moves(r).filter(|m| m.staged).count();
     writeln!(
         md,
         "- Each move is planned as the console plans it: the C comes in from the table's head end, or turned 15–50° where that keeps it clear of the table's model, and its joints move all together, or the C-arm first and then the table where that keeps the whole way clear of the table's model (`autocbct::vtr::approach`). {staged} of the {} moves here went by such a staged route.\n",
         all[0]
     )?;
-    let rerouted: Vec<&MoveCheck> = r
-        .runs
-        .iter()
-        .flat_map(|run| run.moves.iter().flatten())
-        .filter(|m| m.other_way)
-        .collect();
+    let rerouted: Vec<&MoveCheck> = moves(r).filter(|m| m.other_way).collect();
     writeln!(
         md,
         "- When the check refuses the planned way, the console checks up to {} other ways to the same target (other approaches and orders of motion that keep clear of the table's model, the farthest from it first) and takes the first the check clears (`autocbct::vtr::approach::other_ways`). {} of the {} moves here went such another way; {} of those are clear in the truth. For those moves every figure here (the positioning too) is of the way taken; for a refused move, of the planned way.\n",
@@ -269,12 +264,7 @@ pub fn section(md: &mut String, r: &Report, names: &[&str]) -> std::fmt::Result 
         )?;
     }
     // What each refusal names, against what the truth has the C-arm meet first.
-    let refusals: Vec<&MoveCheck> = r
-        .runs
-        .iter()
-        .flat_map(|run| run.moves.iter().flatten())
-        .filter(|m| m.refused)
-        .collect();
+    let refusals: Vec<&MoveCheck> = moves(r).filter(|m| m.refused).collect();
     if !refusals.is_empty() {
         writeln!(
             md,
@@ -404,19 +394,14 @@ fn refused_while_clear(md: &mut String, r: &Report, names: &[&str]) -> std::fmt:
 /// would have been let through) or are clear (it refused them for nothing).
 fn allowance(md: &mut String, r: &Report) -> std::fmt::Result {
     let margin_m = f64::from(VtrConfig::default().margin_m);
-    let refused: Vec<&MoveCheck> = r
-        .runs
-        .iter()
-        .flat_map(|run| run.moves.iter().flatten())
-        .filter(|m| m.refused)
-        .collect();
+    let refused: Vec<&MoveCheck> = moves(r).filter(|m| m.refused).collect();
+    if refused.is_empty() {
+        return Ok(());
+    }
     let beyond: Vec<&&MoveCheck> = refused
         .iter()
         .filter(|m| m.seen_clearance_m.is_some_and(|d| d > margin_m))
         .collect();
-    if refused.is_empty() {
-        return Ok(());
-    }
     let within = refused
         .iter()
         .filter(|m| m.seen_clearance_m.is_some_and(|d| d <= margin_m))
@@ -440,21 +425,16 @@ fn allowance(md: &mut String, r: &Report) -> std::fmt::Result {
 /// was within the margin of the way: the check had them in its cloud and should have refused.
 /// Said only where a person was in the way of any move.
 fn staff_let_through(md: &mut String, r: &Report) -> std::fmt::Result {
-    let moves: Vec<&MoveCheck> = r
-        .runs
-        .iter()
-        .flat_map(|run| run.moves.iter().flatten())
-        .filter(|m| m.staff_in_way)
-        .collect();
-    if moves.is_empty() {
+    let in_way: Vec<&MoveCheck> = moves(r).filter(|m| m.staff_in_way).collect();
+    if in_way.is_empty() {
         return Ok(());
     }
-    let through = moves.iter().filter(|m| !m.refused).count();
+    let through = in_way.iter().filter(|m| !m.refused).count();
     writeln!(
         md,
-        "- A member of the staff stood within the margin of the way, when the cloud was taken, on {} moves; {} of them refused, {through} let through.\n",
-        moves.len(),
-        moves.len() - through
+        "- A member of the staff stood within the margin of the way, when the cloud was taken, on {} move(s); {} of them refused, {through} let through.\n",
+        in_way.len(),
+        in_way.len() - through
     )
 }
 
@@ -462,12 +442,7 @@ fn staff_let_through(md: &mut String, r: &Report) -> std::fmt::Result {
 /// search past it checks fewer ways in the console, and a way found only after it is not taken
 /// there (the move is refused instead).
 fn search_times(md: &mut String, r: &Report) -> std::fmt::Result {
-    let searches: Vec<SearchTime> = r
-        .runs
-        .iter()
-        .flat_map(|run| run.moves.iter().flatten())
-        .filter_map(|m| m.search)
-        .collect();
+    let searches: Vec<SearchTime> = moves(r).filter_map(|m| m.search).collect();
     if searches.is_empty() {
         return Ok(());
     }
@@ -585,7 +560,7 @@ mod tests {
         let mut staff = String::new();
         staff_let_through(&mut staff, &r).unwrap();
         assert!(
-            staff.contains("within the margin of the way, when the cloud was taken, on 1 moves; 1 of them refused, 0 let through."),
+            staff.contains("within the margin of the way, when the cloud was taken, on 1 move(s); 1 of them refused, 0 let through."),
             "{staff}"
         );
         let mut none = String::new();
