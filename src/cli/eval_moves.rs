@@ -587,10 +587,17 @@ mod tests {
                 ..MoveCheck::default()
             })
         };
+        let budget_s = autocbct::app::carm_panel::OTHER_WAYS_BUDGET.as_secs_f64();
         let r = Report {
             suite: "lab".into(),
             runs: vec![RunResult {
-                moves: [m(1.0, Some(0.0)), m(9.5, Some(8.7)), m(12.0, None)],
+                // One search within the budget; one that found its way only after it; one past
+                // it that found none.
+                moves: [
+                    m(1.0, Some(0.0)),
+                    m(budget_s + 1.5, Some(budget_s + 0.7)),
+                    m(budget_s + 4.0, None),
+                ],
                 ..RunResult::default()
             }],
             suite_runs: 1,
@@ -600,9 +607,11 @@ mod tests {
         let mut md = String::new();
         search_times(&mut md, &r).unwrap();
         assert!(
-            md.contains(
-                "(3 moves whose planned way the check refused), timed on this machine as the console makes it, one way after another: median 9.5 s, the longest 12.0 s. The console begins no way after the first once 8 s have passed (`--other-ways-budget-s`); 2 of these searches ran longer than that, and 1 of the moves"
-            ),
+            md.contains(&format!(
+                "(3 moves whose planned way the check refused), timed on this machine as the console makes it, one way after another: median {:.1} s, the longest {:.1} s. The console begins no way after the first once {budget_s:.0} s have passed (`--other-ways-budget-s`); 2 of these searches ran longer than that, and 1 of the moves",
+                budget_s + 1.5,
+                budget_s + 4.0
+            )),
             "{md}"
         );
         let mut none = String::new();
