@@ -336,7 +336,7 @@ pub fn write(r: &Report, out: &Path) -> anyhow::Result<()> {
         "\nX-ray time and dose before the scan are zero: positioning uses no X-ray (the simulator has none to give). ArT counts the tracked framesets at 15 framesets/s and the C-arm's simulated motion; the test run's compute (below) adds well under a second.\n"
     )?;
     super::eval_uncertainty::section(&mut md, r, &names)?;
-    super::eval_moves::section(&mut md, r, &names)?;
+    super::eval_moves_report::section(&mut md, r, &names)?;
     // The test run.
     let v: Vec<&VtrRun> = r.runs.iter().filter_map(|run| run.vtr.as_ref()).collect();
     let tp = v.iter().filter(|x| x.detected && x.truly_hit).count();

@@ -8,6 +8,7 @@ mod console;
 mod doctor;
 mod eval;
 mod eval_moves;
+mod eval_moves_report;
 mod eval_report;
 mod eval_runs;
 mod eval_suite;
