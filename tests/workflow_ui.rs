@@ -817,7 +817,7 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
         &mut h,
         "the target to follow the patient",
         Duration::from_secs(180),
-        |app| status_says(app, "The patient moved: the target follows"),
+        |app| status_says(app, "cm on the table: the target follows"),
     );
     let followed_at = frame(h.state_mut()).unwrap();
     // Let the consolidation settle on the new place before the move is sent.

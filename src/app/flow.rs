@@ -86,7 +86,9 @@ impl ConsoleApp {
         let p = target.position;
         carm.set_target(Some(target));
         self.flow.body_map.picked = Some(id);
-        self.flow.following = Default::default();
+        self.flow.following = super::target_follow::Following::picked(
+            super::target_follow::joints_on_table(&snap, carm),
+        );
         self.flow.interactions += 1;
         self.flow.vtr.invalidate(&mut self.scene);
         super::target_follow::show_marker(self, radius95_m);

@@ -26,7 +26,7 @@
 
 use super::ConsoleApp;
 use super::carm_panel::{CArmPanel, MoveStatus, Target};
-use super::patient_watch::PatientWatch;
+use super::patient_watch::{Moved, PatientWatch, displacement};
 use super::source::Snapshot;
 use super::status::Severity;
 use crate::body::RoiId;
@@ -72,6 +72,42 @@ pub struct Following {
     settling: usize,
     /// After the arrival: the patient model compared with itself.
     pub watch: PatientWatch,
+    /// The patient model's joints on the table top when the target was last placed (picked,
+    /// or moved to follow the model): what tells a patient who moved as a whole from a target
+    /// the model places anew.
+    pub(super) body_at_target: Option<Vec<Option<nalgebra::Point3<f64>>>>,
+}
+
+impl Following {
+    /// A target just picked, with the patient model's joints on the table top then.
+    pub(super) fn picked(body: Option<Vec<Option<nalgebra::Point3<f64>>>>) -> Self {
+        Self {
+            body_at_target: body,
+            ..Self::default()
+        }
+    }
+}
+
+/// What the status bar says when the target follows the patient model before the move: the
+/// target `moved_m` from where it was, and the body as a whole `body` (the joints' median
+/// displacement since the target was placed, when enough joints were located both times). The
+/// patient is said to have moved only when the body did: a target the model places anew while
+/// the body stays (an arm that moved, or the model's estimate of a target the cameras see
+/// badly) is said to be that.
+pub fn follow_message(label: &str, moved_m: f64, body: Option<Moved>) -> String {
+    match body {
+        Some(b) if b.median_m > FOLLOW_M => format!(
+            "The patient moved {:.1} cm on the table: the target follows, {:.1} cm from where it was",
+            b.median_m * 100.0,
+            moved_m * 100.0
+        ),
+        _ => format!(
+            "The patient model now places the {} {:.1} cm from where it was, the body as a whole within {:.0} cm of where it lay: the target follows the model",
+            label.to_lowercase(),
+            moved_m * 100.0,
+            FOLLOW_M * 100.0
+        ),
+    }
 }
 
 /// `id` located on a snapshot's patient model: the console's target, with the table state the
@@ -122,7 +158,7 @@ fn room_from_table(snap: &Snapshot, carm: &CArmPanel) -> Option<nalgebra::Isomet
 
 /// A snapshot's consolidated joints on the table top it was captured with (`None` without a
 /// patient model, a captured pose or a table model).
-fn joints_on_table(
+pub(super) fn joints_on_table(
     snap: &Snapshot,
     carm: &CArmPanel,
 ) -> Option<Vec<Option<nalgebra::Point3<f64>>>> {
@@ -271,24 +307,27 @@ impl ConsoleApp {
             return;
         };
         let moved_m = (carm.room_now(&target) - held).norm();
+        let body_now = joints_on_table(&snap, carm);
         if following.settling > 0 {
             following.settling -= 1;
             carm.follow_target(target);
+            following.body_at_target = body_now;
             show_marker(self, radius95_m);
             return;
         }
         if moved_m <= FOLLOW_M {
             return;
         }
+        let body = following
+            .body_at_target
+            .as_deref()
+            .zip(body_now.as_deref())
+            .and_then(|(then, now)| displacement(then, now));
         following.settling = SETTLE_FRAMESETS;
+        following.body_at_target = body_now;
         carm.follow_target(target);
-        self.status.push(
-            Severity::Info,
-            format!(
-                "The patient moved: the target follows, {:.1} cm from where it was",
-                moved_m * 100.0
-            ),
-        );
+        self.status
+            .push(Severity::Info, follow_message(id.label(), moved_m, body));
         show_marker(self, radius95_m);
     }
 }
@@ -383,5 +422,27 @@ mod tests {
         fixed.on_table = None;
         fixed.position = Point3::new(0.1, 0.2, 0.3);
         assert_eq!(p.room_now(&fixed), fixed.position);
+    }
+
+    #[test]
+    fn the_patient_is_said_to_have_moved_only_when_the_body_did() {
+        let body = |median_m: f64| Moved {
+            on_table_m: Vector3::new(0.0, median_m, 0.0),
+            median_m,
+        };
+        // The whole body slid 6 cm.
+        assert_eq!(
+            follow_message("Right radial artery", 0.061, Some(body(0.06))),
+            "The patient moved 6.0 cm on the table: the target follows, 6.1 cm from where it was"
+        );
+        // The chest placed anew, the body where it lay, or too few joints to tell.
+        for b in [Some(body(0.008)), None] {
+            let said = follow_message("Chest", 0.023, b);
+            assert!(!said.contains("patient moved"), "{said}");
+            assert!(
+                said.starts_with("The patient model now places the chest 2.3 cm from where it was"),
+                "{said}"
+            );
+        }
     }
 }
