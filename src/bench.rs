@@ -117,8 +117,8 @@ pub fn measure_interleaved(
     ]
 }
 
-/// The median and 95th percentile of some timings (at least one).
-fn from_samples(
+/// The median and 95th percentile of some timings (at least one: the caller makes sure).
+pub fn from_samples(
     name: &str,
     what: &str,
     target: Option<Duration>,

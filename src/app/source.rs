@@ -6,6 +6,14 @@
 //! an `Arc` and sends commands over a bounded channel, so it never waits on perception. Scripted UI
 //! tests run the same pipeline inline, one frame per UI frame, so their screenshots are
 //! deterministic.
+//!
+//! The pipeline's parallel work (the simulator's render, the keypoints of the three views, the
+//! room cloud) runs on a thread pool of its own ([`perception_pool`]), not on the process's
+//! global one, where the collision checks run: the route check, the move watch and the test
+//! run. On the global pool each parallel step of the pipeline waited until a check's whole
+//! parallel loop had drained, and a frameset beside the search for another way took 712 ms
+//! (median) instead of 206 ms alone; with pools of their own, the operating system shares the
+//! cores between the two (`autocbct bench move-search`).
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
@@ -169,6 +177,29 @@ pub struct Pipeline {
     recalibrating: Option<super::recalibrate::Recalibrating>,
     /// The last recalibration's end, numbered from 1.
     recalibrated: Option<(u64, Arc<super::recalibrate::Outcome>)>,
+    /// Where the pipeline's parallel work runs (`None`: the global pool, if this one could not
+    /// be made).
+    pool: Option<Arc<rayon::ThreadPool>>,
+}
+
+/// The perception's own thread pool, as many threads as the machine has cores, named
+/// `perception-N`; `None` (with a log line) if the system will not start them, and the
+/// pipeline then runs on the global pool.
+pub fn perception_pool() -> Option<Arc<rayon::ThreadPool>> {
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+    match rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("perception-{i}"))
+        .build()
+    {
+        Ok(pool) => Some(Arc::new(pool)),
+        Err(e) => {
+            log::warn!(
+                "the perception's thread pool could not be started ({e}); it shares the global one"
+            );
+            None
+        }
+    }
 }
 
 /// How often (framesets) the dense obstacle cloud is fused again.
@@ -210,6 +241,7 @@ impl Pipeline {
                     recalibrating: None,
                     recalibrated: None,
                     generation: 0,
+                    pool: perception_pool(),
                 })
             }
             SourceSpec::Recording { path, calibration } => {
@@ -290,6 +322,7 @@ impl Pipeline {
                     recalibrating: None,
                     recalibrated: None,
                     generation: 0,
+                    pool: perception_pool(),
                 })
             }
         }
@@ -370,8 +403,24 @@ impl Pipeline {
         }
     }
 
-    /// Produces the next snapshot (the same frame again while paused).
+    /// Produces the next snapshot (the same frame again while paused), on the perception's
+    /// thread pool.
     pub fn step(&mut self) -> Snapshot {
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.step_here()),
+            None => self.step_here(),
+        }
+    }
+
+    /// Runs the pipeline's parallel work on the process's global thread pool, as it did before
+    /// it had one of its own: for the benchmark that compares the two
+    /// (`autocbct bench move-watch-rw-beside`).
+    pub fn share_the_global_pool(&mut self) {
+        self.pool = None;
+    }
+
+    /// [`Self::step`] on the pool it is called from.
+    fn step_here(&mut self) -> Snapshot {
         let index = self.next;
         let t0 = Instant::now();
         let (frameset, truth) = match &self.source {

@@ -77,6 +77,7 @@ pub fn run(filter: &str) -> anyhow::Result<()> {
     results.extend(vtr(&wanted)?);
     results.extend(super::bench_moves::moves(&wanted)?);
     results.extend(super::bench_moves::search(&wanted)?);
+    results.extend(super::bench_moves::watch_beside(&wanted)?);
     results.extend(super::bench_moves::frameset_period(&wanted)?);
     results.extend(super::bench_moves::camera_watch(&wanted)?);
     if wanted("patient-3d")

@@ -24,7 +24,7 @@ use autocbct::vtr::clearance::TableClearance;
 /// when none has come for [`autocbct::app::move_watch::BLIND_S`].
 pub fn frameset_period(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
     let mut out = Vec::new();
-    for scenario in ["lab-radial", "cluttered"] {
+    for scenario in ["lab-radial", "cluttered", "draped"] {
         let name = format!("move-watch-frameset-{scenario}");
         if !wanted(&name) {
             continue;
@@ -117,11 +117,16 @@ fn first_frameset(
 /// of each other way "Move to target" then tries (`approach::other_ways`), one after another as
 /// the console's route check runs them, on the draped scenario's groin, where every way sweeps
 /// the C through the drape at the table's side (the truth's ROI as the target, the console's
-/// collision cloud of the first frameset).
-pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<BenchResult>> {
-    let name = "move-search-draped-rf";
-    if !wanted(name) {
-        return Ok(None);
+/// collision cloud of the first frameset). Timed twice: alone, and beside the perception
+/// pipeline stepping on another thread as the console's worker does (render, cloud, keypoints,
+/// patient model on the same scenario), which is what the console's search for another way
+/// shares the cores with and what its time budget
+/// ([`autocbct::app::carm_panel::OTHER_WAYS_BUDGET`]) has to allow for.
+pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    let alone = "move-search-draped-rf";
+    let beside = "move-search-draped-rf-beside-pipeline";
+    if !wanted(alone) && !wanted(beside) {
+        return Ok(Vec::new());
     }
     let (sim, truth, cloud) = first_frameset("draped")?;
     let suite = &sim.suite;
@@ -140,31 +145,187 @@ pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Option<BenchResul
     // The way the search ends on: 0 the planned one, k the k-th other way, none.
     let mut cleared: Option<usize> = None;
     let mut ways = 0;
-    let r = bench::measure(
-        name,
-        "refused: the planned way's check, then other_ways and each one's check",
-        None,
-        Duration::from_secs(10),
-        3,
-        || {
-            let check = |route: &[autocbct::carm::SuiteState]| {
-                autocbct::vtr::hook::check_path(&cloud, suite, route, &config)
-                    .is_ok_and(|r| r.verdict == autocbct::vtr::Verdict::Clear)
-            };
-            if check(&planned.route) {
-                cleared = Some(0);
-                return;
-            }
-            let others =
-                approach::other_ways(suite, &clearance, &start, target, &proto, &opts, &planned);
-            ways = others.len();
-            // As the console: the first way the check clears ends the search.
-            cleared = others.iter().position(|w| check(&w.route)).map(|k| k + 1);
-        },
-    );
+    let mut search_once = || {
+        let check = |route: &[autocbct::carm::SuiteState]| {
+            autocbct::vtr::hook::check_path(&cloud, suite, route, &config)
+                .is_ok_and(|r| r.verdict == autocbct::vtr::Verdict::Clear)
+        };
+        if check(&planned.route) {
+            cleared = Some(0);
+            return;
+        }
+        let others =
+            approach::other_ways(suite, &clearance, &start, target, &proto, &opts, &planned);
+        ways = others.len();
+        // As the console: the first way the check clears ends the search.
+        cleared = others.iter().position(|w| check(&w.route)).map(|k| k + 1);
+    };
+    let mut out = Vec::new();
+    let what = "refused: the planned way's check, then other_ways and each one's check";
+    if wanted(alone) {
+        let r = bench::measure(
+            alone,
+            what,
+            None,
+            Duration::from_secs(10),
+            3,
+            &mut search_once,
+        );
+        out.push(r);
+    }
+    if wanted(beside) {
+        let load = PipelineLoad::start("draped", true)?;
+        let what = format!("{what}, beside the perception pipeline stepping");
+        let r = bench::measure(
+            beside,
+            &what,
+            None,
+            Duration::from_secs(10),
+            3,
+            &mut search_once,
+        );
+        let steps = load.stop("pipeline-step-beside-search")?;
+        println!("{}", steps.row());
+        out.push(r);
+    }
     let ended = cleared.map_or_else(|| "none clear".to_owned(), |k| format!("way {k} clear"));
-    println!("{}   ({ways} other ways; {ended})", r.row());
-    Ok(Some(r))
+    for r in &out {
+        println!("{}   ({ways} other ways; {ended})", r.row());
+    }
+    Ok(out)
+}
+
+/// What the move watch costs while the perception pipeline runs beside it, as in the console
+/// during a move: the watch's check of the next 2 s of the lab-head scenario's move to the right
+/// radial artery (from its last leg's start, where the table travels), one check after another,
+/// beside the pipeline stepping on the same scenario; once with the pipeline on its own thread
+/// pool (the console's set-up) and once with it on the global pool beside the checks. Each
+/// prints how long the pipeline's steps took meanwhile: the watch sees the room as old as the
+/// step that made its cloud, and stops the motion when none has come for
+/// [`autocbct::app::move_watch::BLIND_S`].
+pub fn watch_beside(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
+    use autocbct::app::move_watch::{HORIZON_S, remaining, within};
+    let variants = [
+        ("move-watch-rw-beside-pipeline", true),
+        ("move-watch-rw-beside-pipeline-shared-pool", false),
+    ];
+    if !variants.iter().any(|(n, _)| wanted(n)) {
+        return Ok(Vec::new());
+    }
+    let (sim, truth, cloud) = first_frameset("lab-head")?;
+    let suite = &sim.suite;
+    let start = sim.initial_state.clone();
+    let clearance = TableClearance::new(suite);
+    let config = VtrConfig::default();
+    let proto = Protocol::by_name(&protocol::builtin_dir(), "wrist-dsa")?;
+    let t = truth
+        .rois
+        .get("radial_artery_right")
+        .context("the scenario's truth has no radial_artery_right")?;
+    let target = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let planned = approach::plan_clear(
+        suite,
+        &clearance,
+        &start,
+        target,
+        &proto,
+        &PlanOptions::default(),
+    )
+    .context("planning the move to the wrist")?;
+    let velocity: Vec<f64> = autocbct::carm::driver::JointLimit::of_suite(suite)
+        .iter()
+        .map(|l| l.velocity)
+        .collect();
+    let from = &planned.route[planned.route.len().saturating_sub(2)];
+    let ahead = within(&remaining(&planned.route, from), &velocity, HORIZON_S);
+    let mut out = Vec::new();
+    for (name, own_pool) in variants {
+        if !wanted(name) {
+            continue;
+        }
+        let load = PipelineLoad::start("lab-head", own_pool)?;
+        let pool = if own_pool {
+            "its own pool"
+        } else {
+            "the global pool"
+        };
+        let r = bench::measure(
+            name,
+            &format!(
+                "the move watch's check of the next {HORIZON_S:.0} s, beside the pipeline on {pool}"
+            ),
+            None,
+            Duration::from_secs(10),
+            5,
+            || {
+                let _ = autocbct::vtr::hook::check_path(&cloud, suite, &ahead, &config);
+            },
+        );
+        let suffix = if own_pool { "" } else { "-shared-pool" };
+        let steps = load.stop(&format!("pipeline-step-beside-watch{suffix}"))?;
+        println!("{}\n{}", r.row(), steps.row());
+        out.push(r);
+        out.push(steps);
+    }
+    Ok(out)
+}
+
+/// The perception pipeline stepping on a named thread of its own, as the console's worker runs
+/// it, until stopped: the load a benchmark measures beside.
+struct PipelineLoad {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<Vec<Duration>>,
+}
+
+impl PipelineLoad {
+    /// Opens `scenario` at its own seed and starts stepping it, on the perception's own thread
+    /// pool as the console does (`own_pool`) or on the global one, beside the checks.
+    fn start(scenario: &str, own_pool: bool) -> anyhow::Result<Self> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let seed = autocbct::sim::Scenario::by_name_or_path(scenario)?.seed;
+        let mut pipeline =
+            autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Sim {
+                scenario: scenario.into(),
+                seed,
+            })
+            .map_err(|e| anyhow::anyhow!("opening {scenario}: {e}"))?;
+        if !own_pool {
+            pipeline.share_the_global_pool();
+        }
+        // One step before the clock starts: the first loads the models.
+        let _ = pipeline.step();
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("bench-pipeline-load".into())
+            .spawn(move || {
+                let mut steps = Vec::new();
+                while !flag.load(Ordering::Relaxed) {
+                    let t = std::time::Instant::now();
+                    let _ = pipeline.step();
+                    steps.push(t.elapsed());
+                }
+                steps
+            })
+            .context("starting the pipeline's thread")?;
+        Ok(Self { stop, thread })
+    }
+
+    /// Stops the pipeline; how long its steps took meanwhile, as the benchmark `name`.
+    fn stop(self, name: &str) -> anyhow::Result<BenchResult> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let steps = self
+            .thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the pipeline's thread panicked"))?;
+        anyhow::ensure!(!steps.is_empty(), "the pipeline made no frameset meanwhile");
+        Ok(bench::from_samples(
+            name,
+            "the perception pipeline's step meanwhile",
+            None,
+            steps,
+        ))
+    }
 }
 
 /// The targets timed: the ROI, its protocol, and the benchmark's name.
