@@ -306,9 +306,10 @@ impl Search {
 /// How long the search for another way may go on: no way after the first is begun once this
 /// much time has passed since the search began. On a 2-core machine the evaluation's searches
 /// took at most 3.8 s (release build, nothing else running); in the console the perception
-/// pipeline shares the cores, and a test build under load took more than 8 s for 4 ways. A
-/// slower machine or a denser cloud is told how many ways were left unchecked rather than kept
-/// waiting.
+/// pipeline shares the cores, and a test build under load took more than 8 s for 4 ways; the
+/// release console took about 9 s for the planned way and 5 others (draped, none clear, the
+/// pipeline running and the 3D view drawn on the CPU). A slower machine or a denser cloud is
+/// told how many ways were left unchecked rather than kept waiting.
 pub const OTHER_WAYS_BUDGET: Duration = Duration::from_secs(15);
 
 /// How far the search for another way went.
