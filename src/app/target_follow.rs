@@ -101,11 +101,16 @@ pub fn follow_message(label: &str, moved_m: f64, body: Option<Moved>) -> String 
             b.median_m * 100.0,
             moved_m * 100.0
         ),
-        _ => format!(
-            "The patient model now places the {} {:.1} cm from where it was, the body as a whole within {:.0} cm of where it lay: the target follows the model",
+        Some(b) => format!(
+            "The patient model now places the {} {:.1} cm from where it was, the body as a whole {:.1} cm: the target follows the model",
             label.to_lowercase(),
             moved_m * 100.0,
-            FOLLOW_M * 100.0
+            b.median_m * 100.0
+        ),
+        None => format!(
+            "The patient model now places the {} {:.1} cm from where it was: the target follows the model",
+            label.to_lowercase(),
+            moved_m * 100.0
         ),
     }
 }
@@ -436,13 +441,13 @@ mod tests {
             "The patient moved 6.0 cm on the table: the target follows, 6.1 cm from where it was"
         );
         // The chest placed anew, the body where it lay, or too few joints to tell.
-        for b in [Some(body(0.008)), None] {
-            let said = follow_message("Chest", 0.023, b);
-            assert!(!said.contains("patient moved"), "{said}");
-            assert!(
-                said.starts_with("The patient model now places the chest 2.3 cm from where it was"),
-                "{said}"
-            );
-        }
+        assert_eq!(
+            follow_message("Chest", 0.023, Some(body(0.008))),
+            "The patient model now places the chest 2.3 cm from where it was, the body as a whole 0.8 cm: the target follows the model"
+        );
+        assert_eq!(
+            follow_message("Chest", 0.023, None),
+            "The patient model now places the chest 2.3 cm from where it was: the target follows the model"
+        );
     }
 }
