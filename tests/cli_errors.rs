@@ -108,6 +108,40 @@ fn console_refuses_a_controller_without_its_token() {
 }
 
 #[test]
+fn the_console_takes_its_options_with_or_without_its_subcommand_and_no_other_takes_them() {
+    // `autocbct console --scenario ...` is `autocbct --scenario ...`: the scenario is looked
+    // up (and this one refused, naming it and those there are) before any window opens.
+    for args in [
+        &["--scenario", "nosuch"][..],
+        &["console", "--scenario", "nosuch"][..],
+    ] {
+        let out = autocbct().args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            stderr.contains("--scenario nosuch: no scenario named 'nosuch' (have: cluttered,"),
+            "{args:?}: {stderr}"
+        );
+    }
+    // Another subcommand does not take the console's options, rather than ignore them.
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("out.mcap");
+    for args in [
+        vec!["sim", "--cloud", "room.ply", "--frames", "1", "--out"],
+        vec!["--scenario", "draped", "sim", "--frames", "1", "--out"],
+    ] {
+        let out = autocbct().args(&args).arg(&mcap).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            stderr.contains("unexpected argument") || stderr.contains("cannot be used with"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!mcap.exists(), "{args:?} wrote the recording");
+    }
+}
+
+#[test]
 fn console_refuses_a_file_that_is_not_a_ply() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("scan.obj");

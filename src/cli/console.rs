@@ -14,7 +14,7 @@ pub const DEFAULT_SCENARIO: &str = "lab-radial";
 #[derive(Debug, clap::Args)]
 pub struct ConsoleArgs {
     /// Open the console showing this PLY point cloud (room frame, metres).
-    #[arg(long, value_name = "FILE", global = true)]
+    #[arg(long, value_name = "FILE")]
     pub cloud: Option<PathBuf>,
 
     /// The console's source: a shipped scenario of the simulated suite (the default source,

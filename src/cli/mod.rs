@@ -23,7 +23,13 @@ use std::path::PathBuf;
 
 /// AutoCBCT operator console and tools.
 #[derive(Debug, clap::Parser)]
-#[command(name = "autocbct", version, about, long_about = None)]
+#[command(
+    name = "autocbct",
+    version,
+    about,
+    long_about = None,
+    args_conflicts_with_subcommands = true
+)]
 pub struct Cli {
     #[command(flatten)]
     console: console::ConsoleArgs,
@@ -34,8 +40,8 @@ pub struct Cli {
 
 #[derive(Debug, clap::Subcommand)]
 enum Command {
-    /// Open the operator console (the default).
-    Console,
+    /// Open the operator console (the default; its options as without a subcommand).
+    Console(console::ConsoleArgs),
     /// Report ONNX Runtime, the GPU adapters, and the shipped models and assets.
     Doctor,
     /// Calibrate the cameras from the markers seen in a recording.
@@ -144,7 +150,8 @@ fn print_detection_noise(noise_px: Option<f64>) {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        None | Some(Command::Console) => console::run(cli.console),
+        None => console::run(cli.console),
+        Some(Command::Console(args)) => console::run(args),
         Some(Command::Doctor) => doctor::run(),
         Some(Command::Bench { filter }) => bench::run(&filter),
         Some(Command::CarmSim(args)) => carm_sim::run(args),
