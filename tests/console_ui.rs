@@ -179,3 +179,49 @@ fn every_message_is_kept_in_the_messages_window_and_the_event_log() {
         assert_eq!(line[21..], format!("{level} {msg}"), "{text}");
     }
 }
+
+/// A recording that cannot be opened: the console says so where it cannot be missed, in the
+/// source panel and over the 3D view, and draws the room without the render self-test scene
+/// (a torus of coloured points around the table, which could be taken for a room cloud).
+#[test]
+fn a_source_that_cannot_be_opened_is_shown_as_no_source_over_the_view() {
+    if !common::gpu_available("a_source_that_cannot_be_opened_is_shown_as_no_source") {
+        return;
+    }
+    // A file that is not there (a relative path, so that the screenshot's text is the same on
+    // every machine); a file that is not an MCAP is refused the same way, naming it
+    // (`tests/recording.rs`).
+    let path = std::path::PathBuf::from("recordings/suite-3.mcap");
+    assert!(!path.exists());
+    let mut harness = common::console_harness(
+        [1100.0, 700.0],
+        ConsoleOptions {
+            source: Some(autocbct::app::source::SourceSpec::Recording {
+                path,
+                calibration: None,
+            }),
+            inline_pipeline: true,
+            ..Default::default()
+        },
+        ScriptedPicker::default(),
+    );
+    harness.run_steps(3);
+    let app = harness.state();
+    assert!(
+        app.status().messages().iter().any(|m| m
+            .text
+            .contains("The source could not be opened: recording recordings/suite-3.mcap")),
+        "the error is in the messages"
+    );
+    assert!(
+        app.scene()
+            .layers()
+            .all(|(n, _)| !n.starts_with(layers::SELFTEST)),
+        "no self-test scene"
+    );
+    assert!(app.scene().get(layers::GRID).is_some(), "the room is drawn");
+    harness.get_by_label(
+        "No camera source: the room and the patient are not watched, and no move can be checked",
+    );
+    harness.snapshot("source-failed");
+}

@@ -134,6 +134,7 @@ impl ConsoleApp {
                 }
                 self.status
                     .push(Severity::Info, format!("Source: {}", l.label()));
+                self.source_error = None;
                 let panel = l.carm_panel();
                 if panel.is_some()
                     && let Some(linked) = self.carm.as_ref().and_then(|c| c.controller())
@@ -157,10 +158,16 @@ impl ConsoleApp {
                     self.set_carm(p);
                 }
             }
-            Err(e) => self.status.push(
-                Severity::Error,
-                format!("The source could not be opened: {e}"),
-            ),
+            Err(e) => {
+                self.status.push(
+                    Severity::Error,
+                    format!("The source could not be opened: {e}"),
+                );
+                // A source that runs keeps running; without one, the failure stays on screen.
+                if self.live.is_none() {
+                    self.source_error = Some(e.to_string());
+                }
+            }
         }
     }
 

@@ -95,6 +95,9 @@ pub struct ConsoleApp {
     messages_open: bool,
     /// Given to every C-arm panel set up (see [`ConsoleOptions::other_ways_budget`]).
     other_ways_budget: std::time::Duration,
+    /// Why the console has no camera source, when one was asked for and could not be opened
+    /// (shown in the source panel and over the 3D view until a source opens).
+    source_error: Option<String>,
 }
 
 /// Names of the layers the console manages.
@@ -141,6 +144,7 @@ impl ConsoleApp {
             other_ways_budget: options
                 .other_ways_budget
                 .unwrap_or(carm_panel::OTHER_WAYS_BUDGET),
+            source_error: None,
         };
         if let Some(path) = &options.event_log {
             match event_log::EventLog::open(path) {
@@ -159,10 +163,13 @@ impl ConsoleApp {
                         .push(Severity::Info, format!("Source: {}", l.label()));
                     app.live = Some(l);
                 }
-                Err(e) => app.status.push(
-                    Severity::Error,
-                    format!("The source could not be opened: {e}"),
-                ),
+                Err(e) => {
+                    app.status.push(
+                        Severity::Error,
+                        format!("The source could not be opened: {e}"),
+                    );
+                    app.source_error = Some(e.to_string());
+                }
             }
         }
         let carm_system = options
@@ -203,6 +210,9 @@ impl ConsoleApp {
         match (&options.cloud, &app.live) {
             (Some(path), _) => app.open_cloud(path),
             (None, Some(_)) => {}
+            // A source that failed leaves the room as it is, with the failure over it; the
+            // self-test scene is for a console asked for no source at all.
+            (None, None) if app.source_error.is_some() => {}
             (None, None) => {
                 selftest_scene::add_to(&mut app.scene);
                 app.status
@@ -505,6 +515,11 @@ impl eframe::App for ConsoleApp {
                 ];
                 labels.extend(self.flow.vtr.region_labels());
                 self.viewport.show(ui, &self.scene, &labels, self.gpu);
+                if self.live.is_none()
+                    && let Some(e) = &self.source_error
+                {
+                    panels::no_source_banner(ui, e);
+                }
             });
         status::messages_window(ui.ctx(), &self.status, &mut self.messages_open);
         self.close_dialog(ui.ctx());

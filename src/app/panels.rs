@@ -72,18 +72,7 @@ impl ConsoleApp {
                     .on_disabled_hover_text(HELD)
                     .clicked()
                 {
-                    if let Some(path) = self
-                        .picker
-                        .pick_file("Open recording", &[("MCAP recording", &["mcap"])])
-                    {
-                        self.open_source(
-                            source::SourceSpec::Recording {
-                                path,
-                                calibration: None,
-                            },
-                            false,
-                        );
-                    }
+                    self.pick_recording();
                     ui.close();
                 }
             });
@@ -91,6 +80,22 @@ impl ConsoleApp {
             ui.strong("AutoCBCT");
             ui.label(egui::RichText::new("operator console").weak());
         });
+    }
+
+    /// Asks for an MCAP recording and opens it as the source.
+    pub(super) fn pick_recording(&mut self) {
+        if let Some(path) = self
+            .picker
+            .pick_file("Open recording", &[("MCAP recording", &["mcap"])])
+        {
+            self.open_source(
+                source::SourceSpec::Recording {
+                    path,
+                    calibration: None,
+                },
+                false,
+            );
+        }
     }
 
     /// Asks for a PLY point cloud and opens it.
@@ -105,9 +110,19 @@ impl ConsoleApp {
 
     /// The left panel: the source, the C-arm, the patient model, the layers and the view.
     pub(super) fn workflow_panel(&mut self, ui: &mut egui::Ui) {
-        if let Some(l) = &mut self.live {
-            ui.heading("Source");
-            l.ui(ui);
+        ui.heading("Source");
+        match &mut self.live {
+            Some(l) => l.ui(ui),
+            None => {
+                ui.colored_label(RED, NO_SOURCE);
+                if let Some(e) = &self.source_error {
+                    ui.label(e.as_str());
+                }
+                ui.label(egui::RichText::new(NO_SOURCE_HINT).weak());
+                if ui.button("Open recording…").clicked() {
+                    self.pick_recording();
+                }
+            }
         }
         ui.separator();
         ui.heading("C-arm");
@@ -182,6 +197,49 @@ impl ConsoleApp {
             }
         });
     }
+}
+
+/// The console's red, for what stops the work.
+const RED: egui::Color32 = egui::Color32::from_rgb(235, 90, 80);
+
+/// What the console says without a camera source.
+const NO_SOURCE: &str =
+    "No camera source: the room and the patient are not watched, and no move can be checked";
+
+/// Where a source is opened.
+const NO_SOURCE_HINT: &str = "Open a recording, or a simulated suite from the Source menu.";
+
+/// Over the 3D view when the source asked for could not be opened: that there is none and why,
+/// at the top of the view, so that the room drawn under it is not taken for a watched one.
+pub(super) fn no_source_banner(ui: &egui::Ui, why: &str) {
+    let rect = ui.max_rect().shrink(16.0);
+    let text = format!("{NO_SOURCE}.\n{why}\n{NO_SOURCE_HINT}");
+    let galley = ui.painter().layout(
+        text,
+        egui::FontId::proportional(15.0),
+        egui::Color32::WHITE,
+        (rect.width() - 24.0).min(640.0),
+    );
+    let size = galley.size() + egui::vec2(24.0, 18.0);
+    let frame =
+        egui::Rect::from_min_size(egui::pos2(rect.center().x - size.x / 2.0, rect.top()), size);
+    let painter = ui.painter();
+    painter.rect_filled(
+        frame,
+        6.0,
+        egui::Color32::from_rgba_unmultiplied(120, 28, 24, 235),
+    );
+    painter.rect_stroke(
+        frame,
+        6.0,
+        egui::Stroke::new(1.5, RED),
+        egui::StrokeKind::Inside,
+    );
+    painter.galley(
+        frame.min + egui::vec2(12.0, 9.0),
+        galley,
+        egui::Color32::WHITE,
+    );
 }
 
 /// The live patient model's state.
