@@ -128,7 +128,38 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
         "the C-arm and the table now move by it"
     ));
     h.get_by_label("Right radial artery").click();
-    h.run_steps(1);
+    h.run_steps(2);
+    // The cameras show the simulated suite, not the controller's room: the move is held, and
+    // nothing is sent, until the operator confirms its room is clear.
+    let held = h
+        .state_mut()
+        .carm_panel()
+        .unwrap()
+        .hold()
+        .map(str::to_owned);
+    assert!(
+        held.as_deref().is_some_and(|w| w.contains(&format!(
+            "the cameras show the simulated suite: lab-radial (seed {}), not the room of the controller at {addr}",
+            own_seed("lab-radial")
+        ))),
+        "{held:?}"
+    );
+    assert!(
+        h.get_by_label("Move to target")
+            .accesskit_node()
+            .is_disabled()
+    );
+    hold_frame(&mut h, 20);
+    h.run_steps(2);
+    h.snapshot_options("controller-room-unconfirmed", &live_console_tolerance());
+    h.state_mut().live().expect("a live source").play();
+    h.state_mut().move_to_target();
+    h.run_steps(2);
+    assert!(
+        !controller_state(&server.addr).moving,
+        "a held move was sent"
+    );
+    confirm_the_room(&mut h, &addr);
     press_move_to_target(&mut h);
     wait_for_the_route_check(&mut h);
     assert!(
@@ -212,6 +243,15 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
     );
     h.get_by_label("Right radial artery").click();
     h.run_steps(1);
+    // A new link: its room is confirmed anew.
+    assert!(
+        h.state_mut()
+            .carm_panel()
+            .unwrap()
+            .unconfirmed_room()
+            .is_some()
+    );
+    confirm_the_room(&mut h, &addr);
     // The C-arm jumped to the new controller's home: the move waits for the cameras to see it
     // there, and a route checked while the patient model still settles on the new view is
     // dropped when the target follows the model (pressed again, as the operator would).
@@ -367,6 +407,7 @@ fn when_the_controller_refuses_the_stop_the_console_stays_open_and_says_so() {
     step_until(&mut h, "the connection", Duration::from_secs(30), |app| {
         status_says(app, &format!("Connected to controller at {proxy}"))
     });
+    confirm_the_room(&mut h, &proxy);
     h.get_by_label("Right radial artery").click();
     h.run_steps(1);
     press_move_to_target(&mut h);
@@ -410,6 +451,32 @@ fn when_the_controller_refuses_the_stop_the_console_stays_open_and_says_so() {
     assert!(h.state_mut().carm_panel().unwrap().is_moving());
     request_close(&mut h);
     assert!(close_held(&h), "a second close is held too");
+}
+
+/// Ticks, under the move's hold, that the room of the controller at `addr` is clear (the
+/// cameras show lab-radial at its own seed); the console logs it and lifts the hold.
+fn confirm_the_room(h: &mut egui_kittest::Harness<'static, autocbct::app::ConsoleApp>, addr: &str) {
+    use common::flow::*;
+    use egui_kittest::kittest::Queryable as _;
+    h.get_by_label(&format!(
+        "The room of the controller at {addr} is clear (a test bench)"
+    ))
+    .click();
+    h.run_steps(2);
+    let said = format!("Confirmed by the operator: the room of the controller at {addr} is clear");
+    assert!(
+        status_says(h.state_mut(), &said),
+        "{said}: {:?}",
+        h.state_mut()
+            .status()
+            .messages()
+            .iter()
+            .rev()
+            .take(4)
+            .map(|m| m.text.clone())
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(h.state_mut().carm_panel().unwrap().unconfirmed_room(), None);
 }
 
 /// The controller's state as a second client sees it, asking it directly.

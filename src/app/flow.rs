@@ -477,9 +477,12 @@ impl ConsoleApp {
 
     /// Why the scan run is held apart from the test run's outcome: the camera source paused
     /// for more than [`super::target_follow::SILENT_S`] (the room the test run saw may have
-    /// changed since, and the move watch would see nothing of the spin).
+    /// changed since, and the move watch would see nothing of the spin), or an external
+    /// controller whose room the operator has not confirmed clear (the cameras do not show it:
+    /// [`super::carm_panel::CArmPanel::unconfirmed_room`]).
     fn scan_held(&self) -> Option<String> {
         super::target_follow::paused_hold(self.flow.paused_s)
+            .or_else(|| self.carm.as_ref().and_then(|c| c.unconfirmed_room()))
     }
 
     /// Sends the protocol's rotation to the C-arm through the interlocks.

@@ -221,6 +221,9 @@ impl ConsoleApp {
     /// One UI frame of the target's following: the hold, the arrival's check, and (before the
     /// move) the newest patient model.
     pub(super) fn follow_tick(&mut self) {
+        if let Some(c) = &mut self.carm {
+            c.set_room_source(self.live.as_ref().map(|l| format!("the {}", l.label())));
+        }
         let Some(id) = self.flow.body_map.picked else {
             if let Some(c) = &mut self.carm {
                 c.set_hold(None);
@@ -255,12 +258,16 @@ impl ConsoleApp {
             Some(Err(e)) => Some(e.clone()),
             Some(Ok(_)) => None,
         };
-        carm.set_hold(hold_reason(
-            self.flow.paused_s,
-            live.silent_for_s(),
-            following.sent,
-            lost,
-        ));
+        let room = carm.unconfirmed_room();
+        carm.set_hold(
+            hold_reason(
+                self.flow.paused_s,
+                live.silent_for_s(),
+                following.sent,
+                lost,
+            )
+            .or(room),
+        );
         if carm.status == MoveStatus::Arrived
             && let (Some(target), Some(iso)) = (carm.target_room(), carm.isocenter())
             && (target - iso).norm() > DRIFT_M

@@ -117,6 +117,7 @@ impl super::ConsoleApp {
             None => (StepState::Waiting, "click a region on the body map".into()),
         };
         let status = self.carm.as_ref().map(|c| c.status.clone());
+        let held = self.carm.as_ref().and_then(|c| c.hold().map(str::to_owned));
         let mv = match (&target, status) {
             (Some(_), Some(MoveStatus::Arrived)) => {
                 (StepState::Done, "isocenter on the target".into())
@@ -135,6 +136,10 @@ impl super::ConsoleApp {
             (Some(_), Some(MoveStatus::OffTarget(why))) => (StepState::Blocked(why), String::new()),
             (Some(_), Some(MoveStatus::Stopped(why))) => {
                 (StepState::Blocked(format!("stopped: {why}")), String::new())
+            }
+            // "Move to target" is held: the strip says why, not to press it.
+            (Some(_), _) if let Some(why) = &held => {
+                (StepState::Blocked(format!("held: {why}")), String::new())
             }
             _ => (StepState::Waiting, "press Move to target".into()),
         };

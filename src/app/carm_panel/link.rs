@@ -72,6 +72,8 @@ impl CArmPanel {
                     self.driver.set_hook(self.hook.clone());
                     self.clock = None;
                     self.link_lost_said = false;
+                    // A new link: its room is confirmed anew.
+                    self.room_confirmed = None;
                 }
                 Err(e) => {
                     let text = format!("Connection to the controller at {} failed: {e}", self.addr);
@@ -131,6 +133,11 @@ impl CArmPanel {
             }
             if let Some(m) = &self.message {
                 ui.label(m);
+            }
+            // Confirmed, the tick box is here, to withdraw it (unconfirmed, it stands under the
+            // move's hold).
+            if self.unconfirmed_room().is_none() {
+                self.room_ui(ui);
             }
         });
     }

@@ -28,6 +28,7 @@ use super::suite_view::SuiteView;
 
 mod link;
 mod refusal;
+mod room;
 mod route_check;
 mod ui;
 
@@ -126,6 +127,12 @@ pub struct CArmPanel {
     /// The last move sent: its order of motion and its waypoints (from the state it started at).
     pub last_route: Option<(Order, Vec<SuiteState>)>,
     hold: Option<String>,
+    /// What the cameras' source is, in words ("the simulated suite: ...", "the recording ..."),
+    /// for the confirmation an external controller needs ([`room`]).
+    room_source: Option<String>,
+    /// The controller and the source for which the operator confirmed that the controller's
+    /// room is clear ([`room`]).
+    room_confirmed: Option<(String, String)>,
     /// The motion's status.
     pub status: MoveStatus,
     addr: String,
@@ -204,6 +211,8 @@ impl CArmPanel {
             clearance,
             last_route: None,
             hold: None,
+            room_source: None,
+            room_confirmed: None,
             status: MoveStatus::Idle,
             addr: "127.0.0.1:7410".into(),
             token: String::new(),

@@ -181,6 +181,10 @@ impl CArmPanel {
                 format!("Move held: {why}"),
             );
         }
+        // Where the hold is read; once ticked, the box moves under Controller link.
+        if self.unconfirmed_room().is_some() {
+            self.room_ui(ui);
+        }
         egui::CollapsingHeader::new("Joints").show(ui, |ui| {
             egui::Grid::new("carm-joints").striped(true).show(ui, |ui| {
                 for (l, v) in self.driver.joints().to_vec().iter().zip(&s.positions) {
