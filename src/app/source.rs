@@ -13,7 +13,12 @@
 //! run. On the global pool each parallel step of the pipeline waited until a check's whole
 //! parallel loop had drained, and a frameset beside the search for another way took 712 ms
 //! (median) instead of 206 ms alone; with pools of their own, the operating system shares the
-//! cores between the two (`autocbct bench move-search`).
+//! cores between the two, and it took 410–460 ms (`autocbct bench move-search`). The cost is
+//! the checks': beside the pipeline the search took 2.2–2.3 s instead of 1.6 s, and the move
+//! watch's check 490 ms instead of 340–420 ms, while the frameset it checks came about as soon
+//! in the median and sooner in the tail (p95 630–720 ms instead of 730–1060 ms; `autocbct bench
+//! move-watch-rw-beside`, three runs): the watch's verdict is as old either way, and a frameset
+//! late enough to trip its 2 s silence is less likely.
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};

@@ -10,6 +10,7 @@
 use std::time::Duration;
 
 use anyhow::Context as _;
+use autocbct::app::move_watch::{HORIZON_S, remaining, within};
 use autocbct::bench::{self, BenchResult};
 use autocbct::carm::plan::PlanOptions;
 use autocbct::carm::protocol::{self, Protocol};
@@ -113,6 +114,64 @@ fn first_frameset(
     Ok((sim, truth, cloud))
 }
 
+/// A move planned on a scenario's first frameset: from the start to the truth's ROI `roi`,
+/// with `protocol`, and what its check needs.
+struct PlannedMove {
+    sim: autocbct::sim::SimulatedSuite,
+    cloud: std::sync::Arc<autocbct::cloud::PointCloud>,
+    clearance: TableClearance,
+    config: VtrConfig,
+    proto: Protocol,
+    target: nalgebra::Point3<f64>,
+    planned: approach::ClearPlan,
+}
+
+impl PlannedMove {
+    /// Plans the move to `roi` with `protocol` on `scenario`'s first frameset.
+    fn new(scenario: &str, roi: &str, protocol_name: &str) -> anyhow::Result<Self> {
+        let (sim, truth, cloud) = first_frameset(scenario)?;
+        let clearance = TableClearance::new(&sim.suite);
+        let proto = Protocol::by_name(&protocol::builtin_dir(), protocol_name)?;
+        let t = truth
+            .rois
+            .get(roi)
+            .with_context(|| format!("the scenario's truth has no {roi}"))?;
+        let target = nalgebra::Point3::new(t[0], t[1], t[2]);
+        let planned = approach::plan_clear(
+            &sim.suite,
+            &clearance,
+            &sim.initial_state,
+            target,
+            &proto,
+            &PlanOptions::default(),
+        )
+        .with_context(|| format!("planning the move to {roi} on {scenario}"))?;
+        Ok(Self {
+            sim,
+            cloud,
+            clearance,
+            config: VtrConfig::default(),
+            proto,
+            target,
+            planned,
+        })
+    }
+}
+
+/// What the move watch checks from the start of `route`'s last leg (for a staged route, where
+/// the table travels: the dearer check): the next [`HORIZON_S`] of the way.
+fn watch_ahead(
+    suite: &autocbct::carm::Suite,
+    route: &[autocbct::carm::SuiteState],
+) -> Vec<autocbct::carm::SuiteState> {
+    let velocity: Vec<f64> = autocbct::carm::driver::JointLimit::of_suite(suite)
+        .iter()
+        .map(|l| l.velocity)
+        .collect();
+    let from = &route[route.len().saturating_sub(2)];
+    within(&remaining(route, from), &velocity, HORIZON_S)
+}
+
 /// What a refusal costs when no way to the target is clear: the check of the planned way and
 /// of each other way "Move to target" then tries (`approach::other_ways`), one after another as
 /// the console's route check runs them, on the draped scenario's groin, where every way sweeps
@@ -128,34 +187,23 @@ pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>>
     if !wanted(alone) && !wanted(beside) {
         return Ok(Vec::new());
     }
-    let (sim, truth, cloud) = first_frameset("draped")?;
-    let suite = &sim.suite;
-    let start = sim.initial_state.clone();
-    let clearance = TableClearance::new(suite);
-    let config = VtrConfig::default();
-    let proto = Protocol::by_name(&protocol::builtin_dir(), "femoral-dsa")?;
-    let t = truth
-        .rois
-        .get("femoral_artery_right")
-        .context("the scenario's truth has no femoral_artery_right")?;
-    let target = nalgebra::Point3::new(t[0], t[1], t[2]);
+    let m = PlannedMove::new("draped", "femoral_artery_right", "femoral-dsa")?;
+    let (suite, start, cloud, config) = (&m.sim.suite, &m.sim.initial_state, &m.cloud, &m.config);
+    let (clearance, proto, target, planned) = (&m.clearance, &m.proto, m.target, &m.planned);
     let opts = PlanOptions::default();
-    let planned = approach::plan_clear(suite, &clearance, &start, target, &proto, &opts)
-        .context("planning the move to the groin")?;
     // The way the search ends on: 0 the planned one, k the k-th other way, none.
     let mut cleared: Option<usize> = None;
     let mut ways = 0;
     let mut search_once = || {
         let check = |route: &[autocbct::carm::SuiteState]| {
-            autocbct::vtr::hook::check_path(&cloud, suite, route, &config)
+            autocbct::vtr::hook::check_path(cloud, suite, route, config)
                 .is_ok_and(|r| r.verdict == autocbct::vtr::Verdict::Clear)
         };
         if check(&planned.route) {
             cleared = Some(0);
             return;
         }
-        let others =
-            approach::other_ways(suite, &clearance, &start, target, &proto, &opts, &planned);
+        let others = approach::other_ways(suite, clearance, start, target, proto, &opts, planned);
         ways = others.len();
         // As the console: the first way the check clears ends the search.
         cleared = others.iter().position(|w| check(&w.route)).map(|k| k + 1);
@@ -204,7 +252,6 @@ pub fn search(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>>
 /// step that made its cloud, and stops the motion when none has come for
 /// [`autocbct::app::move_watch::BLIND_S`].
 pub fn watch_beside(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> {
-    use autocbct::app::move_watch::{HORIZON_S, remaining, within};
     let variants = [
         ("move-watch-rw-beside-pipeline", true),
         ("move-watch-rw-beside-pipeline-shared-pool", false),
@@ -212,32 +259,9 @@ pub fn watch_beside(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchRe
     if !variants.iter().any(|(n, _)| wanted(n)) {
         return Ok(Vec::new());
     }
-    let (sim, truth, cloud) = first_frameset("lab-head")?;
-    let suite = &sim.suite;
-    let start = sim.initial_state.clone();
-    let clearance = TableClearance::new(suite);
-    let config = VtrConfig::default();
-    let proto = Protocol::by_name(&protocol::builtin_dir(), "wrist-dsa")?;
-    let t = truth
-        .rois
-        .get("radial_artery_right")
-        .context("the scenario's truth has no radial_artery_right")?;
-    let target = nalgebra::Point3::new(t[0], t[1], t[2]);
-    let planned = approach::plan_clear(
-        suite,
-        &clearance,
-        &start,
-        target,
-        &proto,
-        &PlanOptions::default(),
-    )
-    .context("planning the move to the wrist")?;
-    let velocity: Vec<f64> = autocbct::carm::driver::JointLimit::of_suite(suite)
-        .iter()
-        .map(|l| l.velocity)
-        .collect();
-    let from = &planned.route[planned.route.len().saturating_sub(2)];
-    let ahead = within(&remaining(&planned.route, from), &velocity, HORIZON_S);
+    let m = PlannedMove::new("lab-head", "radial_artery_right", "wrist-dsa")?;
+    let (suite, cloud, config) = (&m.sim.suite, &m.cloud, &m.config);
+    let ahead = watch_ahead(suite, &m.planned.route);
     let mut out = Vec::new();
     for (name, own_pool) in variants {
         if !wanted(name) {
@@ -258,7 +282,7 @@ pub fn watch_beside(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchRe
             Duration::from_secs(10),
             5,
             || {
-                let _ = autocbct::vtr::hook::check_path(&cloud, suite, &ahead, &config);
+                let _ = autocbct::vtr::hook::check_path(cloud, suite, &ahead, config);
             },
         );
         let suffix = if own_pool { "" } else { "-shared-pool" };
@@ -420,13 +444,7 @@ pub fn moves(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
         }
         let watch_name = format!("move-watch-{name}");
         if wanted(&watch_name) {
-            use autocbct::app::move_watch::{HORIZON_S, remaining, within};
-            let velocity: Vec<f64> = autocbct::carm::driver::JointLimit::of_suite(suite)
-                .iter()
-                .map(|l| l.velocity)
-                .collect();
-            let from = &planned.route[planned.route.len().saturating_sub(2)];
-            let ahead = within(&remaining(&planned.route, from), &velocity, HORIZON_S);
+            let ahead = watch_ahead(suite, &planned.route);
             let r = bench::measure(
                 &watch_name,
                 &format!(
