@@ -214,6 +214,35 @@ mod tests {
     }
 
     #[test]
+    fn an_external_controller_is_held_until_its_room_is_confirmed_for_this_source() {
+        let (mut panel, _) = sent_ago(0.1, false);
+        assert_eq!(
+            panel.controller().as_deref(),
+            Some("controller at 192.0.2.1:7410")
+        );
+        // Without a source, other holds speak (the target cannot be located).
+        assert_eq!(panel.unconfirmed_room(), None);
+        let sim = "the simulated suite: lab-radial (seed 2)";
+        panel.set_room_source(Some(sim.into()));
+        assert_eq!(
+            panel.unconfirmed_room().as_deref(),
+            Some(
+                "the cameras show the simulated suite: lab-radial (seed 2), not the room of the controller at 192.0.2.1:7410. If its room is clear (a test bench), tick the box below"
+            )
+        );
+        // Confirmed (what the tick box does) for this controller and this source only.
+        panel.room_confirmed = Some(("controller at 192.0.2.1:7410".into(), sim.into()));
+        assert_eq!(panel.unconfirmed_room(), None);
+        panel.set_room_source(Some("the recording rec.mcap".into()));
+        assert!(
+            panel
+                .unconfirmed_room()
+                .is_some_and(|w| w.starts_with("the cameras show the recording rec.mcap")),
+            "another source asks again"
+        );
+    }
+
+    #[test]
     fn a_move_the_controller_never_reports_is_stopped_and_said_after_the_grace() {
         let mut scene = crate::render3d::Scene::new();
         // Within the grace: still moving, as far as the console knows.
