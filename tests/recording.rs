@@ -80,6 +80,43 @@ fn a_truncated_or_corrupt_recording_reports_and_keeps_the_frames_before_the_dama
         "{} frames kept",
         rec.framesets.len()
     );
+    // The console opens what was read, and says so: its label counts the framesets it loops
+    // over, and its notice (a warning in the session's messages) says the file was read in part.
+    let p = autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Recording {
+        path: cut.clone(),
+        calibration: None,
+    })
+    .unwrap();
+    let kept = rec.framesets.len();
+    assert_eq!(
+        p.label,
+        format!(
+            "recording cut.mcap ({kept} frameset{}, replayed in a loop)",
+            if kept == 1 { "" } else { "s" }
+        )
+    );
+    let notice = p.notice.clone().expect("a notice");
+    assert!(
+        notice.starts_with(&format!(
+            "The recording {} was read in part: the reading stopped early (the file is damaged after ",
+            cut.display()
+        )) && notice.ends_with(&format!(
+            "the console replays the {kept} complete frameset(s) read"
+        )),
+        "{notice}"
+    );
+    // The whole file: no notice.
+    let whole =
+        autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Recording {
+            path: path.clone(),
+            calibration: None,
+        })
+        .unwrap();
+    assert_eq!(whole.notice, None);
+    assert_eq!(
+        whole.label,
+        "recording rec.mcap (6 framesets, replayed in a loop)"
+    );
     // Corrupt bytes in the middle.
     let mut bad = bytes.clone();
     let mid = bad.len() / 2;

@@ -134,6 +134,9 @@ impl ConsoleApp {
                 }
                 self.status
                     .push(Severity::Info, format!("Source: {}", l.label()));
+                if let Some(n) = l.notice() {
+                    self.status.push(Severity::Warning, n.to_owned());
+                }
                 self.source_error = None;
                 let panel = l.carm_panel();
                 if panel.is_some()

@@ -36,6 +36,7 @@ pub struct LiveInput {
     recalibrated_new: Option<Arc<super::recalibrate::Outcome>>,
     /// Recalibrations that put a new pose in use.
     pub recalibrations: u64,
+    notice: Option<String>,
 }
 
 impl LiveInput {
@@ -43,6 +44,7 @@ impl LiveInput {
     pub fn open(spec: SourceSpec, inline: bool) -> Result<Self, String> {
         let pipeline = Pipeline::open(&spec)?;
         let sim = pipeline.sim_info();
+        let notice = pipeline.notice.clone();
         let worker = if inline {
             Worker::inline(pipeline)
         } else {
@@ -69,7 +71,14 @@ impl LiveInput {
             recalibrated_seen: 0,
             recalibrated_new: None,
             recalibrations: 0,
+            notice,
         })
+    }
+
+    /// What the operator must know about the source as it opened (a recording read only in
+    /// part: [`super::source::recording_notice`]).
+    pub fn notice(&self) -> Option<&str> {
+        self.notice.as_deref()
     }
 
     /// A C-arm panel for the simulated source's C-arm, at the scenario's start.

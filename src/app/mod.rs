@@ -161,6 +161,9 @@ impl ConsoleApp {
                     app.carm = l.carm_panel();
                     app.status
                         .push(Severity::Info, format!("Source: {}", l.label()));
+                    if let Some(n) = l.notice() {
+                        app.status.push(Severity::Warning, n.to_owned());
+                    }
                     app.live = Some(l);
                 }
                 Err(e) => {

@@ -185,6 +185,38 @@ pub struct Pipeline {
     /// Where the pipeline's parallel work runs (`None`: the global pool, if this one could not
     /// be made).
     pool: Option<Arc<rayon::ThreadPool>>,
+    /// What the operator must know about the source as it opened (a recording read only in
+    /// part), for the session's messages.
+    pub notice: Option<String>,
+}
+
+/// What a recording's reading leaves to say: that it stopped early (the file damaged after so
+/// many messages), or that framesets were dropped for a missing or late view; and what is
+/// replayed instead. `None` when the whole file was read.
+pub fn recording_notice(
+    path: &std::path::Path,
+    report: &recording::ReadReport,
+    framesets: usize,
+) -> Option<String> {
+    let name = path.display().to_string();
+    let mut what = Vec::new();
+    if let Some(e) = &report.error {
+        // The reader's error names the file already.
+        let e = e.strip_prefix(&format!("{name}: ")).unwrap_or(e);
+        what.push(format!("the reading stopped early ({e})"));
+    }
+    if report.dropped_frames > 0 {
+        what.push(format!(
+            "{} frame(s) were dropped for a camera's view missing or too far off in time",
+            report.dropped_frames
+        ));
+    }
+    (!what.is_empty()).then(|| {
+        format!(
+            "The recording {name} was read in part: {}; the console replays the {framesets} complete frameset(s) read",
+            what.join(", and ")
+        )
+    })
 }
 
 /// The perception's own thread pool, as many threads as the machine has cores, named
@@ -247,6 +279,7 @@ impl Pipeline {
                     recalibrated: None,
                     generation: 0,
                     pool: perception_pool(),
+                    notice: None,
                 })
             }
             SourceSpec::Recording { path, calibration } => {
@@ -279,12 +312,15 @@ impl Pipeline {
                         path.display()
                     ));
                 }
+                let n = rec.framesets.len();
                 let label = format!(
-                    "recording {}",
+                    "recording {} ({n} frameset{}, replayed in a loop)",
                     path.file_name()
                         .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default()
+                        .unwrap_or_default(),
+                    if n == 1 { "" } else { "s" }
                 );
+                let notice = recording_notice(path, &rec.report, n);
                 let system = rec
                     .metadata
                     .get("autocbct.simulation")
@@ -328,6 +364,7 @@ impl Pipeline {
                     recalibrated: None,
                     generation: 0,
                     pool: perception_pool(),
+                    notice,
                 })
             }
         }
