@@ -74,7 +74,9 @@ impl Viewport3d {
     ) -> egui::Response {
         let size = ui.available_size().max(egui::vec2(64.0, 64.0));
         let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
-        let response = response.on_hover_text(
+        // At the pointer: a tooltip anchored to a widget this large stands at its bottom edge,
+        // over the camera tiles' names or the status bar's newest message.
+        let response = response.on_hover_text_at_pointer(
             "Drag to orbit, right-drag or Shift-drag to pan, scroll to zoom, double-click to reset",
         );
         self.handle_input(ui, &response, rect);
