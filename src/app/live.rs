@@ -115,6 +115,7 @@ impl LiveInput {
             self.sent_state = Some(s);
             self.sent_generation += 1;
         }
+        self.worker.wake(ctx);
         self.worker.tick();
         let Some(snap) = self.worker.latest() else {
             return false;

@@ -405,8 +405,23 @@ impl eframe::App for ConsoleApp {
         if let Some(l) = &mut self.live {
             let state = self.carm.as_ref().map(|c| c.state());
             l.tick(ui.ctx(), &mut self.scene, state);
+            // A new snapshot wakes the UI by itself; a timer is for what moves between them (the
+            // C-arm, a route check's progress, a recalibration), and, slower, for the clocks
+            // that count a silent or paused source. Drawing on the CPU (no GPU), redrawing every
+            // 50 ms at rest took two thirds of the machine: the release console on lab-radial
+            // made a frameset every 467 ms (keypoints 189–200 ms), and 345 ms (155–165 ms) with
+            // the snapshots waking it and a 500 ms timer.
+            let busy = self
+                .carm
+                .as_ref()
+                .is_some_and(|c| c.is_moving() || c.is_checking())
+                || l.recalibrating().is_some();
             ui.ctx()
-                .request_repaint_after(std::time::Duration::from_millis(50));
+                .request_repaint_after(std::time::Duration::from_millis(if busy {
+                    50
+                } else {
+                    500
+                }));
         }
         let typing = ui.ctx().egui_wants_keyboard_input();
         if !typing && ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::R)) {

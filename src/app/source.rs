@@ -623,6 +623,9 @@ pub struct Worker {
     pub label: String,
     thread: Option<std::thread::JoinHandle<()>>,
     stop: Arc<std::sync::atomic::AtomicBool>,
+    /// The UI's context, woken by the thread when a snapshot is ready (so that the UI need not
+    /// redraw on a timer to find it).
+    waker: Arc<Mutex<Option<egui::Context>>>,
 }
 
 impl Worker {
@@ -632,8 +635,9 @@ impl Worker {
         let latest = Arc::new(Mutex::new(None));
         let errors = Arc::new(Mutex::new(None));
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let waker: Arc<Mutex<Option<egui::Context>>> = Arc::new(Mutex::new(None));
         let label = pipeline.label.clone();
-        let (l, s) = (latest.clone(), stop.clone());
+        let (l, s, w) = (latest.clone(), stop.clone(), waker.clone());
         let thread = std::thread::Builder::new()
             .name("perception".into())
             .spawn(move || {
@@ -652,6 +656,11 @@ impl Worker {
                     if let Ok(mut g) = l.lock() {
                         *g = Some(snap);
                     }
+                    if let Ok(w) = w.lock()
+                        && let Some(ctx) = w.as_ref()
+                    {
+                        ctx.request_repaint();
+                    }
                     if let Some(rest) = period.checked_sub(start.elapsed()) {
                         std::thread::sleep(rest);
                     }
@@ -666,7 +675,18 @@ impl Worker {
             label,
             thread: Some(thread),
             stop,
+            waker,
         })
+    }
+
+    /// Has the thread wake the UI whenever a snapshot is ready (nothing for an inline
+    /// pipeline, which makes its snapshots in the UI's own frames).
+    pub fn wake(&self, ctx: &egui::Context) {
+        if let Ok(mut w) = self.waker.lock()
+            && w.is_none()
+        {
+            *w = Some(ctx.clone());
+        }
     }
 
     /// Runs the pipeline inline: [`Worker::tick`] produces one snapshot per call.
@@ -681,6 +701,7 @@ impl Worker {
             label,
             thread: None,
             stop: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+            waker: Arc::new(Mutex::new(None)),
         }
     }
 
