@@ -30,6 +30,7 @@ pub mod tiles;
 pub mod vtr_panel;
 pub mod vtr_regions;
 mod vtr_timeline;
+mod worker;
 pub mod workflow;
 
 use std::path::{Path, PathBuf};

@@ -319,17 +319,17 @@ impl ConsoleApp {
             return;
         };
         let moved_m = (carm.room_now(&target) - held).norm();
-        let body_now = joints_on_table(&snap, carm);
         if following.settling > 0 {
             following.settling -= 1;
             carm.follow_target(target);
-            following.body_at_target = body_now;
+            following.body_at_target = joints_on_table(&snap, carm);
             show_marker(self, radius95_m);
             return;
         }
         if moved_m <= FOLLOW_M {
             return;
         }
+        let body_now = joints_on_table(&snap, carm);
         let body = following
             .body_at_target
             .as_deref()

@@ -30,13 +30,7 @@ pub fn frameset_period(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<Benc
         if !wanted(&name) {
             continue;
         }
-        let seed = autocbct::sim::Scenario::by_name_or_path(scenario)?.seed;
-        let mut p =
-            autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Sim {
-                scenario: scenario.into(),
-                seed,
-            })
-            .map_err(|e| anyhow::anyhow!("opening {scenario}: {e}"))?;
+        let mut p = open_pipeline(scenario)?;
         let r = bench::measure(
             &name,
             "the perception worker's step: render, cloud, keypoints, patient model (both cores)",
@@ -58,6 +52,16 @@ pub fn frameset_period(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<Benc
         out.push(r);
     }
     Ok(out)
+}
+
+/// The console's perception pipeline on a shipped scenario at its own seed.
+fn open_pipeline(scenario: &str) -> anyhow::Result<autocbct::app::source::Pipeline> {
+    let seed = autocbct::sim::Scenario::by_name_or_path(scenario)?.seed;
+    autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Sim {
+        scenario: scenario.into(),
+        seed,
+    })
+    .map_err(|e| anyhow::anyhow!("opening {scenario}: {e}"))
 }
 
 /// What one check of the cameras against their calibration markers costs (the perception
@@ -306,13 +310,7 @@ impl PipelineLoad {
     /// pool as the console does (`own_pool`) or on the global one, beside the checks.
     fn start(scenario: &str, own_pool: bool) -> anyhow::Result<Self> {
         use std::sync::atomic::{AtomicBool, Ordering};
-        let seed = autocbct::sim::Scenario::by_name_or_path(scenario)?.seed;
-        let mut pipeline =
-            autocbct::app::source::Pipeline::open(&autocbct::app::source::SourceSpec::Sim {
-                scenario: scenario.into(),
-                seed,
-            })
-            .map_err(|e| anyhow::anyhow!("opening {scenario}: {e}"))?;
+        let mut pipeline = open_pipeline(scenario)?;
         if !own_pool {
             pipeline.share_the_global_pool();
         }
