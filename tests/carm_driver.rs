@@ -53,13 +53,50 @@ fn a_move_outside_the_limits_is_refused() {
     assert!(matches!(err, DriverError::UnknownJoint(_)), "{err}");
 }
 
+/// The anaesthesia cart's box, room frame, metres.
+const CART: ([f32; 3], [f32; 3]) = ([1.0, 0.5, 0.0], [1.4, 0.9, 1.1]);
+
+/// Refuses a path that turns the base past 0.3 rad, the cart in its way (located: its region
+/// is the cart's box); past 0.55 rad, a person beside the cart too.
+struct CartAndPerson {
+    yaw: usize,
+}
+impl CollisionHook for CartAndPerson {
+    fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), String> {
+        self.check_trajectory_located(&[from.to_vec(), to.to_vec()])
+            .map_err(|r| r.reason)
+    }
+    fn check_trajectory_located(
+        &self,
+        waypoints: &[Vec<f64>],
+    ) -> Result<(), autocbct::carm::driver::Refusal> {
+        let yaw = waypoints.iter().map(|w| w[self.yaw]).fold(0.0, f64::max);
+        let mut regions_m = Vec::new();
+        if yaw > 0.3 {
+            regions_m.push(CART);
+        }
+        if yaw > 0.55 {
+            regions_m.push(([1.5, 1.2, 0.0], [1.9, 1.6, 1.8]));
+        }
+        if regions_m.is_empty() {
+            return Ok(());
+        }
+        Err(autocbct::carm::driver::Refusal {
+            reason: "the C-arm would hit the anaesthesia cart at base_yaw 17°".into(),
+            regions_m,
+            ..Default::default()
+        })
+    }
+}
+
 #[test]
 fn the_collision_hook_refuses_unless_overridden_and_overrides_are_logged() {
-    let (mut d, _, _) = driver();
-    d.set_hook(Some(Arc::new(Wall)));
+    let (mut d, _, limits) = driver();
+    let yaw = limits.iter().position(|l| l.name == "base_yaw").unwrap();
+    d.set_hook(Some(Arc::new(CartAndPerson { yaw })));
     let req = MoveRequest {
         targets: vec![("base_yaw".into(), 0.5)],
-        override_collision: false,
+        ..Default::default()
     };
     let err = d.move_to(&req).unwrap_err();
     assert!(err.to_string().contains("anaesthesia cart"), "{err}");
@@ -70,20 +107,91 @@ fn the_collision_hook_refuses_unless_overridden_and_overrides_are_logged() {
         })
         .is_ok()
     );
+    // An override covers the regions the operator accepted: the cart.
     assert!(
         d.move_to(&MoveRequest {
             override_collision: true,
-            ..req
+            accepted_m: vec![CART],
+            ..req.clone()
         })
         .is_ok()
     );
     assert_eq!(d.overrides.len(), 1);
+    assert!(
+        d.overrides[0].contains("anaesthesia cart"),
+        "{:?}",
+        d.overrides
+    );
+    // An override with nothing accepted covers nothing.
+    let err = d
+        .move_to(&MoveRequest {
+            override_collision: true,
+            ..req
+        })
+        .unwrap_err();
+    assert!(matches!(err, DriverError::Collision(_)), "{err}");
     let traj = TrajectoryRequest {
         times_s: vec![10.0],
         waypoints: vec![vec![("base_yaw".into(), 0.6)]],
-        override_collision: false,
+        ..Default::default()
     };
     assert!(d.run_trajectory(&traj).is_err());
+    // Overridden for the cart, the run meets a person beyond it too: refused, and said so.
+    let err = d
+        .run_trajectory(&TrajectoryRequest {
+            override_collision: true,
+            accepted_m: vec![CART],
+            ..traj
+        })
+        .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("beyond the collision regions the operator accepted"),
+        "{err}"
+    );
+    assert_eq!(d.overrides.len(), 1, "{:?}", d.overrides);
+}
+
+#[test]
+fn an_override_does_not_cover_a_check_that_could_not_be_made() {
+    let (mut d, _, _) = driver();
+    // The Wall's refusal says why but not where, as a check without a room cloud does.
+    d.set_hook(Some(Arc::new(Wall)));
+    let err = d
+        .run_trajectory(&TrajectoryRequest {
+            times_s: vec![10.0],
+            waypoints: vec![vec![("base_yaw".into(), 0.6)]],
+            override_collision: true,
+            accepted_m: vec![CART],
+        })
+        .unwrap_err();
+    assert!(
+        err.to_string().contains("not a check that could not place"),
+        "{err}"
+    );
+    assert!(d.overrides.is_empty());
+}
+
+#[test]
+fn no_motion_starts_from_a_pose_the_driver_does_not_know() {
+    let suite = Suite::builtin(BuiltinCArm::Floor).unwrap();
+    let limits = JointLimit::of_suite(&suite);
+    let mut start = suite.flatten(&suite.home());
+    let yaw = limits.iter().position(|l| l.name == "base_yaw").unwrap();
+    // A controller whose state lacked the joint (the link reads it as NaN).
+    start[yaw] = f64::NAN;
+    let mut d = Interlocked::new(Box::new(SimDriver::manual(limits, start)));
+    let err = d
+        .move_to(&MoveRequest {
+            targets: vec![("propeller".into(), 0.2)],
+            ..Default::default()
+        })
+        .unwrap_err();
+    assert!(
+        err.to_string().contains("no position for base_yaw"),
+        "{err}"
+    );
+    assert!(!d.state().moving);
 }
 
 #[test]

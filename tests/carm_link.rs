@@ -297,3 +297,60 @@ fn a_link_dropped_mid_move_sends_stop_first() {
     let fault = watcher.state().fault.unwrap_or_default();
     assert_eq!(fault, "stopped by the operator");
 }
+
+/// A controller that acknowledges a move too late (after the console stopped waiting) may be
+/// moving with no one watching: the console sends a stop and closes the link as lost, and the
+/// C-arm is stopped short of the target.
+#[test]
+fn a_move_acknowledged_too_late_is_stopped_and_the_link_closed() {
+    use common::proxy::Rule;
+    let server = start_server("tok", 1.0);
+    let proxy = common::proxy::start(&server.addr, |msg| {
+        if msg["type"] == "move" {
+            Rule::DelayAck(Duration::from_millis(2500))
+        } else {
+            Rule::Forward
+        }
+    });
+    let mut link = TcpLink::connect(&proxy, "tok", Duration::from_secs(5)).expect("connects");
+    // The base turns at 15°/s: 1.5 rad would take about 6 s.
+    let err = link
+        .move_to(&MoveRequest {
+            targets: vec![("base_yaw".into(), 1.5)],
+            ..Default::default()
+        })
+        .expect_err("no acknowledgement within 2 s");
+    let text = err.to_string();
+    assert!(
+        text.contains("did not answer") && text.contains("a stop was sent"),
+        "{text}"
+    );
+    // The link is closed as lost: its fault says so, and it takes no further command.
+    let fault = link.state().fault.unwrap_or_default();
+    assert!(fault.starts_with("link lost"), "{fault}");
+    assert!(!link.state().moving);
+    let again = link.move_to(&MoveRequest {
+        targets: vec![("propeller".into(), 0.5)],
+        ..Default::default()
+    });
+    assert!(again.is_err(), "a lost link takes no move");
+    // The controller itself, asked directly: the move it began was stopped, well short.
+    let watcher = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
+    assert!(
+        wait_for(&watcher, Duration::from_secs(5), |st| st.seq > 0
+            && !st.moving),
+        "the late move went on"
+    );
+    let st = watcher.state();
+    assert_eq!(st.fault.as_deref(), Some("stopped by the operator"));
+    let p = watcher
+        .joints()
+        .iter()
+        .position(|j| j.name == "base_yaw")
+        .unwrap();
+    assert!(
+        st.positions[p] < 1.0,
+        "it went to {:.2} rad",
+        st.positions[p]
+    );
+}

@@ -326,62 +326,17 @@ fn the_console_drives_an_external_controller_and_says_when_its_link_is_lost() {
 /// `internal` and does not pass it on (a controller that has failed, or refuses the stop);
 /// everything else goes through as it is. Its address.
 fn refusing_stops(upstream: &str) -> String {
-    use std::io::{BufRead, BufReader, Write};
-    use std::net::{TcpListener, TcpStream};
-    use std::sync::{Arc, Mutex};
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let upstream = upstream.to_owned();
-    let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
-        std::thread::Builder::new()
-            .name(name.into())
-            .spawn(f)
-            .unwrap();
-    };
-    spawn(
-        "refusing-proxy",
-        Box::new(move || {
-            for client in listener.incoming() {
-                let Ok(client) = client else { break };
-                let Ok(server) = TcpStream::connect(&upstream) else {
-                    continue;
-                };
-                // One writer to the client at a time, a whole line each.
-                let to_client = Arc::new(Mutex::new(client.try_clone().unwrap()));
-                let from_server = BufReader::new(server.try_clone().unwrap());
-                let writer = to_client.clone();
-                std::thread::spawn(move || {
-                    for line in from_server.lines() {
-                        let Ok(line) = line else { break };
-                        if writeln!(writer.lock().unwrap(), "{line}").is_err() {
-                            break;
-                        }
-                    }
-                });
-                let mut to_server = server;
-                std::thread::spawn(move || {
-                    for line in BufReader::new(client).lines() {
-                        let Ok(line) = line else { break };
-                        let msg: serde_json::Value =
-                            serde_json::from_str(&line).unwrap_or_default();
-                        let sent = if msg["type"] == "stop" {
-                            let reply = serde_json::json!({
-                                "v": 1, "type": "error", "id": msg["id"], "code": "internal",
-                                "message": "the controller failed: the stop cannot be executed",
-                            });
-                            writeln!(to_client.lock().unwrap(), "{reply}")
-                        } else {
-                            writeln!(to_server, "{line}")
-                        };
-                        if sent.is_err() {
-                            break;
-                        }
-                    }
-                });
-            }
-        }),
-    );
-    addr
+    use common::proxy::Rule;
+    common::proxy::start(upstream, |msg| {
+        if msg["type"] == "stop" {
+            Rule::Answer(serde_json::json!({
+                "v": 1, "type": "error", "id": msg["id"], "code": "internal",
+                "message": "the controller failed: the stop cannot be executed",
+            }))
+        } else {
+            Rule::Forward
+        }
+    })
 }
 
 /// Closing the console while the C-arm moves, with a controller that refuses the stop: the

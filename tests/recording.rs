@@ -5,6 +5,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use autocbct::sensors::recording::{self, RecordingWriter};
+
+mod common;
 use autocbct::sim::{Scenario, SimulatedSuite};
 
 const TOL: u64 = 20_000_000;
@@ -245,4 +247,52 @@ fn the_console_opens_a_bag_with_its_calibration_file() {
         snap.cameras,
         cameras.into_iter().map(|c| c.camera).collect::<Vec<_>>()
     );
+}
+
+/// A recording opened in the console in place of the simulated suite: the collision check of
+/// the next move is made against the recording's room, never against the suite's last cloud
+/// (before, the cloud's slot went with the suite's workflow, and the hook kept the suite's
+/// last cloud for the rest of the session).
+#[test]
+fn after_a_recording_is_opened_the_collision_check_sees_the_recordings_room() {
+    use common::flow::{console_on, step_until};
+    use std::sync::Arc;
+    use std::time::Duration;
+    if !common::gpu_available("recording_collision_cloud") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("staff.mcap");
+    write_sim(&path, 3);
+    let mut h = console_on("lab-radial");
+    step_until(
+        &mut h,
+        "the suite's room cloud",
+        Duration::from_secs(120),
+        |app| app.collision_cloud().is_some(),
+    );
+    let suite_cloud = h.state_mut().collision_cloud().unwrap();
+    h.state_mut().open_source(
+        autocbct::app::source::SourceSpec::Recording {
+            path,
+            calibration: None,
+        },
+        true,
+    );
+    let stale = |app: &mut autocbct::app::ConsoleApp| {
+        app.collision_cloud()
+            .is_some_and(|c| Arc::ptr_eq(&c, &suite_cloud))
+    };
+    assert!(
+        !stale(h.state_mut()),
+        "the suite's cloud outlived its source"
+    );
+    step_until(
+        &mut h,
+        "the recording's first frameset",
+        Duration::from_secs(120),
+        |app| app.live().is_some_and(|l| l.latest().is_some()),
+    );
+    h.run_steps(2);
+    assert!(!stale(h.state_mut()), "the suite's cloud came back");
 }

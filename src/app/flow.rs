@@ -4,7 +4,7 @@
 //! on the driver checks every move and scan run against the dense room cloud the C-arm was last
 //! seen in.
 
-use std::sync::{Arc, RwLock};
+use std::sync::Arc;
 
 use super::ConsoleApp;
 use super::body_map::protocol_for;
@@ -28,7 +28,6 @@ pub struct Flow {
     pub body_map: super::body_map::BodyMap,
     /// The test run.
     pub vtr: super::vtr_panel::VtrPanel,
-    hook_cloud: Option<Arc<RwLock<Option<Arc<PointCloud>>>>>,
     pub(super) vtr_pending: bool,
     was_arrived: bool,
     last_move: Option<u64>,
@@ -42,6 +41,10 @@ pub struct Flow {
     /// How long the camera source has been paused, real seconds summed over the console's
     /// frames (0 while it runs).
     pub(super) paused_s: f64,
+    /// The newest frameset the console has seen, and for how long it has been the newest (real
+    /// seconds summed over the console's frames, as the move watch counts its silence).
+    newest_frameset: Option<u64>,
+    newest_for_s: f64,
     /// The scan run was sent.
     pub scan_sent: bool,
     /// The scan run whose end the status bar has said.
@@ -69,7 +72,7 @@ impl ConsoleApp {
             c.set_other_ways_budget(self.other_ways_budget);
             let (hook, slot) = VtrHook::new(c.suite_arc(), VtrConfig::default());
             c.set_collision_hook(Some(Arc::new(hook)));
-            self.flow.hook_cloud = Some(slot);
+            self.hook_cloud = Some(slot);
         }
     }
 
@@ -157,8 +160,12 @@ impl ConsoleApp {
                 self.flow = Flow::default();
                 self.scene.remove(TARGET_LAYER);
                 self.scene.remove(super::vtr_panel::COLLISION_LAYER);
-                if let Some(p) = panel {
-                    self.set_carm(p);
+                // The collision check's cloud slot went with the old flow: a new source
+                // brings a C-arm panel (and its hook), or the panel kept gets a new hook, whose
+                // cloud is the new source's (until then none, and every move is refused).
+                match panel {
+                    Some(p) => self.set_carm(p),
+                    None => self.install_collision_hook(),
                 }
             }
             Err(e) => {
@@ -191,6 +198,13 @@ impl ConsoleApp {
         self.flow.vtr_pending = true;
     }
 
+    /// The room cloud the collision check of the next move or scan run is made against: the
+    /// newest one in sync with the C-arm, from the source open now (`None`: none yet, and every
+    /// motion is refused).
+    pub fn collision_cloud(&self) -> Option<Arc<PointCloud>> {
+        self.hook_cloud.as_ref()?.read().ok()?.clone()
+    }
+
     /// The test run panel.
     pub fn vtr_panel(&self) -> &super::vtr_panel::VtrPanel {
         &self.flow.vtr
@@ -212,14 +226,19 @@ impl ConsoleApp {
         };
         let scan = carm.scan == Some(id);
         let latest = self.live.as_ref().and_then(|l| l.latest()).cloned();
+        // How long the newest frameset has been the newest: a move begun on an old one is
+        // blind sooner.
+        let before_s = self.flow.newest_for_s;
         let verdict = match self.flow.watch.poll() {
             Some((checked, Err(refusal))) if checked == id => Some(refusal),
             _ => None,
         };
-        let blind = self
-            .flow
-            .watch
-            .blind(id, latest.as_ref().map(|s| s.frameset.index), wall_dt);
+        let blind = self.flow.watch.blind(
+            id,
+            latest.as_ref().map(|s| s.frameset.index),
+            wall_dt,
+            before_s,
+        );
         let lost: Vec<(String, bool)> = latest.as_ref().map_or_else(Vec::new, |snap| {
             self.flow
                 .watch
@@ -293,6 +312,17 @@ impl ConsoleApp {
             Some(l) if l.is_paused() => self.flow.paused_s + wall_dt,
             _ => 0.0,
         };
+        let newest = self
+            .live
+            .as_ref()
+            .and_then(|l| l.latest())
+            .map(|s| s.frameset.index);
+        if newest == self.flow.newest_frameset {
+            self.flow.newest_for_s += wall_dt;
+        } else {
+            self.flow.newest_frameset = newest;
+            self.flow.newest_for_s = 0.0;
+        }
         self.follow_tick();
         let Some(carm) = &mut self.carm else { return };
         let state = carm.state();
@@ -302,7 +332,7 @@ impl ConsoleApp {
             .and_then(|l| l.in_sync())
             .filter(|s| s.captured.as_ref().is_some_and(|c| same_pose(c, &state)))
             .cloned();
-        if let Some(slot) = &self.flow.hook_cloud
+        if let Some(slot) = &self.hook_cloud
             && let Ok(mut w) = slot.write()
         {
             *w = synced.as_ref().map(|s| s.obstacle_cloud.clone());
@@ -483,8 +513,14 @@ impl ConsoleApp {
     /// changed since, and the move watch would see nothing of the spin), or an external
     /// controller whose room the operator has not confirmed clear (the cameras do not show it:
     /// [`super::carm_panel::CArmPanel::unconfirmed_room`]).
+    /// Why Start scan is held, if it is: no camera source, the source paused or silent for
+    /// more than [`super::target_follow::SILENT_S`] (the run would be checked against an old
+    /// room and start blind), or an external controller's room not confirmed.
     fn scan_held(&self) -> Option<String> {
-        super::target_follow::paused_hold(self.flow.paused_s)
+        let Some(live) = &self.live else {
+            return Some("no camera source: the room is not watched".into());
+        };
+        super::target_follow::hold_reason(self.flow.paused_s, live.silent_for_s(), true, None)
             .or_else(|| self.carm.as_ref().and_then(|c| c.unconfirmed_room()))
     }
 
@@ -493,6 +529,13 @@ impl ConsoleApp {
         if let Some(why) = self.scan_held() {
             self.status
                 .push(Severity::Warning, format!("Start scan is held: {why}"));
+            return;
+        }
+        if self.flow.vtr.running() {
+            self.status.push(
+                Severity::Warning,
+                "Start scan is held: the virtual test run is running again, its new outcome first",
+            );
             return;
         }
         let Some(o) = self.flow.vtr.outcome.clone() else {
@@ -560,7 +603,8 @@ impl ConsoleApp {
         } else {
             Vec::new()
         });
-        match carm.run_scan(&o.trajectory, override_collision) {
+        let accepted = override_collision.then(|| self.flow.accepted_m.to_vec());
+        match carm.run_scan(&o.trajectory, accepted) {
             Ok(id) => {
                 self.flow.scan_sent = true;
                 self.status.push(

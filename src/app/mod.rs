@@ -90,6 +90,11 @@ pub struct ConsoleApp {
     carm: Option<carm_panel::CArmPanel>,
     live: Option<live::LiveInput>,
     flow: flow::Flow,
+    /// The room cloud the C-arm's collision hook checks against: written every frame with
+    /// the newest cloud in sync with the C-arm. Beside the hook's panel, not in the workflow,
+    /// which a new source resets: the hook and its slot are made together
+    /// ([`Self::install_collision_hook`]) and go together.
+    hook_cloud: Option<crate::vtr::hook::CloudSlot>,
     quit: quit_guard::QuitGuard,
     /// Cameras recalibrated in this session whose new pose is not saved.
     unsaved_poses: Vec<String>,
@@ -139,6 +144,7 @@ impl ConsoleApp {
             carm: None,
             live: None,
             flow: flow::Flow::default(),
+            hook_cloud: None,
             quit: quit_guard::QuitGuard::default(),
             unsaved_poses: Vec::new(),
             messages_open: false,

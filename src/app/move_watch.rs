@@ -49,26 +49,7 @@ pub const HORIZON_S: f64 = 2.0;
 /// summed over the console's frames: one check's horizon.
 pub const BLIND_S: f64 = HORIZON_S;
 
-/// A room-frame box, metres: its lowest and its highest corner.
-pub type Box3 = ([f32; 3], [f32; 3]);
-
-/// How far apart a region the watch meets and one the operator accepted may lie and still be
-/// the same thing, metres: the watch's cloud is a later frameset's, seen with the C-arm
-/// elsewhere, so more of an object can show than the test run saw.
-pub const ACCEPTED_GAP_M: f32 = 0.03;
-
-/// True when every one of the `met` boxes (a check's confirmed regions) meets, within
-/// [`ACCEPTED_GAP_M`], one of the `accepted` boxes: the regions of the test run the operator
-/// overrode.
-pub fn all_accepted(met: impl IntoIterator<Item = Box3>, accepted: &[Box3]) -> bool {
-    let meets = |(lo, hi): &Box3, (alo, ahi): &Box3| {
-        (0..3).all(|k| lo[k] <= ahi[k] + ACCEPTED_GAP_M && hi[k] >= alo[k] - ACCEPTED_GAP_M)
-    };
-    !accepted.is_empty()
-        && met
-            .into_iter()
-            .all(|m| accepted.iter().any(|a| meets(&m, a)))
-}
+pub use crate::carm::driver::accepted::{ACCEPTED_GAP_M, Box3, all_accepted};
 
 /// True when every piece of the confirmed `regions` (a check's) meets one of the `accepted`
 /// boxes ([`all_accepted`]). Piece by piece: something new beside an accepted object is joined
@@ -199,14 +180,23 @@ impl MoveWatch {
             .collect()
     }
 
-    /// Counts `dt_s`, the real seconds since the console's last frame, while the move `move_id` runs, with the newest frameset's
-    /// index (`None`: none yet). Returns how long no new frameset has come, once that exceeds
-    /// [`BLIND_S`]: the watch is blind and the motion must stop.
-    pub fn blind(&mut self, move_id: u64, newest: Option<u64>, dt_s: f64) -> Option<f64> {
+    /// Counts `dt_s`, the real seconds since the console's last frame, while the move
+    /// `move_id` runs, with the newest frameset's index (`None`: none yet). `before_s` is how
+    /// long the newest frameset had been the newest when the move's first frame came: the
+    /// silence counts from it, not from the move's start (a move begun on a frameset 1.9 s
+    /// old is blind 0.1 s later). Returns how long no new frameset has come, once that
+    /// exceeds [`BLIND_S`]: the watch is blind and the motion must stop.
+    pub fn blind(
+        &mut self,
+        move_id: u64,
+        newest: Option<u64>,
+        dt_s: f64,
+        before_s: f64,
+    ) -> Option<f64> {
         self.watch(move_id);
         let silent_s = match (self.heard, newest) {
             // The first frame of the move: the frameset it started with is the last heard.
-            (None, _) => 0.0,
+            (None, _) => before_s.max(0.0),
             (Some((seen, _)), Some(index)) if index != seen => 0.0,
             (Some((_, s)), _) => s + dt_s,
         };
@@ -377,16 +367,16 @@ mod tests {
     #[test]
     fn the_watch_is_blind_once_no_new_frameset_came_for_its_horizon() {
         let mut w = MoveWatch::default();
-        assert_eq!(w.blind(1, Some(10), 0.25), None, "the move starts");
+        assert_eq!(w.blind(1, Some(10), 0.25, 0.0), None, "the move starts");
         // New framesets every frame: never blind, however long the move.
         for i in 11..40 {
-            assert_eq!(w.blind(1, Some(i), 0.25), None);
+            assert_eq!(w.blind(1, Some(i), 0.25, 0.0), None);
         }
         // The feed freezes on 39: blind once more than BLIND_S has passed.
         let mut frames = 0;
         let silent = loop {
             frames += 1;
-            if let Some(s) = w.blind(1, Some(39), 0.25) {
+            if let Some(s) = w.blind(1, Some(39), 0.25, 0.0) {
                 break s;
             }
             assert!(frames < 100);
@@ -394,18 +384,21 @@ mod tests {
         assert_eq!(frames, (BLIND_S / 0.25) as usize + 1);
         assert!(silent > BLIND_S && silent <= BLIND_S + 0.25, "{silent}");
         // A new frameset ends the silence; a new move starts counting afresh.
-        assert_eq!(w.blind(1, Some(40), 0.25), None);
+        assert_eq!(w.blind(1, Some(40), 0.25, 0.0), None);
         for _ in 0..4 {
             assert_eq!(
-                w.blind(2, None, 0.25),
+                w.blind(2, None, 0.25, 0.0),
                 None,
                 "no frameset yet is silence too"
             );
         }
         assert!(
-            (0..8).any(|_| w.blind(2, None, 0.25).is_some()),
+            (0..8).any(|_| w.blind(2, None, 0.25, 0.0).is_some()),
             "and it ends in a stop"
         );
+        // A move begun on a frameset already 1.9 s old: blind within the next 0.25 s.
+        assert_eq!(w.blind(3, Some(41), 0.25, 1.9), None);
+        assert!(w.blind(3, Some(41), 0.25, 1.9).is_some());
     }
 
     #[test]

@@ -173,7 +173,9 @@ pub struct Pipeline {
     pub label: String,
     patient: Result<PatientTracking, String>,
     suite: Option<Arc<Suite>>,
-    obstacle_cloud: Option<(u64, Arc<PointCloud>)>,
+    /// The dense cloud for the collision checks: the frameset it was fused from, the cameras
+    /// it was fused from, and the cloud.
+    obstacle_cloud: Option<(u64, Vec<String>, Arc<PointCloud>)>,
     /// The joints the previous frameset was captured at.
     last_captured: Option<SuiteState>,
     generation: u64,
@@ -529,18 +531,20 @@ impl Pipeline {
                 ..FuseOptions::default()
             },
         );
-        let stale = self
-            .obstacle_cloud
-            .as_ref()
-            .is_none_or(|(at, _)| index >= at + OBSTACLE_CLOUD_EVERY || index < *at);
+        // Fused again every few framesets, and at once when the cameras trusted change (one
+        // the watch found moved must not stay in the collision checks' cloud until then).
+        let fused_from: Vec<String> = pairs.iter().map(|(v, _)| v.camera.clone()).collect();
+        let stale = self.obstacle_cloud.as_ref().is_none_or(|(at, from, _)| {
+            index >= at + OBSTACLE_CLOUD_EVERY || index < *at || *from != fused_from
+        });
         if stale {
             let dense = fuse(&pairs, &FuseOptions::for_collision_checks());
-            self.obstacle_cloud = Some((index, Arc::new(dense)));
+            self.obstacle_cloud = Some((index, fused_from, Arc::new(dense)));
         }
         let obstacle_cloud = self
             .obstacle_cloud
             .as_ref()
-            .map(|(_, c)| c.clone())
+            .map(|(_, _, c)| c.clone())
             .unwrap_or_default();
         let cloud_ms = t1.elapsed().as_secs_f64() * 1e3;
         let (patient, patient_error) = match (&mut self.patient, &captured) {

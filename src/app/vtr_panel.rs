@@ -459,12 +459,19 @@ impl VtrPanel {
                 &mut self.confirm_override,
                 "I have checked the room: override the collision warning",
             );
+            // Not while a re-run computes (the override is of the outcome shown) or a hold
+            // stands.
+            let ready = self.confirm_override && !self.running() && self.held.is_none();
             if ui
-                .add_enabled(
-                    self.confirm_override,
-                    egui::Button::new("Start scan despite the warning"),
-                )
+                .add_enabled(ready, egui::Button::new("Start scan despite the warning"))
                 .on_hover_text("Logged: the operator overrode the virtual test run")
+                .on_disabled_hover_text(if self.running() {
+                    "The test run is running again: its new outcome first"
+                } else if self.held.is_some() {
+                    "Start scan is held (above)"
+                } else {
+                    "Tick the box above first"
+                })
                 .clicked()
             {
                 action = VtrAction::StartScan(true);

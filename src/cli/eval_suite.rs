@@ -482,7 +482,7 @@ fn motion_time(suite: &autocbct::carm::Suite, route: &[SuiteState]) -> f64 {
         .collect();
     let Ok(id) = drv.move_to(&MoveRequest {
         targets,
-        override_collision: false,
+        ..MoveRequest::default()
     }) else {
         return f64::NAN;
     };

@@ -21,19 +21,19 @@ use crate::carm::driver::{CollisionHook, Refusal};
 use crate::carm::system::{Suite, SuiteState};
 use crate::cloud::PointCloud;
 
+/// Where a [`VtrHook`]'s room cloud is kept: the caller writes the newest cloud into it.
+pub type CloudSlot = Arc<RwLock<Option<Arc<PointCloud>>>>;
+
 /// Checks paths against the latest room cloud.
 pub struct VtrHook {
     suite: Arc<Suite>,
-    cloud: Arc<RwLock<Option<Arc<PointCloud>>>>,
+    cloud: CloudSlot,
     config: VtrConfig,
 }
 
 impl VtrHook {
     /// A hook for a suite; the cloud is updated by the caller (the perception pipeline).
-    pub fn new(
-        suite: Arc<Suite>,
-        config: VtrConfig,
-    ) -> (Self, Arc<RwLock<Option<Arc<PointCloud>>>>) {
+    pub fn new(suite: Arc<Suite>, config: VtrConfig) -> (Self, CloudSlot) {
         let cloud = Arc::new(RwLock::new(None));
         (
             Self {
@@ -102,6 +102,12 @@ pub(crate) fn located(r: &VtrResult, lead: &str) -> Refusal {
         contact: first_step
             .and_then(|s| r.steps.get(s))
             .map(|s| s.joints.clone()),
+        regions_m: r
+            .regions
+            .iter()
+            .filter(|g| g.confirmed)
+            .flat_map(|g| g.piece_boxes())
+            .collect(),
     }
 }
 

@@ -38,6 +38,6 @@ pub fn refusal(reason: &str) -> Refusal {
         reason: reason.into(),
         cells_m: vec![[0.0, 0.0, 1.0]],
         cell_m: [0.01; 3],
-        contact: None,
+        ..Refusal::default()
     }
 }

@@ -10,6 +10,7 @@
 pub mod carm_sim;
 pub mod flow;
 pub mod hooks;
+pub mod proxy;
 
 use autocbct::app::{ConsoleApp, ConsoleOptions, files::ScriptedPicker};
 use eframe::egui_wgpu;

@@ -12,7 +12,7 @@ use std::time::Duration;
 use super::CArmPanel;
 use crate::app::status::Severity;
 use crate::carm::driver::client::TcpLink;
-use crate::carm::driver::{CArmDriver, Interlocked};
+use crate::carm::driver::{CArmDriver, Interlocked, JointLimit};
 
 impl CArmPanel {
     /// The address and token the next **Connect** uses (as typed under Controller link).
@@ -62,10 +62,23 @@ impl CArmPanel {
             self.connecting = None;
             match result {
                 Ok(link) => {
+                    if let Some(why) = joints_differ(link.joints(), &self.suite.joint_names()) {
+                        let text = format!("Connection to the {} refused: {why}", link.describe());
+                        self.message = Some(text.clone());
+                        self.said.push((Severity::Error, text));
+                        return;
+                    }
                     let text = format!(
                         "Connected to {}: the C-arm and the table now move by it",
                         link.describe()
                     );
+                    // A way checked for the driver before is not sent to this one.
+                    if self.checking.take().is_some() {
+                        self.status = super::MoveStatus::Refused(format!(
+                            "Not sent: the C-arm now moves by the {}, and the way was checked before the link was made. Press Move to target again",
+                            link.describe()
+                        ));
+                    }
                     self.message = Some(text.clone());
                     self.said.push((Severity::Info, text));
                     self.driver = Interlocked::new(Box::new(link));
@@ -143,6 +156,21 @@ impl CArmPanel {
     }
 }
 
+/// Why a controller whose joints are not the C-arm model's (`ours`, in its order) is not
+/// driven: the collision check, the plan and the 3D view read the controller's positions in
+/// the model's order, so a controller that names other joints, or the same in another order,
+/// would have another pose checked than the one it is in.
+fn joints_differ(theirs: &[JointLimit], ours: &[String]) -> Option<String> {
+    let theirs: Vec<&str> = theirs.iter().map(|j| j.name.as_str()).collect();
+    (theirs != ours).then(|| {
+        format!(
+            "its joints are {} and the C-arm model's are {}; the console drives only a controller with the model's joints, in the model's order",
+            theirs.join(", "),
+            ours.join(", ")
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -187,6 +215,15 @@ mod tests {
 
     /// A panel driving `Silent`, with move 1 sent `ago_s` seconds ago.
     fn sent_ago(ago_s: f64, moving: bool) -> (CArmPanel, Arc<AtomicBool>) {
+        let (panel, stopped, _) = sent_ago_with_state(ago_s, moving);
+        (panel, stopped)
+    }
+
+    /// [`sent_ago`], with the controller's state to change.
+    fn sent_ago_with_state(
+        ago_s: f64,
+        moving: bool,
+    ) -> (CArmPanel, Arc<AtomicBool>, Arc<Mutex<CArmState>>) {
         let mut panel = CArmPanel::builtin(crate::carm::BuiltinCArm::Floor).unwrap();
         let home = panel.suite().flatten(&panel.suite().home());
         let limits = panel.driver.joints().to_vec();
@@ -198,9 +235,10 @@ mod tests {
             move_id: moving.then_some(1),
             ..Default::default()
         };
+        let state = Arc::new(Mutex::new(state));
         panel.driver = Interlocked::new(Box::new(Silent {
             limits,
-            state: Arc::new(Mutex::new(state)),
+            state: state.clone(),
             stopped: stopped.clone(),
         }));
         panel.clock = None;
@@ -210,7 +248,7 @@ mod tests {
         };
         panel.move_sent_at =
             std::time::Instant::now().checked_sub(std::time::Duration::from_secs_f64(ago_s));
-        (panel, stopped)
+        (panel, stopped, state)
     }
 
     #[test]
@@ -273,5 +311,73 @@ mod tests {
         panel.tick(0.05, &mut scene);
         assert!(matches!(panel.status, MoveStatus::Moving { .. }));
         assert!(!stopped.load(Ordering::Relaxed));
+    }
+
+    #[test]
+    fn a_scan_run_the_controller_never_reports_is_stopped_after_the_grace() {
+        let mut scene = crate::render3d::Scene::new();
+        let (mut panel, stopped) = sent_ago(0.1, false);
+        panel.status = MoveStatus::Arrived;
+        panel.scan = Some(2);
+        panel.scan_sent_at = Some(std::time::Instant::now());
+        panel.tick(0.05, &mut scene);
+        assert_eq!(
+            panel.scan_progress(),
+            Some(super::super::ScanProgress::Running)
+        );
+        assert!(!stopped.load(Ordering::Relaxed));
+        panel.scan_sent_at = std::time::Instant::now()
+            .checked_sub(std::time::Duration::from_secs_f64(UNSEEN_MOVE_S + 0.5));
+        panel.tick(0.05, &mut scene);
+        assert_eq!(
+            panel.scan_progress(),
+            Some(super::super::ScanProgress::StoppedEarly)
+        );
+        assert!(stopped.load(Ordering::Relaxed), "the stop was sent");
+        let said = panel.take_said();
+        assert!(
+            said.iter().any(|(_, t)| t.starts_with(
+                "The controller accepted scan run 2 but did not report it running within 2 s: a stop was sent"
+            )),
+            "{said:?}"
+        );
+    }
+
+    #[test]
+    fn a_move_whose_link_is_lost_is_not_left_moving() {
+        let mut scene = crate::render3d::Scene::new();
+        let (mut panel, _, state) = sent_ago_with_state(0.5, true);
+        panel.tick(0.05, &mut scene);
+        assert!(matches!(panel.status, MoveStatus::Moving { .. }));
+        // The link is lost mid-move: the state keeps the move's id, no longer moving.
+        {
+            let mut s = state.lock().unwrap();
+            s.fault = Some("link lost: no state from the controller for 1.0 s".into());
+            s.moving = false;
+        }
+        panel.tick(0.05, &mut scene);
+        let MoveStatus::Stopped(why) = &panel.status else {
+            panic!("{:?}", panel.status);
+        };
+        assert_eq!(
+            why,
+            "link lost: no state from the controller for 1.0 s: where the C-arm stands is not known"
+        );
+    }
+
+    #[test]
+    fn a_controller_with_other_joints_or_another_order_is_named() {
+        let panel = CArmPanel::builtin(crate::carm::BuiltinCArm::Floor).unwrap();
+        let ours = panel.suite().joint_names();
+        let mut theirs = panel.driver.joints().to_vec();
+        assert_eq!(joints_differ(&theirs, &ours), None);
+        theirs.swap(0, 1);
+        let why = joints_differ(&theirs, &ours).unwrap();
+        assert!(
+            why.starts_with(&format!("its joints are {}, {}", ours[1], ours[0])),
+            "{why}"
+        );
+        theirs.pop();
+        assert!(joints_differ(&theirs, &ours).is_some());
     }
 }

@@ -152,8 +152,9 @@ pub struct CArmPanel {
     scan_route: Vec<SuiteState>,
     /// How the scan run ended, once it did.
     scan_end: Option<(u64, ScanProgress)>,
-    /// The scan run the driver was seen running.
+    /// The scan run the driver was seen running, and when the last one was sent.
     scan_seen_running: Option<u64>,
+    scan_sent_at: Option<std::time::Instant>,
     hook: Option<Arc<dyn crate::carm::driver::CollisionHook>>,
     /// The route being checked before it is sent.
     checking: Option<RouteCheck>,
@@ -225,6 +226,7 @@ impl CArmPanel {
             scan_route: Vec::new(),
             scan_end: None,
             scan_seen_running: None,
+            scan_sent_at: None,
             hook: None,
             checking: None,
             went_another_way: None,
@@ -394,15 +396,18 @@ impl CArmPanel {
         self.driver.move_to(&MoveRequest {
             targets,
             override_collision: false,
+            accepted_m: Vec::new(),
         })
     }
 
     /// Sends a scan run (the protocol's timed trajectory) through the interlocks; with
-    /// `override_collision` the operator has confirmed a run the collision check refused.
+    /// `accepted_m` the operator has confirmed a run the collision check refused, for those
+    /// collision regions (room-frame boxes, metres): the interlock refuses it still if its
+    /// check meets anything else.
     pub fn run_scan(
         &mut self,
         trajectory: &[(f64, SuiteState)],
-        override_collision: bool,
+        accepted_m: Option<Vec<crate::carm::driver::accepted::Box3>>,
     ) -> Result<u64, DriverError> {
         let names = self.suite.joint_names();
         let req = crate::carm::driver::TrajectoryRequest {
@@ -411,10 +416,12 @@ impl CArmPanel {
                 .iter()
                 .map(|(_, s)| names.iter().cloned().zip(self.suite.flatten(s)).collect())
                 .collect(),
-            override_collision,
+            override_collision: accepted_m.is_some(),
+            accepted_m: accepted_m.unwrap_or_default(),
         };
         let id = self.driver.run_trajectory(&req)?;
         self.scan = Some(id);
+        self.scan_sent_at = Some(std::time::Instant::now());
         self.scan_route = trajectory.iter().map(|(_, s)| s.clone()).collect();
         Ok(id)
     }
@@ -442,6 +449,22 @@ impl CArmPanel {
         } else if s.moving && s.move_id == Some(id) {
             self.scan_seen_running = Some(id);
         } else if self.scan_seen_running == Some(id) {
+            self.scan_end = Some((id, ScanProgress::StoppedEarly));
+        } else if self
+            .scan_sent_at
+            .is_some_and(|t| t.elapsed().as_secs_f64() > UNSEEN_MOVE_S)
+        {
+            // Accepted but never seen running: not let run unwatched, in case it starts late.
+            let stop = match self.driver.stop() {
+                Ok(()) => "a stop was sent".to_owned(),
+                Err(e) => format!("the stop could not be sent: {e}"),
+            };
+            self.said.push((
+                super::status::Severity::Error,
+                format!(
+                    "The controller accepted scan run {id} but did not report it running within {UNSEEN_MOVE_S:.0} s: {stop}"
+                ),
+            ));
             self.scan_end = Some((id, ScanProgress::StoppedEarly));
         }
     }
@@ -531,6 +554,11 @@ impl CArmPanel {
             } else if seen && !s.moving && s.move_id.is_none() {
                 self.status =
                     MoveStatus::Stopped(s.fault.clone().unwrap_or_else(|| "stopped".into()));
+            } else if let Some(lost) = s.fault.as_deref().filter(|f| f.starts_with("link lost")) {
+                // The controller is out of reach: the move is neither watched nor known to
+                // have stopped.
+                self.status =
+                    MoveStatus::Stopped(format!("{lost}: where the C-arm stands is not known"));
             } else if !seen && unseen_s > UNSEEN_MOVE_S {
                 // Not watched as running, so not let run: stopped in case it starts late.
                 if let Err(e) = self.driver.stop() {

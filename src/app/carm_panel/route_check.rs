@@ -227,6 +227,7 @@ fn motion_for(suite: &Suite, velocity: &[f64], order: Order, route: &[SuiteState
         return Motion::Move(MoveRequest {
             targets: names.into_iter().zip(to).collect(),
             override_collision: false,
+            accepted_m: Vec::new(),
         });
     }
     let times = approach::leg_times(route, velocity, approach::LEG_VELOCITY_SHARE);
@@ -237,6 +238,7 @@ fn motion_for(suite: &Suite, velocity: &[f64], order: Order, route: &[SuiteState
             .map(|s| names.iter().cloned().zip(suite.flatten(s)).collect())
             .collect(),
         override_collision: false,
+        accepted_m: Vec::new(),
     })
 }
 

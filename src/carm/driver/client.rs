@@ -20,6 +20,8 @@ struct Shared {
     state: CArmState,
     last_heard: Instant,
     lost: Option<String>,
+    /// A state came from the controller (its positions are its own, not the zeros before).
+    stated: bool,
     pending: HashMap<u64, SyncSender<Reply>>,
     subscribers: Vec<SyncSender<CArmState>>,
 }
@@ -160,6 +162,7 @@ impl TcpLink {
             },
             last_heard: Instant::now(),
             lost: None,
+            stated: false,
             pending: HashMap::new(),
             subscribers: Vec::new(),
         }));
@@ -174,7 +177,29 @@ impl TcpLink {
         };
         link.spawn_reader(reader)?;
         link.spawn_heartbeat()?;
+        link.wait_for_a_state(deadline)?;
         Ok(link)
+    }
+
+    /// Waits until the controller has sent its state: before, the link knows not where the
+    /// C-arm stands, and no motion could be checked from there.
+    fn wait_for_a_state(&self, deadline: Instant) -> Result<(), DriverError> {
+        loop {
+            if let Ok(s) = self.shared.lock() {
+                if let Some(l) = &s.lost {
+                    return Err(DriverError::Link(l.clone()));
+                }
+                if s.stated {
+                    return Ok(());
+                }
+            }
+            if Instant::now() > deadline {
+                return Err(DriverError::Link(
+                    "the controller sent no state after the hello: where the C-arm stands is not known".into(),
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
 
     fn spawn_reader(&self, mut reader: BufReader<TcpStream>) -> Result<(), DriverError> {
@@ -194,6 +219,11 @@ impl TcpLink {
                     line.clear();
                     let r = reader.read_line(&mut line);
                     let Ok(mut s) = shared.lock() else { return };
+                    // A link closed as lost keeps its fault: what the controller says after
+                    // that is not believed.
+                    if s.lost.is_some() {
+                        return;
+                    }
                     match r {
                         Ok(0) => {
                             s.lose("link lost: the controller closed the connection".into());
@@ -225,6 +255,7 @@ impl TcpLink {
                                 arrived,
                                 fault,
                             };
+                            s.stated = true;
                             s.publish();
                         }
                         Reply::Ack { id, .. } | Reply::Describe { id, .. } | Reply::Error { id: Some(id), .. } => {
@@ -279,21 +310,62 @@ impl TcpLink {
             s.pending.insert(id, tx);
         }
         write_line(&self.writer, &make(id))?;
-        match rx.recv_timeout(Duration::from_secs(2)) {
+        match rx.recv_timeout(ANSWER_TIMEOUT) {
             Ok(Reply::Error { code, message, .. }) => {
                 Err(DriverError::Controller { code, message })
             }
             Ok(r) => Ok(r),
-            Err(_) => Err(DriverError::Link(
-                self.shared
-                    .lock()
-                    .ok()
-                    .and_then(|s| s.lost.clone())
-                    .unwrap_or_else(|| "the controller did not answer within 2 s".into()),
+            Err(_) => {
+                let lost = self.shared.lock().ok().and_then(|mut s| {
+                    // An answer that comes later has no one to go to.
+                    s.pending.remove(&id);
+                    s.lost.clone()
+                });
+                Err(DriverError::Link(lost.unwrap_or_else(|| {
+                    format!(
+                        "the controller did not answer within {} s",
+                        ANSWER_TIMEOUT.as_secs()
+                    )
+                })))
+            }
+        }
+    }
+
+    /// A motion command: its move id once the controller acknowledged it. When the controller
+    /// did not answer in time, or acknowledged without a move id, the motion may be running
+    /// (an answer late or garbled) with nothing to follow it: a stop is sent and the link is
+    /// closed as lost, so that the console neither moves the C-arm further nor believes it at
+    /// rest. (An error answer is a refusal: nothing moves.)
+    fn motion_request(&self, make: impl FnOnce(u64) -> Request) -> Result<u64, DriverError> {
+        let failed = |why: String| {
+            let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+            let stop = match write_line(&self.writer, &Request::Stop { v: VERSION, id }) {
+                Ok(()) => "a stop was sent",
+                Err(_) => "the stop could not be sent either",
+            };
+            let why = format!(
+                "link lost: {why}; the motion may have started, so {stop} and the link is closed. Check the C-arm, then connect again"
+            );
+            if let Ok(mut s) = self.shared.lock() {
+                s.lose(why.clone());
+            }
+            DriverError::Link(why)
+        };
+        match self.request(make) {
+            Ok(Reply::Ack {
+                move_id: Some(m), ..
+            }) => Ok(m),
+            Ok(_) => Err(failed(
+                "the controller acknowledged the motion without a move id".into(),
             )),
+            Err(DriverError::Link(why)) if !why.starts_with("link lost") => Err(failed(why)),
+            Err(e) => Err(e),
         }
     }
 }
+
+/// How long a request waits for the controller's answer.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
 
 impl Drop for TcpLink {
     /// A link dropped while the C-arm moves sends `stop` first (without waiting for the reply):
@@ -335,18 +407,11 @@ impl CArmDriver for TcpLink {
 
     fn move_to(&mut self, req: &MoveRequest) -> Result<u64, DriverError> {
         let targets = req.targets.iter().cloned().collect();
-        match self.request(|id| Request::Move {
+        self.motion_request(|id| Request::Move {
             v: VERSION,
             id,
             targets,
-        })? {
-            Reply::Ack {
-                move_id: Some(m), ..
-            } => Ok(m),
-            _ => Err(DriverError::Link(
-                "the controller acknowledged without a move id".into(),
-            )),
-        }
+        })
     }
 
     fn run_trajectory(&mut self, req: &TrajectoryRequest) -> Result<u64, DriverError> {
@@ -356,19 +421,12 @@ impl CArmDriver for TcpLink {
             .map(|w| w.iter().cloned().collect())
             .collect();
         let times_s = req.times_s.clone();
-        match self.request(|id| Request::Trajectory {
+        self.motion_request(|id| Request::Trajectory {
             v: VERSION,
             id,
             times_s,
             waypoints,
-        })? {
-            Reply::Ack {
-                move_id: Some(m), ..
-            } => Ok(m),
-            _ => Err(DriverError::Link(
-                "the controller acknowledged without a move id".into(),
-            )),
-        }
+        })
     }
 
     fn stop(&mut self) -> Result<(), DriverError> {

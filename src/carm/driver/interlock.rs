@@ -21,7 +21,8 @@ use super::{
 };
 
 /// A check older than this is made again before its motion is sent: the room it was checked
-/// against may have changed since (the console's cloud is renewed with every frameset).
+/// against may have changed since (the console's cloud is renewed every few framesets, and
+/// with every one while something moves).
 pub const MAX_CHECK_AGE: Duration = Duration::from_secs(2);
 
 /// How far (m or rad, per joint) the C-arm or the table may be from where a check started it
@@ -45,11 +46,13 @@ impl Motion {
         }
     }
 
-    fn override_collision(&self) -> bool {
-        match self {
-            Motion::Move(m) => m.override_collision,
-            Motion::Trajectory(t) => t.override_collision,
-        }
+    /// The regions the operator accepted when overriding (none without an override).
+    fn accepted_m(&self) -> &[super::accepted::Box3] {
+        let (overridden, accepted) = match self {
+            Motion::Move(m) => (m.override_collision, &m.accepted_m),
+            Motion::Trajectory(t) => (t.override_collision, &t.accepted_m),
+        };
+        if overridden { accepted } else { &[] }
     }
 }
 
@@ -203,9 +206,23 @@ impl Interlocked {
     pub fn preparer(&self) -> Result<Preparer, DriverError> {
         let state = self.inner.state();
         link_up(&state)?;
+        let limits = self.inner.joints();
+        if let Some(i) = state.positions.iter().position(|p| !p.is_finite()) {
+            return Err(DriverError::BadRequest(format!(
+                "the driver reports no position for {}: no motion can start from a pose it does not know",
+                limits.get(i).map_or("a joint", |l| l.name.as_str())
+            )));
+        }
+        if state.positions.len() != limits.len() {
+            return Err(DriverError::BadRequest(format!(
+                "the driver reports {} joint positions for its {} joints",
+                state.positions.len(),
+                limits.len()
+            )));
+        }
         Ok(Preparer {
             start: state.positions,
-            limits: self.inner.joints().to_vec(),
+            limits: limits.to_vec(),
             hook: self.hook.clone(),
         })
     }
@@ -225,11 +242,7 @@ impl Interlocked {
         };
         link_up(&self.inner.state())?;
         let CheckedMotion { pending, verdict } = checked;
-        self.guard(
-            pending.motion.what(),
-            verdict.map_err(|r| r.reason),
-            pending.motion.override_collision(),
-        )?;
+        self.guard(pending.motion.what(), verdict, pending.motion.accepted_m())?;
         match &pending.motion {
             Motion::Move(m) => self.inner.move_to(m),
             Motion::Trajectory(t) => self.inner.run_trajectory(t),
@@ -251,23 +264,38 @@ impl Interlocked {
         same_hook && same_start && p.started.elapsed() <= MAX_CHECK_AGE
     }
 
+    /// Lets a motion through when its check is clear, or when everything the check meets lies
+    /// in the regions the operator `accepted` (an override, logged). A check that could not be
+    /// made, or meets something else, refuses it whatever was accepted.
     fn guard(
         &mut self,
         what: &str,
-        result: Result<(), String>,
-        override_collision: bool,
+        result: Result<(), Refusal>,
+        accepted: &[super::accepted::Box3],
     ) -> Result<(), DriverError> {
-        match result {
-            Ok(()) => Ok(()),
-            Err(reason) if override_collision => {
-                let entry =
-                    format!("operator override of a collision warning for {what}: {reason}");
-                log::warn!("{entry}");
-                self.overrides.push(entry);
-                Ok(())
-            }
-            Err(reason) => Err(DriverError::Collision(reason)),
+        let refusal = match result {
+            Ok(()) => return Ok(()),
+            Err(r) => r,
+        };
+        if accepted.is_empty() {
+            return Err(DriverError::Collision(refusal.reason));
         }
+        if super::accepted::all_accepted(refusal.regions_m.iter().copied(), accepted) {
+            let entry = format!(
+                "operator override of a collision warning for {what}: {}",
+                refusal.reason
+            );
+            log::warn!("{entry}");
+            self.overrides.push(entry);
+            return Ok(());
+        }
+        let beyond = if refusal.regions_m.is_empty() {
+            "the override covers the collision regions the operator accepted, not a check that could not place what it found"
+        } else {
+            "the check meets something beyond the collision regions the operator accepted, which the override does not cover"
+        };
+        let reason = refusal.reason.trim_end_matches('.');
+        Err(DriverError::Collision(format!("{reason} ({beyond})")))
     }
 }
 

@@ -8,9 +8,11 @@
 //!
 //! [`Interlocked`] wraps any driver with the safety interlocks: a move outside the joint limits is
 //! refused, a move is refused while the collision hook reports a collision on its path (unless the
-//! operator overrides it explicitly, which is logged), stop is always passed on, and a lost link
+//! operator overrides it explicitly for the regions they accepted, which is logged:
+//! [`accepted`]), stop is always passed on, and a lost link
 //! stops the motion.
 
+pub mod accepted;
 pub mod client;
 pub mod interlock;
 pub mod motion;
@@ -122,8 +124,11 @@ pub enum DriverError {
 pub struct MoveRequest {
     /// (joint, target) pairs.
     pub targets: Vec<(String, f64)>,
-    /// The operator confirmed a move the collision hook refused. Logged.
+    /// The operator confirmed a move the collision hook refused, for the collision regions
+    /// they accepted (room frame, metres): a refusal for anything else stands. Logged.
     pub override_collision: bool,
+    /// The regions the override covers ([`accepted`]).
+    pub accepted_m: Vec<accepted::Box3>,
 }
 
 /// A timed trajectory (a scan protocol's run): waypoints at times, linearly interpolated.
@@ -133,8 +138,11 @@ pub struct TrajectoryRequest {
     pub times_s: Vec<f64>,
     /// One set of (joint, value) per time.
     pub waypoints: Vec<Vec<(String, f64)>>,
-    /// The operator confirmed a run the collision hook refused. Logged.
+    /// The operator confirmed a run the collision hook refused, for the collision regions they
+    /// accepted (room frame, metres): a refusal for anything else stands. Logged.
     pub override_collision: bool,
+    /// The regions the override covers ([`accepted`]).
+    pub accepted_m: Vec<accepted::Box3>,
 }
 
 /// Something that can drive the C-arm and the table.
@@ -170,6 +178,9 @@ pub struct Refusal {
     /// The full joint vector (the driver's order) at the first contact, when the hook knows it:
     /// where the C-arm and the table would be.
     pub contact: Option<Vec<f64>>,
+    /// Every confirmed collision region the path meets, piece by piece (room-frame boxes,
+    /// metres; empty when the hook does not say): what an override is matched against.
+    pub regions_m: Vec<accepted::Box3>,
 }
 
 impl Refusal {

@@ -280,6 +280,7 @@ fn handle(driver: &Mutex<SimDriver>, req: Request) -> Reply {
             let req = MoveRequest {
                 targets: targets.into_iter().collect(),
                 override_collision: false,
+                accepted_m: Vec::new(),
             };
             match d.move_to(&req) {
                 Ok(m) => Reply::Ack {
@@ -303,6 +304,7 @@ fn handle(driver: &Mutex<SimDriver>, req: Request) -> Reply {
                     .map(|w| w.into_iter().collect())
                     .collect(),
                 override_collision: false,
+                accepted_m: Vec::new(),
             };
             match d.run_trajectory(&req) {
                 Ok(m) => Reply::Ack {
