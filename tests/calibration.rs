@@ -131,6 +131,47 @@ fn cameras_toml_and_anipose_round_trip() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("bad.toml"), "{err}");
+    // Values that are not a camera's are named with the camera, in either format.
+    let text = std::fs::read_to_string(dir.path().join("calibration.toml")).unwrap();
+    let first = &sim.cameras[0];
+    for (from, to, says) in [
+        (
+            format!("{:?}", first.intrinsics.fx),
+            "0.0".to_owned(),
+            "focal lengths",
+        ),
+        (
+            format!("{:?}", first.intrinsics.cx),
+            "nan".to_owned(),
+            "principal point",
+        ),
+        (
+            format!(
+                "size = [ {}, {},]",
+                first.intrinsics.width, first.intrinsics.height
+            ),
+            "size = [ -640, 480,]".to_owned(),
+            "is not an image's",
+        ),
+        (
+            format!("name = \"{}\"", sim.cameras[1].name),
+            format!("name = \"{}\"", first.name),
+            "used by another camera",
+        ),
+    ] {
+        assert!(text.contains(&from), "{from} not in {text}");
+        let bad = dir.path().join("bad-calibration.toml");
+        std::fs::write(&bad, text.replacen(&from, &to, 1)).unwrap();
+        let err = files::read_anipose(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("bad-calibration.toml") && err.contains(says),
+            "{says}: {err}"
+        );
+    }
+    let bad = dir.path().join("fisheye.toml");
+    std::fs::write(&bad, text.replacen("]\n", "]\nfisheye = true\n", 1)).unwrap();
+    let err = files::read_anipose(&bad).unwrap_err().to_string();
+    assert!(err.contains("fisheye"), "{err}");
 }
 
 #[test]

@@ -99,6 +99,32 @@ fn a_urdf_with_a_broken_mesh_path_is_a_clear_error() {
 }
 
 #[test]
+fn a_urdf_whose_joints_loop_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = dir.path().join("loop.urdf");
+    let joint = |name: &str, parent: &str, child: &str| {
+        format!(
+            r#"<joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint>"#
+        )
+    };
+    std::fs::write(
+        &urdf,
+        format!(
+            r#"<robot name="loop"><link name="r"/><link name="a"/><link name="b"/>{}{}{}</robot>"#,
+            joint("ra", "r", "a"),
+            joint("ab", "a", "b"),
+            joint("ba", "b", "a")
+        ),
+    )
+    .unwrap();
+    let err = Robot::load(&urdf).unwrap_err().to_string();
+    assert!(
+        err.contains("loop.urdf") && err.contains("must form a tree"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_urdf_whose_mesh_is_in_millimetres_is_a_clear_error_and_its_scale_mends_it() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("meshes")).unwrap();

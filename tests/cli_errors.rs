@@ -221,6 +221,14 @@ fn triangulate_works_on_pose2sim_style_inputs_and_names_bad_frames_and_cameras()
         !out.status.success() && err.contains("cam9") && err.contains("frame 0"),
         "{err}"
     );
+    // The same camera twice (its views would count as independent ones).
+    let twice = serde_json::json!({"joints": names, "cameras": ["cam0", "cam1", "cam0"], "frames": [frame.clone()]});
+    let out = triangulate_fixture(dir.path(), twice);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("camera 'cam0' is named twice"),
+        "{err}"
+    );
     // A frame with a wrong number of joints for one camera.
     let mut short = frame.clone();
     short[1].pop();

@@ -111,9 +111,12 @@ impl LiveInput {
         if let Some(s) = state
             && self.sent_state.as_ref() != Some(&s)
         {
-            self.worker.send(Command::SetState(s.clone()));
-            self.sent_state = Some(s);
-            self.sent_generation += 1;
+            // Not sent (the worker far behind): sent again on the next frame, so that the
+            // snapshots' generation and the console's never part for good.
+            if self.worker.send(Command::SetState(s.clone())) {
+                self.sent_state = Some(s);
+                self.sent_generation += 1;
+            }
         }
         self.worker.wake(ctx);
         self.worker.tick();
@@ -164,8 +167,9 @@ impl LiveInput {
     /// Recalibrates `camera` on the markers it sees now (its tile's button): the worker fits
     /// its pose over the next framesets and puts it in use, or says why not.
     pub fn recalibrate(&mut self, camera: &str) {
-        self.worker.send(Command::Recalibrate(camera.to_owned()));
-        self.recalibration_asked = Some(camera.to_owned());
+        if self.worker.send(Command::Recalibrate(camera.to_owned())) {
+            self.recalibration_asked = Some(camera.to_owned());
+        }
     }
 
     /// The camera being recalibrated: asked for and not yet ended.
@@ -180,10 +184,11 @@ impl LiveInput {
         self.recalibrated_new.take()
     }
 
-    /// Pauses or resumes the cameras.
+    /// Pauses or resumes the cameras (unchanged when the worker did not take the command).
     pub fn toggle_pause(&mut self) {
-        self.paused = !self.paused;
-        self.worker.send(Command::Pause(self.paused));
+        if self.worker.send(Command::Pause(!self.paused)) {
+            self.paused = !self.paused;
+        }
     }
 
     /// Resumes the cameras (nothing happens when they run).
@@ -203,8 +208,9 @@ impl LiveInput {
     /// the screenshot tests use so that the tiles' sensor noise does not depend on how many
     /// frames a background test run took.
     pub fn hold_frame(&mut self, index: u64) {
-        self.paused = true;
-        self.worker.send(Command::Pause(true));
+        if self.worker.send(Command::Pause(true)) {
+            self.paused = true;
+        }
         self.worker.send(Command::Seek(index));
     }
 
@@ -256,9 +262,10 @@ impl LiveInput {
 
     /// Removes or restores a piece of equipment (simulated sources).
     pub fn set_equipment(&mut self, index: usize, on: bool) {
-        if let Some(e) = self.equipment_on.get_mut(index) {
+        if let Some(e) = self.equipment_on.get_mut(index)
+            && self.worker.send(Command::SetEquipment(index, on))
+        {
             *e = on;
-            self.worker.send(Command::SetEquipment(index, on));
             self.sent_generation += 1;
         }
     }
@@ -327,7 +334,8 @@ impl LiveInput {
 
     /// Knocks a simulated camera (a scenario control).
     pub fn nudge_camera(&mut self, index: usize, yaw_deg: f64) {
-        self.worker.send(Command::NudgeCamera(index, yaw_deg));
-        self.sent_generation += 1;
+        if self.worker.send(Command::NudgeCamera(index, yaw_deg)) {
+            self.sent_generation += 1;
+        }
     }
 }

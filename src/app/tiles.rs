@@ -138,11 +138,22 @@ impl Tiles {
         }
         self.shown_index = Some((fs.index, mode));
         for (i, v) in fs.views.iter().enumerate() {
-            let size = [v.rgb.width as usize, v.rgb.height as usize];
-            let pixels = match mode {
-                TileMode::Color => v.rgb.data.clone(),
-                TileMode::Depth => depth_to_rgb(&v.depth, 500, 5000),
+            // Each image with its own size (the reader pairs only aligned ones, but a tile
+            // never takes one image's pixels at another's size).
+            let (size, pixels) = match mode {
+                TileMode::Color => (
+                    [v.rgb.width as usize, v.rgb.height as usize],
+                    v.rgb.data.clone(),
+                ),
+                TileMode::Depth => (
+                    [v.depth.width as usize, v.depth.height as usize],
+                    depth_to_rgb(&v.depth, 500, 5000),
+                ),
             };
+            if pixels.len() != size[0] * size[1] * 3 {
+                log::warn!("camera {}: its image does not match its size", v.camera);
+                continue;
+            }
             let image = egui::ColorImage::from_rgb(size, &pixels);
             match self.textures.get_mut(i) {
                 Some((name, tex, s)) => {

@@ -101,11 +101,15 @@ impl Worker {
         }
     }
 
-    /// Sends a command (dropped with a log line if the worker is far behind).
-    pub fn send(&self, cmd: Command) {
-        if self.commands.try_send(cmd).is_err() {
+    /// Sends a command; false when it was dropped (the worker far behind, or gone), with a log
+    /// line. The caller keeps its own view of the worker as it was (a state not sent is sent
+    /// again on the next frame; a pause not sent is not shown as made).
+    pub fn send(&self, cmd: Command) -> bool {
+        let sent = self.commands.try_send(cmd).is_ok();
+        if !sent {
             log::warn!("perception worker busy: a command was dropped");
         }
+        sent
     }
 
     /// For an inline worker: runs one frame. No-op when threaded.

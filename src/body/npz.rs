@@ -148,7 +148,10 @@ pub fn parse_npy(bytes: &[u8]) -> Result<NpyArray, String> {
                 .map_err(|_| format!("bad shape '{shape_text}'"))
         })
         .collect::<Result<_, _>>()?;
-    let count: usize = shape.iter().product();
+    let count = shape
+        .iter()
+        .try_fold(1usize, |n, d| n.checked_mul(*d))
+        .ok_or_else(|| format!("shape '{shape_text}' overflows"))?;
     let body = &bytes[start + header_len..];
     let (big, kind) = match descr.as_bytes().first() {
         Some(b'<') | Some(b'|') | Some(b'=') => (false, &descr[1..]),
@@ -162,7 +165,7 @@ pub fn parse_npy(bytes: &[u8]) -> Result<NpyArray, String> {
         "f2" | "i2" | "u2" => 2,
         other => return Err(format!("unsupported dtype '{other}' (numeric arrays only)")),
     };
-    if body.len() < count * size {
+    if count.checked_mul(size).is_none_or(|n| body.len() < n) {
         return Err(format!(
             "data is truncated: {} bytes for {count} values of {size} bytes",
             body.len()

@@ -65,8 +65,73 @@ pub struct CalibratedCamera {
     pub rms_px: Option<f64>,
 }
 
+/// `Err` naming the camera and the value unless `cam` is a camera: an image of 1 to 16,384
+/// pixels a side, positive finite focal lengths, a finite principal point, distortion and
+/// pose; and its name not taken by one of `before`.
+fn check_camera(path: &Path, cam: &Camera, before: &[&str]) -> Result<(), CalibFileError> {
+    let k = &cam.intrinsics;
+    let why = if before.contains(&cam.name.as_str()) {
+        Some("the name is used by another camera of the file".to_owned())
+    } else if !(1..=16_384).contains(&k.width) || !(1..=16_384).contains(&k.height) {
+        Some(format!(
+            "the image size {}x{} is not a camera's",
+            k.width, k.height
+        ))
+    } else if !(k.fx.is_finite() && k.fy.is_finite() && k.fx > 0.0 && k.fy > 0.0) {
+        Some(format!(
+            "the focal lengths ({}, {}) must be positive",
+            k.fx, k.fy
+        ))
+    } else if !(k.cx.is_finite() && k.cy.is_finite()) || k.distortion.iter().any(|d| !d.is_finite())
+    {
+        Some(format!(
+            "the principal point ({}, {}) or the distortion {:?} is not a number",
+            k.cx, k.cy, k.distortion
+        ))
+    } else if !cam
+        .room_from_cam
+        .translation
+        .vector
+        .iter()
+        .all(|v| v.is_finite())
+        || !cam
+            .room_from_cam
+            .rotation
+            .coords
+            .iter()
+            .all(|v| v.is_finite())
+    {
+        Some("its pose is not a number".to_owned())
+    } else {
+        None
+    };
+    match why {
+        Some(why) => Err(err(path, format!("camera {}: {why}", cam.name))),
+        None => Ok(()),
+    }
+}
+
+/// `Err` at the first camera of `cams` [`check_camera`] refuses.
+fn check_cameras<'a>(
+    path: &Path,
+    cams: impl IntoIterator<Item = &'a Camera>,
+) -> Result<(), CalibFileError> {
+    let mut names: Vec<&str> = Vec::new();
+    for c in cams {
+        check_camera(path, c, &names)?;
+        names.push(&c.name);
+    }
+    Ok(())
+}
+
 /// Reads `cameras.toml`.
 pub fn read_cameras(path: &Path) -> Result<Vec<CalibratedCamera>, CalibFileError> {
+    let cams = read_cameras_unchecked(path)?;
+    check_cameras(path, cams.iter().map(|c| &c.camera))?;
+    Ok(cams)
+}
+
+fn read_cameras_unchecked(path: &Path) -> Result<Vec<CalibratedCamera>, CalibFileError> {
     let text = std::fs::read_to_string(path).map_err(|e| err(path, e))?;
     let f: CamerasFile = toml::from_str(&text).map_err(|e| err(path, e))?;
     f.camera
@@ -74,7 +139,8 @@ pub fn read_cameras(path: &Path) -> Result<Vec<CalibratedCamera>, CalibFileError
         .map(|c| {
             let [x, y, z, w] = c.room_from_cam_rotation_xyzw;
             let q = Quaternion::new(w, x, y, z);
-            if (q.norm() - 1.0).abs() > 1e-3 {
+            let unit = (q.norm() - 1.0).abs() <= 1e-3;
+            if !unit {
                 return Err(err(
                     path,
                     format!(
@@ -181,9 +247,29 @@ pub fn read_anipose(path: &Path) -> Result<Vec<Camera>, CalibFileError> {
             .and_then(|v| v.as_str())
             .unwrap_or(key)
             .to_owned();
+        if t.get("fisheye").and_then(toml::Value::as_bool) == Some(true) {
+            return Err(err(
+                path,
+                format!(
+                    "[{key}]: fisheye cameras are not supported (the pinhole model with k1 k2 p1 p2 k3)"
+                ),
+            ));
+        }
         let size = f("size")?;
         let m = f("matrix")?;
-        let d = f("distortions").unwrap_or_else(|_| vec![0.0; 5]);
+        let d = match t.get("distortions") {
+            None => vec![0.0; 5],
+            Some(_) => f("distortions")?,
+        };
+        if size
+            .iter()
+            .any(|v| !(v.fract() == 0.0 && *v >= 1.0 && *v <= 16_384.0))
+        {
+            return Err(err(
+                path,
+                format!("[{key}]: size {size:?} is not an image's (whole pixels, 1 to 16384)"),
+            ));
+        }
         let r = f("rotation")?;
         let tr = f("translation")?;
         if size.len() != 2 || m.len() != 9 || r.len() != 3 || tr.len() != 3 {
@@ -218,6 +304,7 @@ pub fn read_anipose(path: &Path) -> Result<Vec<Camera>, CalibFileError> {
     if cams.is_empty() {
         return Err(err(path, "no [cam_N] tables"));
     }
+    check_cameras(path, &cams)?;
     Ok(cams)
 }
 

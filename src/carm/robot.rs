@@ -276,6 +276,9 @@ impl Robot {
         // Order joints from the root outward.
         let mut joints = Vec::new();
         let mut frontier = vec![index[roots[0]]];
+        // A link reached twice is a loop (or two parents): a tree has one way to each link.
+        let mut reached = vec![false; links.len()];
+        reached[index[roots[0]]] = true;
         while let Some(link) = frontier.pop() {
             for j in robot
                 .joints
@@ -335,6 +338,12 @@ impl Robot {
                     acceleration: (j.limit.acceleration.is_finite() && j.limit.acceleration > 0.0)
                         .then_some(j.limit.acceleration),
                 });
+                if std::mem::replace(&mut reached[child], true) {
+                    return Err(urdf_err(format!(
+                        "joint '{}' leads back to link '{}', which is reached another way: the joints must form a tree",
+                        j.name, j.child.link
+                    )));
+                }
                 frontier.push(child);
             }
         }

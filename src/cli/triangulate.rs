@@ -26,6 +26,16 @@ pub struct TriangulateArgs {
 pub fn run(args: TriangulateArgs) -> anyhow::Result<()> {
     let cams = read_anipose(&args.calib)?;
     let det = Detections::read(&args.keypoints)?;
+    // Each camera once: the same camera twice would count its views as independent.
+    for (i, name) in det.cameras.iter().enumerate() {
+        if det.cameras[..i].contains(name) {
+            bail!(
+                "{}: camera '{name}' is named twice in \"cameras\" (at {} and {i})",
+                args.keypoints.display(),
+                det.cameras[..i].iter().position(|n| n == name).unwrap_or(0)
+            );
+        }
+    }
     // Every camera named in the detections must be in the calibration.
     let mut order = Vec::new();
     for (i, name) in det.cameras.iter().enumerate() {

@@ -185,6 +185,16 @@ pub fn read_ply_from(
             report.vertices_in_file = element.count;
             cloud.positions_m.reserve(element.count.min(50_000_000));
         }
+        if element.properties.is_empty() && element.count > 0 {
+            // Rows of nothing: the file would be "read" for as many rows as it declares.
+            return Err(PlyError::Header {
+                path: path.to_owned(),
+                reason: format!(
+                    "element '{}' declares {} rows and no properties",
+                    element.name, element.count
+                ),
+            });
+        }
         let has_color = is_vertex && ir.is_some() && ig.is_some() && ib.is_some();
         let mut values = vec![0.0_f64; element.properties.len()];
         for row in 0..element.count {
@@ -474,6 +484,20 @@ mod tests {
         let err = read_ply(&path).unwrap_err().to_string();
         assert!(err.contains("t.ply"), "{err}");
         assert!(err.contains("row 2 of 3"), "{err}");
+    }
+
+    #[test]
+    fn an_element_of_rows_without_properties_is_refused_at_once() {
+        let file = b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement junk 18446744073709551615\nend_header\n\0\0\0\0\0\0\0\0\0\0\0\0";
+        let err = read_ply_from(&file[..], Path::new("junk.ply"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("junk.ply")
+                && err.contains("element 'junk'")
+                && err.contains("no properties"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -10,6 +10,9 @@ use std::path::{Path, PathBuf};
 use super::DetectError;
 use crate::ml::{ElemType, InferenceModel};
 
+/// The largest input side a sidecar may declare, pixels (a crop, not a whole image).
+pub const MAX_INPUT_SIDE: usize = 2048;
+
 /// Which image a model reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -128,9 +131,13 @@ impl Sidecar {
                 ));
             }
         };
-        if i.shape[3] != channels || i.shape[1] < 16 || i.shape[2] != i.shape[1] {
+        if i.shape[3] != channels
+            || i.shape[1] < 16
+            || i.shape[1] > MAX_INPUT_SIDE
+            || i.shape[2] != i.shape[1]
+        {
             return Err(format!(
-                "input: expected a square [1, S, S, {channels}] with S >= 16, found {:?}",
+                "input: expected a square [1, S, S, {channels}] with S from 16 to {MAX_INPUT_SIDE}, found {:?}",
                 i.shape
             ));
         }

@@ -65,6 +65,39 @@ impl ViewSubset {
     }
 }
 
+/// Up to this many views, stage 1 tries every subset of at least [`MIN_VIEWS`] (2^n of them:
+/// 4083 for 12); beyond it, all views and those leaving out one or two, so that a rig of many
+/// cameras costs n² candidates, not 2^n.
+pub const FULL_SEARCH_VIEWS: usize = 12;
+
+/// The candidate subsets of the `valid` views (those that saw the joint).
+fn candidate_subsets(valid: &[usize]) -> Vec<ViewSubset> {
+    let n = valid.len();
+    let keep = |left_out: &dyn Fn(usize) -> bool| {
+        ViewSubset::new(
+            valid
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !left_out(*i))
+                .map(|(_, c)| *c)
+                .collect(),
+        )
+    };
+    if n <= FULL_SEARCH_VIEWS {
+        return (1u32..(1 << n))
+            .filter_map(|mask| keep(&|i| mask >> i & 1 == 0))
+            .collect();
+    }
+    let mut out: Vec<ViewSubset> = keep(&|_| false).into_iter().collect();
+    for a in 0..n {
+        out.extend(keep(&|i| i == a));
+        for b in a + 1..n {
+            out.extend(keep(&|i| i == a || i == b));
+        }
+    }
+    out
+}
+
 /// Options.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TriangulatorOptions {
@@ -275,18 +308,7 @@ impl Triangulator {
         };
         // Stage 1: candidates from every subset of at least two views (or only all views).
         let subsets: Vec<ViewSubset> = if opts.subset_search {
-            (1u32..(1 << valid.len()))
-                .filter_map(|mask| {
-                    ViewSubset::new(
-                        valid
-                            .iter()
-                            .enumerate()
-                            .filter(|(i, _)| mask >> i & 1 == 1)
-                            .map(|(_, c)| *c)
-                            .collect(),
-                    )
-                })
-                .collect()
+            candidate_subsets(&valid)
         } else {
             vec![all.clone()]
         };
@@ -502,5 +524,21 @@ impl Triangulator {
                 )
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn many_views_cost_n_squared_candidates_and_never_fewer_than_two_views() {
+        let few: Vec<usize> = (0..3).collect();
+        assert_eq!(candidate_subsets(&few).len(), 4, "3 pairs and the triple");
+        let many: Vec<usize> = (0..40).collect();
+        let subsets = candidate_subsets(&many);
+        assert_eq!(subsets.len(), 1 + 40 + 40 * 39 / 2);
+        assert!(subsets.iter().all(|s| s.cameras().len() >= 38));
+        assert!(candidate_subsets(&[7]).is_empty());
     }
 }

@@ -79,13 +79,14 @@ fn read_reply(
                 "the controller did not answer in time".into(),
             ));
         }
-        line.clear();
+        // A read that times out keeps what it read of the line: the rest follows.
         match reader.read_line(&mut line) {
             Ok(0) => {
                 return Err(DriverError::Link(
                     "the controller closed the connection".into(),
                 ));
             }
+            Ok(_) if !line.ends_with('\n') && line.len() < wire::MAX_LINE => continue,
             Ok(_) => {}
             Err(e)
                 if matches!(
@@ -97,7 +98,9 @@ fn read_reply(
             }
             Err(e) => return Err(DriverError::Link(e.to_string())),
         }
-        let Ok(reply) = serde_json::from_str::<Reply>(line.trim()) else {
+        let parsed = serde_json::from_str::<Reply>(line.trim());
+        line.clear();
+        let Ok(reply) = parsed else {
             continue;
         };
         match &reply {
@@ -216,7 +219,7 @@ impl TcpLink {
             .spawn(move || {
                 let mut line = String::new();
                 while !closing.load(Ordering::Relaxed) {
-                    line.clear();
+                    // A read that times out keeps what it read of the line: the rest follows.
                     let r = reader.read_line(&mut line);
                     let Ok(mut s) = shared.lock() else { return };
                     // A link closed as lost keeps its fault: what the controller says after
@@ -229,8 +232,13 @@ impl TcpLink {
                             s.lose("link lost: the controller closed the connection".into());
                             return;
                         }
+                        Ok(_) if !line.ends_with('\n') && line.len() < wire::MAX_LINE => continue,
                         Ok(_) => {}
                         Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                            if line.len() > wire::MAX_LINE {
+                                s.lose(format!("link lost: the controller sent a line longer than {} bytes", wire::MAX_LINE));
+                                return;
+                            }
                             if s.last_heard.elapsed().as_secs_f64() > LINK_TIMEOUT_S {
                                 s.lose(format!("link lost: no state from the controller for {LINK_TIMEOUT_S:.1} s"));
                                 return;
@@ -242,7 +250,9 @@ impl TcpLink {
                             return;
                         }
                     }
-                    let Ok(reply) = serde_json::from_str::<Reply>(line.trim()) else { continue };
+                    let parsed = serde_json::from_str::<Reply>(line.trim());
+                    line.clear();
+                    let Ok(reply) = parsed else { continue };
                     s.last_heard = Instant::now();
                     match reply {
                         Reply::State { seq, t_s, joints, moving, move_id, arrived, fault, .. } => {

@@ -88,6 +88,24 @@ fn classify(topic: &str) -> Option<(String, &'static str)> {
     None
 }
 
+/// The largest image side the reader takes, pixels: a declared size beyond it is a damaged or
+/// foreign message, not a camera (and would have the console allocate gigabytes for it).
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+
+/// The largest chunk the reader opens, bytes uncompressed (a chunk holds a few framesets; the
+/// writer's are a few megabytes).
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// `Err` unless an image's declared size is a camera's.
+fn check_size(what: &str, width: u32, height: u32) -> Result<(), String> {
+    if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(format!(
+            "{what} declares {width}x{height} pixels (1 to {MAX_IMAGE_SIDE} a side)"
+        ));
+    }
+    Ok(())
+}
+
 fn rgb_from(
     encoding: &str,
     width: u32,
@@ -95,6 +113,7 @@ fn rgb_from(
     step: u32,
     data: &[u8],
 ) -> Result<RgbImage, String> {
+    check_size("a colour image", width, height)?;
     let (w, h, step) = (width as usize, height as usize, step as usize);
     let (bpp, swap) = match encoding {
         "rgb8" => (3, false),
@@ -144,6 +163,7 @@ fn depth_from(
             "depth encoding '{encoding}' is not supported (16UC1 millimetres)"
         ));
     }
+    check_size("a depth image", width, height)?;
     let (w, h, step) = (width as usize, height as usize, step as usize);
     if step < w * 2 || data.len() < step * h {
         return Err(format!(
@@ -169,23 +189,47 @@ fn depth_from(
     })
 }
 
-fn intrinsics_from(width: u32, height: u32, d: &[f64], k: &[f64]) -> Option<Intrinsics> {
-    if k.len() < 9 || k[0] == 0.0 {
-        return None;
+/// A camera's intrinsics from a calibration message: `Ok(None)` for an all-zero camera matrix
+/// (a camera that publishes none), `Err` for one the console cannot use.
+fn intrinsics_from(
+    width: u32,
+    height: u32,
+    model: &str,
+    d: &[f64],
+    k: &[f64],
+) -> Result<Option<Intrinsics>, String> {
+    if k.len() < 9 || k.iter().all(|v| *v == 0.0) {
+        return Ok(None);
+    }
+    check_size("the camera calibration", width, height)?;
+    // Brown-Conrady's k1 k2 p1 p2 k3 (ROS: plumb_bob), or none; the 8-coefficient rational
+    // model is the same when its last three are zero.
+    let rational_as_plumb = model == "rational_polynomial" && d.iter().skip(5).all(|v| *v == 0.0);
+    if !(model.is_empty() || model == "plumb_bob" || model == "none" || rational_as_plumb) {
+        return Err(format!(
+            "the distortion model '{model}' is not supported (plumb_bob: k1 k2 p1 p2 k3)"
+        ));
+    }
+    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+    let camera_like = fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0;
+    if !camera_like || !cx.is_finite() || !cy.is_finite() || d.iter().any(|v| !v.is_finite()) {
+        return Err(format!(
+            "the camera calibration is not a camera's: fx {fx}, fy {fy}, cx {cx}, cy {cy}, distortion {d:?}"
+        ));
     }
     let mut dist = [0.0; 5];
     for (i, v) in d.iter().take(5).enumerate() {
         dist[i] = *v;
     }
-    Some(Intrinsics {
+    Ok(Some(Intrinsics {
         width,
         height,
-        fx: k[0],
-        fy: k[4],
-        cx: k[2],
-        cy: k[5],
+        fx,
+        fy,
+        cx,
+        cy,
         distortion: dist,
-    })
+    }))
 }
 
 /// Reads a recording. `sync_tolerance_ns` is how far apart a frameset's views may be.
@@ -198,6 +242,30 @@ pub fn read(path: &Path, sync_tolerance_ns: u64) -> Result<Recording, RecordingE
         ));
     }
     let mut rec = Recording::default();
+    // The records as they lie in the file (chunks not opened): the metadata, and each chunk's
+    // declared size, which the message stream would allocate before it reads the chunk.
+    if let Ok(reader) = mcap::read::LinearReader::new(&bytes) {
+        // Stop at the first error: a damaged file may yield errors forever.
+        for record in reader.map_while(Result::ok) {
+            match record {
+                mcap::records::Record::Metadata(m) => {
+                    rec.metadata.insert(m.name.clone(), m.metadata.clone());
+                }
+                mcap::records::Record::Chunk { header, .. }
+                    if header.uncompressed_size > MAX_CHUNK_BYTES =>
+                {
+                    return Err(io_err(
+                        path,
+                        format!(
+                            "a chunk declares {} bytes uncompressed, more than the {} the reader takes: the file is damaged or not a camera recording",
+                            header.uncompressed_size, MAX_CHUNK_BYTES
+                        ),
+                    ));
+                }
+                _ => {}
+            }
+        }
+    }
     let mut parts: BTreeMap<String, CameraParts> = BTreeMap::new();
     let mut poses: BTreeMap<String, Isometry3<f64>> = BTreeMap::new();
     let mut joints: Vec<(u64, BTreeMap<String, f64>)> = Vec::new();
@@ -281,12 +349,12 @@ pub fn read(path: &Path, sync_tolerance_ns: u64) -> Result<Recording, RecordingE
                     let m = foxglove::schemas::CameraCalibration::decode(data)
                         .map_err(|e| e.to_string())?;
                     parts.entry(cam).or_default().intrinsics =
-                        intrinsics_from(m.width, m.height, &m.d, &m.k);
+                        intrinsics_from(m.width, m.height, &m.distortion_model, &m.d, &m.k)?;
                 }
                 ("sensor_msgs/msg/CameraInfo", Some((cam, _))) => {
                     let m = cdr::camera_info(data).map_err(|e| e.to_string())?;
                     parts.entry(cam).or_default().intrinsics =
-                        intrinsics_from(m.width, m.height, &m.d, &m.k);
+                        intrinsics_from(m.width, m.height, &m.distortion_model, &m.d, &m.k)?;
                 }
                 ("foxglove.FrameTransforms", _) => {
                     let m = foxglove::schemas::FrameTransforms::decode(data)
@@ -299,6 +367,14 @@ pub fn read(path: &Path, sync_tolerance_ns: u64) -> Result<Recording, RecordingE
                         let (Some(v), Some(q)) = (tr.translation, tr.rotation) else {
                             continue;
                         };
+                        let q4 = Quaternion::new(q.w, q.x, q.y, q.z);
+                        let rotation_like = q4.norm() > 1e-6 && q4.norm().is_finite();
+                        if !rotation_like || ![v.x, v.y, v.z].iter().all(|c| c.is_finite()) {
+                            return Err(format!(
+                                "the pose of {cam} is not a pose: translation ({}, {}, {}), rotation ({}, {}, {}, {})",
+                                v.x, v.y, v.z, q.w, q.x, q.y, q.z
+                            ));
+                        }
                         poses.insert(
                             cam,
                             Isometry3::from_parts(
@@ -354,14 +430,6 @@ pub fn read(path: &Path, sync_tolerance_ns: u64) -> Result<Recording, RecordingE
             ));
         }
     }
-    if let Ok(reader) = mcap::read::LinearReader::new(&bytes) {
-        // Stop at the first error: a damaged file may yield errors forever.
-        for record in reader.map_while(Result::ok) {
-            if let mcap::records::Record::Metadata(m) = record {
-                rec.metadata.insert(m.name.clone(), m.metadata.clone());
-            }
-        }
-    }
     rec.cameras = parts
         .iter()
         .map(|(name, p)| RecordedCamera {
@@ -401,6 +469,12 @@ fn sync(
     joints: Vec<(u64, BTreeMap<String, f64>)>,
     tol: u64,
 ) {
+    // Paired by time: each camera's images in time order, whatever the file's order.
+    let mut parts = parts;
+    for p in parts.values_mut() {
+        p.color.sort_by_key(|(t, _)| *t);
+        p.depth.sort_by_key(|(t, _)| *t);
+    }
     let names: Vec<&String> = parts.keys().collect();
     let Some(reference) = names.first().and_then(|n| parts.get(*n)) else {
         return;
@@ -409,7 +483,31 @@ fn sync(
         let mut views = Vec::new();
         for name in &names {
             let p = &parts[*name];
-            match (nearest(&p.color, *t, tol), nearest(&p.depth, *t, tol)) {
+            let colour = nearest(&p.color, *t, tol);
+            if let (Some((_, rgb)), Some(k)) = (&colour, p.intrinsics)
+                && (k.width, k.height) != (rgb.width, rgb.height)
+            {
+                rec.report.error.get_or_insert_with(|| {
+                    format!(
+                        "camera {name}: its calibration is for {}x{} images and its colour images are {}x{}",
+                        k.width, k.height, rgb.width, rgb.height
+                    )
+                });
+                break;
+            }
+            match (colour, nearest(&p.depth, *t, tol)) {
+                (Some((_, rgb)), Some((_, depth)))
+                    if (rgb.width, rgb.height) != (depth.width, depth.height) =>
+                {
+                    // The console takes depth aligned to colour, pixel for pixel.
+                    rec.report.error.get_or_insert_with(|| {
+                        format!(
+                            "camera {name}: its depth images are {}x{} and its colour images {}x{}; the console needs depth aligned to colour (RealSense: align_depth)",
+                            depth.width, depth.height, rgb.width, rgb.height
+                        )
+                    });
+                    break;
+                }
                 (Some((ct, rgb)), Some((_, depth))) => views.push(View {
                     camera: (*name).clone(),
                     stamp_ns: ct,
