@@ -135,3 +135,38 @@ fn a_real_motion_of_twenty_centimetres_is_followed_within_one_window() {
         lag_error.norm() * 1e3
     );
 }
+
+/// A joint no camera sees any more keeps its last good place for one window of framesets, then
+/// is missing: it does not stay in the model with its old scores (a patient gone from the
+/// table, staff standing over the wrist).
+#[test]
+fn a_joint_no_longer_triangulated_is_held_for_one_window_then_missing() {
+    use autocbct::temporal::Consolidator;
+    let opts = TemporalOptions::default();
+    let hold = opts.hold_missing;
+    let mut cons = Consolidator::new(1, opts);
+    let seen = Scored {
+        point: Point3::new(0.3, -0.2, 0.0),
+        scores: [0.9, 1.0, 1.0],
+    };
+    for _ in 0..10 {
+        assert!(cons.push(&[Some(seen)])[0].is_some());
+    }
+    for k in 1..=hold {
+        let held = cons.push(&[None])[0].expect("held");
+        assert!((held.point - seen.point).norm() < 1e-9, "frameset {k}");
+    }
+    assert_eq!(
+        cons.push(&[None])[0],
+        None,
+        "missing after {hold} framesets"
+    );
+    assert_eq!(cons.push(&[None])[0], None);
+    // Seen again: a new window, from the new place.
+    let back = Scored {
+        point: Point3::new(0.5, 0.1, 0.0),
+        ..seen
+    };
+    let out = cons.push(&[Some(back)])[0].expect("seen again");
+    assert!((out.point - back.point).norm() < 1e-9);
+}

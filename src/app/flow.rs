@@ -86,6 +86,10 @@ impl ConsoleApp {
             .ok_or("no patient model yet: the target cannot be located")?;
         let carm = self.carm.as_mut().ok_or("no C-arm model loaded")?;
         let (target, radius95_m) = super::target_follow::locate(&snap, carm, id)?;
+        // With the C-arm at a target, the cameras see the patient partly through it, and the
+        // model is less sure there (see target_follow).
+        let over_the_patient =
+            matches!(carm.status, MoveStatus::Arrived | MoveStatus::OffTarget(_));
         let p = target.position;
         carm.set_target(Some(target));
         self.flow.body_map.picked = Some(id);
@@ -106,6 +110,15 @@ impl ConsoleApp {
                 protocol_for(id)
             ),
         );
+        if over_the_patient {
+            self.status.push(
+                Severity::Warning,
+                format!(
+                    "The {} was picked with the C-arm over the patient: the cameras see the patient partly through it there, and the model placed a target 3 to 5 cm off in the tests. Check the target before the move",
+                    id.label().to_lowercase()
+                ),
+            );
+        }
         Ok(())
     }
 

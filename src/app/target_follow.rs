@@ -115,6 +115,10 @@ pub fn follow_message(label: &str, moved_m: f64, body: Option<Moved>) -> String 
     }
 }
 
+/// The largest 95 % radius of a target the console positions the C-arm by, metres: beyond it
+/// the model cannot vouch for the target (a fit that barely constrains it).
+pub const MAX_TARGET_RADIUS_M: f64 = 0.15;
+
 /// `id` located on a snapshot's patient model: the console's target, with the table state the
 /// frameset was captured at, and the text that says what it is.
 pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f64), String> {
@@ -137,6 +141,20 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
     };
     let p = t.location.position;
     let position = nalgebra::Point3::new(p.x, p.y, p.z);
+    if !position.coords.iter().all(|c| c.is_finite()) || !t.radius95_m.is_finite() {
+        return Err(format!(
+            "the patient model gives the {} no finite place or uncertainty: the target cannot be located",
+            id.label().to_lowercase()
+        ));
+    }
+    if t.radius95_m > MAX_TARGET_RADIUS_M {
+        return Err(format!(
+            "the patient model places the {} only within ±{:.0} cm (95 %), more than the {:.0} cm the console positions the C-arm by: check that the cameras see the patient",
+            id.label().to_lowercase(),
+            t.radius95_m * 100.0,
+            MAX_TARGET_RADIUS_M * 100.0
+        ));
+    }
     let on_table = room_from_table(snap, carm).map(|r| r.inverse_transform_point(&position));
     let protocol = super::body_map::protocol_for(id).to_owned();
     Ok((
@@ -310,8 +328,7 @@ impl ConsoleApp {
         let (Some(snap), Some(Ok((target, radius95_m)))) = (snap, located) else {
             return;
         };
-        // The route being checked goes to the target as it was when "Move to target" was pressed.
-        if following.sent || carm.is_checking() || following.seen == Some(snap.frameset.index) {
+        if following.sent || following.seen == Some(snap.frameset.index) {
             return;
         }
         following.seen = Some(snap.frameset.index);
@@ -319,6 +336,22 @@ impl ConsoleApp {
             return;
         };
         let moved_m = (carm.room_now(&target) - held).norm();
+        // The route being checked goes to the target as it was when "Move to target" was
+        // pressed: while the C-arm still stands away, a model that places it elsewhere now
+        // (the patient moved during the check) drops the check, and the target follows.
+        if carm.is_checking() {
+            if moved_m <= FOLLOW_M {
+                return;
+            }
+            let why = format!(
+                "the patient model moved the {} {:.1} cm while its way was checked: the target follows. Press Move to target again",
+                id.label().to_lowercase(),
+                moved_m * 100.0
+            );
+            carm.drop_check(&why);
+            self.status
+                .push(Severity::Warning, format!("The move was not sent: {why}"));
+        }
         if following.settling > 0 {
             following.settling -= 1;
             carm.follow_target(target);

@@ -431,7 +431,9 @@ pub fn radius95(fwd: &PointForward, fit: &Fit) -> Vec<f64> {
             let lmax = nalgebra::SymmetricEigen::new(c)
                 .eigenvalues
                 .iter()
-                .fold(0.0f64, |a, b| a.max(*b));
+                // A NaN eigenvalue makes the radius NaN (f64::max would drop it), which the
+                // console refuses as a target it cannot vouch for.
+                .fold(0.0f64, |a, b| if b.is_nan() { f64::NAN } else { a.max(*b) });
             (7.815 * lmax).sqrt()
         })
         .collect()

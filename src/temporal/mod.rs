@@ -64,6 +64,10 @@ pub struct TemporalOptions {
     /// Without drift, a reliable candidate farther than this from the last output is held back
     /// until the drift test confirms the change (a real motion moves less per frame), metres.
     pub max_step_m: f64,
+    /// A joint not triangulated keeps its window's best sample for at most this many
+    /// framesets, then counts as missing: a joint no camera sees any more (staff over it, the
+    /// patient gone from the table) must not stay in the model with its old scores. One window.
+    pub hold_missing: usize,
 }
 
 impl Default for TemporalOptions {
@@ -78,6 +82,7 @@ impl Default for TemporalOptions {
             motion_m: 0.03,
             reprojection_ref_px: 4.0,
             max_step_m: 0.06,
+            hold_missing: 25,
         }
     }
 }
@@ -101,6 +106,8 @@ pub struct JointConsolidator {
     opts: TemporalOptions,
     window: VecDeque<Scored>,
     last_output: Option<Scored>,
+    /// Framesets since the joint was last triangulated.
+    missed: usize,
     /// The last decision.
     pub last: Decision,
 }
@@ -117,8 +124,22 @@ impl JointConsolidator {
             opts,
             window: VecDeque::new(),
             last_output: None,
+            missed: 0,
             last: Decision::Stable,
         }
+    }
+
+    /// A frameset in which the joint was not triangulated: the window's best sample while the
+    /// joint has been missing for at most [`TemporalOptions::hold_missing`] framesets; then
+    /// none, and the window starts afresh when the joint is seen again.
+    pub fn missing(&mut self) -> Option<Scored> {
+        self.missed += 1;
+        if self.missed > self.opts.hold_missing {
+            self.window.clear();
+            self.last_output = None;
+            return None;
+        }
+        self.best(&self.window.iter().copied().collect::<Vec<_>>())
     }
 
     fn reliable(&self, c: &[Scored]) -> bool {
@@ -170,6 +191,7 @@ impl JointConsolidator {
 
     /// Adds the newest candidate and returns the consolidated one.
     pub fn push(&mut self, z: Scored) -> Scored {
+        self.missed = 0;
         self.window.push_back(z);
         while self.window.len() > self.opts.window {
             self.window.pop_front();
@@ -259,14 +281,15 @@ impl Consolidator {
         }
     }
 
-    /// Consolidates one frame: `None` joints (not triangulated) keep the last good output.
+    /// Consolidates one frame: `None` joints (not triangulated) keep their window's best
+    /// sample for a while ([`JointConsolidator::missing`]).
     pub fn push(&mut self, frame: &[Option<Scored>]) -> Vec<Option<Scored>> {
         self.joints
             .iter_mut()
             .zip(frame)
             .map(|(c, z)| match z {
                 Some(z) => Some(c.push(*z)),
-                None => c.best(&c.window.iter().copied().collect::<Vec<_>>()),
+                None => c.missing(),
             })
             .collect()
     }

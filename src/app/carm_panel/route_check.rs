@@ -109,6 +109,13 @@ impl CArmPanel {
         self.checking.is_some()
     }
 
+    /// Drops the route being checked, unsent, and says why in the status.
+    pub fn drop_check(&mut self, why: &str) {
+        if self.checking.take().is_some() {
+            self.status = MoveStatus::Refused(format!("Not sent: {why}"));
+        }
+    }
+
     /// True when no route check runs, or the one that runs is done (the next [`Self::tick`]
     /// sends its move). Scripted tests wait for this without drawing frames, so that the frames
     /// after "Move to target" do not depend on how fast the machine checks.

@@ -529,3 +529,36 @@ fn sync(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const K: [f64; 9] = [600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0];
+
+    #[test]
+    fn a_calibration_that_is_not_a_camera_s_is_named() {
+        let ok = intrinsics_from(640, 480, "plumb_bob", &[0.1, 0.0, 0.0, 0.0, 0.0], &K);
+        assert_eq!(ok.unwrap().unwrap().fx, 600.0);
+        assert_eq!(intrinsics_from(640, 480, "", &[], &[0.0; 9]), Ok(None));
+        let mut k = K;
+        k[4] = f64::NAN;
+        let err = intrinsics_from(640, 480, "plumb_bob", &[], &k).unwrap_err();
+        assert!(err.contains("fy NaN"), "{err}");
+        let err = intrinsics_from(640, 480, "equidistant", &[0.1; 4], &K).unwrap_err();
+        assert!(err.contains("'equidistant' is not supported"), "{err}");
+        // The 8-coefficient model with its rational terms zero is the same as plumb_bob.
+        let d = [0.1, 0.01, 0.0, 0.0, 0.001, 0.0, 0.0, 0.0];
+        assert!(intrinsics_from(640, 480, "rational_polynomial", &d, &K).is_ok());
+        let err = intrinsics_from(u32::MAX, u32::MAX, "plumb_bob", &[], &K).unwrap_err();
+        assert!(err.contains("4294967295x4294967295"), "{err}");
+    }
+
+    #[test]
+    fn an_image_declaring_a_size_no_camera_has_is_refused_before_it_is_read() {
+        let err = rgb_from("rgb8", 0, u32::MAX, 0, &[]).unwrap_err();
+        assert!(err.contains("0x4294967295"), "{err}");
+        let err = depth_from("16UC1", 70_000, 2, 140_000, false, &[]).unwrap_err();
+        assert!(err.contains("a depth image declares 70000x2"), "{err}");
+    }
+}
