@@ -890,6 +890,22 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
         "still: the median joint moved at most {:.2} cm",
         still_m * 100.0
     );
+    // Between the target's placement (the C-arm away) and the baseline (the C-arm over the
+    // wrist), the still patient's model moves by itself less than what counts as a move.
+    let since = h
+        .state_mut()
+        .patient_watch()
+        .since_placed_m()
+        .expect("compared with the placement");
+    eprintln!(
+        "still: from the placement to the baseline the median joint moved {:.2} cm",
+        since * 100.0
+    );
+    assert!(
+        since < autocbct::app::patient_watch::MOVED_SINCE_PLACED_M
+            && !h.state_mut().patient_watch().from_placement(),
+        "the still patient's model moved {since} m under the C-arm"
+    );
     assert!(
         h.state_mut().patient_watch().watching(),
         "a baseline was taken"
@@ -946,6 +962,62 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     // 3. "Move to target" again: over the radial artery where the patient now lies.
     move_and_arrive_on_the_radial_artery(&mut h);
     results.unwrap();
+}
+
+/// A patient who slides 6 cm while the C-arm is on its way to the radial artery: the target
+/// stays where it was on the table once the move is sent, so the arrival is compared with the
+/// joints when the target was placed, and the arrival turns "off target" with the target
+/// moved with the patient; one more "Move to target" goes to where the radial artery now is.
+/// (A slide that comes while the way is still being checked drops the check instead: either
+/// way the C-arm does not stay "arrived" where the patient was.)
+#[test]
+fn a_patient_who_slides_while_the_c_arm_moves_is_caught_at_the_arrival() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let frame = |app: &mut ConsoleApp| {
+        app.live()
+            .and_then(|l| l.latest().map(|s| s.frameset.index))
+            .unwrap_or(0)
+    };
+    // The slide (over 1 s, 10 framesets) starts 0.6 s after the model is first there, with
+    // the C-arm at a quarter of its speed, so that it falls within the move.
+    let slide_at_frame = 12;
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = lab_radial_with_a_slide(&dir, slide_at_frame as f64 / 10.0, [0.0, 0.06]);
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    h.state_mut().carm_panel().unwrap().sim_speed = 0.25;
+    let pressed_at = frame(h.state_mut());
+    press_move_to_target(&mut h);
+    wait_for_the_route_check(&mut h);
+    let sent_at = frame(h.state_mut());
+    step_until(&mut h, "the arrival", Duration::from_secs(300), |app| {
+        !matches!(app.carm_panel().unwrap().status, MoveStatus::Moving { .. })
+    });
+    let arrived_at = frame(h.state_mut());
+    eprintln!(
+        "pressed at frame {pressed_at}, sent at {sent_at}, the slide at {slide_at_frame}, arrived at {arrived_at}"
+    );
+    assert!(
+        sent_at <= slide_at_frame && arrived_at >= slide_at_frame + 10,
+        "the slide did not fall within the move"
+    );
+    assert!(arrived(h.state_mut()));
+    step_until(&mut h, "off target", Duration::from_secs(300), |app| {
+        matches!(app.carm_panel().unwrap().status, MoveStatus::OffTarget(_))
+            || frame(app) > arrived_at + 25
+    });
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    eprintln!("at frame {}: {status:?}", frame(h.state_mut()));
+    let MoveStatus::OffTarget(why) = &status else {
+        panic!("arrived where the patient was: {status:?}");
+    };
+    assert!(why.contains("since the target was placed"), "{why}");
+    // One more "Move to target": over the radial artery where it now is.
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    move_and_arrive_on_the_radial_artery(&mut h);
 }
 
 /// On the head scenario, the C-arm goes to the head top: the move carries the table 36 cm

@@ -7,6 +7,11 @@
 //! frameset after another. So the watch takes the consolidated joints on the table top a few
 //! framesets after the arrival as its baseline, and compares each later frameset with it.
 //!
+//! The baseline is also compared, once, with the joints when the target was last placed,
+//! before the move: a patient who moved between "Move to target" and the arrival (the target
+//! stays on the table top once the move is sent) is caught the same way, against those joints,
+//! when they lie more than [`MOVED_SINCE_PLACED_M`] from the baseline.
+//!
 //! The watch runs while nothing moves: a scan run, or a joint moved by hand, changes what the
 //! cameras see of the patient, so when all is still again it takes a new baseline. A patient
 //! who moves during a scan run is not caught.
@@ -38,6 +43,14 @@ pub const MOVED_FRAMESETS: usize = 3;
 /// Framesets made at the arrival before the baseline is taken, so that the consolidation has
 /// taken in the C-arm's occlusion.
 pub const BASELINE_AFTER: usize = 5;
+
+/// A patient who moved between "Move to target" and the arrival: when the joints at the
+/// baseline lie more than this from where they were when the target was last placed (median,
+/// metres), the placement's joints are the baseline instead, and the watch catches the move as
+/// it catches one after the arrival. More than [`MOVED_M`]: the C-arm over the patient shifts
+/// the model by itself (a still patient's median joint moved 1.3 cm from the placement to the
+/// baseline at the radial artery, `tests/workflow_ui.rs`).
+pub const MOVED_SINCE_PLACED_M: f64 = 0.04;
 
 /// Joints that must be located in both the baseline and the frameset for a comparison.
 pub const MIN_JOINTS: usize = 8;
@@ -85,6 +98,12 @@ pub struct PatientWatch {
     /// Once caught: the shift the target has been moved by so far, and the framesets of
     /// settling left.
     caught: Option<(Vector3<f64>, usize)>,
+    /// The joints on the table top when the target was last placed (before the move).
+    placed: Option<Vec<Option<Point3<f64>>>>,
+    /// How far the median joint lay from them at the baseline, metres.
+    since_placed_m: Option<f64>,
+    /// The baseline is the placement's joints: the patient moved before the arrival.
+    from_placement: bool,
 }
 
 impl PatientWatch {
@@ -109,6 +128,27 @@ impl PatientWatch {
         self.caught.is_some()
     }
 
+    /// The joints on the table top when the target was last placed, before the move: the
+    /// baseline is compared with them once ([`MOVED_SINCE_PLACED_M`]). Kept from the first
+    /// call of an arrival.
+    pub fn set_placed(&mut self, placed: Option<&[Option<Point3<f64>>]>) {
+        if self.baseline.is_none() && self.placed.is_none() {
+            self.placed = placed.map(<[_]>::to_vec);
+        }
+    }
+
+    /// How far the median joint lay, at the baseline, from where it was when the target was
+    /// placed, metres (`None` before the baseline, or without the placement's joints).
+    pub fn since_placed_m(&self) -> Option<f64> {
+        self.since_placed_m
+    }
+
+    /// Whether the watch compares with the placement's joints: the patient moved between the
+    /// press and the arrival.
+    pub fn from_placement(&self) -> bool {
+        self.from_placement
+    }
+
     /// Looks at frameset `index`'s joints on the table top (once per frameset). `Some` when the
     /// patient is caught moving since the baseline, and then on each frameset of the settling,
     /// with how far the target is to move.
@@ -121,7 +161,16 @@ impl PatientWatch {
         let Some(baseline) = &self.baseline else {
             let located = on_table.iter().flatten().count();
             if self.framesets > BASELINE_AFTER && located >= MIN_JOINTS {
-                self.baseline = Some(on_table.to_vec());
+                let placed = self.placed.take();
+                let since = placed.as_deref().and_then(|p| displacement(p, on_table));
+                self.since_placed_m = since.map(|m| m.median_m);
+                self.baseline = Some(match (placed, since) {
+                    (Some(p), Some(m)) if m.median_m > MOVED_SINCE_PLACED_M => {
+                        self.from_placement = true;
+                        p
+                    }
+                    _ => on_table.to_vec(),
+                });
             }
             return None;
         };

@@ -309,11 +309,21 @@ impl ConsoleApp {
             following.watch.reset();
         } else if let Some(s) = live.in_sync()
             && let Some(on_table) = joints_on_table(s, carm)
-            && let Some(r) = following.watch.observe(s.frameset.index, &on_table)
+            && let Some(r) = {
+                following
+                    .watch
+                    .set_placed(following.body_at_target.as_deref());
+                following.watch.observe(s.frameset.index, &on_table)
+            }
         {
             carm.shift_target_on_table(r.target_by_m);
+            let since = if following.watch.from_placement() {
+                "since the target was placed (between Move to target and the arrival)"
+            } else {
+                "since the arrival"
+            };
             let why = format!(
-                "the patient moved {:.1} cm on the table since the arrival, and the target with them. Check the patient, then Move to target again",
+                "the patient moved {:.1} cm on the table {since}, and the target with them. Check the patient, then Move to target again",
                 r.median_m * 100.0,
             );
             if r.caught {
