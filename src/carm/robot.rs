@@ -426,6 +426,10 @@ impl Robot {
         for (slot, &ji) in self.movable.iter().enumerate() {
             let j = &self.joints[ji];
             let v = q.get(slot).copied().unwrap_or(0.0);
+            if !v.is_finite() {
+                // Not a position at all: past any limit.
+                return Some((j.name.clone(), v));
+            }
             if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic) {
                 if v < j.lower - 1e-9 {
                     return Some((j.name.clone(), v - j.lower));

@@ -459,8 +459,30 @@ impl Scenario {
             }
         }
         for (i, st) in s.staff.iter().enumerate() {
-            if st.path_m.is_empty() || st.speed_m_s <= 0.0 {
-                return Err(err(format!("staff {i} needs a path and a positive speed")));
+            let finite = st.path_m.iter().flatten().all(|v| v.is_finite());
+            if st.path_m.is_empty() || !(st.speed_m_s > 0.0 && st.speed_m_s.is_finite()) || !finite
+            {
+                return Err(err(format!(
+                    "staff {i} needs a path of finite points and a positive speed"
+                )));
+            }
+        }
+        for (i, c) in s.camera.iter().enumerate() {
+            let finite = c
+                .position_m
+                .iter()
+                .chain(&c.look_at_m)
+                .chain(&c.distortion)
+                .all(|v| v.is_finite());
+            let looks = (0..3).any(|k| (c.look_at_m[k] - c.position_m[k]).abs() > 1e-6);
+            if s.camera[..i].iter().any(|o| o.name == c.name) {
+                return Err(err(format!("camera '{}' is named twice", c.name)));
+            }
+            if !finite || !looks {
+                return Err(err(format!(
+                    "camera '{}' needs finite values and a point to look at other than where it stands",
+                    c.name
+                )));
             }
         }
         Ok(s)
@@ -547,5 +569,36 @@ mod tests {
         .unwrap();
         let s = Scenario::load(&path).unwrap();
         assert_eq!(s.patient.shift.map(|s| s.by_m), Some([0.0, 0.2]));
+    }
+
+    #[test]
+    fn cameras_named_twice_or_looking_nowhere_and_staff_at_nan_speed_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.toml");
+        let camera = |name: &str, look: &str| {
+            format!(
+                "[[camera]]\nname = \"{name}\"\nposition_m = [1.0, 1.0, 2.0]\nlook_at_m = {look}\n"
+            )
+        };
+        for (body, says) in [
+            (
+                camera("a", "[0.0, 0.0, 0.0]") + &camera("a", "[0.0, 0.0, 0.0]"),
+                "camera 'a' is named twice",
+            ),
+            (camera("a", "[1.0, 1.0, 2.0]"), "a point to look at"),
+            (camera("a", "[nan, 0.0, 0.0]"), "finite values"),
+            (
+                "[[staff]]\npath_m = [[0.0, 0.0], [1.0, 0.0]]\nspeed_m_s = nan\n".to_owned(),
+                "positive speed",
+            ),
+        ] {
+            std::fs::write(
+                &path,
+                format!("name = \"bad\"\ndescription = \"x\"\n{body}"),
+            )
+            .unwrap();
+            let e = Scenario::load(&path).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("bad.toml"), "{says}: {e}");
+        }
     }
 }
