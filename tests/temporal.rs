@@ -170,3 +170,59 @@ fn a_joint_no_longer_triangulated_is_held_for_one_window_then_missing() {
     let out = cons.push(&[Some(back)])[0].expect("seen again");
     assert!((out.point - back.point).norm() < 1e-9);
 }
+
+/// A wrist moved under the drapes, where the detectors are unsure: the consolidation keeps it
+/// where it was (the new samples are less reliable than the old, the paper's rule), but after
+/// two drift tests that dropped samples from 10 cm away it says the joint is contested, and by
+/// how much; once the wrist is seen surely at its new place, it follows and the contest ends.
+#[test]
+fn a_joint_the_cameras_keep_seeing_elsewhere_unsurely_is_contested_until_seen_surely() {
+    let opts = TemporalOptions::default();
+    let mut cons = JointConsolidator::new(opts.clone());
+    let mut rng = Rng::new(3);
+    let a = Point3::new(0.3, -0.2, 0.0);
+    let b = a + nalgebra::Vector3::new(0.0, 0.10, 0.0);
+    let sample = |at: Point3<f64>, rho: f64, rng: &mut Rng| Scored {
+        point: at + nalgebra::Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.004,
+        scores: [rho + rng.range(-0.03, 0.03), 0.95, 0.5],
+    };
+    for _ in 0..40 {
+        cons.push(sample(a, 0.9, &mut rng));
+        assert_eq!(cons.contested_m(), None);
+    }
+    let mut contested_at = None;
+    for i in 0..60 {
+        let out = cons.push(sample(b, 0.4, &mut rng));
+        assert!(
+            (out.point - a).norm() < 0.03,
+            "frame {i}: the unsure samples moved the joint to {:?}",
+            out.point
+        );
+        if contested_at.is_none()
+            && let Some(d) = cons.contested_m()
+        {
+            assert!((d - 0.10).abs() < 0.02, "contested by {d:.3} m");
+            contested_at = Some(i);
+        }
+    }
+    let at = contested_at.expect("contested within 60 framesets");
+    assert!(
+        at <= 2 * opts.window,
+        "contested only {at} framesets after the move"
+    );
+    // Seen surely at the new place: followed, and no longer contested.
+    let mut followed = None;
+    for i in 0..2 * opts.window {
+        let out = cons.push(sample(b, 0.9, &mut rng));
+        if (out.point - b).norm() < 0.02 && cons.contested_m().is_none() {
+            followed = Some(i);
+            break;
+        }
+    }
+    println!("contested {at} framesets after the move; followed {followed:?} after seen surely");
+    assert!(
+        followed.is_some(),
+        "still held or contested: {:?}",
+        cons.contested_m()
+    );
+}

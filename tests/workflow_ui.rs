@@ -1015,9 +1015,24 @@ fn a_patient_who_slides_while_the_c_arm_moves_is_caught_at_the_arrival() {
         panic!("arrived where the patient was: {status:?}");
     };
     assert!(why.contains("since the target was placed"), "{why}");
-    // One more "Move to target": over the radial artery where it now is.
+    // One more "Move to target": over the radial artery where it now is, and there it stays
+    // (the arrival is compared with the target placed anew, not with where the patient lay).
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
     move_and_arrive_on_the_radial_artery(&mut h);
+    let again_at = frame(h.state_mut());
+    step_until(
+        &mut h,
+        "a while in position",
+        Duration::from_secs(300),
+        |app| {
+            assert!(
+                arrived(app),
+                "{:?} after the second arrival",
+                app.carm_panel().unwrap().status
+            );
+            frame(app) > again_at + 15
+        },
+    );
 }
 
 /// On the head scenario, the C-arm goes to the head top: the move carries the table 36 cm

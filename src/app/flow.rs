@@ -36,6 +36,8 @@ pub struct Flow {
     pub(super) following: super::target_follow::Following,
     /// The watch over the way ahead while the C-arm moves.
     pub watch: super::move_watch::MoveWatch,
+    /// What the operator was told of joints the cameras keep seeing elsewhere.
+    pub(super) contests: super::contest_notice::ContestNotice,
     /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
     pub interactions: usize,
     /// How long the camera source has been paused, real seconds summed over the console's
@@ -173,9 +175,9 @@ impl ConsoleApp {
                 self.flow = Flow::default();
                 self.scene.remove(TARGET_LAYER);
                 self.scene.remove(super::vtr_panel::COLLISION_LAYER);
-                // The collision check's cloud slot went with the old flow: a new source
-                // brings a C-arm panel (and its hook), or the panel kept gets a new hook, whose
-                // cloud is the new source's (until then none, and every move is refused).
+                // A new source brings a C-arm panel (and its hook), or the panel kept gets a
+                // new hook: its cloud is the new source's (none until the first, and every
+                // move is refused meanwhile), and a check made on the old one does not stand.
                 match panel {
                     Some(p) => self.set_carm(p),
                     None => self.install_collision_hook(),
@@ -335,6 +337,15 @@ impl ConsoleApp {
         } else {
             self.flow.newest_frameset = newest;
             self.flow.newest_for_s = 0.0;
+            let contested = self
+                .live
+                .as_ref()
+                .and_then(|l| l.latest())
+                .and_then(|s| s.patient.as_ref())
+                .map(|p| p.contested_m.clone());
+            if let Some(said) = contested.and_then(|c| self.flow.contests.observe(&c)) {
+                self.status.push(said.0, said.1);
+            }
         }
         self.follow_tick();
         let Some(carm) = &mut self.carm else { return };

@@ -10,6 +10,7 @@ pub mod body_panel;
 pub mod camera_use;
 pub mod camera_watch;
 pub mod carm_panel;
+pub mod contest_notice;
 pub mod event_log;
 pub mod files;
 pub mod flow;

@@ -40,6 +40,9 @@ pub struct PatientSnapshot {
     pub hidden: Vec<[bool; 15]>,
     /// The consolidated 3D joints.
     pub joints: Vec<Option<[f64; 3]>>,
+    /// Per joint: how far from where the model holds it the cameras keep seeing it, metres
+    /// ([`crate::track::contest`]); its targets' radii are widened by as much.
+    pub contested_m: Vec<Option<f64>>,
     /// The fitted body, when there is one.
     pub posed: Option<Arc<PosedBody>>,
     /// Its mesh, ready to draw (semi-transparent skin).
@@ -176,6 +179,7 @@ impl PatientTracking {
             reprojected,
             hidden,
             joints,
+            contested_m: f.contested_m,
             posed,
             mesh,
             targets,

@@ -139,6 +139,11 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
         }
         _ => "",
     };
+    // A target whose joints the cameras keep seeing elsewhere: the model holds them where they
+    // were, and the C-arm would go there; not until the cameras see them surely.
+    if let Some(why) = crate::track::contest::refusal(id, &patient.contested_m) {
+        return Err(why);
+    }
     let p = t.location.position;
     let position = nalgebra::Point3::new(p.x, p.y, p.z);
     if !position.coords.iter().all(|c| c.is_finite()) || !t.radius95_m.is_finite() {
@@ -300,6 +305,19 @@ impl ConsoleApp {
                 .push(Severity::Warning, format!("Off target: {why}"));
             return;
         }
+        // At the target, whose joints the cameras now keep seeing elsewhere: the patient may
+        // have moved them where the detectors are unsure (under the drapes).
+        if carm.status == MoveStatus::Arrived
+            && !carm.is_moving()
+            && let Some(p) = snap.as_ref().and_then(|s| s.patient.as_ref())
+            && let Some(why) = crate::track::contest::refusal(id, &p.contested_m)
+        {
+            let why = format!("{why}. Then Move to target again");
+            self.status
+                .push(Severity::Warning, format!("Off target: {why}"));
+            carm.status = MoveStatus::OffTarget(why);
+            return;
+        }
         // The C-arm stands at the target: the patient model is compared with itself. Anything
         // that moves (a scan run, a joint moved by hand) changes what the cameras see of the
         // patient, so the watch starts again, with a new baseline, once all is still.
@@ -317,6 +335,9 @@ impl ConsoleApp {
             }
         {
             carm.shift_target_on_table(r.target_by_m);
+            // The target is placed anew, with the body where it is now: the next arrival is
+            // compared with this, not with where the patient lay before.
+            following.body_at_target = Some(on_table);
             let since = if following.watch.from_placement() {
                 "since the target was placed (between Move to target and the arrival)"
             } else {

@@ -92,6 +92,22 @@ impl RoiId {
         }
     }
 
+    /// The joints (of the paper's 15, [`super::joints::PAPER15`]) whose places chiefly place
+    /// this target: where one of them is doubted, so is the target.
+    pub fn anchor_joints(self) -> &'static [&'static str] {
+        match self {
+            Self::HeadTop | Self::HeadCenter => &["head_top", "nose", "neck"],
+            Self::Chest => &["neck", "right_shoulder", "left_shoulder"],
+            Self::Abdomen => &["right_hip", "left_hip"],
+            Self::RadialArteryLeft => &["left_wrist", "left_elbow"],
+            Self::RadialArteryRight => &["right_wrist", "right_elbow"],
+            Self::FemoralArteryLeft => &["left_hip"],
+            Self::FemoralArteryRight => &["right_hip"],
+            Self::KneeLeft => &["left_knee"],
+            Self::KneeRight => &["right_knee"],
+        }
+    }
+
     /// Parses [`RoiId::key`].
     pub fn from_key(key: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|r| r.key() == key)

@@ -17,6 +17,15 @@
 //!    newest candidate when it is reliable and within `max_step_m` of the last output (a jump
 //!    waits for the drift test to tell motion from noise), else the most reliable one in the
 //!    window.
+//!
+//! One rule the paper does not have: a joint whose cameras keep disagreeing with it. When the
+//! old concept is reliable and the new one is not, the new samples are dropped as noise, and
+//! the joint stays where it was; if they keep coming from elsewhere (a wrist moved under the
+//! drapes, where the detectors are unsure), the joint would stay there for ever, vouched for by
+//! its old scores. So a joint whose new concept was dropped at more than `motion_m` from the
+//! old at [`TemporalOptions::contest_after`] drift tests in a row is *contested*
+//! ([`JointConsolidator::contested_m`]): the model keeps it, but says how far away the cameras
+//! see it, and the tracker widens its uncertainty by as much.
 
 pub mod ks;
 
@@ -68,6 +77,10 @@ pub struct TemporalOptions {
     /// framesets, then counts as missing: a joint no camera sees any more (staff over it, the
     /// patient gone from the table) must not stay in the model with its old scores. One window.
     pub hold_missing: usize,
+    /// A joint whose new samples were dropped as noise, more than `motion_m` from where it is
+    /// held, at this many drift tests in a row is contested (about a second each at 15
+    /// framesets/s): the cameras keep seeing it elsewhere.
+    pub contest_after: usize,
 }
 
 impl Default for TemporalOptions {
@@ -83,6 +96,7 @@ impl Default for TemporalOptions {
             reprojection_ref_px: 4.0,
             max_step_m: 0.06,
             hold_missing: 25,
+            contest_after: 2,
         }
     }
 }
@@ -110,6 +124,9 @@ pub struct JointConsolidator {
     missed: usize,
     /// The last decision.
     pub last: Decision,
+    /// Drift tests in a row that dropped a new concept far from the old one, and the distance
+    /// between the two concepts' centres at the last of them, metres.
+    rejected: (usize, f64),
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
@@ -126,6 +143,7 @@ impl JointConsolidator {
             last_output: None,
             missed: 0,
             last: Decision::Stable,
+            rejected: (0, 0.0),
         }
     }
 
@@ -137,9 +155,17 @@ impl JointConsolidator {
         if self.missed > self.opts.hold_missing {
             self.window.clear();
             self.last_output = None;
+            self.rejected = (0, 0.0);
             return None;
         }
         self.best(&self.window.iter().copied().collect::<Vec<_>>())
+    }
+
+    /// When the joint is contested (see the module's docs): how far from where it is held the
+    /// cameras see it, metres, between the centres of the concept kept and the one dropped.
+    pub fn contested_m(&self) -> Option<f64> {
+        let (n, apart_m) = self.rejected;
+        (self.opts.contest_after > 0 && n >= self.opts.contest_after).then_some(apart_m)
     }
 
     fn reliable(&self, c: &[Scored]) -> bool {
@@ -238,6 +264,12 @@ impl JointConsolidator {
                     }
                     None => {
                         // Drop the noisy samples; keep the old concept.
+                        let apart_m = (Self::centre(&old) - Self::centre(&new)).norm();
+                        self.rejected = if apart_m > self.opts.motion_m {
+                            (self.rejected.0 + 1, apart_m)
+                        } else {
+                            (0, 0.0)
+                        };
                         self.window = old.iter().copied().collect();
                         Decision::KeptOld
                     }
@@ -245,6 +277,12 @@ impl JointConsolidator {
             }
             _ => Decision::Stable,
         };
+        // An adopted concept, or a full window without drift (the new samples agree with the
+        // old), ends a contest.
+        let agreed = decision == Decision::Stable && self.window.len() >= self.opts.window;
+        if agreed || matches!(decision, Decision::AdoptedMotion | Decision::AdoptedNew) {
+            self.rejected = (0, 0.0);
+        }
         self.last = decision;
         let window: Vec<Scored> = self.window.iter().copied().collect();
         let small_step = self
@@ -297,5 +335,11 @@ impl Consolidator {
     /// The per-joint decisions of the last frame.
     pub fn decisions(&self) -> Vec<Decision> {
         self.joints.iter().map(|j| j.last).collect()
+    }
+
+    /// Per joint, how far from where it is held the cameras see it, when it is contested
+    /// ([`JointConsolidator::contested_m`]).
+    pub fn contested_m(&self) -> Vec<Option<f64>> {
+        self.joints.iter().map(|j| j.contested_m()).collect()
     }
 }

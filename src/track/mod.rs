@@ -5,6 +5,7 @@
 //! The console's perception worker and `autocbct track` both run it, so the headless numbers
 //! are the console's numbers.
 
+pub mod contest;
 pub mod crown;
 pub mod depth_samples;
 pub mod forearm;
@@ -96,6 +97,9 @@ pub struct TrackFrame {
     pub raw: Vec<Option<Triangulated>>,
     /// The consolidated joints.
     pub joints: Vec<Option<Scored>>,
+    /// Per joint: how far from where the model holds it the cameras keep seeing it, metres,
+    /// when they have for a while ([`contest`]); the targets it places are widened by as much.
+    pub contested_m: Vec<Option<f64>>,
     /// Per camera (in [`Tracker::cameras`]'s order): how its detections fared in this
     /// frameset's triangulation. A camera left out again and again has moved or sees badly.
     pub camera_use: Vec<CameraUse>,
@@ -337,10 +341,11 @@ impl Tracker {
                 })
             })
             .collect();
-        let joints = if self.options.consolidate {
-            consolidate_on_table(&mut self.consolidator, &candidates, region)
+        let (joints, contested_m) = if self.options.consolidate {
+            let joints = consolidate_on_table(&mut self.consolidator, &candidates, region);
+            (joints, self.consolidator.contested_m())
         } else {
-            candidates
+            (candidates, vec![None; 15])
         };
         let t3 = Instant::now();
         let mut body = self.body(&joints);
@@ -359,6 +364,9 @@ impl Tracker {
             }
             _ => [None, None],
         };
+        if let Ok(est) = &mut body {
+            contest::widen_targets(&mut est.targets, &contested_m);
+        }
         let t5 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(TrackFrame {
@@ -367,6 +375,7 @@ impl Tracker {
             views,
             raw,
             joints,
+            contested_m,
             camera_use,
             hidden,
             body,

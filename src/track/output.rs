@@ -4,7 +4,7 @@
 //! {"source": "rec.mcap", "joints": ["right_ankle", ...], "cameras": ["cam0", ...],
 //!  "frames": [{"index": 0, "t_s": 0.0,
 //!              "joints": [{"xyz": [x, y, z], "rho": ρ, "visibility": v, "reprojection_px": ℓ,
-//!                          "cameras": ["cam0", "cam2"]} or null, ...],
+//!                          "cameras": ["cam0", "cam2"], "contested_m": null or d} or null, ...],
 //!              "theta": [72 values] or null, "betas": [10 values] or null,
 //!              "targets": {"radial_artery_right": {"xyz": [...], "normal": [...], "radius95_m": r}},
 //!              "body_error": null or "why there is no body",
@@ -14,7 +14,9 @@
 //! ```
 //!
 //! Metres in the room (calibration) frame. The joints are the consolidated ones; `cameras` names
-//! the views the frame's own triangulation used (empty when the joint was held from earlier).
+//! the views the frame's own triangulation used (empty when the joint was held from earlier);
+//! `contested_m`, how far away the cameras keep seeing a joint the consolidation holds where it
+//! was ([`super::contest`]; the targets it places are widened by as much).
 
 use std::collections::BTreeMap;
 
@@ -35,6 +37,9 @@ pub struct JointJson {
     pub reprojection_px: f64,
     /// The cameras this frame's triangulation used.
     pub cameras: Vec<String>,
+    /// How far from here the cameras keep seeing the joint, metres, when it is contested.
+    #[serde(default)]
+    pub contested_m: Option<f64>,
 }
 
 /// A target.
@@ -147,7 +152,8 @@ pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
         .joints
         .iter()
         .zip(&f.raw)
-        .map(|(j, raw)| {
+        .zip(f.contested_m.iter().chain(std::iter::repeat(&None)))
+        .map(|((j, raw), contested_m)| {
             j.map(|s| JointJson {
                 xyz: [s.point.x, s.point.y, s.point.z],
                 rho: s.scores[0],
@@ -163,6 +169,7 @@ pub fn frame_json(f: &TrackFrame, cameras: &[String]) -> FrameJson {
                             .collect()
                     })
                     .unwrap_or_default(),
+                contested_m: *contested_m,
             })
         })
         .collect();
