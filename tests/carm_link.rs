@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use autocbct::carm::driver::client::TcpLink;
 use autocbct::carm::driver::wire::LINK_TIMEOUT_S;
 use autocbct::carm::driver::{CArmDriver, MoveRequest};
-use common::carm_sim::{Server, start_server};
+use common::carm_sim::{Server, start_server, start_server_with};
 
 mod common;
 
@@ -353,4 +353,42 @@ fn a_move_acknowledged_too_late_is_stopped_and_the_link_closed() {
         "it went to {:.2} rad",
         st.positions[p]
     );
+}
+
+/// A controller that drives another C-arm (the ceiling one, while the console's model is the
+/// floor one) is refused when the link is made, naming both joint lists: the collision check
+/// and the plan read its positions in the model's order, and would check another pose than
+/// the one it is in. The panel keeps driving its own simulator.
+#[test]
+fn a_controller_with_other_joints_is_refused_when_the_link_is_made() {
+    use autocbct::app::carm_panel::CArmPanel;
+    use autocbct::app::status::Severity;
+    use autocbct::carm::BuiltinCArm;
+    let server = start_server_with("s3cret", 10.0, &["--carm", "ceiling"]);
+    let mut panel = CArmPanel::builtin(BuiltinCArm::Floor).unwrap();
+    panel.set_controller_link(&server.addr, "s3cret");
+    panel.connect();
+    let mut scene = autocbct::render3d::Scene::default();
+    let start = Instant::now();
+    let mut said = Vec::new();
+    while said.is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "no word of the connection"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+        panel.tick(0.02, &mut scene);
+        said = panel.take_said();
+    }
+    let (severity, text) = &said[0];
+    assert_eq!(*severity, Severity::Error, "{text}");
+    assert!(
+        text.contains(&format!(
+            "Connection to the controller at {} refused",
+            server.addr
+        )) && text.contains("its joints are rail_longitudinal, rail_lateral, column_yaw")
+            && text.contains("the C-arm model's are"),
+        "{text}"
+    );
+    assert_eq!(panel.controller(), None, "still the built-in simulator");
 }

@@ -45,12 +45,18 @@ fn lab_radial_with_a_slide(
     at_s: f64,
     by_m: [f64; 2],
 ) -> Harness<'static, ConsoleApp> {
+    lab_radial_with_a_slide_over(dir, at_s, 1.0, by_m)
+}
+
+/// The same, the slide taking `over_s`.
+fn lab_radial_with_a_slide_over(
+    dir: &tempfile::TempDir,
+    at_s: f64,
+    over_s: f64,
+    by_m: [f64; 2],
+) -> Harness<'static, ConsoleApp> {
     let mut scenario = autocbct::sim::Scenario::by_name_or_path("lab-radial").unwrap();
-    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift {
-        at_s,
-        over_s: 1.0,
-        by_m,
-    });
+    scenario.patient.shift = Some(autocbct::sim::scenario::PatientShift { at_s, over_s, by_m });
     let path = dir.path().join("lab-radial-slide.toml");
     std::fs::write(&path, toml::to_string(&scenario).unwrap()).unwrap();
     console_on(&path.display().to_string())
@@ -1033,6 +1039,85 @@ fn a_patient_who_slides_while_the_c_arm_moves_is_caught_at_the_arrival() {
             frame(app) > again_at + 15
         },
     );
+}
+
+/// A patient who slides 8 cm while the way to the radial artery is being checked: the check,
+/// made for the target where it was, is dropped and the move not sent ("the patient model moved
+/// the right radial artery ... while its way was checked"), nothing moves, the target follows;
+/// the next "Move to target" goes to where the radial artery now is. The check is held at a
+/// gate until the slide has been seen, so that the test does not depend on how fast the
+/// machine checks.
+#[test]
+fn a_patient_who_slides_while_the_way_is_checked_drops_the_check() {
+    if !common::gpu_available("workflow") || !ort_available() {
+        return;
+    }
+    let frame = |app: &mut ConsoleApp| {
+        app.live()
+            .and_then(|l| l.latest().map(|s| s.frameset.index))
+            .unwrap_or(0)
+    };
+    let slide_at_frame = 16;
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = lab_radial_with_a_slide_over(&dir, slide_at_frame as f64 / 10.0, 0.5, [0.0, 0.08]);
+    wait_for_the_patient_model(&mut h, "the patient model");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(1);
+    let gate = std::sync::Arc::new(GatedHook::default());
+    let start = {
+        let c = h.state_mut().carm_panel().unwrap();
+        c.set_collision_hook(Some(gate.clone()));
+        c.state()
+    };
+    let pressed_at = frame(h.state_mut());
+    assert!(
+        pressed_at < slide_at_frame,
+        "the slide began before the press"
+    );
+    h.get_by_label("Move to target").click();
+    h.step();
+    assert!(h.state_mut().carm_panel().unwrap().is_checking());
+    step_until(
+        &mut h,
+        "the check dropped",
+        Duration::from_secs(300),
+        |app| !app.carm_panel().unwrap().is_checking() || frame(app) > slide_at_frame + 30,
+    );
+    let dropped_at = frame(h.state_mut());
+    gate.open();
+    let status = h.state_mut().carm_panel().unwrap().status.clone();
+    eprintln!(
+        "pressed at frame {pressed_at}, the slide at {slide_at_frame}, the check dropped at {dropped_at}: {status:?}"
+    );
+    let MoveStatus::Refused(why) = &status else {
+        panic!("the check made for where the patient was went on: {status:?}");
+    };
+    assert!(
+        why.contains("right radial artery") && why.contains("while its way was checked"),
+        "{why}"
+    );
+    assert!(status_says(h.state_mut(), "The move was not sent"));
+    h.run_steps(5);
+    let c = h.state_mut().carm_panel().unwrap();
+    assert!(
+        !c.is_moving() && !c.is_checking(),
+        "nothing was sent to the C-arm"
+    );
+    assert_eq!(
+        c.state(),
+        start,
+        "the C-arm and the table stand where they stood"
+    );
+    // Once the patient lies still again: one more "Move to target" (the gate open, every way
+    // passes), over where they now lie.
+    step_until(
+        &mut h,
+        "the patient still",
+        Duration::from_secs(300),
+        |app| frame(app) > slide_at_frame + 12,
+    );
+    h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
+    move_and_arrive_on_the_radial_artery(&mut h);
 }
 
 /// On the head scenario, the C-arm goes to the head top: the move carries the table 36 cm

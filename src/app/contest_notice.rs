@@ -3,7 +3,8 @@
 //!
 //! A technologist does not read the joints' scores; a radiologist who is told "the left wrist
 //! is held where it was, the cameras see it 8 cm away" knows why the radial artery's target
-//! grew uncertain, and what to look at (the arm under the drapes, staff leaning over it). Said
+//! grew uncertain, and what to look at (the arm under the drapes, the C-arm over it after the
+//! patient slid, staff leaning over it). Said
 //! once when a joint becomes contested, and once when none is any more.
 
 use super::status::Severity;
@@ -41,7 +42,7 @@ impl ContestNotice {
             return Some((
                 Severity::Warning,
                 format!(
-                    "The patient model holds a joint where it was while the cameras keep seeing it elsewhere, too unsure to move it: {}. The targets it places are less certain by as much; check the patient, the drapes and the cameras' view",
+                    "The patient model holds a joint where it was while the cameras keep seeing it elsewhere, too unsure to move it: {}. The targets it places are less certain by as much (not those found on the depth images); check the patient, the drapes and the cameras' view",
                     parts.join(", ")
                 ),
             ));

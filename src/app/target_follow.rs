@@ -139,11 +139,12 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
         }
         _ => "",
     };
-    // A target whose joints the cameras keep seeing elsewhere: the model holds them where they
-    // were, and the C-arm would go there; not until the cameras see them surely.
-    if let Some(why) = crate::track::contest::refusal(id, &patient.contested_m) {
-        return Err(why);
-    }
+    // Widened by the joints the cameras keep seeing elsewhere (the tracker did it; not a
+    // target placed on depth): say so.
+    let doubted = match crate::track::contest::doubt_text(id, &patient.contested_m) {
+        Some(d) if seen_in_depth.is_empty() => format!(", widened: {d}"),
+        _ => String::new(),
+    };
     let p = t.location.position;
     let position = nalgebra::Point3::new(p.x, p.y, p.z);
     if !position.coords.iter().all(|c| c.is_finite()) || !t.radius95_m.is_finite() {
@@ -165,7 +166,7 @@ pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f
     Ok((
         Target {
             label: format!(
-                "{} (±{:.1} cm, 95 %{seen_in_depth})",
+                "{} (±{:.1} cm, 95 %{seen_in_depth}{doubted})",
                 id.label(),
                 t.radius95_m * 100.0
             ),
@@ -303,19 +304,6 @@ impl ConsoleApp {
             carm.status = MoveStatus::OffTarget(why.clone());
             self.status
                 .push(Severity::Warning, format!("Off target: {why}"));
-            return;
-        }
-        // At the target, whose joints the cameras now keep seeing elsewhere: the patient may
-        // have moved them where the detectors are unsure (under the drapes).
-        if carm.status == MoveStatus::Arrived
-            && !carm.is_moving()
-            && let Some(p) = snap.as_ref().and_then(|s| s.patient.as_ref())
-            && let Some(why) = crate::track::contest::refusal(id, &p.contested_m)
-        {
-            let why = format!("{why}. Then Move to target again");
-            self.status
-                .push(Severity::Warning, format!("Off target: {why}"));
-            carm.status = MoveStatus::OffTarget(why);
             return;
         }
         // The C-arm stands at the target: the patient model is compared with itself. Anything

@@ -4,9 +4,14 @@
 //! than the old ones; when they keep coming from elsewhere, the joint is *contested*
 //! ([`crate::temporal::JointConsolidator::contested_m`]): the model holds it where it was, but
 //! the cameras see it some centimetres away (a wrist moved under the drapes, where the detectors
-//! are unsure; or staff leaning over it). Either may be right. A target placed by a contested
-//! joint is then no surer than that distance: its 95 % radius grows by it, so the console shows
-//! the doubt, and refuses a target it cannot place within its limit.
+//! are unsure; the patient slid while the C-arm stood over the wrist; or staff leaning over
+//! it). Either may be right. A target placed by a contested joint is then no surer than that
+//! distance: its 95 % radius grows by it, so the console shows the doubt, and refuses a target
+//! it cannot place within its limit. A target placed on what the depth images show (the radial
+//! artery on the forearm found in depth, the head top on the crown) does not rest on the joint,
+//! and keeps its radius: in the console, a patient who slid 6 cm with the C-arm over the wrist
+//! left the wrist joint contested by 8 cm while the radial artery, found on the forearm in
+//! depth, was placed within 3 cm.
 
 use crate::body::RoiId;
 use crate::body::estimate::Target;
@@ -31,31 +36,37 @@ pub fn target_doubt_m(id: RoiId, contested_m: &[Option<f64>]) -> Option<f64> {
         .reduce(f64::max)
 }
 
-/// Why a target is not placed while its anchor joints are contested (`None` when none is):
-/// "the cameras keep seeing the left wrist 8 cm from where the patient model holds it, ...".
-pub fn refusal(id: RoiId, contested_m: &[Option<f64>]) -> Option<String> {
-    let anchors = contested_anchors(id, contested_m);
-    if anchors.is_empty() {
-        return None;
-    }
-    let seen: Vec<String> = anchors
-        .iter()
-        .map(|(name, d)| format!("the {} {:.0} cm", name.replace('_', " "), d * 100.0))
-        .collect();
-    Some(format!(
-        "the cameras keep seeing {} from where the patient model holds it, too unsurely to move it: the {} is not placed until they see it surely (check the patient, the drapes, staff in the way)",
-        seen.join(" and "),
-        id.label().to_lowercase()
-    ))
-}
-
-/// Widens every target's 95 % radius by its anchor joints' contest.
-pub fn widen_targets(targets: &mut [Target], contested_m: &[Option<f64>]) {
+/// Widens the 95 % radius of every target by its anchor joints' contest, except those placed on
+/// what the depth images show (`on_depth`: the radial arteries on the forearm found in depth,
+/// the head top on the crown), which do not rest on the joints.
+pub fn widen_targets(
+    targets: &mut [Target],
+    contested_m: &[Option<f64>],
+    on_depth: impl Fn(RoiId) -> bool,
+) {
     for t in targets {
+        if on_depth(t.location.id) {
+            continue;
+        }
         if let Some(d) = target_doubt_m(t.location.id, contested_m) {
             t.radius95_m += d;
         }
     }
+}
+
+/// A target's contested anchors in words, for its label: "the right wrist seen 9 cm away".
+pub fn doubt_text(id: RoiId, contested_m: &[Option<f64>]) -> Option<String> {
+    let parts: Vec<String> = contested_anchors(id, contested_m)
+        .iter()
+        .map(|(name, d)| {
+            format!(
+                "the {} seen {:.0} cm away",
+                name.replace('_', " "),
+                d * 100.0
+            )
+        })
+        .collect();
+    (!parts.is_empty()).then(|| parts.join(" and "))
 }
 
 /// The contested joints in words, for the operator: "left wrist 8 cm, left elbow 5 cm".
@@ -87,12 +98,11 @@ mod tests {
         );
         assert_eq!(target_doubt_m(RoiId::RadialArteryRight, &contested), None);
         assert_eq!(target_doubt_m(RoiId::Chest, &contested), None);
-        let why = refusal(RoiId::RadialArteryLeft, &contested).unwrap();
-        assert!(
-            why.contains("the left wrist 8 cm and the left elbow 5 cm from where"),
-            "{why}"
+        assert_eq!(
+            doubt_text(RoiId::RadialArteryLeft, &contested).as_deref(),
+            Some("the left wrist seen 8 cm away and the left elbow seen 5 cm away")
         );
-        assert_eq!(refusal(RoiId::KneeLeft, &contested), None);
+        assert_eq!(doubt_text(RoiId::KneeLeft, &contested), None);
         assert_eq!(
             describe(&contested).as_deref(),
             Some("left elbow 5 cm, left wrist 8 cm")

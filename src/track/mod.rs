@@ -365,7 +365,12 @@ impl Tracker {
             _ => [None, None],
         };
         if let Ok(est) = &mut body {
-            contest::widen_targets(&mut est.targets, &contested_m);
+            contest::widen_targets(&mut est.targets, &contested_m, |id| match id {
+                RoiId::HeadTop => crown.is_some(),
+                RoiId::RadialArteryRight => forearms[0].is_some(),
+                RoiId::RadialArteryLeft => forearms[1].is_some(),
+                _ => false,
+            });
         }
         let t5 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;

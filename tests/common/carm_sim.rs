@@ -21,6 +21,11 @@ impl Drop for Server {
 
 /// Starts `carm-sim` with `token` at `time_scale` times real speed and waits for its address.
 pub fn start_server(token: &str, time_scale: f64) -> Server {
+    start_server_with(token, time_scale, &[])
+}
+
+/// The same, with more of `carm-sim`'s options (`["--carm", "ceiling"]`).
+pub fn start_server_with(token: &str, time_scale: f64, more: &[&str]) -> Server {
     let mut child = Command::new(env!("CARGO_BIN_EXE_autocbct"))
         .args([
             "carm-sim",
@@ -31,6 +36,7 @@ pub fn start_server(token: &str, time_scale: f64) -> Server {
             "--time-scale",
             &time_scale.to_string(),
         ])
+        .args(more)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
