@@ -4,8 +4,8 @@
 //! A technologist does not read the joints' scores; a radiologist who is told "the left wrist
 //! is held where it was, the cameras see it 8 cm away" knows why the radial artery's target
 //! grew uncertain, and what to look at (the arm under the drapes, the C-arm over it after the
-//! patient slid, staff leaning over it). Said
-//! once when a joint becomes contested, and once when none is any more.
+//! patient slid, staff leaning over it). Said once when a joint becomes contested, and once
+//! when none is any more.
 
 use super::status::Severity;
 use crate::body::joints::PAPER15;

@@ -69,18 +69,6 @@ pub fn doubt_text(id: RoiId, contested_m: &[Option<f64>]) -> Option<String> {
     (!parts.is_empty()).then(|| parts.join(" and "))
 }
 
-/// The contested joints in words, for the operator: "left wrist 8 cm, left elbow 5 cm".
-pub fn describe(contested_m: &[Option<f64>]) -> Option<String> {
-    let parts: Vec<String> = contested_m
-        .iter()
-        .zip(PAPER15)
-        .filter_map(|(d, name)| {
-            d.map(|d| format!("{} {:.0} cm", name.replace('_', " "), d * 100.0))
-        })
-        .collect();
-    (!parts.is_empty()).then(|| parts.join(", "))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -103,10 +91,5 @@ mod tests {
             Some("the left wrist seen 8 cm away and the left elbow seen 5 cm away")
         );
         assert_eq!(doubt_text(RoiId::KneeLeft, &contested), None);
-        assert_eq!(
-            describe(&contested).as_deref(),
-            Some("left elbow 5 cm, left wrist 8 cm")
-        );
-        assert_eq!(describe(&[None; 15]), None);
     }
 }
