@@ -782,7 +782,10 @@ fn the_target_stays_on_the_patient_when_the_table_is_moved_by_hand() {
     );
     assert!(!start_scan_enabled(&h), "the scan is held off target");
     assert!(
-        status_says(h.state_mut(), "Off target"),
+        status_says(
+            h.state_mut(),
+            "Off the right radial artery after the arrival: the isocenter is"
+        ),
         "the status log says so"
     );
     h.snapshot_options("flow-off-target", &tolerant);
@@ -848,7 +851,8 @@ fn the_target_follows_a_patient_who_shifts_before_the_move() {
 /// A patient who slides on the table after the arrival, with the C-arm over the radial artery:
 /// the console compares the patient model with itself since the arrival, sees the body move,
 /// moves the target with it, holds the scan, and one more "Move to target" goes to where the
-/// radial artery now is. Until the slide, the still patient raises nothing.
+/// radial artery now is. Until the slide, the still patient raises nothing; after it, the
+/// console says the wrist the C-arm stood over is held where it was.
 #[test]
 fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     if !common::gpu_available("workflow") || !ort_available() {
@@ -965,8 +969,45 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     h.snapshot_options("flow-patient-moved", &tolerant);
     results.extend_harness(&mut h);
 
+    // Said once, not on every frameset of the settling.
+    let said = |app: &mut ConsoleApp, text: &str| {
+        app.status()
+            .messages()
+            .iter()
+            .filter(|m| m.text.contains(text))
+            .count()
+    };
+    assert_eq!(
+        said(
+            h.state_mut(),
+            "Off the right radial artery after the arrival: the patient moved"
+        ),
+        1,
+        "{:?}",
+        h.state_mut().status().messages()
+    );
+
     // 3. "Move to target" again: over the radial artery where the patient now lies.
     move_and_arrive_on_the_radial_artery(&mut h);
+    // With the C-arm over the wrist through the slide, the cameras see the wrist where the
+    // patient now lies, too unsurely for the consolidation to move it: the console says so
+    // (the radial artery, placed on the forearm found in depth, is not widened by it).
+    step_until(&mut h, "the contest", Duration::from_secs(300), |app| {
+        status_says(app, "holds a joint where it was") || frame(app) > shift_at_frame + 80
+    });
+    let contest = h
+        .state_mut()
+        .status()
+        .messages()
+        .iter()
+        .find(|m| m.text.contains("holds a joint where it was"))
+        .map(|m| m.text.clone());
+    eprintln!("{contest:?}");
+    assert!(
+        contest.is_some_and(|t| t.contains("the right wrist")),
+        "the wrist the C-arm stood over, held where it was: {:?}",
+        h.state_mut().status().messages()
+    );
     results.unwrap();
 }
 

@@ -53,6 +53,14 @@ impl MotionLog {
             return None;
         }
         let before = self.last.replace(status.clone());
+        if matches!(
+            (&before, status),
+            (Some(MoveStatus::OffTarget(_)), MoveStatus::OffTarget(_))
+        ) {
+            // Off target still: the figure follows the patient while they settle (the panel
+            // shows it); the messages said it when it began.
+            return None;
+        }
         let to = the(target);
         let motion = self.motion.map_or_else(String::new, |id| format!(" {id}"));
         match status {
@@ -176,6 +184,13 @@ mod tests {
                 .1,
             "The move to the target was refused: the table"
         );
+        let off =
+            |cm: f64| MoveStatus::OffTarget(format!("the patient moved {cm:.1} cm on the table"));
+        assert_eq!(
+            log.change(&off(4.3), target).unwrap().1,
+            "Off the right radial artery after the arrival: the patient moved 4.3 cm on the table"
+        );
+        assert_eq!(log.change(&off(4.9), target), None, "settling: said once");
         assert_eq!(
             plain_reason("move refused: the way would meet the room. An object ..."),
             "the way would meet the room. An object ..."

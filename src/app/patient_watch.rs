@@ -14,7 +14,8 @@
 //!
 //! The watch runs while nothing moves: a scan run, or a joint moved by hand, changes what the
 //! cameras see of the patient, so when all is still again it takes a new baseline. A patient
-//! who moves during a scan run is not caught.
+//! who moves during a scan run is caught only after it, and only by the comparison with the
+//! placement: when the new baseline lies more than [`MOVED_SINCE_PLACED_M`] from it.
 //!
 //! The measure is the median, over the joints located in both, of how far each joint moved:
 //! the joints under the C-arm can be off on their own, the body as a whole cannot. When that

@@ -301,9 +301,8 @@ impl ConsoleApp {
                 (target - iso).norm() * 100.0,
                 id.label().to_lowercase(),
             );
-            carm.status = MoveStatus::OffTarget(why.clone());
-            self.status
-                .push(Severity::Warning, format!("Off target: {why}"));
+            // The motion log says it ("Off the right radial artery after the arrival: ...").
+            carm.status = MoveStatus::OffTarget(why);
             return;
         }
         // The C-arm stands at the target: the patient model is compared with itself. Anything
@@ -335,12 +334,9 @@ impl ConsoleApp {
                 "the patient moved {:.1} cm on the table {since}, and the target with them. Check the patient, then Move to target again",
                 r.median_m * 100.0,
             );
-            if r.caught {
-                self.status
-                    .push(Severity::Warning, format!("Off target: {why}"));
-            }
-            // Caught, or settling after it (the status is then already this one's: only a move
-            // changes it, and a move starts the watch again): the figure follows the patient.
+            // Caught (the motion log says it once), or settling after it (the status is then
+            // already this one's: only a move changes it, and a move starts the watch again):
+            // the figure follows the patient.
             carm.status = MoveStatus::OffTarget(why);
             return;
         }
