@@ -1137,7 +1137,10 @@ fn a_patient_who_slides_while_the_way_is_checked_drops_the_check() {
         why.contains("right radial artery") && why.contains("while its way was checked"),
         "{why}"
     );
-    assert!(status_says(h.state_mut(), "The move was not sent"));
+    assert!(status_says(
+        h.state_mut(),
+        "The move to the right radial artery was refused: the patient model moved"
+    ));
     h.run_steps(5);
     let c = h.state_mut().carm_panel().unwrap();
     assert!(

@@ -53,6 +53,10 @@ pub struct Flow {
     scan_done_said: Option<u64>,
     /// The motions said in the messages.
     motion_log: super::motion_log::MotionLog,
+    /// The motion the move watch stopped, while the controller still reports it running (a
+    /// scan run slowing down), and the seconds since the stop was last sent: it is not watched
+    /// and said again on every frame, the stop is sent again once a second.
+    watch_stopped: Option<(u64, f64)>,
     /// The collision regions the operator accepted when overriding the test run (room-frame
     /// boxes, metres): the move watch does not stop that scan run for what meets them.
     accepted_m: Arc<Vec<super::move_watch::Box3>>,
@@ -232,13 +236,27 @@ impl ConsoleApp {
 
     /// While a move or a scan run goes: offers each new frameset's room cloud to the move
     /// watch, and stops the motion when the watch finds the way ahead no longer clear, or has
-    /// seen no new frameset for [`super::move_watch::BLIND_S`].
+    /// seen no new frameset for [`super::move_watch::BLIND_S`]. A motion it stopped that the
+    /// controller still reports running (a scan run slowing down) is not watched again; its
+    /// stop is sent again once a second.
     fn watch_the_way(&mut self, wall_dt: f64) {
         let Some(carm) = &mut self.carm else { return };
         let Some(id) = carm.watched_motion().map(|(id, _)| id) else {
             self.flow.watch.reset();
+            self.flow.watch_stopped = None;
             return;
         };
+        if let Some((stopped, since_s)) = &mut self.flow.watch_stopped {
+            if *stopped == id {
+                *since_s += wall_dt;
+                if *since_s >= 1.0 {
+                    *since_s = 0.0;
+                    carm.stop();
+                }
+                return;
+            }
+            self.flow.watch_stopped = None;
+        }
         let scan = carm.scan == Some(id);
         let latest = self.live.as_ref().and_then(|l| l.latest()).cloned();
         // How long the newest frameset has been the newest: a move begun on an old one is
@@ -294,6 +312,7 @@ impl ConsoleApp {
             );
             carm.stop_for(why, Some(refusal));
             self.flow.watch.reset();
+            self.flow.watch_stopped = Some((id, 0.0));
             return;
         }
         // The route is borrowed only here, where a check may start (not copied every frame).

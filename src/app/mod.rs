@@ -107,6 +107,16 @@ pub struct ConsoleApp {
     source_error: Option<String>,
 }
 
+/// Whether `key` was pressed this frame (without Ctrl or Cmd, as egui's `consume_key` matches), not held (its key-repeat events do
+/// not count: a held Space would pause and resume the cameras 25 times a second); consumes it.
+fn pressed_not_held(i: &mut egui::InputState, key: egui::Key) -> bool {
+    let fresh = i.events.iter().any(|e| {
+        matches!(e, egui::Event::Key { key: k, pressed: true, repeat: false, modifiers, .. }
+            if *k == key && modifiers.matches_logically(egui::Modifiers::NONE))
+    });
+    i.consume_key(egui::Modifiers::NONE, key) && fresh
+}
+
 /// Names of the layers the console manages.
 pub mod layers {
     /// The floor grid.
@@ -432,11 +442,11 @@ impl eframe::App for ConsoleApp {
                 }));
         }
         let typing = ui.ctx().egui_wants_keyboard_input();
-        if !typing && ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::R)) {
+        if !typing && ui.input_mut(|i| pressed_not_held(i, egui::Key::R)) {
             self.run_test_again();
         }
         if !typing
-            && ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::Space))
+            && ui.input_mut(|i| pressed_not_held(i, egui::Key::Space))
             && let Some(l) = &mut self.live
         {
             l.toggle_pause();
@@ -549,5 +559,60 @@ impl eframe::App for ConsoleApp {
             });
         status::messages_window(ui.ctx(), &self.status, &mut self.messages_open);
         self.close_dialog(ui.ctx());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What `pressed_not_held` says of Space on each of a console's frames, each with its
+    /// events. egui marks a press of a key already down as a repeat itself.
+    fn frames_with(frames: Vec<Vec<egui::Event>>) -> Vec<bool> {
+        let ctx = egui::Context::default();
+        frames
+            .into_iter()
+            .map(|events| {
+                let mut pressed = false;
+                let input = egui::RawInput {
+                    events,
+                    ..Default::default()
+                };
+                let mut output = ctx.run_ui(input, |ui| {
+                    pressed = ui.input_mut(|i| pressed_not_held(i, egui::Key::Space));
+                });
+                // No painter here: the font atlas is not uploaded anywhere.
+                output.textures_delta.clear();
+                pressed
+            })
+            .collect()
+    }
+
+    fn space(pressed: bool, modifiers: egui::Modifiers) -> egui::Event {
+        egui::Event::Key {
+            key: egui::Key::Space,
+            physical_key: None,
+            pressed,
+            repeat: false,
+            modifiers,
+        }
+    }
+
+    #[test]
+    fn a_held_key_acts_once_not_on_every_repeat() {
+        let none = egui::Modifiers::NONE;
+        // Pressed, held (the platform sends it again: egui calls those repeats), released,
+        // pressed again; then with Ctrl.
+        let got = frames_with(vec![
+            vec![space(true, none)],
+            vec![space(true, none)],
+            vec![space(true, none)],
+            vec![space(false, none)],
+            vec![],
+            vec![space(true, none)],
+            vec![space(false, none)],
+            vec![space(true, egui::Modifiers::CTRL)],
+        ]);
+        assert_eq!(got, [true, false, false, false, false, true, false, false]);
     }
 }

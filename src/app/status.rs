@@ -21,12 +21,29 @@ pub enum Severity {
 /// One message.
 #[derive(Clone, Debug)]
 pub struct Message {
-    /// When it was said.
+    /// When it was first said.
     pub at: SystemTime,
     /// How serious.
     pub severity: Severity,
     /// The text.
     pub text: String,
+    /// How many times it was said in a row (1: once), and when last: a stop pressed again and
+    /// again on a lost link is one line, not a screenful that buries the others.
+    pub times: usize,
+    /// When it was last said.
+    pub last_at: SystemTime,
+}
+
+impl Message {
+    fn new(at: SystemTime, severity: Severity, text: String) -> Self {
+        Self {
+            at,
+            severity,
+            text,
+            times: 1,
+            last_at: at,
+        }
+    }
 }
 
 /// Messages the console keeps in memory; the event log keeps them all.
@@ -53,21 +70,27 @@ impl StatusLog {
             .file
             .as_mut()
             .and_then(|f| f.write(at, severity, &text).err());
-        self.keep(Message { at, severity, text });
+        self.keep(Message::new(at, severity, text));
         if let Some(e) = failed {
             // Said once: the log is dropped, the messages stay here.
             self.file = None;
             let text = format!("{e}; the messages are kept in the console's Messages only");
             log::error!("{text}");
-            self.keep(Message {
-                at,
-                severity: Severity::Error,
-                text,
-            });
+            self.keep(Message::new(at, Severity::Error, text));
         }
     }
 
+    /// Keeps `m`; the same as the newest again (severity and text) counts as said once more.
+    /// The event log has every one.
     fn keep(&mut self, m: Message) {
+        if let Some(last) = self.messages.last_mut()
+            && last.severity == m.severity
+            && last.text == m.text
+        {
+            last.times += 1;
+            last.last_at = m.at;
+            return;
+        }
         self.messages.push(m);
         if self.messages.len() > KEPT {
             self.messages.remove(0);
@@ -223,9 +246,40 @@ pub fn messages_window(ctx: &egui::Context, log: &StatusLog, open: &mut bool) {
                                     .monospace()
                                     .weak(),
                             );
-                            ui.colored_label(color, format!("{word}{}", m.text));
+                            let again = if m.times > 1 {
+                                format!(
+                                    " ({} times, the last at {})",
+                                    m.times,
+                                    crate::util::utc::time_of_day(m.last_at)
+                                )
+                            } else {
+                                String::new()
+                            };
+                            ui.colored_label(color, format!("{word}{}{again}", m.text));
                         });
                     }
                 });
         });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_message_said_again_at_once_is_counted_not_repeated() {
+        let mut log = StatusLog::default();
+        log.push(Severity::Error, "Stop could not be sent: link lost");
+        log.push(Severity::Error, "Stop could not be sent: link lost");
+        log.push(Severity::Error, "Stop could not be sent: link lost");
+        assert_eq!(log.messages().len(), 1);
+        assert_eq!(log.messages()[0].times, 3);
+        // Another message in between: said again, it is a new line.
+        log.push(Severity::Info, "Move 2 sent");
+        log.push(Severity::Error, "Stop could not be sent: link lost");
+        // The same text at another severity is another message.
+        log.push(Severity::Warning, "Stop could not be sent: link lost");
+        let times: Vec<usize> = log.messages().iter().map(|m| m.times).collect();
+        assert_eq!(times, [3, 1, 1, 1]);
+    }
 }

@@ -363,9 +363,8 @@ impl ConsoleApp {
                 id.label().to_lowercase(),
                 moved_m * 100.0
             );
+            // The motion log says it ("The move to ... was refused: ...").
             carm.drop_check(&why);
-            self.status
-                .push(Severity::Warning, format!("The move was not sent: {why}"));
         }
         if following.settling > 0 {
             following.settling -= 1;
