@@ -68,6 +68,17 @@ impl CArmPanel {
                         self.said.push((Severity::Error, text));
                         return;
                     }
+                    if self.is_moving() {
+                        // A motion sent while the connection was being made runs on the
+                        // driver that has it; handing over now would leave it unwatched.
+                        let text = format!(
+                            "Connection to the {} not taken: the C-arm was moving when it was made. Connect again once it stands",
+                            link.describe()
+                        );
+                        self.message = Some(text.clone());
+                        self.said.push((Severity::Error, text));
+                        return;
+                    }
                     let text = format!(
                         "Connected to {}: the C-arm and the table now move by it",
                         link.describe()
@@ -84,6 +95,17 @@ impl CArmPanel {
                     self.driver = Interlocked::new(Box::new(link));
                     self.driver.set_hook(self.hook.clone());
                     self.clock = None;
+                    // The last driver's motions are not this one's: where it arrived or
+                    // stopped says nothing of where this C-arm stands.
+                    if !matches!(self.status, super::MoveStatus::Refused(_)) {
+                        self.status = super::MoveStatus::Idle;
+                    }
+                    self.scan = None;
+                    self.scan_end = None;
+                    self.scan_seen_running = None;
+                    self.scan_sent_at = None;
+                    self.move_seen_running = None;
+                    self.move_sent_at = None;
                     self.link_lost_said = false;
                     // A new link: its room is confirmed anew.
                     self.room_confirmed = None;
@@ -249,6 +271,36 @@ mod tests {
         panel.move_sent_at =
             std::time::Instant::now().checked_sub(std::time::Duration::from_secs_f64(ago_s));
         (panel, stopped, state)
+    }
+
+    #[test]
+    fn a_move_whose_id_an_earlier_move_had_is_watched_until_it_runs() {
+        let mut scene = crate::render3d::Scene::new();
+        let (mut panel, stopped, state) = sent_ago_with_state(0.1, false);
+        // Move 1 of the last link was seen running; this link's first move is 1 again, and
+        // the controller has not reported it yet.
+        panel.move_seen_running = Some(1);
+        panel.begin_move(1, 0.3);
+        panel.tick(0.05, &mut scene);
+        assert!(
+            matches!(panel.status, MoveStatus::Moving { id: 1, .. }),
+            "{:?}",
+            panel.status
+        );
+        assert!(panel.is_moving(), "sent, not yet reported: moving");
+        assert!(!stopped.load(Ordering::Relaxed));
+        // Reported running, then no longer: stopped.
+        state.lock().unwrap().moving = true;
+        state.lock().unwrap().move_id = Some(1);
+        panel.tick(0.05, &mut scene);
+        state.lock().unwrap().moving = false;
+        state.lock().unwrap().move_id = None;
+        panel.tick(0.05, &mut scene);
+        assert!(
+            matches!(panel.status, MoveStatus::Stopped(_)),
+            "{:?}",
+            panel.status
+        );
     }
 
     #[test]

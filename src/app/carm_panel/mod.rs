@@ -420,10 +420,28 @@ impl CArmPanel {
             accepted_m: accepted_m.unwrap_or_default(),
         };
         let id = self.driver.run_trajectory(&req)?;
+        // Its markers are its own: a new link's ids start again at 1, and the end of the last
+        // link's scan run 1 must not stand for this one.
+        self.scan_seen_running = None;
+        self.scan_end = None;
         self.scan = Some(id);
         self.scan_sent_at = Some(std::time::Instant::now());
         self.scan_route = trajectory.iter().map(|(_, s)| s.clone()).collect();
         Ok(id)
+    }
+
+    /// Move `id` was sent: it is watched as running, with markers of its own (a new link's ids
+    /// start again at 1: the last link's move 1, seen running, must not make this one look
+    /// stopped before the controller reports it, which left it running unwatched).
+    pub(super) fn begin_move(&mut self, id: u64, start_distance_m: f64) {
+        self.console_stop = false;
+        self.status = MoveStatus::Moving {
+            id,
+            start_distance_m,
+        };
+        self.move_seen_running = None;
+        self.move_sent_at = Some(std::time::Instant::now());
+        self.moved_s = 0.0;
     }
 
     /// How the last scan run sent stands; `None` before one was sent. Its end is kept (a later

@@ -161,13 +161,7 @@ impl CArmPanel {
         };
         match sent {
             Ok(id) => {
-                self.console_stop = false;
-                self.status = MoveStatus::Moving {
-                    id,
-                    start_distance_m,
-                };
-                self.move_sent_at = Some(std::time::Instant::now());
-                self.moved_s = 0.0;
+                self.begin_move(id, start_distance_m);
                 if let Some(way) = taken {
                     self.said.push((
                         Severity::Info,
