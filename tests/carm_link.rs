@@ -392,3 +392,74 @@ fn a_controller_with_other_joints_is_refused_when_the_link_is_made() {
     );
     assert_eq!(panel.controller(), None, "still the built-in simulator");
 }
+
+/// A controller that keeps sending lines the console cannot read as states (garbled, or of a
+/// version it does not speak) is not a live link: it is lost once no state has come for the
+/// link timeout, and the console shuts the connection down, so that the controller sees it
+/// close (and stops a motion at once).
+#[test]
+fn a_controller_whose_states_turn_to_garbage_is_lost_and_its_connection_closed() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let server = start_server("tok", 1.0);
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let garble = Arc::new(AtomicBool::new(false));
+    let console_closed = Arc::new(AtomicBool::new(false));
+    let (g, closed) = (garble.clone(), console_closed.clone());
+    let upstream = server.addr.clone();
+    std::thread::spawn(move || {
+        let (client, _) = listener.accept().unwrap();
+        let server = TcpStream::connect(&upstream).unwrap();
+        let mut to_client = client.try_clone().unwrap();
+        let from_server = BufReader::new(server.try_clone().unwrap());
+        std::thread::spawn(move || {
+            for line in from_server.lines() {
+                let Ok(line) = line else { break };
+                // Once garbling, every state becomes a line that is not one.
+                let out = if g.load(Ordering::Relaxed) && line.contains("\"state\"") {
+                    line.replace('{', "[")
+                } else {
+                    line
+                };
+                if writeln!(to_client, "{out}").is_err() {
+                    break;
+                }
+            }
+        });
+        let mut to_server = server;
+        for line in BufReader::new(client).lines() {
+            let Ok(line) = line else { break };
+            if writeln!(to_server, "{line}").is_err() {
+                break;
+            }
+        }
+        // The console closed its side.
+        closed.store(true, Ordering::Relaxed);
+    });
+    let link = TcpLink::connect(&addr, "tok", Duration::from_secs(5)).expect("connects");
+    assert!(wait_for(&link, Duration::from_secs(2), |s| s.seq > 0));
+    assert!(link.state().fault.is_none());
+    garble.store(true, Ordering::Relaxed);
+    let garbled = Instant::now();
+    let lost = wait_for(&link, Duration::from_secs_f64(LINK_TIMEOUT_S + 2.0), |s| {
+        s.fault
+            .as_deref()
+            .is_some_and(|f| f.starts_with("link lost: no state from the controller"))
+    });
+    let took = garbled.elapsed().as_secs_f64();
+    assert!(
+        lost && took <= LINK_TIMEOUT_S + 0.5,
+        "lost = {lost} after {took:.2} s: {:?}",
+        link.state().fault
+    );
+    // The heartbeats stop too: the connection is shut down, not left open.
+    let start = Instant::now();
+    while !console_closed.load(Ordering::Relaxed) && start.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        console_closed.load(Ordering::Relaxed),
+        "the console kept the lost connection open"
+    );
+}

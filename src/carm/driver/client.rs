@@ -2,11 +2,11 @@
 //!
 //! A reader thread keeps the newest state and answers pending requests; a heartbeat thread feeds
 //! the controller's watchdog. When the connection closes, or no state arrives for
-//! [`LINK_TIMEOUT_S`], the link is reported lost in the state's `fault` and every further command
-//! is refused.
+//! [`LINK_TIMEOUT_S`] (lines that are not states do not count), the link is reported lost in the
+//! state's `fault`, every further command is refused, and the connection is shut down.
 
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Write as _};
+use std::io::{BufRead, BufReader, Read as _, Write as _};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
@@ -18,12 +18,15 @@ use super::{CArmDriver, CArmState, DriverError, JointLimit, MoveRequest, Traject
 
 struct Shared {
     state: CArmState,
-    last_heard: Instant,
+    last_state_at: Instant,
     lost: Option<String>,
     /// A state came from the controller (its positions are its own, not the zeros before).
     stated: bool,
     pending: HashMap<u64, SyncSender<Reply>>,
     subscribers: Vec<SyncSender<CArmState>>,
+    /// The connection, shut down when the link is lost: the controller sees it close (and
+    /// stops a motion at once, not after its watchdog), and nothing more is read or written.
+    socket: Option<TcpStream>,
 }
 
 impl Shared {
@@ -45,6 +48,11 @@ impl Shared {
             self.state.moving = false;
             self.pending.clear();
             self.publish();
+            if let Some(socket) = &self.socket
+                && let Err(e) = socket.shutdown(std::net::Shutdown::Both)
+            {
+                log::warn!("controller link: the lost connection could not be shut down: {e}");
+            }
         }
     }
 }
@@ -163,11 +171,12 @@ impl TcpLink {
                 positions: vec![0.0; limits.len()],
                 ..Default::default()
             },
-            last_heard: Instant::now(),
+            last_state_at: Instant::now(),
             lost: None,
             stated: false,
             pending: HashMap::new(),
             subscribers: Vec::new(),
+            socket: reader.get_ref().try_clone().ok(),
         }));
         let closing = Arc::new(AtomicBool::new(false));
         let link = Self {
@@ -220,11 +229,29 @@ impl TcpLink {
                 let mut line = String::new();
                 while !closing.load(Ordering::Relaxed) {
                     // A read that times out keeps what it read of the line: the rest follows.
-                    let r = reader.read_line(&mut line);
+                    // Never more than one byte past the longest line (a stream without a
+                    // newline does not grow the line without end).
+                    let room = (wire::MAX_LINE + 1).saturating_sub(line.len()).max(1) as u64;
+                    let r = (&mut reader).take(room).read_line(&mut line);
                     let Ok(mut s) = shared.lock() else { return };
                     // A link closed as lost keeps its fault: what the controller says after
                     // that is not believed.
                     if s.lost.is_some() {
+                        return;
+                    }
+                    // Checked on every pass: lines that are not states (garbled, or not
+                    // understood) do not keep a link alive.
+                    if s.last_state_at.elapsed().as_secs_f64() > LINK_TIMEOUT_S {
+                        s.lose(format!(
+                            "link lost: no state from the controller for {LINK_TIMEOUT_S:.1} s"
+                        ));
+                        return;
+                    }
+                    if line.len() > wire::MAX_LINE {
+                        s.lose(format!(
+                            "link lost: the controller sent a line longer than {} bytes",
+                            wire::MAX_LINE
+                        ));
                         return;
                     }
                     match r {
@@ -232,17 +259,14 @@ impl TcpLink {
                             s.lose("link lost: the controller closed the connection".into());
                             return;
                         }
-                        Ok(_) if !line.ends_with('\n') && line.len() < wire::MAX_LINE => continue,
+                        Ok(_) if !line.ends_with('\n') => continue,
                         Ok(_) => {}
-                        Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
-                            if line.len() > wire::MAX_LINE {
-                                s.lose(format!("link lost: the controller sent a line longer than {} bytes", wire::MAX_LINE));
-                                return;
-                            }
-                            if s.last_heard.elapsed().as_secs_f64() > LINK_TIMEOUT_S {
-                                s.lose(format!("link lost: no state from the controller for {LINK_TIMEOUT_S:.1} s"));
-                                return;
-                            }
+                        Err(e)
+                            if matches!(
+                                e.kind(),
+                                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                            ) =>
+                        {
                             continue;
                         }
                         Err(e) => {
@@ -253,13 +277,29 @@ impl TcpLink {
                     let parsed = serde_json::from_str::<Reply>(line.trim());
                     line.clear();
                     let Ok(reply) = parsed else { continue };
-                    s.last_heard = Instant::now();
+                    // Only a state keeps the link alive: a controller that answers the
+                    // heartbeats but says nothing of where the C-arm stands is not watched.
+                    if matches!(reply, Reply::State { .. }) {
+                        s.last_state_at = Instant::now();
+                    }
                     match reply {
-                        Reply::State { seq, t_s, joints, moving, move_id, arrived, fault, .. } => {
+                        Reply::State {
+                            seq,
+                            t_s,
+                            joints,
+                            moving,
+                            move_id,
+                            arrived,
+                            fault,
+                            ..
+                        } => {
                             s.state = CArmState {
                                 seq,
                                 t_s,
-                                positions: names.iter().map(|n| joints.get(n).copied().unwrap_or(f64::NAN)).collect(),
+                                positions: names
+                                    .iter()
+                                    .map(|n| joints.get(n).copied().unwrap_or(f64::NAN))
+                                    .collect(),
                                 moving,
                                 move_id,
                                 arrived,
@@ -268,12 +308,19 @@ impl TcpLink {
                             s.stated = true;
                             s.publish();
                         }
-                        Reply::Ack { id, .. } | Reply::Describe { id, .. } | Reply::Error { id: Some(id), .. } => {
+                        Reply::Ack { id, .. }
+                        | Reply::Describe { id, .. }
+                        | Reply::Error { id: Some(id), .. } => {
                             if let Some(tx) = s.pending.remove(&id) {
                                 tx.try_send(reply).ok();
                             }
                         }
-                        Reply::Error { id: None, code, message, .. } => log::warn!("controller: {code}: {message}"),
+                        Reply::Error {
+                            id: None,
+                            code,
+                            message,
+                            ..
+                        } => log::warn!("controller: {code}: {message}"),
                     }
                 }
             })
@@ -319,7 +366,13 @@ impl TcpLink {
             }
             s.pending.insert(id, tx);
         }
-        write_line(&self.writer, &make(id))?;
+        if let Err(e) = write_line(&self.writer, &make(id)) {
+            if let (Ok(mut s), DriverError::Link(why)) = (self.shared.lock(), &e) {
+                s.pending.remove(&id);
+                s.lose(why.clone());
+            }
+            return Err(e);
+        }
         match rx.recv_timeout(ANSWER_TIMEOUT) {
             Ok(Reply::Error { code, message, .. }) => {
                 Err(DriverError::Controller { code, message })
