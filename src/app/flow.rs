@@ -551,11 +551,6 @@ impl ConsoleApp {
         }
     }
 
-    /// Why the scan run is held apart from the test run's outcome: the camera source paused
-    /// for more than [`super::target_follow::SILENT_S`] (the room the test run saw may have
-    /// changed since, and the move watch would see nothing of the spin), or an external
-    /// controller whose room the operator has not confirmed clear (the cameras do not show it:
-    /// [`super::carm_panel::CArmPanel::unconfirmed_room`]).
     /// Why Start scan is held, if it is: no camera source, the source paused or silent for
     /// more than [`super::target_follow::SILENT_S`] (the run would be checked against an old
     /// room and start blind), or an external controller's room not confirmed.

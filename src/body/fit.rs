@@ -428,12 +428,16 @@ pub fn radius95(fwd: &PointForward, fit: &Fit) -> Vec<f64> {
     jac.iter()
         .map(|j| {
             let c = fit.propagate(j);
-            let lmax = nalgebra::SymmetricEigen::new(c)
-                .eigenvalues
-                .iter()
-                // A NaN eigenvalue makes the radius NaN (f64::max would drop it), which the
-                // console refuses as a target it cannot vouch for.
-                .fold(0.0f64, |a, b| if b.is_nan() { f64::NAN } else { a.max(*b) });
+            // A covariance that is not finite makes the radius NaN (f64::max would drop a
+            // NaN eigenvalue), which the console refuses as a target it cannot vouch for.
+            if !c.iter().all(|v| v.is_finite()) {
+                return f64::NAN;
+            }
+            let eigenvalues = nalgebra::SymmetricEigen::new(c).eigenvalues;
+            if !eigenvalues.iter().all(|v| v.is_finite()) {
+                return f64::NAN;
+            }
+            let lmax = eigenvalues.iter().copied().fold(0.0f64, f64::max);
             (7.815 * lmax).sqrt()
         })
         .collect()

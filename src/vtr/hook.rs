@@ -198,7 +198,8 @@ pub fn check_path(
     // it had come near, and a drape hanging at the table's side was swept through unseen.)
     let seen = CArmZone::new(suite, first, config.subtract_margin_m).remove_from(&near);
     // The pieces are independent: all are run, two at a time on two cores, and the first that
-    // collides, in the path's order, is the answer.
+    // collides, in the path's order, is the answer, with the regions every other colliding
+    // piece met (an override covers only what the operator accepted, so none may go unsaid).
     let results: Vec<VtrResult> = pieces
         .par_iter()
         .map(|(traj, middle)| {
@@ -209,7 +210,17 @@ pub fn check_path(
     let first_hit = results.iter().position(|r| r.verdict == Verdict::Collision);
     let mut results = results;
     match first_hit {
-        Some(i) => Ok(results.swap_remove(i)),
+        Some(i) => {
+            let later: Vec<_> = results
+                .iter()
+                .enumerate()
+                .filter(|(k, r)| *k != i && r.verdict == Verdict::Collision)
+                .flat_map(|(_, r)| r.regions.iter().cloned())
+                .collect();
+            let mut hit = results.swap_remove(i);
+            hit.regions.extend(later);
+            Ok(hit)
+        }
         None => results.pop().ok_or(VtrError::NoTrajectory),
     }
 }

@@ -229,7 +229,8 @@ impl Interlocked {
 
     /// Sends a checked motion: as it was checked while the check still stands (see the module's
     /// doc), otherwise after checking it again now. A collision refuses it unless the operator
-    /// overrode the warning, which is logged.
+    /// overrode the warning (logged) and everything the check meets lies in the regions they
+    /// accepted ([`super::accepted::all_accepted`]).
     pub fn send_checked(&mut self, checked: CheckedMotion) -> Result<u64, DriverError> {
         let checked = if self.still_stands(&checked) {
             checked
