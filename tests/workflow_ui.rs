@@ -869,11 +869,7 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
     h.run_steps(1);
     h.state_mut().carm_panel().unwrap().sim_speed = 10.0;
     move_and_arrive_on_the_radial_artery(&mut h);
-    let frame = |app: &mut ConsoleApp| {
-        app.live()
-            .and_then(|l| l.latest().map(|s| s.frameset.index))
-            .unwrap_or(0)
-    };
+    let frame = frameset_index;
     let arrived_at = frame(h.state_mut());
     eprintln!("arrived at frame {arrived_at}");
     assert!(
@@ -1022,11 +1018,7 @@ fn a_patient_who_slides_while_the_c_arm_moves_is_caught_at_the_arrival() {
     if !common::gpu_available("workflow") || !ort_available() {
         return;
     }
-    let frame = |app: &mut ConsoleApp| {
-        app.live()
-            .and_then(|l| l.latest().map(|s| s.frameset.index))
-            .unwrap_or(0)
-    };
+    let frame = frameset_index;
     // The slide (over 1 s, 10 framesets) starts 0.6 s after the model is first there, with
     // the C-arm at a quarter of its speed, so that it falls within the move.
     let slide_at_frame = 12;
@@ -1093,11 +1085,7 @@ fn a_patient_who_slides_while_the_way_is_checked_drops_the_check() {
     if !common::gpu_available("workflow") || !ort_available() {
         return;
     }
-    let frame = |app: &mut ConsoleApp| {
-        app.live()
-            .and_then(|l| l.latest().map(|s| s.frameset.index))
-            .unwrap_or(0)
-    };
+    let frame = frameset_index;
     let slide_at_frame = 16;
     let dir = tempfile::tempdir().unwrap();
     let mut h = lab_radial_with_a_slide_over(&dir, slide_at_frame as f64 / 10.0, 0.5, [0.0, 0.08]);

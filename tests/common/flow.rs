@@ -151,6 +151,13 @@ pub fn close_held(h: &Harness<'static, ConsoleApp>) -> bool {
         .is_some_and(|v| v.commands.contains(&egui::ViewportCommand::CancelClose))
 }
 
+/// The index of the newest frameset the console shows (0 before the first).
+pub fn frameset_index(app: &mut ConsoleApp) -> u64 {
+    app.live()
+        .and_then(|l| l.latest().map(|s| s.frameset.index))
+        .unwrap_or(0)
+}
+
 /// The texts of the status log's messages (for an assertion's failure message).
 pub fn messages(app: &ConsoleApp) -> Vec<String> {
     app.status()
