@@ -107,8 +107,9 @@ pub struct ConsoleApp {
     source_error: Option<String>,
 }
 
-/// Whether `key` was pressed this frame (without Ctrl or Cmd, as egui's `consume_key` matches), not held (its key-repeat events do
-/// not count: a held Space would pause and resume the cameras 25 times a second); consumes it.
+/// Whether `key` was pressed this frame (without Ctrl or Cmd, as egui's `consume_key`
+/// matches), not held: its key-repeat events do not count (a held Space would pause and resume
+/// the cameras 25 times a second). Consumes it.
 fn pressed_not_held(i: &mut egui::InputState, key: egui::Key) -> bool {
     let fresh = i.events.iter().any(|e| {
         matches!(e, egui::Event::Key { key: k, pressed: true, repeat: false, modifiers, .. }
