@@ -1004,6 +1004,13 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
         "the wrist the C-arm stood over, held where it was: {:?}",
         h.state_mut().status().messages()
     );
+    // The Messages window shows it among the session's messages, newest first.
+    let now = frame(h.state_mut());
+    hold_frame(&mut h, now);
+    h.get_by_label_contains("Messages (").click();
+    h.run_steps(2);
+    h.snapshot_options("messages-contested-wrist", &tolerant);
+    results.extend_harness(&mut h);
     results.unwrap();
 }
 
