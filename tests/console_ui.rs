@@ -225,3 +225,30 @@ fn a_source_that_cannot_be_opened_is_shown_as_no_source_over_the_view() {
     );
     harness.snapshot("source-failed");
 }
+
+/// Pausing the cameras and resuming them is said in the messages, and so in the event log: a
+/// move or scan run held afterwards was held for it. Space does what the button does.
+#[test]
+fn pausing_and_resuming_the_cameras_is_said() {
+    if !common::gpu_available("pausing_and_resuming_the_cameras_is_said") {
+        return;
+    }
+    let mut h = common::flow::console_on("lab-radial");
+    h.run_steps(3);
+    h.get_by_label("Pause").click();
+    h.run_steps(2);
+    assert!(h.state_mut().live().unwrap().is_paused());
+    assert!(
+        common::flow::status_says(h.state_mut(), "The cameras are paused"),
+        "{:?}",
+        common::flow::messages(h.state())
+    );
+    h.key_press(egui::Key::Space);
+    h.run_steps(2);
+    assert!(!h.state_mut().live().unwrap().is_paused());
+    assert!(
+        common::flow::status_says(h.state_mut(), "The cameras run again"),
+        "{:?}",
+        common::flow::messages(h.state())
+    );
+}

@@ -25,6 +25,8 @@ pub struct LiveInput {
     /// Which equipment is in the room (scenario control).
     pub equipment_on: Vec<bool>,
     paused: bool,
+    /// The operator paused (`true`) or resumed the cameras, and the messages have not said it.
+    pause_toggled: Option<bool>,
     /// The source it was opened from.
     pub spec: SourceSpec,
     /// The tiles' overlays of the newest snapshot (detections and reprojections).
@@ -70,6 +72,7 @@ impl LiveInput {
             recalibration_asked: None,
             recalibrated_seen: 0,
             recalibrated_new: None,
+            pause_toggled: None,
             recalibrations: 0,
             notice,
         })
@@ -184,11 +187,19 @@ impl LiveInput {
         self.recalibrated_new.take()
     }
 
-    /// Pauses or resumes the cameras (unchanged when the worker did not take the command).
+    /// Pauses or resumes the cameras (unchanged when the worker did not take the command), as
+    /// the operator asks: the messages say it ([`Self::take_pause_toggled`]).
     pub fn toggle_pause(&mut self) {
         if self.worker.send(Command::Pause(!self.paused)) {
             self.paused = !self.paused;
+            self.pause_toggled = Some(self.paused);
         }
+    }
+
+    /// The operator's last pause (`true`) or resume, once, for the messages and the event log:
+    /// a move or scan run held afterwards was held for it.
+    pub fn take_pause_toggled(&mut self) -> Option<bool> {
+        self.pause_toggled.take()
     }
 
     /// Resumes the cameras (nothing happens when they run).

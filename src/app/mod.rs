@@ -478,6 +478,19 @@ impl eframe::App for ConsoleApp {
             );
         });
         if let Some(l) = &mut self.live {
+            if let Some(paused) = l.take_pause_toggled() {
+                self.status.push(
+                    Severity::Info,
+                    if paused {
+                        format!(
+                            "The cameras are paused: the views stand still, and a move or scan run is held once they have been paused for {:.0} s",
+                            target_follow::SILENT_S
+                        )
+                    } else {
+                        "The cameras run again".to_owned()
+                    },
+                );
+            }
             if let Some(o) = l.take_recalibrated() {
                 let severity = if o.result.is_ok() {
                     Severity::Info
