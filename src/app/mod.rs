@@ -31,6 +31,7 @@ pub mod tiles;
 pub mod vtr_panel;
 pub mod vtr_regions;
 mod vtr_timeline;
+mod way_watch;
 mod worker;
 pub mod workflow;
 
