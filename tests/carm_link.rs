@@ -399,48 +399,25 @@ fn a_controller_with_other_joints_is_refused_when_the_link_is_made() {
 /// close (and stops a motion at once).
 #[test]
 fn a_controller_whose_states_turn_to_garbage_is_lost_and_its_connection_closed() {
-    use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
+    // Once set, every state the controller sends becomes a line that is not one.
+    static GARBLE: AtomicBool = AtomicBool::new(false);
     let server = start_server("tok", 1.0);
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let garble = Arc::new(AtomicBool::new(false));
-    let console_closed = Arc::new(AtomicBool::new(false));
-    let (g, closed) = (garble.clone(), console_closed.clone());
-    let upstream = server.addr.clone();
-    std::thread::spawn(move || {
-        let (client, _) = listener.accept().unwrap();
-        let server = TcpStream::connect(&upstream).unwrap();
-        let mut to_client = client.try_clone().unwrap();
-        let from_server = BufReader::new(server.try_clone().unwrap());
-        std::thread::spawn(move || {
-            for line in from_server.lines() {
-                let Ok(line) = line else { break };
-                // Once garbling, every state becomes a line that is not one.
-                let out = if g.load(Ordering::Relaxed) && line.contains("\"state\"") {
-                    line.replace('{', "[")
-                } else {
-                    line
-                };
-                if writeln!(to_client, "{out}").is_err() {
-                    break;
-                }
+    let (addr, console_closed) = common::proxy::start_rewriting(
+        &server.addr,
+        |_| common::proxy::Rule::Forward,
+        |line| {
+            if GARBLE.load(Ordering::Relaxed) && line.contains("\"state\"") {
+                line.replace('{', "[")
+            } else {
+                line.to_owned()
             }
-        });
-        let mut to_server = server;
-        for line in BufReader::new(client).lines() {
-            let Ok(line) = line else { break };
-            if writeln!(to_server, "{line}").is_err() {
-                break;
-            }
-        }
-        // The console closed its side.
-        closed.store(true, Ordering::Relaxed);
-    });
+        },
+    );
     let link = TcpLink::connect(&addr, "tok", Duration::from_secs(5)).expect("connects");
     assert!(wait_for(&link, Duration::from_secs(2), |s| s.seq > 0));
     assert!(link.state().fault.is_none());
-    garble.store(true, Ordering::Relaxed);
+    GARBLE.store(true, Ordering::Relaxed);
     let garbled = Instant::now();
     let lost = wait_for(&link, Duration::from_secs_f64(LINK_TIMEOUT_S + 2.0), |s| {
         s.fault

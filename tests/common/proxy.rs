@@ -1,11 +1,12 @@
 //! A proxy in front of a controller (`autocbct carm-sim`) that plays a controller gone wrong:
 //! each line the console sends is passed on, answered by the proxy itself, or passed on with
-//! the controller's acknowledgement held back for a while. Everything else goes through as it
-//! is, a whole line at a time.
+//! the controller's acknowledgement held back for a while. What the controller sends goes
+//! through as it is, a whole line at a time, or rewritten ([`start_rewriting`]).
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
 use std::net::{TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -21,6 +22,18 @@ pub enum Rule {
 
 /// Starts a proxy to `upstream` that applies `rule` to each request; its address.
 pub fn start(upstream: &str, rule: fn(&serde_json::Value) -> Rule) -> String {
+    start_rewriting(upstream, rule, |line| line.to_owned()).0
+}
+
+/// [`start`], with each line the controller sends rewritten by `rewrite`; its address, and
+/// whether the console has closed its side of a connection.
+pub fn start_rewriting(
+    upstream: &str,
+    rule: fn(&serde_json::Value) -> Rule,
+    rewrite: fn(&str) -> String,
+) -> (String, Arc<AtomicBool>) {
+    let closed = Arc::new(AtomicBool::new(false));
+    let console_closed = closed.clone();
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = listener.local_addr().unwrap().to_string();
     let upstream = upstream.to_owned();
@@ -32,14 +45,20 @@ pub fn start(upstream: &str, rule: fn(&serde_json::Value) -> Rule) -> String {
                 let Ok(server) = TcpStream::connect(&upstream) else {
                     continue;
                 };
-                serve(client, server, rule);
+                serve(client, server, rule, rewrite, console_closed.clone());
             }
         })
         .unwrap();
-    addr
+    (addr, closed)
 }
 
-fn serve(client: TcpStream, server: TcpStream, rule: fn(&serde_json::Value) -> Rule) {
+fn serve(
+    client: TcpStream,
+    server: TcpStream,
+    rule: fn(&serde_json::Value) -> Rule,
+    rewrite: fn(&str) -> String,
+    closed: Arc<AtomicBool>,
+) {
     // One writer to the client at a time, a whole line each.
     let to_client = Arc::new(Mutex::new(client.try_clone().unwrap()));
     let delayed: Arc<Mutex<HashMap<u64, Duration>>> = Arc::default();
@@ -48,6 +67,7 @@ fn serve(client: TcpStream, server: TcpStream, rule: fn(&serde_json::Value) -> R
     std::thread::spawn(move || {
         for line in from_server.lines() {
             let Ok(line) = line else { break };
+            let line = rewrite(&line);
             let msg: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
             let hold = msg["id"]
                 .as_u64()
@@ -66,6 +86,8 @@ fn serve(client: TcpStream, server: TcpStream, rule: fn(&serde_json::Value) -> R
     });
     let mut to_server = server;
     std::thread::spawn(move || {
+        // The loop ends when the console closes its side, unless the controller's did first.
+        let mut by_the_console = true;
         for line in BufReader::new(client).lines() {
             let Ok(line) = line else { break };
             let msg: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
@@ -80,8 +102,12 @@ fn serve(client: TcpStream, server: TcpStream, rule: fn(&serde_json::Value) -> R
                 }
             };
             if sent.is_err() {
+                by_the_console = false;
                 break;
             }
+        }
+        if by_the_console {
+            closed.store(true, Ordering::Relaxed);
         }
     });
 }
