@@ -28,6 +28,25 @@ fn wait_for(
     false
 }
 
+/// The controller asked directly (a link of its own), once its C-arm is at rest: its state and
+/// `joint`'s position; `what` fails the test when it does not come to rest within 5 s.
+fn at_rest(server: &Server, joint: &str, what: &str) -> (autocbct::carm::driver::CArmState, f64) {
+    let watcher = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
+    assert!(
+        wait_for(&watcher, Duration::from_secs(5), |st| st.seq > 0
+            && !st.moving),
+        "{what}"
+    );
+    let st = watcher.state();
+    let p = watcher
+        .joints()
+        .iter()
+        .position(|j| j.name == joint)
+        .expect("the joint");
+    let at = st.positions[p];
+    (st, at)
+}
+
 #[test]
 fn a_move_streams_states_until_arrival() {
     let server = start_server("s3cret", 10.0);
@@ -252,26 +271,14 @@ fn the_server_stops_the_motion_when_the_commanding_connection_closes() {
     }
     s.shutdown(std::net::Shutdown::Both).unwrap();
     drop((s, reader));
-    let watcher = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
-    assert!(
-        wait_for(&watcher, Duration::from_secs(5), |st| {
-            st.seq > 0 && !st.moving
-        }),
-        "the motion went on without its console"
+    let (st, propeller) = at_rest(
+        &server,
+        "propeller",
+        "the motion went on without its console",
     );
-    let st = watcher.state();
     let fault = st.fault.clone().unwrap_or_default();
     assert!(fault.starts_with("link closed"), "{fault:?}");
-    let p = watcher
-        .joints()
-        .iter()
-        .position(|j| j.name == "propeller")
-        .unwrap();
-    assert!(
-        st.positions[p] < 1.9,
-        "it reached {:.2} rad",
-        st.positions[p]
-    );
+    assert!(propeller < 1.9, "it reached {propeller:.2} rad");
 }
 
 /// The console's side of the same: a link dropped while the C-arm moves sends `stop` before it
@@ -335,24 +342,9 @@ fn a_move_acknowledged_too_late_is_stopped_and_the_link_closed() {
     });
     assert!(again.is_err(), "a lost link takes no move");
     // The controller itself, asked directly: the move it began was stopped, well short.
-    let watcher = TcpLink::connect(&server.addr, "tok", Duration::from_secs(5)).expect("connects");
-    assert!(
-        wait_for(&watcher, Duration::from_secs(5), |st| st.seq > 0
-            && !st.moving),
-        "the late move went on"
-    );
-    let st = watcher.state();
+    let (st, base_yaw) = at_rest(&server, "base_yaw", "the late move went on");
     assert_eq!(st.fault.as_deref(), Some("stopped by the operator"));
-    let p = watcher
-        .joints()
-        .iter()
-        .position(|j| j.name == "base_yaw")
-        .unwrap();
-    assert!(
-        st.positions[p] < 1.0,
-        "it went to {:.2} rad",
-        st.positions[p]
-    );
+    assert!(base_yaw < 1.0, "it went to {base_yaw:.2} rad");
 }
 
 /// A controller that drives another C-arm (the ceiling one, while the console's model is the
