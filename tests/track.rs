@@ -310,3 +310,69 @@ fn the_consolidated_joints_follow_a_patient_who_slides_20_cm() {
     );
     assert!(k <= 20 + 25, "caught up at frameset {k}");
 }
+
+/// A patient set the wrong way round is tracked upside down (the head top at the feet, with no
+/// sign of trouble in the triangulation), and the position check finds it: frameset by
+/// frameset, the detections the other way round are surer than those as set. Set the right way,
+/// the check agrees, on head-first and feet-first patients, with and without drapes.
+#[test]
+fn the_position_check_finds_a_patient_set_the_wrong_way_round() {
+    use autocbct::track::position::{MARGIN, PositionCheck, Verdict, mean_confidences};
+    let Some(backend) = backend() else { return };
+    for (name, head_first) in [("lab-head", true), ("lab-head", false), ("draped", false)] {
+        let mut scenario = Scenario::by_name_or_path(name).unwrap();
+        scenario.patient.head_first = head_first;
+        let sim = SimulatedSuite::new(scenario, 1).unwrap();
+        assert_eq!(sim.patient.sample.head_first, head_first);
+        let state = sim.initial_state.clone();
+        for set in [head_first, !head_first] {
+            let mut tracker = tracker_for(&sim, &backend);
+            let region = PatientRegion::for_suite(&sim.suite, &state, set).unwrap();
+            let mut check = PositionCheck::new(set);
+            let mut margins = Vec::new();
+            let mut head_top_m = None;
+            for k in 0..6 {
+                let (fs, truth) = sim.frame(k * 5, &state);
+                let f = tracker.step(&fs, &region).unwrap();
+                let other = PatientRegion {
+                    head_first: !set,
+                    ..region.clone()
+                };
+                let flipped = tracker.detect_only(&fs, &other).unwrap();
+                let [a, b] = mean_confidences(&f.views, &flipped).expect("the table in view");
+                margins.push(a - b);
+                if k == 0 {
+                    assert!(check.run(&mut tracker, &fs, &region, &f.views).unwrap());
+                }
+                let head = truth.paper15[13];
+                head_top_m = f.joints[13].map(|j| {
+                    ((j.point.x - head[0]).powi(2) + (j.point.y - head[1]).powi(2)).sqrt()
+                });
+            }
+            let right = set == head_first;
+            eprintln!(
+                "{name}, lying {}, set {}: margins (as set - the other way) {:?}; head top {:.1} cm from the truth in X-Y",
+                autocbct::track::position::position_name(head_first),
+                autocbct::track::position::position_name(set),
+                margins
+                    .iter()
+                    .map(|m| format!("{m:.3}"))
+                    .collect::<Vec<_>>(),
+                100.0 * head_top_m.unwrap_or(f64::NAN)
+            );
+            let head_top_m = head_top_m.expect("the head top tracked");
+            if right {
+                assert!(margins.iter().all(|m| *m >= MARGIN), "{margins:?}");
+                assert_eq!(check.verdict(), Verdict::Agrees);
+                assert_eq!(check.hold(), None);
+                assert!(head_top_m < 0.1, "head top {head_top_m:.2} m off");
+            } else {
+                assert!(margins.iter().all(|m| *m <= -MARGIN), "{margins:?}");
+                assert_eq!(check.verdict(), Verdict::Contradicted);
+                assert!(check.hold().is_some());
+                // What the check is for: the head tracked at the other end of the body.
+                assert!(head_top_m > 1.0, "head top {head_top_m:.2} m off");
+            }
+        }
+    }
+}

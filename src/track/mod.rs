@@ -11,6 +11,7 @@ pub mod depth_samples;
 pub mod forearm;
 pub mod line_of_sight;
 pub mod output;
+pub mod position;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -299,6 +300,16 @@ impl Tracker {
     pub fn reset(&mut self) {
         self.consolidator = Consolidator::new(15, self.temporal.clone());
         self.estimator.reset();
+    }
+
+    /// Detects in every view with this region, and nothing else: no history is touched (the
+    /// position check's second look, [`position::PositionCheck::run`]).
+    pub fn detect_only(
+        &mut self,
+        fs: &FrameSet,
+        region: &PatientRegion,
+    ) -> Result<Vec<ViewDetections>, DetectError> {
+        self.detector.detect(fs, &self.cameras, region)
     }
 
     /// Tracks one frameset.
