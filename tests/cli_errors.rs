@@ -364,6 +364,34 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
         "{:?}",
         t.camera_hidden
     );
+    // The patient lay head first (the recording says so), and the cameras agree.
+    let position = t.patient_position.expect("the position in the output");
+    assert_eq!(
+        (position.set.as_str(), position.check.as_str()),
+        ("head first", "agrees")
+    );
+    // Tracked feet first against the cameras: a warning that says so and how to fix it.
+    let out = autocbct()
+        .args(["track", "--feet-first", "--input"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("the cameras see the patient lying head first")
+            && stderr.contains("without --feet-first"),
+        "{stderr}"
+    );
+    let t: autocbct::track::output::TrackJson =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let position = t.patient_position.expect("the position in the output");
+    assert_eq!(
+        (position.set.as_str(), position.check.as_str()),
+        ("feet first", "contradicted")
+    );
 }
 
 #[test]

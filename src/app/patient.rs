@@ -14,6 +14,7 @@ use crate::ml::ort_backend::OrtBackend;
 use crate::render3d::scene::LineVertex;
 use crate::render3d::{Geometry, Scene};
 use crate::sensors::FrameSet;
+use crate::track::position::PositionCheck;
 use crate::track::{CameraUse, StageTimes, Tracker, TrackerOptions};
 
 use super::camera_use::UseWindow;
@@ -58,8 +59,12 @@ pub struct PatientSnapshot {
     /// Per camera (name): how often its detections were left out of the triangulation over the
     /// last [`super::camera_use::WINDOW_FRAMESETS`] framesets.
     pub camera_use: Vec<(String, CameraUse)>,
-    /// Stage times.
+    /// Stage times (the position check's second look, when it ran, counted in the keypoints'
+    /// time).
     pub times: StageTimes,
+    /// The patient position set and its check against the cameras
+    /// ([`crate::track::position`]).
+    pub position: PositionCheck,
     /// The detections' noise per axis, pixels, as the triangulation estimates it.
     pub noise_px: Option<f64>,
 }
@@ -76,7 +81,7 @@ pub struct PatientTracking {
     tracker: Tracker,
     suite: Arc<Suite>,
     body: Arc<Body>,
-    head_first: bool,
+    position: PositionCheck,
     camera_use: UseWindow,
 }
 
@@ -95,7 +100,7 @@ impl PatientTracking {
             tracker: Tracker::new(detector, cameras, estimator, TrackerOptions::default()),
             suite,
             body,
-            head_first,
+            position: PositionCheck::new(head_first),
             camera_use: UseWindow::default(),
         })
     }
@@ -108,6 +113,26 @@ impl PatientTracking {
         self.tracker.set_cameras(cameras);
     }
 
+    /// Sets the patient position: head toward the table's head end, or feet first. A change
+    /// starts the tracking and the position's check afresh (the joints' history lies the other
+    /// way round); the same position again changes nothing.
+    pub fn set_head_first(&mut self, head_first: bool) {
+        if self.position.head_first != head_first {
+            self.position = PositionCheck::new(head_first);
+            self.tracker.reset();
+        }
+    }
+
+    /// The operator keeps the position set against the cameras' check.
+    pub fn keep_position(&mut self) {
+        self.position.keep();
+    }
+
+    /// The patient position set and its check.
+    pub fn position(&self) -> &PositionCheck {
+        &self.position
+    }
+
     /// The body model.
     pub fn body(&self) -> &Arc<Body> {
         &self.body
@@ -115,9 +140,16 @@ impl PatientTracking {
 
     /// Tracks a frameset with the table where `state` puts it.
     pub fn step(&mut self, fs: &FrameSet, state: &SuiteState) -> Result<PatientSnapshot, String> {
-        let region = PatientRegion::for_suite(&self.suite, state, self.head_first)
+        let region = PatientRegion::for_suite(&self.suite, state, self.position.head_first)
             .ok_or("the table model has no patient surface")?;
-        let f = self.tracker.step(fs, &region).map_err(|e| e.to_string())?;
+        let mut f = self.tracker.step(fs, &region).map_err(|e| e.to_string())?;
+        let t = std::time::Instant::now();
+        // A check that fails (the detector's error) is not a failed frameset: the check is made
+        // again on the next one.
+        if let Err(e) = self.position.run(&mut self.tracker, fs, &region, &f.views) {
+            log::warn!("the patient position's check failed: {e}");
+        }
+        f.times.detect_ms += t.elapsed().as_secs_f64() * 1e3;
         self.camera_use.push(&f.camera_use);
         let camera_use = self
             .tracker
@@ -188,6 +220,7 @@ impl PatientTracking {
             forearms: f.forearms,
             camera_use,
             times: f.times,
+            position: self.position.clone(),
         })
     }
 }

@@ -156,6 +156,10 @@ pub enum Command {
     NudgeCamera(usize, f64),
     /// Recalibrates the named camera on the markers it sees ([`super::recalibrate`]).
     Recalibrate(String),
+    /// Sets the patient position: head first (`true`) or feet first.
+    SetHeadFirst(bool),
+    /// Keeps the patient position set against the cameras' check.
+    KeepPosition,
 }
 
 enum Source {
@@ -324,11 +328,15 @@ impl Pipeline {
                     if n == 1 { "" } else { "s" }
                 );
                 let notice = recording_notice(path, &rec.report, n);
-                let system = rec
-                    .metadata
-                    .get("autocbct.simulation")
+                let simulation = rec.metadata.get("autocbct.simulation");
+                let system = simulation
                     .and_then(|m| m.get("carm_system"))
                     .map_or("floor", String::as_str);
+                // The position the recording was made with, when it says (a simulated one
+                // does); head first otherwise, and the cameras' check says if not.
+                let head_first = simulation
+                    .and_then(|m| m.get("head_first"))
+                    .is_none_or(|v| v != "false");
                 let system_path = match system {
                     "ceiling" => BuiltinCArm::Ceiling.path(),
                     "floor" => BuiltinCArm::Floor.path(),
@@ -339,7 +347,7 @@ impl Pipeline {
                     .map_err(|e| e.to_string());
                 let patient = suite
                     .clone()
-                    .and_then(|s| PatientTracking::open(cameras.clone(), s, true));
+                    .and_then(|s| PatientTracking::open(cameras.clone(), s, head_first));
                 // The shipped marker layout is the simulated suite's: a recording of it is checked
                 // against it; one of another room is not checked (its tiles say so), rather than
                 // checked against markers that are not its own.
@@ -436,6 +444,16 @@ impl Pipeline {
             Command::Seek(i) => self.next = i,
             Command::Recalibrate(camera) => {
                 self.recalibrating = Some(super::recalibrate::Recalibrating::new(&camera));
+            }
+            Command::SetHeadFirst(head_first) => {
+                if let Ok(p) = &mut self.patient {
+                    p.set_head_first(head_first);
+                }
+            }
+            Command::KeepPosition => {
+                if let Ok(p) = &mut self.patient {
+                    p.keep_position();
+                }
             }
             Command::NudgeCamera(i, deg) => {
                 self.generation += 1;

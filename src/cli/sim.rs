@@ -40,6 +40,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     meta.insert("seed".to_owned(), seed.to_string());
     meta.insert("carm_system".to_owned(), sim.scenario.carm.system.clone());
     meta.insert("protocol".to_owned(), sim.protocol.name.clone());
+    meta.insert(
+        "head_first".to_owned(),
+        sim.patient.sample.head_first.to_string(),
+    );
     w.write_metadata("autocbct.simulation", meta)?;
     w.write_cameras(&sim.cameras, 0)?;
     let start = std::time::Instant::now();

@@ -13,7 +13,10 @@ use autocbct::body::regressor::{self, BodyRegressor};
 use autocbct::carm::system::{Suite, builtin_table_path};
 use autocbct::detect::{MultiViewDetector, PatientRegion};
 use autocbct::ml::ort_backend::OrtBackend;
-use autocbct::track::output::{TrackJson, frame_json, hidden_shares, joint_names, latency_summary};
+use autocbct::track::output::{
+    PositionJson, TrackJson, frame_json, hidden_shares, joint_names, latency_summary,
+};
+use autocbct::track::position::{PositionCheck, Verdict, position_name};
 use autocbct::track::{Tracker, TrackerOptions};
 
 /// `autocbct track`.
@@ -33,7 +36,8 @@ pub struct TrackArgs {
     /// URDF); the recording's own when it names one.
     #[arg(long)]
     carm: Option<String>,
-    /// The patient lies feet first (toward the table's foot end is the head).
+    /// The patient lies feet first (toward the table's foot end is the head); a recording
+    /// that says how its patient lay (a simulated one does) is tracked so without it.
     #[arg(long)]
     feet_first: bool,
     /// A 2D keypoint model's sidecar, used alone (the shipped colour and depth branches, fused,
@@ -107,6 +111,11 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         ..TrackerOptions::default()
     };
     let mut tracker = Tracker::new(detector, cameras, estimator, options);
+    let head_first = !args.feet_first
+        && sim_meta
+            .and_then(|m| m.get("head_first"))
+            .is_none_or(|v| v != "false");
+    let mut position = PositionCheck::new(head_first);
     let total = args.frames.unwrap_or(usize::MAX).min(rec.framesets.len());
     let terminal = std::io::stderr().is_terminal();
     let mut frames = Vec::with_capacity(total);
@@ -130,11 +139,14 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
             }
             None => {}
         }
-        let region = PatientRegion::for_suite(&suite, &state, !args.feet_first)
+        let region = PatientRegion::for_suite(&suite, &state, head_first)
             .context("the table model has no patient surface")?;
         let f = tracker
             .step(fs, &region)
             .with_context(|| format!("frameset {}", fs.index))?;
+        position
+            .run(&mut tracker, fs, &region, &f.views)
+            .with_context(|| format!("frameset {}: the patient position's check", fs.index))?;
         times.push(f.times);
         camera_use.push(f.camera_use.clone());
         frames.push(frame_json(&f, &names));
@@ -174,6 +186,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         camera_hidden: hidden_shares(&names, camera_use.iter().map(Vec::as_slice)),
         cameras: names,
         detection_noise_px: tracker.noise_px(),
+        patient_position: Some(PositionJson::of(&position)),
     };
     let text = serde_json::to_string(&out)?;
     autocbct::util::write_atomically(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))
@@ -189,5 +202,17 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         println!("{stage:<14} {:>9.2} {:>8.2}", l.median, l.p95);
     }
     super::print_detection_noise(out.detection_noise_px);
+    if position.verdict() == Verdict::Contradicted {
+        eprintln!(
+            "warning: tracked {}: {} (track it {})",
+            position_name(head_first),
+            position.contradiction(),
+            if head_first {
+                "with --feet-first"
+            } else {
+                "without --feet-first"
+            }
+        );
+    }
     Ok(())
 }

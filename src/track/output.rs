@@ -125,6 +125,39 @@ pub struct TrackJson {
     /// more cameras saw (null before 45 of them); the triangulation's Huber threshold follows it.
     #[serde(default)]
     pub detection_noise_px: Option<f64>,
+    /// The patient position tracked with, and its check against the cameras at the end
+    /// ([`super::position`]).
+    #[serde(default)]
+    pub patient_position: Option<PositionJson>,
+}
+
+/// The patient position in the output.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PositionJson {
+    /// `head first` or `feet first`.
+    pub set: String,
+    /// `agrees`, `unsure`, `contradicted` or `pending` (never checked).
+    pub check: String,
+    /// The last checks' mean keypoint confidence as set, and the other way round.
+    pub confidence: Option<[f64; 2]>,
+}
+
+impl PositionJson {
+    /// The check's state.
+    pub fn of(check: &super::position::PositionCheck) -> Self {
+        use super::position::Verdict;
+        Self {
+            set: super::position::position_name(check.head_first).to_owned(),
+            check: match check.verdict() {
+                Verdict::Pending => "pending",
+                Verdict::Agrees => "agrees",
+                Verdict::Unsure => "unsure",
+                Verdict::Contradicted => "contradicted",
+            }
+            .to_owned(),
+            confidence: check.confidences(),
+        }
+    }
 }
 
 /// Per camera, the share of its detected joints hidden from its view over `frames` (each

@@ -136,14 +136,19 @@ impl PositionCheck {
     /// Why moves are held, if they are: the cameras see the patient the other way round and
     /// the operator has not kept the position set.
     pub fn hold(&self) -> Option<String> {
-        (self.verdict() == Verdict::Contradicted && !self.kept).then(|| self.contradiction())
+        (self.verdict() == Verdict::Contradicted && !self.kept).then(|| {
+            format!(
+                "{}. Set the patient position, or keep it",
+                self.contradiction()
+            )
+        })
     }
 
     /// The contradiction, in words (also when kept).
     pub fn contradiction(&self) -> String {
         let [set, other] = self.confidences().unwrap_or([0.0, 0.0]);
         format!(
-            "the cameras see the patient lying {} (mean keypoint confidence {other:.2}, against {set:.2} {}), but the patient position is set to {}: a patient tracked the wrong way round has the head at the feet. Set the patient position, or keep it",
+            "the cameras see the patient lying {} (mean keypoint confidence {other:.2}, against {set:.2} {}), but the patient position is set to {}: a patient tracked the wrong way round has the head at the feet",
             position_name(!self.head_first),
             position_name(self.head_first),
             position_name(self.head_first),
