@@ -252,3 +252,94 @@ fn pausing_and_resuming_the_cameras_is_said() {
         common::flow::messages(h.state())
     );
 }
+
+/// The patient position set the wrong way round: the cameras' check contradicts it, says so,
+/// and holds the pick until the operator sets the position they see (or keeps the one set,
+/// which the messages record). Set right, the target is picked.
+#[test]
+fn a_patient_position_the_cameras_contradict_holds_the_pick() {
+    if !common::gpu_available("a_patient_position_the_cameras_contradict_holds_the_pick") {
+        return;
+    }
+    use autocbct::track::position::Verdict;
+    let mut h = common::flow::console_on("lab-radial");
+    common::flow::wait_for_the_patient_model(&mut h, "the patient model");
+    let check = h.state().patient_position().expect("a position");
+    assert!(check.head_first, "the scenario's patient lies head first");
+    assert_eq!(check.verdict(), Verdict::Agrees);
+    // Set feet first: the model starts again the other way round, and the cameras object.
+    h.get_by_label("Feet first").click();
+    common::flow::step_until(
+        &mut h,
+        "the check's contradiction",
+        std::time::Duration::from_secs(60),
+        |app| {
+            app.patient_position()
+                .is_some_and(|c| !c.head_first && c.verdict() == Verdict::Contradicted)
+        },
+    );
+    h.run_steps(1);
+    assert!(
+        common::flow::status_says(
+            h.state_mut(),
+            "Moves are held: the cameras see the patient lying head first"
+        ),
+        "{:?}",
+        common::flow::messages(h.state())
+    );
+    // The body tracked upside down may not even fit (a hip seen by one camera): whether or
+    // not the body map offers the region, the pick is refused for the position first.
+    let refused = h
+        .state_mut()
+        .pick_target(autocbct::body::RoiId::RadialArteryRight)
+        .expect_err("the pick is held");
+    assert!(
+        refused.contains("the cameras see the patient lying head first")
+            && refused.ends_with("Set the patient position, or keep it"),
+        "{refused}"
+    );
+    // Held on one frame, as the other screenshots of the live console are, and tracked on it
+    // a few times over, so that the sensor noise and the model are the same on every run.
+    common::flow::hold_frame(&mut h, 40);
+    h.run_steps(6);
+    h.snapshot_options(
+        "patient-position-contradicted",
+        &common::flow::live_console_tolerance(),
+    );
+    // Kept against the check: said, and the pick no longer held.
+    h.get_by_label("Keep feet first").click();
+    common::flow::step_until(
+        &mut h,
+        "the position kept",
+        std::time::Duration::from_secs(60),
+        |app| app.patient_position().is_some_and(|c| c.kept),
+    );
+    assert!(common::flow::status_says(
+        h.state_mut(),
+        "The operator kept the patient position feet first against the cameras' check"
+    ));
+    assert!(h.state().patient_position().unwrap().hold().is_none());
+    // Set as the cameras see it: the check agrees, and the target is picked.
+    h.get_by_label("Head first").click();
+    common::flow::step_until(
+        &mut h,
+        "head first again",
+        std::time::Duration::from_secs(60),
+        |app| {
+            app.patient_position()
+                .is_some_and(|c| c.head_first && c.verdict() == Verdict::Agrees)
+        },
+    );
+    assert!(common::flow::status_says(
+        h.state_mut(),
+        "Patient position set to head first: the patient model starts again"
+    ));
+    common::flow::wait_for_the_patient_model(&mut h, "the patient model again");
+    h.get_by_label("Right radial artery").click();
+    h.run_steps(2);
+    assert!(
+        common::flow::status_says(h.state_mut(), "Target: Right radial artery"),
+        "{:?}",
+        common::flow::messages(h.state())
+    );
+}

@@ -37,6 +37,8 @@ pub struct Flow {
     pub watch: super::move_watch::MoveWatch,
     /// What the operator was told of joints the cameras keep seeing elsewhere.
     pub(super) contests: super::contest_notice::ContestNotice,
+    /// What the messages last said of the patient position.
+    pub(super) position_seen: super::patient_position::PositionSeen,
     /// Operator actions that advanced the workflow (pick, move, start scan, overrides).
     pub interactions: usize,
     /// How long the camera source has been paused, real seconds summed over the console's
@@ -260,6 +262,7 @@ impl ConsoleApp {
             if let Some(said) = contested.and_then(|c| self.flow.contests.observe(&c)) {
                 self.status.push(said.0, said.1);
             }
+            self.position_tick();
         }
         self.follow_tick();
         let Some(carm) = &mut self.carm else { return };

@@ -187,6 +187,11 @@ impl LiveInput {
         self.recalibrated_new.take()
     }
 
+    /// Sends a command to the worker; false when it was not taken (the worker far behind).
+    pub fn send(&self, cmd: Command) -> bool {
+        self.worker.send(cmd)
+    }
+
     /// Pauses or resumes the cameras (unchanged when the worker did not take the command), as
     /// the operator asks: the messages say it ([`Self::take_pause_toggled`]).
     pub fn toggle_pause(&mut self) {

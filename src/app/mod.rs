@@ -19,6 +19,7 @@ pub mod motion_log;
 pub mod move_watch;
 mod panels;
 pub mod patient;
+pub mod patient_position;
 pub mod patient_watch;
 pub mod quit_guard;
 pub mod recalibrate;

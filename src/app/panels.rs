@@ -139,6 +139,10 @@ impl ConsoleApp {
         ui.heading("Patient model");
         if let Some(l) = &self.live {
             live_patient_ui(ui, l);
+            let check = self.patient_position();
+            if let Some(a) = super::patient_position::ui(ui, check.as_ref()) {
+                self.position_action(a);
+            }
         } else {
             match &mut self.body {
                 Some(b) => b.ui(ui),

@@ -121,11 +121,18 @@ pub const MAX_TARGET_RADIUS_M: f64 = 0.15;
 
 /// `id` located on a snapshot's patient model: the console's target, with the table state the
 /// frameset was captured at, and the text that says what it is.
+///
+/// Refused while the cameras see the patient lying the other way round from the position set
+/// and the operator has not kept it ([`crate::track::position::PositionCheck::hold`]): the
+/// model then has the head at the feet.
 pub fn locate(snap: &Snapshot, carm: &CArmPanel, id: RoiId) -> Result<(Target, f64), String> {
     let patient = snap
         .patient
         .as_ref()
         .ok_or("no patient model yet: the target cannot be located")?;
+    if let Some(why) = patient.position.hold() {
+        return Err(why);
+    }
     let t = patient
         .target(id)
         .ok_or_else(|| format!("{} is not located on the patient model", id.label()))?;
