@@ -296,3 +296,54 @@ fn after_a_recording_is_opened_the_collision_check_sees_the_recordings_room() {
     h.run_steps(2);
     assert!(!stale(h.state_mut()), "the suite's cloud came back");
 }
+
+/// A recording that says how its patient lay (the simulator writes it) is tracked so, and the
+/// cameras agree; one that does not say is tracked head first, and the cameras' check finds the
+/// patient lying feet first.
+#[test]
+fn a_recording_gives_its_patient_position_and_the_cameras_check_it() {
+    use autocbct::app::source::{Pipeline, SourceSpec};
+    use autocbct::track::position::Verdict;
+    if !common::flow::ort_available() {
+        return;
+    }
+    let mut scenario = Scenario::by_name_or_path("lab-head").unwrap();
+    scenario.patient.head_first = false;
+    let sim = SimulatedSuite::new(scenario, 1).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for (name, says) in [("says.mcap", true), ("silent.mcap", false)] {
+        let path = dir.path().join(name);
+        let mut w = RecordingWriter::create(&path).unwrap();
+        w.write_cameras(&sim.cameras, 0).unwrap();
+        let mut meta = BTreeMap::from([("carm_system".to_owned(), "floor".to_owned())]);
+        if says {
+            meta.insert("head_first".to_owned(), "false".to_owned());
+        }
+        w.write_metadata("autocbct.simulation", meta).unwrap();
+        for i in 0..2 {
+            let (fs, _) = sim.frame(i, &sim.initial_state);
+            w.write_frameset(&fs).unwrap();
+        }
+        w.finish().unwrap();
+        let mut p = Pipeline::open(&SourceSpec::Recording {
+            path,
+            calibration: None,
+        })
+        .unwrap();
+        let snap = p.step();
+        let position = &snap.patient.as_ref().expect("a patient model").position;
+        eprintln!("{name}: {}", position.summary());
+        if says {
+            assert!(!position.head_first);
+            assert_eq!(position.verdict(), Verdict::Agrees);
+        } else {
+            assert!(position.head_first);
+            assert_eq!(position.verdict(), Verdict::Contradicted);
+            assert!(
+                position
+                    .hold()
+                    .is_some_and(|h| h.contains("lying feet first"))
+            );
+        }
+    }
+}

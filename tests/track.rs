@@ -313,13 +313,22 @@ fn the_consolidated_joints_follow_a_patient_who_slides_20_cm() {
 
 /// A patient set the wrong way round is tracked upside down (the head top at the feet, with no
 /// sign of trouble in the triangulation), and the position check finds it: frameset by
-/// frameset, the detections the other way round are surer than those as set. Set the right way,
+/// frameset, the colour branch's first stage is surer the other way round than as set. Set the right way,
 /// the check agrees, on head-first and feet-first patients, with and without drapes.
 #[test]
 fn the_position_check_finds_a_patient_set_the_wrong_way_round() {
-    use autocbct::track::position::{MARGIN, PositionCheck, Verdict, mean_confidences};
+    use autocbct::track::position::{
+        MARGIN, PositionCheck, Verdict, check_options, mean_confidences,
+    };
     let Some(backend) = backend() else { return };
-    for (name, head_first) in [("lab-head", true), ("lab-head", false), ("draped", false)] {
+    for (name, head_first) in [
+        ("lab-head", true),
+        ("lab-head", false),
+        ("draped", true),
+        ("draped", false),
+        ("lab-radial", false),
+        ("cluttered", true),
+    ] {
         let mut scenario = Scenario::by_name_or_path(name).unwrap();
         scenario.patient.head_first = head_first;
         let sim = SimulatedSuite::new(scenario, 1).unwrap();
@@ -338,11 +347,13 @@ fn the_position_check_finds_a_patient_set_the_wrong_way_round() {
                     head_first: !set,
                     ..region.clone()
                 };
-                let flipped = tracker.detect_only(&fs, &other).unwrap();
-                let [a, b] = mean_confidences(&f.views, &flipped).expect("the table in view");
+                let options = check_options(tracker.detector_mut());
+                let as_set = tracker.detect_only(&fs, &region, options).unwrap();
+                let flipped = tracker.detect_only(&fs, &other, options).unwrap();
+                let [a, b] = mean_confidences(&as_set, &flipped).expect("the table in view");
                 margins.push(a - b);
                 if k == 0 {
-                    assert!(check.run(&mut tracker, &fs, &region, &f.views).unwrap());
+                    assert!(check.run(&mut tracker, &fs, &region).unwrap());
                 }
                 let head = truth.paper15[13];
                 head_top_m = f.joints[13].map(|j| {
@@ -360,18 +371,22 @@ fn the_position_check_finds_a_patient_set_the_wrong_way_round() {
                     .collect::<Vec<_>>(),
                 100.0 * head_top_m.unwrap_or(f64::NAN)
             );
-            let head_top_m = head_top_m.expect("the head top tracked");
             if right {
                 assert!(margins.iter().all(|m| *m >= MARGIN), "{margins:?}");
                 assert_eq!(check.verdict(), Verdict::Agrees);
                 assert_eq!(check.hold(), None);
-                assert!(head_top_m < 0.1, "head top {head_top_m:.2} m off");
+                let m = head_top_m.expect("the head top tracked");
+                assert!(m < 0.1, "head top {m:.2} m off");
             } else {
                 assert!(margins.iter().all(|m| *m <= -MARGIN), "{margins:?}");
                 assert_eq!(check.verdict(), Verdict::Contradicted);
                 assert!(check.hold().is_some());
-                // What the check is for: the head tracked at the other end of the body.
-                assert!(head_top_m > 1.0, "head top {head_top_m:.2} m off");
+                // What the check is for: the head tracked at the other end of the body (or not
+                // at all).
+                assert!(
+                    head_top_m.is_none_or(|m| m > 1.0),
+                    "head top {head_top_m:?} m off"
+                );
             }
         }
     }

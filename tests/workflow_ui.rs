@@ -998,7 +998,7 @@ fn a_patient_who_slides_after_the_arrival_takes_the_c_arm_off_target() {
         .iter()
         .find(|m| m.text.contains("holds a joint where it was"))
         .map(|m| m.text.clone());
-    eprintln!("{contest:?}");
+    eprintln!("{contest:?} at frame {}", frame(h.state_mut()));
     assert!(
         contest.is_some_and(|t| t.contains("the right wrist")),
         "the wrist the C-arm stood over, held where it was: {:?}",
@@ -1050,7 +1050,11 @@ fn a_patient_who_slides_while_the_c_arm_moves_is_caught_at_the_arrival() {
         sent_at <= slide_at_frame && arrived_at >= slide_at_frame + 10,
         "the slide did not fall within the move"
     );
-    assert!(arrived(h.state_mut()));
+    assert!(
+        arrived(h.state_mut()),
+        "{:?}",
+        h.state_mut().carm_panel().unwrap().status
+    );
     step_until(&mut h, "off target", Duration::from_secs(300), |app| {
         matches!(app.carm_panel().unwrap().status, MoveStatus::OffTarget(_))
             || frame(app) > arrived_at + 25
@@ -1093,7 +1097,7 @@ fn a_patient_who_slides_while_the_way_is_checked_drops_the_check() {
         return;
     }
     let frame = frameset_index;
-    let slide_at_frame = 16;
+    let slide_at_frame = 12;
     let dir = tempfile::tempdir().unwrap();
     let mut h = lab_radial_with_a_slide_over(&dir, slide_at_frame as f64 / 10.0, 0.5, [0.0, 0.08]);
     wait_for_the_patient_model(&mut h, "the patient model");

@@ -82,6 +82,9 @@ pub struct PatientTracking {
     suite: Arc<Suite>,
     body: Arc<Body>,
     position: PositionCheck,
+    /// The joints the previous frameset was tracked at (the position is checked only while
+    /// they stay).
+    last_state: Option<SuiteState>,
     camera_use: UseWindow,
 }
 
@@ -101,6 +104,7 @@ impl PatientTracking {
             suite,
             body,
             position: PositionCheck::new(head_first),
+            last_state: None,
             camera_use: UseWindow::default(),
         })
     }
@@ -144,11 +148,15 @@ impl PatientTracking {
             .ok_or("the table model has no patient surface")?;
         let mut f = self.tracker.step(fs, &region).map_err(|e| e.to_string())?;
         let t = std::time::Instant::now();
-        // A check that fails (the detector's error) is not a failed frameset: the check is made
-        // again on the next one.
-        if let Err(e) = self.position.run(&mut self.tracker, fs, &region, &f.views) {
+        // Not while the C-arm or the table moves: the move watch wants its framesets soon, and
+        // the check is made on the first still one. A check that fails (the detector's error)
+        // is not a failed frameset: it is made again on the next one.
+        if self.last_state.as_ref().is_some_and(|s| s != state) {
+            self.position.skip();
+        } else if let Err(e) = self.position.run(&mut self.tracker, fs, &region) {
             log::warn!("the patient position's check failed: {e}");
         }
+        self.last_state = Some(state.clone());
         f.times.detect_ms += t.elapsed().as_secs_f64() * 1e3;
         self.camera_use.push(&f.camera_use);
         let camera_use = self

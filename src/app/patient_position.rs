@@ -32,8 +32,22 @@ pub struct PositionSeen(Option<(bool, Verdict, bool)>);
 pub fn ui(ui: &mut egui::Ui, check: Option<&PositionCheck>) -> Option<PositionAction> {
     let check = check?;
     let mut action = None;
-    ui.horizontal(|ui| {
-        ui.label("Patient position");
+    let color = match check.verdict() {
+        Verdict::Agrees => egui::Color32::from_rgb(120, 200, 120),
+        Verdict::Pending => egui::Color32::GRAY,
+        Verdict::Unsure => egui::Color32::from_rgb(240, 200, 80),
+        Verdict::Contradicted if check.kept => egui::Color32::from_rgb(240, 200, 80),
+        Verdict::Contradicted => egui::Color32::from_rgb(235, 90, 80),
+    };
+    let summary = check.summary();
+    let hover = format!(
+        "Which end of the table the head lies at, as registered for the exam. {summary}. The \
+         detector is also run the other way round on the first frameset and every 20th while \
+         nothing moves: the way round it is surer of is the way the cameras see the patient lie"
+    );
+    ui.horizontal_wrapped(|ui| {
+        // Green when the cameras agree: then the line is all there is (the panel is full).
+        ui.colored_label(color, "Position").on_hover_text(&hover);
         for head_first in [true, false] {
             let label = if head_first {
                 "Head first"
@@ -42,10 +56,7 @@ pub fn ui(ui: &mut egui::Ui, check: Option<&PositionCheck>) -> Option<PositionAc
             };
             if ui
                 .radio(check.head_first == head_first, label)
-                .on_hover_text(
-                    "Which end of the table the head lies at, as registered for the exam; \
-                     the cameras check it",
-                )
+                .on_hover_text(&hover)
                 .clicked()
                 && check.head_first != head_first
             {
@@ -53,19 +64,9 @@ pub fn ui(ui: &mut egui::Ui, check: Option<&PositionCheck>) -> Option<PositionAc
             }
         }
     });
-    let (color, text) = match check.verdict() {
-        Verdict::Agrees => (egui::Color32::from_rgb(120, 200, 120), check.summary()),
-        Verdict::Pending => (egui::Color32::GRAY, check.summary()),
-        Verdict::Unsure => (egui::Color32::from_rgb(240, 200, 80), check.summary()),
-        Verdict::Contradicted if check.kept => {
-            (egui::Color32::from_rgb(240, 200, 80), check.summary())
-        }
-        Verdict::Contradicted => (
-            egui::Color32::from_rgb(235, 90, 80),
-            format!("Moves are held: {}", check.contradiction()),
-        ),
-    };
-    ui.colored_label(color, text);
+    if check.verdict() != Verdict::Agrees {
+        ui.colored_label(color, summary).on_hover_text(&hover);
+    }
     if check.hold().is_some() {
         ui.horizontal(|ui| {
             let other = position_name(!check.head_first);

@@ -101,6 +101,7 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
         "keypoints-depth-1view",
         "keypoints-fused-3views",
         "keypoints-fused-3views-one-session",
+        "position-check-3views",
     ];
     if !names.iter().any(|n| wanted(n)) {
         return Ok(Vec::new());
@@ -192,6 +193,29 @@ fn keypoints(wanted: &dyn Fn(&str) -> bool) -> anyhow::Result<Vec<BenchResult>> 
             30,
             || {
                 let _ = det.detect(frames, &sim.cameras, &region);
+            },
+        );
+        println!("{}", r.row());
+        out.push(r);
+    }
+    if wanted(names[4]) {
+        // The patient position's check: the colour branch's first stage as set and the other
+        // way round (autocbct::track::position), on top of the frameset's own detection.
+        let mut det = MultiViewDetector::load_default(&backend, 3)?;
+        det.options = autocbct::track::position::check_options(&det);
+        let other = PatientRegion {
+            head_first: !region.head_first,
+            ..region.clone()
+        };
+        let r = bench::measure(
+            names[4],
+            "the patient position's check: colour first stage as set and the other way round, 3 views in parallel (on the first frameset and every 20th)",
+            Some(Duration::from_millis(40)),
+            Duration::from_secs(4),
+            30,
+            || {
+                let _ = det.detect(&fs, &sim.cameras, &region);
+                let _ = det.detect(&fs, &sim.cameras, &other);
             },
         );
         println!("{}", r.row());

@@ -145,7 +145,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
             .step(fs, &region)
             .with_context(|| format!("frameset {}", fs.index))?;
         position
-            .run(&mut tracker, fs, &region, &f.views)
+            .run(&mut tracker, fs, &region)
             .with_context(|| format!("frameset {}: the patient position's check", fs.index))?;
         times.push(f.times);
         camera_use.push(f.camera_use.clone());

@@ -302,14 +302,19 @@ impl Tracker {
         self.estimator.reset();
     }
 
-    /// Detects in every view with this region, and nothing else: no history is touched (the
-    /// position check's second look, [`position::PositionCheck::run`]).
+    /// Detects in every view with this region and these options, and nothing else: no history
+    /// is touched and the detector's own options stay (the position check,
+    /// [`position::PositionCheck::run`]).
     pub fn detect_only(
         &mut self,
         fs: &FrameSet,
         region: &PatientRegion,
+        options: crate::detect::multiview::DetectOptions,
     ) -> Result<Vec<ViewDetections>, DetectError> {
-        self.detector.detect(fs, &self.cameras, region)
+        let own = std::mem::replace(&mut self.detector.options, options);
+        let out = self.detector.detect(fs, &self.cameras, region);
+        self.detector.options = own;
+        out
     }
 
     /// Tracks one frameset.

@@ -9,14 +9,18 @@
 //! first had the head top 2.0 m from where it was, at the feet, with the joints' confidence
 //! still 0.64–0.87 (`autocbct track` on a feet-first lab-head recording, seed 1).
 //!
-//! So the check runs the detector a second time, the other way round, on the first frameset
-//! and then every [`CHECK_EVERY`] framesets, and compares the detections' mean confidence.
-//! Measured on 2 framesets each of seeds 1–3 of lab-head, draped, lab-radial and
-//! staff-walkthrough, head first and feet first (24 cases): the mean confidence was higher the
-//! right way round in every case, by 0.030 to 0.535 (0.70–0.93 the right way, 0.38–0.71 the
-//! wrong way). The test `the_position_check_finds_a_patient_set_the_wrong_way_round` in
-//! `tests/track.rs` checks it frameset by frameset. The verdict is the mean of the last
-//! [`CHECKS`] checks' margins; within [`MARGIN`] of even, the cameras cannot tell.
+//! So the check runs the colour branch's first stage twice, as set and the other way round,
+//! on the first frameset and then every [`CHECK_EVERY`] framesets, and compares the two
+//! detections' mean keypoint confidence ([`check_options`]). Measured on 3 framesets each of
+//! seeds 1–3 of lab-head, draped, lab-radial and staff-walkthrough, head first and feet first,
+//! and cluttered head first (27 cases, 81 framesets; cluttered feet first cannot be built, the
+//! C-arm cannot reach the head there): the mean confidence was higher the right way round on
+//! every frameset, by 0.068 to 0.294 (0.25–0.74 the right way, 0.17–0.58 the wrong way). The
+//! fused detection discriminated less well (margins down to 0.030 on 2 framesets each of 24
+//! cases) at about three times the cost. The test
+//! `the_position_check_finds_a_patient_set_the_wrong_way_round` in `tests/track.rs` checks it
+//! frameset by frameset. The verdict is the mean of the last [`CHECKS`] checks' margins;
+//! within [`MARGIN`] of even, the cameras cannot tell.
 //!
 //! A contradiction holds the moves ([`PositionCheck::hold`]) until the operator sets the
 //! position the cameras see, or keeps the one set ([`PositionCheck::keep`]): the registered
@@ -25,7 +29,8 @@
 
 use std::collections::VecDeque;
 
-use crate::detect::{DetectError, PatientRegion, ViewDetections};
+use crate::detect::multiview::DetectOptions;
+use crate::detect::{Branches, DetectError, MultiViewDetector, PatientRegion, ViewDetections};
 use crate::sensors::FrameSet;
 
 use super::Tracker;
@@ -155,46 +160,45 @@ impl PositionCheck {
         )
     }
 
-    /// The state in a line, for the panel.
+    /// The state in a line, for the panel (the position set is beside it).
     pub fn summary(&self) -> String {
-        let set = position_name(self.head_first);
         match (self.verdict(), self.confidences()) {
-            (Verdict::Pending, _) | (_, None) => {
-                format!("{set}: not checked yet (no view of the table)")
-            }
+            (Verdict::Pending, _) | (_, None) => "Not checked yet: no view of the table".to_owned(),
             (Verdict::Agrees, Some([s, o])) => format!(
-                "{set}: the cameras agree (mean keypoint confidence {s:.2}, {o:.2} the other way)"
+                "The cameras agree (keypoint confidence {s:.2}, {o:.2} the other way round)"
             ),
             (Verdict::Unsure, Some([s, o])) => format!(
-                "{set}: the cameras cannot tell (mean keypoint confidence {s:.2} as set, {o:.2} the other way)"
+                "The cameras cannot tell (keypoint confidence {s:.2} as set, {o:.2} the other way round)"
             ),
             (Verdict::Contradicted, Some([s, o])) if self.kept => format!(
-                "{set}, kept by the operator: the cameras see {} (mean keypoint confidence {o:.2}, against {s:.2})",
+                "Kept by the operator: the cameras see the patient {} (keypoint confidence {o:.2}, against {s:.2})",
                 position_name(!self.head_first)
             ),
-            (Verdict::Contradicted, Some(_)) => format!("{set}: {}", self.contradiction()),
+            (Verdict::Contradicted, Some(_)) => format!("Moves are held: {}", self.contradiction()),
         }
     }
 
-    /// Checks a frameset when one is due: runs the tracker's detector the other way round and
-    /// compares it with `views`, this frameset's detections as set. Returns whether it checked.
+    /// Checks a frameset when one is due: runs the tracker's colour branch, first stage only
+    /// ([`check_options`]), as set and the other way round, and compares the two. Returns
+    /// whether it checked.
     pub fn run(
         &mut self,
         tracker: &mut Tracker,
         fs: &FrameSet,
         region: &PatientRegion,
-        views: &[ViewDetections],
     ) -> Result<bool, DetectError> {
         if !self.due() {
             self.skip();
             return Ok(false);
         }
+        let options = check_options(tracker.detector_mut());
         let other = PatientRegion {
             head_first: !region.head_first,
             ..region.clone()
         };
-        let flipped = tracker.detect_only(fs, &other)?;
-        match mean_confidences(views, &flipped) {
+        let as_set = tracker.detect_only(fs, region, options)?;
+        let flipped = tracker.detect_only(fs, &other, options)?;
+        match mean_confidences(&as_set, &flipped) {
             Some([set, other]) => {
                 self.push(set, other);
                 Ok(true)
@@ -205,6 +209,19 @@ impl PositionCheck {
             }
         }
     }
+}
+
+/// The detector's options for the check: the colour branch's first stage alone, when the
+/// detector has a colour branch (the branches it has otherwise). The colour network is a
+/// general pose model that has seen people every way up, and its first stage costs about a
+/// fifth of the fused detection.
+pub fn check_options(detector: &MultiViewDetector) -> DetectOptions {
+    let mut options = detector.options;
+    if detector.supports(Branches::Rgb) {
+        options.branches = Branches::Rgb;
+    }
+    options.second_stage = false;
+    options
 }
 
 /// The mean confidence of two detections of the same frameset, over the views that cut a crop
@@ -260,7 +277,7 @@ mod tests {
         assert!(why.contains("0.80"), "{why}");
         c.keep();
         assert_eq!(c.hold(), None);
-        assert!(c.summary().contains("kept by the operator"));
+        assert!(c.summary().starts_with("Kept by the operator"));
         let mut c = PositionCheck::new(false);
         c.push(0.8, 0.6);
         assert_eq!(c.hold(), None);
