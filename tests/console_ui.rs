@@ -282,7 +282,7 @@ fn a_patient_position_the_cameras_contradict_holds_the_pick() {
     assert!(
         common::flow::status_says(
             h.state_mut(),
-            "Moves are held: the cameras see the patient lying head first"
+            "Picking a target and Move to target are held: the cameras see the patient lying head first"
         ),
         "{:?}",
         common::flow::messages(h.state())

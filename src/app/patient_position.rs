@@ -189,7 +189,7 @@ impl ConsoleApp {
             Verdict::Contradicted if !check.kept => Some((
                 Severity::Warning,
                 format!(
-                    "Moves are held: {}. Set the patient position under Patient model, or keep it",
+                    "Picking a target and Move to target are held: {}. Set the patient position under Patient model, or keep it",
                     check.contradiction()
                 ),
             )),

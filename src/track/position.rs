@@ -22,10 +22,12 @@
 //! frameset by frameset. The verdict is the mean of the last [`CHECKS`] checks' margins;
 //! within [`MARGIN`] of even, the cameras cannot tell.
 //!
-//! A contradiction holds the moves ([`PositionCheck::hold`]) until the operator sets the
-//! position the cameras see, or keeps the one set ([`PositionCheck::keep`]): the registered
-//! patient position can be right where the networks are not (a patient the body model fits
-//! poorly), and the operator decides.
+//! A contradiction holds the targets ([`PositionCheck::hold`]: the console refuses to pick one
+//! or to send the C-arm to one) until the operator sets the position the cameras see, or keeps
+//! the one set ([`PositionCheck::keep`]): the registered patient position can be right where
+//! the networks are not (a patient the body model fits poorly), and the operator decides. A
+//! move already sent, or a scan at a target reached, is not held: the position does not change
+//! under them without the operator setting it, which drops the target.
 
 use std::collections::VecDeque;
 
@@ -174,7 +176,10 @@ impl PositionCheck {
                 "Kept by the operator: the cameras see the patient {} (keypoint confidence {o:.2}, against {s:.2})",
                 position_name(!self.head_first)
             ),
-            (Verdict::Contradicted, Some(_)) => format!("Moves are held: {}", self.contradiction()),
+            (Verdict::Contradicted, Some(_)) => format!(
+                "Picking a target and Move to target are held: {}",
+                self.contradiction()
+            ),
         }
     }
 
