@@ -382,7 +382,7 @@ fn track_writes_joints_body_and_targets_and_refuses_an_uncalibrated_recording() 
     assert!(out.status.success(), "{stderr}");
     assert!(
         stderr.contains("the cameras see the patient lying head first")
-            && stderr.contains("without --feet-first"),
+            && stderr.contains("with --head-first"),
         "{stderr}"
     );
     let t: autocbct::track::output::TrackJson =

@@ -132,11 +132,6 @@ impl PatientTracking {
         self.position.keep();
     }
 
-    /// The patient position set and its check.
-    pub fn position(&self) -> &PositionCheck {
-        &self.position
-    }
-
     /// The body model.
     pub fn body(&self) -> &Arc<Body> {
         &self.body

@@ -38,8 +38,11 @@ pub struct TrackArgs {
     carm: Option<String>,
     /// The patient lies feet first (toward the table's foot end is the head); a recording
     /// that says how its patient lay (a simulated one does) is tracked so without it.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "head_first")]
     feet_first: bool,
+    /// The patient lies head first, whatever the recording says.
+    #[arg(long)]
+    head_first: bool,
     /// A 2D keypoint model's sidecar, used alone (the shipped colour and depth branches, fused,
     /// when absent).
     #[arg(long)]
@@ -111,10 +114,11 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         ..TrackerOptions::default()
     };
     let mut tracker = Tracker::new(detector, cameras, estimator, options);
-    let head_first = !args.feet_first
-        && sim_meta
-            .and_then(|m| m.get("head_first"))
-            .is_none_or(|v| v != "false");
+    let head_first = args.head_first
+        || (!args.feet_first
+            && sim_meta
+                .and_then(|m| m.get("head_first"))
+                .is_none_or(|v| v != "false"));
     let mut position = PositionCheck::new(head_first);
     let total = args.frames.unwrap_or(usize::MAX).min(rec.framesets.len());
     let terminal = std::io::stderr().is_terminal();
@@ -141,12 +145,15 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         }
         let region = PatientRegion::for_suite(&suite, &state, head_first)
             .context("the table model has no patient surface")?;
-        let f = tracker
+        let mut f = tracker
             .step(fs, &region)
             .with_context(|| format!("frameset {}", fs.index))?;
+        // The check's time is the keypoints' (as in the console).
+        let t = std::time::Instant::now();
         position
             .run(&mut tracker, fs, &region)
             .with_context(|| format!("frameset {}: the patient position's check", fs.index))?;
+        f.times.detect_ms += t.elapsed().as_secs_f64() * 1e3;
         times.push(f.times);
         camera_use.push(f.camera_use.clone());
         frames.push(frame_json(&f, &names));
@@ -210,7 +217,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
             if head_first {
                 "with --feet-first"
             } else {
-                "without --feet-first"
+                "with --head-first"
             }
         );
     }
