@@ -287,6 +287,12 @@ fn a_patient_position_the_cameras_contradict_holds_the_pick() {
         "{:?}",
         common::flow::messages(h.state())
     );
+    // The workflow strip says why, where the technologist looks first.
+    let states = h.state().workflow_states();
+    assert!(
+        matches!(&states.0[0], autocbct::app::workflow::StepState::Blocked(why) if why.contains("lying head first")),
+        "{states:?}"
+    );
     // The body tracked upside down may not even fit (a hip seen by one camera): whether or
     // not the body map offers the region, the pick is refused for the position first.
     let refused = h

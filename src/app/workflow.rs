@@ -91,6 +91,10 @@ impl super::ConsoleApp {
     pub fn workflow_states(&self) -> ([StepState; 5], [String; 5]) {
         let snap = self.live.as_ref().and_then(|l| l.latest());
         let patient = match snap {
+            // The cameras see the patient the other way round: the model is upside down.
+            Some(s) if let Some(why) = s.patient.as_ref().and_then(|p| p.position.hold()) => {
+                (StepState::Blocked(why), String::new())
+            }
             Some(s) if s.patient.as_ref().is_some_and(|p| p.posed.is_some()) => (
                 StepState::Done,
                 "fitted to the cameras' keypoints".to_owned(),
