@@ -1097,7 +1097,7 @@ fn a_patient_who_slides_while_the_way_is_checked_drops_the_check() {
         return;
     }
     let frame = frameset_index;
-    let slide_at_frame = 12;
+    let slide_at_frame = 16;
     let dir = tempfile::tempdir().unwrap();
     let mut h = lab_radial_with_a_slide_over(&dir, slide_at_frame as f64 / 10.0, 0.5, [0.0, 0.08]);
     wait_for_the_patient_model(&mut h, "the patient model");
