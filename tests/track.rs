@@ -328,6 +328,7 @@ fn the_position_check_finds_a_patient_set_the_wrong_way_round() {
         ("draped", false),
         ("lab-radial", false),
         ("cluttered", true),
+        ("femoral-feet-first", false),
     ] {
         let mut scenario = Scenario::by_name_or_path(name).unwrap();
         scenario.patient.head_first = head_first;
