@@ -328,15 +328,14 @@ impl Pipeline {
                     if n == 1 { "" } else { "s" }
                 );
                 let notice = recording_notice(path, &rec.report, n);
-                let simulation = rec.metadata.get("autocbct.simulation");
-                let system = simulation
+                let system = rec
+                    .metadata
+                    .get("autocbct.simulation")
                     .and_then(|m| m.get("carm_system"))
                     .map_or("floor", String::as_str);
                 // The position the recording was made with, when it says (a simulated one
                 // does); head first otherwise, and the cameras' check says if not.
-                let head_first = simulation
-                    .and_then(|m| m.get("head_first"))
-                    .is_none_or(|v| v != "false");
+                let head_first = rec.head_first().unwrap_or(true);
                 let system_path = match system {
                     "ceiling" => BuiltinCArm::Ceiling.path(),
                     "floor" => BuiltinCArm::Floor.path(),

@@ -114,11 +114,7 @@ pub fn run(args: TrackArgs) -> anyhow::Result<()> {
         ..TrackerOptions::default()
     };
     let mut tracker = Tracker::new(detector, cameras, estimator, options);
-    let head_first = args.head_first
-        || (!args.feet_first
-            && sim_meta
-                .and_then(|m| m.get("head_first"))
-                .is_none_or(|v| v != "false"));
+    let head_first = args.head_first || (!args.feet_first && rec.head_first().unwrap_or(true));
     let mut position = PositionCheck::new(head_first);
     let total = args.frames.unwrap_or(usize::MAX).min(rec.framesets.len());
     let terminal = std::io::stderr().is_terminal();

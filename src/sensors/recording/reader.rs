@@ -63,6 +63,23 @@ pub struct Recording {
     pub report: ReadReport,
 }
 
+impl Recording {
+    /// Whether the patient lay head first, when the recording says (`autocbct sim` writes it
+    /// in its `autocbct.simulation` metadata as `head_first`).
+    pub fn head_first(&self) -> Option<bool> {
+        match self
+            .metadata
+            .get("autocbct.simulation")?
+            .get("head_first")?
+            .as_str()
+        {
+            "true" => Some(true),
+            "false" => Some(false),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Default)]
 struct CameraParts {
     color: Vec<(u64, Arc<RgbImage>)>,
